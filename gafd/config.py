@@ -1,0 +1,205 @@
+"""Validated configuration: grippers, materials, and the loaders of the YAML files in ``configs/``.
+
+Every loader validates with pydantic; a wrong key or value raises :class:`gafd.errors.ConfigError`
+naming the file, the key and what is allowed.
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from gafd.errors import ConfigError
+
+#: The repository's ``configs/`` folder (an editable install reads it in place).
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class GripForce(_Strict):
+    """Grip force range of the gripper, N (total force each jaw applies on the part)."""
+
+    min_N: float = Field(gt=0)
+    max_N: float = Field(gt=0)
+    default_N: float = Field(gt=0)
+
+    @model_validator(mode="after")
+    def _order(self) -> "GripForce":
+        if not self.min_N <= self.default_N <= self.max_N:
+            raise ValueError(f"need min_N <= default_N <= max_N, got {self.min_N}, {self.default_N}, {self.max_N}")
+        return self
+
+
+class BoltHole(_Strict):
+    """One hole of the jaw's mounting pattern, on the jaw face (y along the jaw width, z up), mm."""
+
+    y_mm: float
+    z_mm: float
+    diameter_mm: float = Field(gt=0)
+
+
+class JawInterface(_Strict):
+    """The jaw's finger mounting face and bolt pattern, in jaw-face coordinates (mm, centred)."""
+
+    face_width_mm: float = Field(gt=0, description="along y")
+    face_height_mm: float = Field(gt=0, description="along z")
+    plate_thickness_mm: float = Field(gt=0, default=4.0)
+    holes: list[BoltHole] = Field(min_length=1)
+
+
+class Gripper(_Strict):
+    """A parallel-jaw gripper, from its datasheet."""
+
+    name: str
+    manufacturer: str
+    model: str
+    source: str = Field(description="where the figures come from")
+    stroke_mm: float = Field(gt=0, description="largest jaw opening minus the smallest (both jaws together)")
+    min_opening_mm: float = Field(ge=0, default=0.0)
+    synchronous: bool = True
+    grip_force: GripForce
+    payload_kg: float = Field(gt=0)
+    max_finger_length_mm: float = Field(gt=0, description="from the jaw face to the fingertip's end")
+    jaw: JawInterface
+    finger_clearance_mm: float = Field(ge=0, default=2.0, description="lowest fingertip height above the table")
+
+    @property
+    def max_opening_mm(self) -> float:
+        """The widest the jaws open, mm."""
+        return self.min_opening_mm + self.stroke_mm
+
+
+class Material(_Strict):
+    """A finger or part material."""
+
+    density_kg_m3: float = Field(gt=0)
+    youngs_modulus_GPa: float = Field(gt=0)
+    kind: Literal["finger", "part", "both"] = "both"
+    printable: bool = False
+    source: str = ""
+
+    @property
+    def density_kg_mm3(self) -> float:
+        """Density, kg/mm^3."""
+        return self.density_kg_m3 * 1e-9
+
+
+class FrictionPair(_Strict):
+    """Static friction coefficient of a finger material on a part material."""
+
+    finger: str
+    part: str
+    mu: float = Field(gt=0, lt=3)
+    source: str = ""
+
+
+class MaterialTable(_Strict):
+    """Materials and friction pairs (``configs/materials.yaml``)."""
+
+    materials: dict[str, Material]
+    friction: list[FrictionPair]
+
+    @model_validator(mode="after")
+    def _known(self) -> "MaterialTable":
+        for i, pair in enumerate(self.friction):
+            for role, name in (("finger", pair.finger), ("part", pair.part)):
+                if name not in self.materials:
+                    raise ValueError(f"friction[{i}].{role}: unknown material {name!r}; known: {sorted(self.materials)}")
+        return self
+
+    def material(self, name: str) -> Material:
+        """The material called ``name``; ConfigError listing the known ones otherwise."""
+        try:
+            return self.materials[name]
+        except KeyError:
+            raise ConfigError(f"unknown material {name!r}; known materials: {', '.join(sorted(self.materials))}") from None
+
+    def mu(self, finger: str, part: str) -> float:
+        """Friction coefficient of ``finger`` on ``part``; ConfigError when the pair is not in the table."""
+        self.material(finger)
+        self.material(part)
+        for pair in self.friction:
+            if pair.finger == finger and pair.part == part:
+                return pair.mu
+        known = sorted({p.part for p in self.friction if p.finger == finger})
+        raise ConfigError(
+            f"no friction coefficient for finger material {finger!r} on part material {part!r} in the "
+            f"materials table; parts with a value for {finger!r}: {', '.join(known) or 'none'}"
+        )
+
+
+def _format_validation(err: ValidationError, source: str) -> str:
+    parts = []
+    for e in err.errors():
+        loc = ".".join(str(x) for x in e["loc"]) or "(top level)"
+        msg = e["msg"]
+        if e["type"] == "extra_forbidden":
+            msg = "unknown key"
+        parts.append(f"{loc}: {msg}")
+    return f"{source}: " + "; ".join(parts)
+
+
+def read_yaml(path: Path | str) -> Any:
+    """Read a YAML file; ConfigError naming the file when it is missing or malformed."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"{p}: no such config file")
+    try:
+        return yaml.safe_load(p.read_text())
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{p}: not valid YAML ({e})") from None
+
+
+def validate(model: type[BaseModel], data: Any, source: str) -> Any:
+    """Validate ``data`` against ``model``; ConfigError with file and key on failure."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: expected a mapping at the top level, got {type(data).__name__}")
+    try:
+        return model.model_validate(data)
+    except ValidationError as e:
+        raise ConfigError(_format_validation(e, source)) from None
+
+
+def available_grippers() -> list[str]:
+    """Names of the grippers shipped in ``configs/grippers``."""
+    return sorted(p.stem for p in (CONFIG_DIR / "grippers").glob("*.yaml"))
+
+
+@functools.lru_cache(maxsize=32)
+def _load_gripper_file(path: str) -> Gripper:
+    return validate(Gripper, read_yaml(path), path)
+
+
+def load_gripper(name_or_path: str | Path) -> Gripper:
+    """A gripper by shipped name (``yumi_smart_gripper``) or YAML file path."""
+    s = str(name_or_path)
+    p = Path(s)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        return _load_gripper_file(str(p.resolve()))
+    shipped = CONFIG_DIR / "grippers" / f"{s}.yaml"
+    if not shipped.exists():
+        raise ConfigError(f"unknown gripper {s!r}; shipped grippers: {', '.join(available_grippers())} (or give a YAML file)")
+    return _load_gripper_file(str(shipped))
+
+
+@functools.lru_cache(maxsize=8)
+def _load_materials_file(path: str) -> MaterialTable:
+    return validate(MaterialTable, read_yaml(path), path)
+
+
+def load_materials(path: str | Path | None = None) -> MaterialTable:
+    """The materials table (default ``configs/materials.yaml``)."""
+    p = Path(path) if path is not None else CONFIG_DIR / "materials.yaml"
+    return _load_materials_file(str(p.resolve()))
+
+
+DEFAULT_GRIPPER = "yumi_smart_gripper"
+DEFAULT_FINGER_MATERIAL = "tpu_95a"
+DEFAULT_PART_MATERIAL = "aluminium"

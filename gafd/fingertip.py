@@ -1,0 +1,496 @@
+"""Conformal fingertips as height fields over the jaw face (DESIGN.md, "3. Finger design").
+
+The paper extrudes a preliminarily-designed fingertip along the closing axis until it meets the
+part. Seen from the jaw, that gives for each point (y, z) of the jaw face one depth, so a
+fingertip is a *height field*: the contact surface copies the part exactly where the jaw sees it,
+nothing undercuts (the jaw can always open and release), and subtracting another part's contact
+surface is a pointwise minimum.
+
+Frames and coordinates (all lengths in mm)
+------------------------------------------
+* The part is placed in the **gripper frame** of its grasp (``inv(grasp.gripper_frame())``):
+  origin at the TCP, x the closing axis (left jaw on -x, moving +x), z up (= world z), y = z x x.
+* Each jaw works in a **jaw-local depth** ``u = -jaw * x`` (``jaw`` = -1 left, +1 right), so
+  ``u = x`` for the left jaw and ``u = -x`` for the right jaw and "toward the part" is always +u.
+  The face coordinates (y, z) are the gripper frame's for both jaws (no mirror in y).
+* The face is sampled at the **nodes** ``y[i], z[j]`` of a regular grid of spacing ``res_mm``,
+  with an odd number of nodes along each axis so that one node sits exactly on the grid centre
+  (the jaw's contact centroid). The face spans ``[y[0], y[-1]] x [z[0], z[-1]]``; its width is
+  ``face_width_mm`` rounded to an even number of steps. Node ``(i, j)`` carries a trapezoid
+  area weight (``res^2``, half on an edge, a quarter at a corner) so that the weights add up to
+  the face area exactly and the mesh of :meth:`Fingertip.to_mesh` (a piecewise-linear surface
+  through the nodes) covers the same rectangle.
+* The face is clipped at the bottom so that ``z[0] >= z_table + min_height_above_table_mm``,
+  where ``z_table = -grasp.center[2]`` is the table (world z = 0) in the gripper frame.
+
+The fingertip
+-------------
+``u_front = u_contact + imprint_mm`` is the front face of the blank (``u_contact`` is the
+largest u of the jaw's contacts, so every contact of the jaw is imprinted), ``u_base =
+u_front - tip_thickness_mm`` its back. Casting one ray per node along +u gives the first hit
+``u_hit(y, z)`` on the part (``inf`` where the ray misses). The fingertip surface is
+``s = min(u_hit, u_front)`` (never below ``u_base + min_floor_mm``; nodes raised to that floor
+are counted in :attr:`Fingertip.n_floor`), and the solid is ``u in [u_base, s(y, z)]``.
+
+The part touches the fingertip where ``u_hit <= s + tol``; the projected contact area Ap is the
+sum of the node weights there, the true area As the sum of weight / |cos theta|, theta the angle
+between the hit triangle's normal and the closing axis.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import trimesh
+
+from gafd.errors import ConfigError, InfeasibleDesign
+from gafd.grasp_set import GraspSet
+
+__all__ = [
+    "Fingertip",
+    "FingertipParams",
+    "PartSurface",
+    "build_fingertip",
+    "cast_part",
+    "face_grid",
+    "fingertip_pair",
+    "jaw_contact",
+    "jaw_sign",
+    "node_weights",
+    "part_in_gripper_frame",
+    "table_z",
+]
+
+#: smallest |cos| used for the true area (a grazing hit counts at most 1000x its projection)
+MIN_COS = 1e-3
+
+
+@dataclass(frozen=True)
+class FingertipParams:
+    """Parameters of a fingertip (mm).
+
+    Attributes:
+        face_width_mm: jaw face size along the gripper y axis.
+        face_height_mm: jaw face size along z (before clipping at the table).
+        res_mm: grid spacing (0.2-0.5 mm is the intended range; any value > 0 and no larger than a
+            quarter of the face is accepted).
+        imprint_mm: depth of the blank's front face beyond the jaw's contact point, toward the part.
+        tip_thickness_mm: thickness of the blank along u, front face to base.
+        min_height_above_table_mm: the lowest face node stays at least this high above the table.
+        contact_tol_mm: the part touches a node where its distance to the surface along u is at
+            most this.
+        min_floor_mm: the surface is never carved closer than this to the base; nodes raised to
+            this floor are counted (:attr:`Fingertip.n_floor`), never hidden.
+    """
+
+    face_width_mm: float = 30.0
+    face_height_mm: float = 30.0
+    res_mm: float = 0.4
+    imprint_mm: float = 2.0
+    tip_thickness_mm: float = 10.0
+    min_height_above_table_mm: float = 1.0
+    contact_tol_mm: float = 0.01
+    min_floor_mm: float = 0.5
+
+    def __post_init__(self) -> None:
+        for key in ("face_width_mm", "face_height_mm", "res_mm", "tip_thickness_mm"):
+            v = getattr(self, key)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"FingertipParams.{key} must be a finite number > 0, got {v!r}")
+        for key in ("imprint_mm", "min_height_above_table_mm", "contact_tol_mm", "min_floor_mm"):
+            v = getattr(self, key)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ConfigError(f"FingertipParams.{key} must be a finite number >= 0, got {v!r}")
+        if self.res_mm > 0.25 * min(self.face_width_mm, self.face_height_mm):
+            raise ConfigError(
+                f"FingertipParams.res_mm = {self.res_mm} is too coarse for a "
+                f"{self.face_width_mm} x {self.face_height_mm} mm face: use at most a quarter of the "
+                "smaller face side (0.2-0.5 mm is typical)"
+            )
+        if self.min_floor_mm >= self.tip_thickness_mm:
+            raise ConfigError(
+                f"FingertipParams.min_floor_mm ({self.min_floor_mm}) must be smaller than "
+                f"tip_thickness_mm ({self.tip_thickness_mm})"
+            )
+
+
+@dataclass(frozen=True)
+class PartSurface:
+    """What one jaw sees of a part: the first ray hits over the face grid.
+
+    Attributes:
+        jaw: -1 left, +1 right.
+        u_hit: (ny, nz) jaw-local depth u of the first hit, mm; ``inf`` where the ray misses.
+        normals: (ny, nz, 3) outward unit normal of the hit triangle, gripper frame (0 on a miss).
+        cos: (ny, nz) |cos| of the angle between that normal and the closing axis (0 on a miss).
+    """
+
+    jaw: int
+    u_hit: np.ndarray
+    normals: np.ndarray
+    cos: np.ndarray
+
+    @property
+    def hit(self) -> np.ndarray:
+        """(ny, nz) bool, where the ray hit the part."""
+        return np.isfinite(self.u_hit)
+
+
+def jaw_sign(jaw: int | str) -> int:
+    """-1 for the left jaw, +1 for the right; accepts -1/+1 or ``"left"``/``"right"``."""
+    if isinstance(jaw, str):
+        key = jaw.strip().lower()
+        if key in ("left", "l"):
+            return -1
+        if key in ("right", "r"):
+            return 1
+    elif jaw in (-1, 1):
+        return int(jaw)
+    raise ConfigError(f"jaw must be -1/'left' or +1/'right', got {jaw!r}")
+
+
+def _jaw_name(jaw: int) -> str:
+    return "left" if jaw < 0 else "right"
+
+
+def table_z(grasp: GraspSet) -> float:
+    """Height of the table (world z = 0) in the grasp's gripper frame, mm."""
+    return float(-np.asarray(grasp.center, dtype=float)[2])
+
+
+def part_in_gripper_frame(part: trimesh.Trimesh, grasp: GraspSet) -> trimesh.Trimesh:
+    """A copy of ``part`` (world frame) moved into the grasp's gripper frame."""
+    mesh = part.copy()
+    mesh.apply_transform(np.linalg.inv(grasp.gripper_frame()))
+    return mesh
+
+
+def jaw_contact(grasp: GraspSet, jaw: int | str) -> tuple[np.ndarray, float]:
+    """The jaw's contact reference in the gripper frame.
+
+    Returns:
+        (centroid (2,) as (y, z) of the jaw's contacts, u_contact = the largest jaw-local depth u
+        of those contacts), mm.
+
+    Raises:
+        InfeasibleDesign: the grasp has no contact on that jaw.
+    """
+    j = jaw_sign(jaw)
+    sel = np.asarray(grasp.jaw) == j
+    if not np.any(sel):
+        raise InfeasibleDesign(
+            f"the grasp has no contact on the {_jaw_name(j)} jaw: a fingertip needs at least one; "
+            "choose a grasp set with contacts on both jaws"
+        )
+    T = np.linalg.inv(grasp.gripper_frame())
+    c = np.asarray(grasp.contacts, dtype=float)[sel] @ T[:3, :3].T + T[:3, 3]
+    u = -j * c[:, 0]
+    return c[:, 1:].mean(axis=0), float(u.max())
+
+
+def face_grid(
+    center_yz: np.ndarray, params: FingertipParams, z_min: float = -np.inf
+) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
+    """Node coordinates of a jaw face centred on ``center_yz``, clipped below at ``z_min``.
+
+    Args:
+        center_yz: (2,) face centre (y, z), gripper frame, mm.
+        params: face size and resolution.
+        z_min: lowest allowed node height, gripper frame, mm.
+
+    Returns:
+        y (ny,), z (nz,) node coordinates, mm, and the index (i, j) of the centre node.
+
+    Raises:
+        InfeasibleDesign: the clip removes the centre node (the contact is too close to the
+            table for the jaw) or leaves fewer than two node rows.
+    """
+    r = params.res_mm
+    hy = int(math.floor(params.face_width_mm / (2 * r) + 0.5))
+    hz = int(math.floor(params.face_height_mm / (2 * r) + 0.5))
+    y = center_yz[0] + r * np.arange(-hy, hy + 1, dtype=float)
+    z = center_yz[1] + r * np.arange(-hz, hz + 1, dtype=float)
+    keep = z >= z_min - 1e-9
+    jc = hz - int(np.argmax(keep))
+    if not keep[hz] or keep.sum() < 2:
+        raise InfeasibleDesign(
+            f"the jaw contact at z = {center_yz[1]:.3f} mm (gripper frame) is below the lowest "
+            f"allowed fingertip height {z_min:.3f} mm: lower min_height_above_table_mm or choose a "
+            "higher grasp"
+        )
+    return y, z[keep], (hy, jc)
+
+
+def node_weights(ny: int, nz: int, res_mm: float) -> np.ndarray:
+    """(ny, nz) trapezoid area weights of the face nodes, mm^2 (they add up to the face area)."""
+    wy = np.ones(ny)
+    wz = np.ones(nz)
+    wy[[0, -1]] = 0.5
+    wz[[0, -1]] = 0.5
+    return np.outer(wy, wz) * res_mm**2
+
+
+def cast_part(mesh_g: trimesh.Trimesh, jaw: int | str, y: np.ndarray, z: np.ndarray) -> PartSurface:
+    """Cast one ray per face node along +u (the jaw's closing direction) onto a part.
+
+    Args:
+        mesh_g: the part in the gripper frame.
+        jaw: -1/'left' (rays along +x) or +1/'right' (rays along -x).
+        y: (ny,), z: (nz,) node coordinates, mm.
+
+    Returns:
+        The :class:`PartSurface`. The hit depth is recomputed in float64 from the hit triangle's
+        plane (embree works in float32).
+    """
+    j = jaw_sign(jaw)
+    Y, Z = np.meshgrid(np.asarray(y, float), np.asarray(z, float), indexing="ij")
+    n = Y.size
+    x0 = mesh_g.bounds[0, 0] - 1.0 if j < 0 else mesh_g.bounds[1, 0] + 1.0
+    origins = np.column_stack([np.full(n, x0), Y.ravel(), Z.ravel()])
+    d = np.array([-float(j), 0.0, 0.0])
+    tri = np.asarray(mesh_g.ray.intersects_first(origins, np.broadcast_to(d, (n, 3))), dtype=np.int64)
+    hit = tri >= 0
+    u = np.full(n, np.inf)
+    normals = np.zeros((n, 3))
+    cos = np.zeros(n)
+    if hit.any():
+        t = tri[hit]
+        fn = np.asarray(mesh_g.face_normals, dtype=float)[t]
+        v0 = np.asarray(mesh_g.vertices, dtype=float)[np.asarray(mesh_g.faces)[t, 0]]
+        o = origins[hit]
+        nd = fn @ d
+        # the ray o + s d meets the plane n.(p - v0) = 0 at s = n.(v0 - o) / n.d
+        s = np.einsum("ij,ij->i", fn, v0 - o) / np.where(np.abs(nd) > 1e-12, nd, 1e-12)
+        x_hit = o[:, 0] + s * d[0]
+        u[hit] = -j * x_hit
+        normals[hit] = fn
+        cos[hit] = np.abs(nd)
+    shape = Y.shape
+    return PartSurface(jaw=j, u_hit=u.reshape(shape), normals=normals.reshape(shape + (3,)), cos=cos.reshape(shape))
+
+
+@dataclass
+class Fingertip:
+    """The fingertip of one jaw: a height field ``u in [u_base, surface(y, z)]`` over the face.
+
+    Attributes:
+        jaw: -1 left, +1 right.
+        y: (ny,) node y coordinates, gripper frame, mm.
+        z: (nz,) node z coordinates, gripper frame, mm.
+        surface: (ny, nz) jaw-local depth u of the fingertip's front surface, mm
+            (gripper x = -jaw * u).
+        u_front: the blank's front face, mm (jaw-local).
+        u_base: the blank's base (back face toward the jaw), mm (jaw-local).
+        res_mm: grid spacing, mm.
+        center_index: (i, j) index of the centre node (the jaw's contact centroid).
+        u_contact: jaw-local depth of the contact the blank was placed on, mm.
+        frame: (4, 4) gripper -> world transform of the grasp the fingertip was built for.
+        part: what the jaw sees of that part on this grid (None for a bare blank).
+        n_floor: number of nodes raised to ``u_base + min_floor_mm`` (the part reached deeper).
+        contact_tol_mm: default tolerance of the contact tests, mm.
+        name: label (the part name for a single-part fingertip).
+    """
+
+    jaw: int
+    y: np.ndarray
+    z: np.ndarray
+    surface: np.ndarray
+    u_front: float
+    u_base: float
+    res_mm: float
+    center_index: tuple[int, int]
+    u_contact: float
+    frame: np.ndarray = field(default_factory=lambda: np.eye(4))
+    part: PartSurface | None = None
+    n_floor: int = 0
+    contact_tol_mm: float = 0.01
+    name: str = ""
+
+    # ----------------------------------------------------------------- geometry helpers
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(ny, nz)."""
+        return self.surface.shape  # type: ignore[return-value]
+
+    @property
+    def weights(self) -> np.ndarray:
+        """(ny, nz) node area weights, mm^2."""
+        return node_weights(len(self.y), len(self.z), self.res_mm)
+
+    @property
+    def center_yz(self) -> np.ndarray:
+        """(2,) the centre node (y, z), gripper frame, mm."""
+        i, j = self.center_index
+        return np.array([self.y[i], self.z[j]])
+
+    @property
+    def face_area_mm2(self) -> float:
+        """Area of the jaw face, mm^2."""
+        return float((self.y[-1] - self.y[0]) * (self.z[-1] - self.z[0]))
+
+    @property
+    def volume_mm3(self) -> float:
+        """Volume of the height-field solid by the trapezoid rule over the nodes, mm^3."""
+        return float(np.sum(self.weights * (self.surface - self.u_base)))
+
+    def x_of(self, u: np.ndarray | float) -> np.ndarray:
+        """Gripper-frame x of jaw-local depth(s) u, mm."""
+        return -self.jaw * np.asarray(u, dtype=float)
+
+    def _part(self, part: PartSurface | np.ndarray | None) -> PartSurface:
+        p = self.part if part is None else part
+        if p is None:
+            raise ValueError("this fingertip has no part surface: pass one")
+        if isinstance(p, np.ndarray):
+            p = PartSurface(self.jaw, np.asarray(p, float), np.zeros(p.shape + (3,)), np.ones(p.shape))
+        if p.u_hit.shape != self.surface.shape:
+            raise ValueError(f"part surface has shape {p.u_hit.shape}, the fingertip {self.surface.shape}")
+        return p
+
+    # ----------------------------------------------------------------- contact measures
+    def contact_mask(self, part_surface: PartSurface | np.ndarray | None = None, tol: float | None = None) -> np.ndarray:
+        """(ny, nz) bool: nodes where the part touches the fingertip surface, ``u_hit <= s + tol``.
+
+        Args:
+            part_surface: a :class:`PartSurface` (or its (ny, nz) ``u_hit`` array) on this grid;
+                default the part the fingertip was built for.
+            tol: contact tolerance, mm; default :attr:`contact_tol_mm`.
+        """
+        p = self._part(part_surface)
+        t = self.contact_tol_mm if tol is None else float(tol)
+        return np.isfinite(p.u_hit) & (p.u_hit <= self.surface + t)
+
+    def projected_area_mm2(self, part_surface: PartSurface | np.ndarray | None = None, tol: float | None = None) -> float:
+        """Ap: contact area projected on the jaw face plane, mm^2."""
+        return float(np.sum(self.weights[self.contact_mask(part_surface, tol)]))
+
+    def true_area_mm2(self, part_surface: PartSurface | None = None, tol: float | None = None) -> float:
+        """As: true contact area, mm^2 (node weight / |cos| of the part's normal to the axis)."""
+        p = self._part(part_surface)
+        m = self.contact_mask(p, tol)
+        return float(np.sum(self.weights[m] / np.maximum(p.cos[m], MIN_COS)))
+
+    # ----------------------------------------------------------------- mesh
+    def to_mesh(self, world: bool = False) -> trimesh.Trimesh:
+        """The closed height-field solid as a watertight triangle mesh.
+
+        Top: the nodes at ``u = surface`` (two triangles per grid cell); base: the boundary nodes
+        at ``u = u_base`` fanned around a centre vertex; side walls along the boundary.
+
+        Args:
+            world: vertices in the world frame (via :attr:`frame`) instead of the gripper frame.
+
+        Returns:
+            A :class:`trimesh.Trimesh` with outward normals (``is_volume`` true); vertices in mm.
+        """
+        ny, nz = self.shape
+        Y, Z = np.meshgrid(self.y, self.z, indexing="ij")
+        top = np.column_stack([self.surface.ravel(), Y.ravel(), Z.ravel()])  # (u, y, z)
+        idx = np.arange(ny * nz).reshape(ny, nz)
+        a, b = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel()
+        c, d = idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+        f_top = np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
+        # boundary loop, counter-clockwise seen from +u (y right, z up)
+        loop = np.concatenate([idx[:, 0], idx[-1, 1:], idx[-2::-1, -1], idx[0, -2:0:-1]])
+        nb = len(loop)
+        base = top[loop].copy()
+        base[:, 0] = self.u_base
+        centre = np.array([[self.u_base, 0.5 * (self.y[0] + self.y[-1]), 0.5 * (self.z[0] + self.z[-1])]])
+        vertices = np.concatenate([top, base, centre])
+        bidx = ny * nz + np.arange(nb)
+        cidx = ny * nz + nb
+        p_t, q_t = loop, np.roll(loop, -1)
+        p_b, q_b = bidx, np.roll(bidx, -1)
+        f_wall = np.concatenate([np.column_stack([p_t, p_b, q_b]), np.column_stack([p_t, q_b, q_t])])
+        f_base = np.column_stack([np.full(nb, cidx), q_b, p_b])
+        faces = np.concatenate([f_top, f_wall, f_base])
+        # (u, y, z) -> gripper (x, y, z); the right jaw's u = -x mirrors, so flip its winding
+        vertices[:, 0] *= -self.jaw
+        if self.jaw > 0:
+            faces = faces[:, ::-1]
+        mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
+        if world:
+            mesh.apply_transform(self.frame)
+        return mesh
+
+    def with_surface(self, surface: np.ndarray, *, n_floor: int | None = None, name: str | None = None) -> "Fingertip":
+        """A copy with another surface (same grid and blank)."""
+        return replace(
+            self,
+            surface=np.asarray(surface, dtype=float),
+            n_floor=self.n_floor if n_floor is None else int(n_floor),
+            name=self.name if name is None else name,
+        )
+
+
+def _floor(surface: np.ndarray, u_base: float, params: FingertipParams) -> tuple[np.ndarray, int]:
+    lo = u_base + params.min_floor_mm
+    low = surface < lo
+    return np.where(low, lo, surface), int(low.sum())
+
+
+def build_fingertip(
+    part: trimesh.Trimesh,
+    grasp: GraspSet,
+    jaw: int | str,
+    params: FingertipParams | None = None,
+    *,
+    grid: tuple[np.ndarray, np.ndarray, tuple[int, int]] | None = None,
+    mesh_g: trimesh.Trimesh | None = None,
+    name: str = "",
+) -> Fingertip:
+    """The conformal fingertip of one jaw for one part and grasp.
+
+    Args:
+        part: the part mesh in the world frame (resting on the table z = 0), mm.
+        grasp: the grasp set; its contacts on ``jaw`` place the blank.
+        jaw: -1/'left' or +1/'right'.
+        params: fingertip parameters (default :class:`FingertipParams`).
+        grid: optional ``(y, z, center_index)`` as returned by :func:`face_grid`, to build on a
+            given grid instead of one centred on this jaw's contact centroid.
+        mesh_g: optional part already in the gripper frame (saves a transform).
+        name: label stored in the fingertip.
+
+    Returns:
+        The :class:`Fingertip`, with the part's :class:`PartSurface` attached.
+
+    Raises:
+        InfeasibleDesign: no contact on the jaw, or the contact is too close to the table.
+    """
+    params = params or FingertipParams()
+    j = jaw_sign(jaw)
+    center_yz, u_c = jaw_contact(grasp, j)
+    if grid is None:
+        grid = face_grid(center_yz, params, table_z(grasp) + params.min_height_above_table_mm)
+    y, z, ci = grid
+    mesh_g = part_in_gripper_frame(part, grasp) if mesh_g is None else mesh_g
+    ps = cast_part(mesh_g, j, y, z)
+    u_front = u_c + params.imprint_mm
+    u_base = u_front - params.tip_thickness_mm
+    surface, n_floor = _floor(np.minimum(ps.u_hit, u_front), u_base, params)
+    return Fingertip(
+        jaw=j, y=y, z=z, surface=surface, u_front=u_front, u_base=u_base, res_mm=params.res_mm,
+        center_index=ci, u_contact=u_c, frame=grasp.gripper_frame(), part=ps, n_floor=n_floor,
+        contact_tol_mm=params.contact_tol_mm, name=name,
+    )
+
+
+def fingertip_pair(
+    part: trimesh.Trimesh,
+    grasp: GraspSet,
+    params: FingertipParams | None = None,
+    *,
+    mesh_g: trimesh.Trimesh | None = None,
+    name: str = "",
+) -> tuple[Fingertip, Fingertip]:
+    """(left, right) fingertips of one part and grasp (the part is moved to the gripper frame once).
+
+    ``mesh_g`` optionally gives the part already in the gripper frame.
+    """
+    mesh_g = part_in_gripper_frame(part, grasp) if mesh_g is None else mesh_g
+    return (
+        build_fingertip(part, grasp, -1, params, mesh_g=mesh_g, name=name),
+        build_fingertip(part, grasp, 1, params, mesh_g=mesh_g, name=name),
+    )

@@ -1,0 +1,553 @@
+"""The grasp stage: candidate grasp sets for a parallel-jaw gripper, feasibility, exact ranking.
+
+Candidates. Every unordered pair of cloud points (i, j) defines a closing axis, the horizontal
+direction from i (left jaw) to j (right jaw). A soft-finger grasp (k = 2) is such a pair; hard
+(k = 3) and frictionless (k = 7) grasps add k - 2 contacts, drawn (seeded) from the points that
+face one of the jaws, are visible from it and fit on its fingertip with the pair's contact.
+
+Feasibility, in this order (each filter's removals are counted and explained):
+
+1. facing: each contact's outward normal is within ``max_facing_angle_deg`` of the direction
+   against its jaw's motion (left: -axis, right: +axis);
+2. stroke: the part's width along the axis plus the open clearance on both sides fits the
+   gripper's largest opening;
+3. reach: the lowest contact is within the finger length below the part's top;
+4. visibility: nothing of the part lies between a contact and its jaw along the axis (so the
+   conformal fingertip can be released);
+5. fit: the contacts of one jaw fit on the fingertip face (jaw face size).
+
+Ranking. The hull is the cost (about 0.2-0.6 ms a grasp with qhull's "Qt Q0"). Upper bounds on
+epsilon for every candidate come first, vectorised: the smallest support value over a set of
+directions, in each candidate's own grasp frame (x = axis, z = up, origin = centre of mass), so
+that a direction that is tight for one grasp stays tight for its rotated neighbours. Exact hulls
+are then built in the order of decreasing bound; the nearest facet of every exact hull becomes a
+new direction for everybody's bound; the search stops when no remaining bound can beat the K-th
+exact value by more than ``tolerance`` (relative). Near-duplicates (every contact within
+``dedup_mm`` of a better grasp's contact on the same jaw) are suppressed. With ``tolerance=0`` and
+``dedup_mm=0`` the result is the exact top K of the candidate set.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import trimesh
+
+from gafd.config import Gripper, MaterialTable
+from gafd.contact import ContactSpec, contact_model
+from gafd.grasp_set import GraspSet
+from gafd.quality import contact_wrenches, fibonacci_directions, full_rank, hull_epsilon, support_bound
+from gafd.workpiece import Part, PointCloud, point_cloud
+
+
+@dataclass(frozen=True)
+class GraspParams:
+    """Parameters of the grasp stage (all part of the cache key).
+
+    Attributes:
+        n_points: points in the cloud.
+        top: K, grasp sets returned.
+        max_facing_angle_deg: largest angle between a contact's outward normal and the direction
+            against its jaw's motion, degrees.
+        clearance_mm: open clearance per side between the part and a fingertip, mm.
+        cone_edges: edges of the friction pyramid.
+        tolerance: relative tie tolerance of the pruned search (0: exact top K).
+        dedup_mm: near-duplicate distance, mm (0: keep duplicates).
+        max_candidates: cap on the number of candidates with k > 2 (sampled, seeded).
+        max_hulls: cap on exact hulls built (the search says when it hit it).
+        fit_margin_mm: margin of a jaw's contacts from the fingertip face's edges, mm.
+        visibility_bins: number of horizontal directions on which contact visibility is cast.
+        patch_radius_mm: soft-contact patch radius (torsional friction), mm.
+        seed: seed of the point cloud and the sampling.
+    """
+
+    n_points: int = 300
+    top: int = 10
+    max_facing_angle_deg: float = 40.0
+    clearance_mm: float = 2.0
+    cone_edges: int = 8
+    tolerance: float = 0.005
+    dedup_mm: float = 3.0
+    max_candidates: int = 40000
+    max_hulls: int = 20000
+    fit_margin_mm: float = 1.0
+    visibility_bins: int = 120
+    patch_radius_mm: float = 3.0
+    seed: int = 0
+
+    def key(self) -> str:
+        """Stable text of every parameter (for cache keys)."""
+        return repr(sorted(asdict(self).items()))
+
+
+@dataclass
+class RankResult:
+    """Ranked grasp sets of one part.
+
+    Attributes:
+        part: part name.
+        contact: the contact model used.
+        n_candidates: candidate grasp sets generated.
+        n_feasible: candidates passing every geometric filter.
+        grasps: up to ``top`` grasp sets, best epsilon first (all exact, all > 0).
+        reasons: per filter that removed candidates, why (e.g. "wider than the stroke: ...").
+        removed: per filter, how many candidates it removed.
+        stats: search statistics (hulls built, bound tightness...).
+        timing_s: seconds per step.
+        cloud: the point cloud used.
+    """
+
+    part: str
+    contact: ContactSpec
+    n_candidates: int
+    n_feasible: int
+    grasps: list[GraspSet]
+    reasons: dict[str, str]
+    removed: dict[str, int]
+    stats: dict[str, float]
+    timing_s: dict[str, float]
+    cloud: PointCloud | None = field(default=None, repr=False)
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary (the ``gafd rank --json`` format)."""
+        return {
+            "part": self.part,
+            "contact_model": self.contact.model,
+            "mu": self.contact.mu,
+            "min_contacts": self.contact.k,
+            "n_candidates": int(self.n_candidates),
+            "n_feasible": int(self.n_feasible),
+            "reasons": self.reasons,
+            "removed": {k: int(v) for k, v in self.removed.items()},
+            "grasps": [g.to_dict() for g in self.grasps],
+            "stats": {k: float(v) for k, v in self.stats.items()},
+            "timing_s": {k: round(float(v), 5) for k, v in self.timing_s.items()},
+        }
+
+
+# ----------------------------------------------------------------------------- geometry helpers
+
+
+def _angle_bins(axis: np.ndarray, nbins: int) -> np.ndarray:
+    """Index of the nearest of ``nbins`` horizontal directions (angles 2 pi b / nbins)."""
+    ang = np.arctan2(axis[..., 1], axis[..., 0])
+    return np.round(ang / (2 * np.pi) * nbins).astype(np.int64) % nbins
+
+
+def _bin_dirs(nbins: int) -> np.ndarray:
+    a = 2 * np.pi * np.arange(nbins) / nbins
+    return np.stack([np.cos(a), np.sin(a), np.zeros(nbins)], axis=1)
+
+
+def _widths(mesh: trimesh.Trimesh, nbins: int) -> np.ndarray:
+    """Width of the part along each bin direction, mm, (nbins,)."""
+    hv = mesh.convex_hull.vertices
+    proj = hv @ _bin_dirs(nbins).T
+    return proj.max(axis=0) - proj.min(axis=0)
+
+
+def _visibility(mesh: trimesh.Trimesh, cloud: PointCloud, nbins: int) -> np.ndarray:
+    """vis[i, b]: point i sees out of the part along bin direction b (nothing in the way), (n, nbins)."""
+    d = _bin_dirs(nbins)
+    n = len(cloud.points)
+    eps = 1e-3 * max(float(mesh.scale), 1.0)
+    cosang = cloud.normals @ d.T  # (n, nbins)
+    origins = cloud.points[:, None, :] + eps * d[None, :, :]
+    dirs = np.broadcast_to(d[None], (n, nbins, 3))
+    # only rays leaving the surface (normal within 90 deg of the ray) can be visible
+    test = cosang > 0.05
+    vis = np.zeros((n, nbins), dtype=bool)
+    if test.any():
+        hit = mesh.ray.intersects_any(origins[test], dirs[test])
+        vis[test] = ~np.asarray(hit, dtype=bool)
+    return vis
+
+
+def _local_frames(axis: np.ndarray) -> np.ndarray:
+    """(B, 3, 3) rotation whose columns are x = axis, y = z cross x, z = up."""
+    x = axis / np.linalg.norm(axis, axis=-1, keepdims=True)
+    z = np.broadcast_to(np.array([0.0, 0.0, 1.0]), x.shape)
+    y = np.cross(z, x)
+    return np.stack([x, y, z], axis=-1)
+
+
+# ----------------------------------------------------------------------------- candidates
+
+
+@dataclass
+class _Candidates:
+    idx: np.ndarray  # (B, k) point indices
+    jaw: np.ndarray  # (B, k) -1 / +1
+    axis: np.ndarray  # (B, 3)
+    opening: np.ndarray  # (B,)
+
+
+def _generate(
+    part: Part, cloud: PointCloud, spec: ContactSpec, gripper: Gripper, params: GraspParams, rng: np.random.Generator
+) -> tuple[_Candidates, int, dict[str, int], dict[str, str]]:
+    P, N = cloud.points, cloud.normals
+    n = len(P)
+    removed: dict[str, int] = {}
+    reasons: dict[str, str] = {}
+    cos_max = np.cos(np.radians(params.max_facing_angle_deg))
+    nb = params.visibility_bins
+
+    i, j = np.triu_indices(n, 1)
+    d = P[j] - P[i]
+    d[:, 2] = 0.0
+    L = np.linalg.norm(d, axis=1)
+    ok = L > 1e-6
+    removed["vertical"] = int((~ok).sum())
+    if removed["vertical"]:
+        reasons["vertical"] = f"contacts straight above each other (no horizontal closing axis): {removed['vertical']}"
+    i, j, d, L = i[ok], j[ok], d[ok], L[ok]
+    axis = d / L[:, None]
+    n_pairs = len(i)
+
+    # 1. facing
+    fl = -np.einsum("bi,bi->b", N[i], axis)
+    fr = np.einsum("bi,bi->b", N[j], axis)
+    ok = (fl >= cos_max) & (fr >= cos_max)
+    removed["facing"] = int((~ok).sum())
+    if removed["facing"]:
+        reasons["facing"] = (
+            f"a contact's normal is more than {params.max_facing_angle_deg:g} deg from its jaw's closing direction: "
+            f"{removed['facing']} candidates"
+        )
+    i, j, axis = i[ok], j[ok], axis[ok]
+
+    # 2. stroke
+    widths = _widths(part.mesh, 720)
+    opening = widths[_angle_bins(axis, 720)] + 2 * params.clearance_mm
+    ok = opening <= gripper.max_opening_mm + 1e-9
+    removed["stroke"] = int((~ok).sum())
+    if removed["stroke"]:
+        w = opening[~ok].min()
+        reasons["stroke"] = (
+            f"wider than the stroke: {w:.1f} mm > {gripper.max_opening_mm:.1f} mm "
+            f"(narrowest rejected opening, part width plus {params.clearance_mm:g} mm clearance per side) "
+            f"for {removed['stroke']} candidates"
+        )
+    i, j, axis, opening = i[ok], j[ok], axis[ok], opening[ok]
+
+    # 3. reach: the finger must reach from above the part's top down to the lowest contact
+    top = part.height_mm
+    low = np.minimum(P[i, 2], P[j, 2])
+    ok = (top - low) + params.clearance_mm <= gripper.max_finger_length_mm
+    removed["reach"] = int((~ok).sum())
+    if removed["reach"]:
+        reasons["reach"] = (
+            f"contact too far below the part's top for the {gripper.max_finger_length_mm:g} mm finger length: "
+            f"{removed['reach']} candidates"
+        )
+    i, j, axis, opening = i[ok], j[ok], axis[ok], opening[ok]
+
+    # 4. visibility of each contact from its jaw
+    vis = _visibility(part.mesh, cloud, nb)
+    b_right = _angle_bins(axis, nb)
+    b_left = (b_right + nb // 2) % nb
+    ok = vis[i, b_left] & vis[j, b_right]
+    b_left, b_right = b_left[ok], b_right[ok]
+    removed["visibility"] = int((~ok).sum())
+    if removed["visibility"]:
+        reasons["visibility"] = f"part material between a contact and its jaw (the finger could not release): {removed['visibility']} candidates"
+    i, j, axis, opening = i[ok], j[ok], axis[ok], opening[ok]
+
+    k = spec.k
+    if k == 2:
+        idx = np.stack([i, j], axis=1)
+        jaw = np.tile(np.array([-1, 1]), (len(i), 1))
+        return _Candidates(idx, jaw, axis, opening), n_pairs, removed, reasons
+
+    # k > 2: add k - 2 contacts facing either jaw, visible from it, fitting the face with the pair
+    B0 = len(i)
+    if B0 == 0:
+        return _Candidates(np.zeros((0, k), np.int64), np.zeros((0, k), np.int64), np.zeros((0, 3)), np.zeros(0)), 0, removed, reasons
+    R = _local_frames(axis)  # (B0, 3, 3)
+    c0 = 0.5 * (P[i] + P[j])
+    loc = np.einsum("bji,bnj->bni", R, P[None, :, :] - c0[:, None, :])  # (B0, n, 3) gripper-frame coords
+    nx = np.einsum("bi,ni->bn", axis, N)
+    face_w = gripper.jaw.face_width_mm - 2 * params.fit_margin_mm
+    face_h = gripper.jaw.face_height_mm - 2 * params.fit_margin_mm
+    valid_l = (-nx >= cos_max) & vis[:, b_left].T
+    valid_r = (nx >= cos_max) & vis[:, b_right].T
+    li = loc[np.arange(B0), i]
+    rj = loc[np.arange(B0), j]
+    valid_l &= (np.abs(loc[:, :, 1] - li[:, 1:2]) <= face_w) & (np.abs(loc[:, :, 2] - li[:, 2:3]) <= face_h)
+    valid_r &= (np.abs(loc[:, :, 1] - rj[:, 1:2]) <= face_w) & (np.abs(loc[:, :, 2] - rj[:, 2:3]) <= face_h)
+    valid = valid_l | valid_r
+    valid[np.arange(B0), i] = False
+    valid[np.arange(B0), j] = False
+    per_pair = int(np.clip(np.ceil(params.max_candidates / B0), 1, 64))
+    extra_k = k - 2
+    rows, extras = [], []
+    for _ in range(per_pair):
+        keys = np.where(valid, rng.random(valid.shape), -1.0)
+        top_e = np.argpartition(-keys, extra_k - 1, axis=1)[:, :extra_k]
+        good = (np.take_along_axis(keys, top_e, axis=1) >= 0).all(axis=1)
+        rows.append(np.flatnonzero(good))
+        extras.append(np.sort(top_e[good], axis=1))
+    rows_a = np.concatenate(rows)
+    extras_a = np.concatenate(extras)
+    idx = np.concatenate([i[rows_a, None], j[rows_a, None], extras_a], axis=1)
+    idx, first = np.unique(idx, axis=0, return_index=True)
+    rows_a = rows_a[first]
+    n_cand = len(idx) + int((~np.isin(np.arange(B0), rows_a)).sum())
+    ex_jaw = np.where(np.take_along_axis(valid_l[rows_a], idx[:, 2:], axis=1), -1, 1)
+    jaw = np.concatenate([np.tile(np.array([-1, 1]), (len(idx), 1)), ex_jaw], axis=1)
+    # 5. fit: every jaw's contacts within the face
+    L_ = loc[rows_a[:, None], idx]  # (B, k, 3)
+    fit = np.ones(len(idx), dtype=bool)
+    for s in (-1, 1):
+        m = jaw == s
+        for coord, lim in ((1, face_w), (2, face_h)):
+            v = L_[:, :, coord]
+            hi = np.where(m, v, -np.inf).max(axis=1)
+            lo = np.where(m, v, np.inf).min(axis=1)
+            fit &= (hi - lo) <= lim
+    removed["fit"] = int((~fit).sum()) + (B0 - len(np.unique(rows_a)))
+    if removed["fit"]:
+        reasons["fit"] = f"a jaw's contacts do not fit on its {gripper.jaw.face_width_mm:g} x {gripper.jaw.face_height_mm:g} mm fingertip face: {removed['fit']} candidates"
+    idx, jaw, rows_a = idx[fit], jaw[fit], rows_a[fit]
+    return _Candidates(idx, jaw, axis[rows_a], opening[rows_a]), max(n_cand, n_pairs), removed, reasons
+
+
+# ----------------------------------------------------------------------------- ranking
+
+
+def _distinct(order_idx: np.ndarray, pts: np.ndarray, jaw: np.ndarray, dedup_mm: float, top: int) -> list[int]:
+    """Greedy near-duplicate suppression over candidates sorted best first; returns positions."""
+    chosen: list[int] = []
+    for b in order_idx:
+        if dedup_mm > 0:
+            dup = False
+            for c in chosen:
+                # every contact of b within dedup of a contact of c on the same jaw
+                dd = np.linalg.norm(pts[b][:, None, :] - pts[c][None, :, :], axis=-1)
+                same = jaw[b][:, None] == jaw[c][None, :]
+                if (np.where(same, dd, np.inf).min(axis=1) <= dedup_mm).all():
+                    dup = True
+                    break
+            if dup:
+                continue
+        chosen.append(int(b))
+        if len(chosen) >= top:
+            break
+    return chosen
+
+
+def _descend(w: np.ndarray, u: np.ndarray, bound: np.ndarray, iters: int) -> tuple[np.ndarray, np.ndarray]:
+    """Batched projected subgradient descent of the support function on the unit sphere.
+
+    Every iterate's support value is a valid upper bound on epsilon; returns the smallest seen and
+    its direction. w: (T, M, 6); u: (T, 6) unit start directions; bound: (T,) current bounds.
+    """
+    best_u = u.copy()
+    best = bound.copy()
+    T = len(w)
+    ar = np.arange(T)
+    for it in range(iters):
+        h = np.matmul(w, u[:, :, None])[:, :, 0]
+        a = h.argmax(axis=1)
+        hv = h[ar, a]
+        better = hv < best
+        best[better] = hv[better]
+        best_u[better] = u[better]
+        g = w[ar, a] - hv[:, None] * u
+        gn = np.linalg.norm(g, axis=1, keepdims=True)
+        step = 0.5 / (1.0 + it) * np.maximum(best, 1e-12)[:, None] / np.maximum(gn, 1e-12)
+        u = u - step * g
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+    return best, best_u
+
+
+def rank_candidates(
+    wrenches: np.ndarray,
+    *,
+    top: int,
+    tolerance: float,
+    contact_points: np.ndarray,
+    jaw: np.ndarray,
+    dedup_mm: float,
+    max_hulls: int,
+    batch: int = 8,
+    lookahead: int = 64,
+    n_random_dirs: int = 128,
+    facets_per_hull: int = 2,
+    descent_iters: int = 12,
+) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
+    """Bound-and-prune search for the top K epsilons of a batch of wrench sets.
+
+    Every candidate starts with the support bound over fixed directions. Then, lazily: the
+    ``lookahead`` candidates with the highest bounds are tightened (the nearest-facet normals
+    of every exact hull so far, then a few steps of subgradient descent), and the best ``batch``
+    of them get an exact hull; a candidate's bound is tightened only when it comes to the top.
+    Every bound stays a valid upper bound, so the search stops exactly when the highest pending
+    bound cannot beat the K-th distinct exact epsilon by more than ``tolerance``.
+
+    Args:
+        wrenches: (B, M, 6) wrench sets, each in its own grasp frame.
+        top: K.
+        tolerance: relative tie tolerance (0: exact).
+        contact_points: (B, k, 3) contacts (for near-duplicate suppression), mm.
+        jaw: (B, k) jaw of each contact.
+        dedup_mm: near-duplicate distance (0: none).
+        max_hulls: cap on exact hull evaluations.
+
+    Returns:
+        positions of the chosen candidates (best first), their exact epsilons, statistics.
+    """
+    B = len(wrenches)
+    stats: dict[str, float] = {"candidates": B}
+    if B == 0:
+        return np.zeros(0, np.int64), np.zeros(0), stats
+    exact = np.full(B, np.nan)
+    rank_ok = full_rank(wrenches)
+    stats["rank_deficient"] = float((~rank_ok).sum())
+    U = np.concatenate([np.eye(6), -np.eye(6), fibonacci_directions(n_random_dirs)])
+    bound = np.full(B, -np.inf)
+    best_u = np.zeros((B, 6))
+    act = np.flatnonzero(rank_ok)
+    bound[act], arg = support_bound(wrenches[act], U)
+    best_u[act] = U[arg]
+    stats["closure_possible"] = float((bound > 0).sum())
+    exact[bound <= 0] = 0.0
+    first_bound = bound.copy()
+    learned = np.zeros((0, 6))
+    seen = np.zeros(B, dtype=np.int64)  # learned directions already applied to each candidate
+    descended = np.zeros(B, dtype=bool)
+    hulls = 0
+    kth = 0.0
+    chosen: list[int] = []
+    pending = np.flatnonzero(np.isnan(exact))
+    while len(pending):
+        thr = kth * (1.0 + tolerance) if len(chosen) >= top else 0.0
+        if hulls >= max_hulls:
+            stats["hull_budget_hit"] = 1.0
+            break
+        look = pending[np.argpartition(-bound[pending], min(lookahead, len(pending)) - 1)[:lookahead]]
+        look = look[bound[look] > thr]
+        if len(look) == 0:
+            break
+        # tighten with the learned directions each has not seen yet
+        stale = look[seen[look] < len(learned)]
+        if len(stale):
+            lo = seen[stale].min()
+            nb, na = support_bound(wrenches[stale], learned[lo:])
+            better = nb < bound[stale]
+            bound[stale[better]] = nb[better]
+            best_u[stale[better]] = learned[lo:][na[better]]
+            seen[stale] = len(learned)
+        fresh = look[~descended[look]]
+        if len(fresh) and descent_iters:
+            bound[fresh], best_u[fresh] = _descend(wrenches[fresh], best_u[fresh], bound[fresh], descent_iters)
+            descended[fresh] = True
+        look = look[bound[look] > thr]
+        if len(look) == 0:
+            pending = np.flatnonzero(np.isnan(exact) & (bound > thr))
+            continue
+        take = look[np.argsort(-bound[look], kind="stable")[:batch]]
+        new_dirs = []
+        for b in take:
+            e, nrm = hull_epsilon(wrenches[b], n_facets=facets_per_hull)
+            exact[b] = e
+            hulls += 1
+            if nrm is not None:
+                new_dirs.append(nrm)
+        if new_dirs:
+            learned = np.concatenate([learned, *new_dirs])
+        evaluated = np.flatnonzero(np.nan_to_num(exact, nan=0.0) > 0)
+        order = evaluated[np.argsort(-exact[evaluated], kind="stable")]
+        chosen = _distinct(order, contact_points, jaw, dedup_mm, top)
+        kth = exact[chosen[-1]] if len(chosen) >= top else 0.0
+        thr = kth * (1.0 + tolerance) if len(chosen) >= top else 0.0
+        pending = np.flatnonzero(np.isnan(exact) & (bound > thr))
+    evaluated = np.flatnonzero(np.nan_to_num(exact, nan=0.0) > 0)
+    order = evaluated[np.argsort(-exact[evaluated], kind="stable")]
+    chosen = _distinct(order, contact_points, jaw, dedup_mm, top)
+    stats["hulls"] = float(hulls)
+    stats["hull_fraction"] = hulls / B
+    stats["learned_directions"] = float(len(learned))
+    if chosen:
+        c = np.array(chosen)
+        stats["initial_bound_ratio_top"] = float(np.mean(first_bound[c] / exact[c]))
+    return np.array(chosen, dtype=np.int64), exact[chosen], stats
+
+
+def rank_grasps(
+    part: Part,
+    gripper: Gripper,
+    materials: MaterialTable,
+    *,
+    finger_material: str = "tpu_95a",
+    n_points: int | None = None,
+    top: int | None = None,
+    seed: int | None = None,
+    params: GraspParams | None = None,
+) -> RankResult:
+    """Ranked grasp sets of a part for a parallel-jaw gripper (the grasp stage of Fig. 1).
+
+    Args:
+        part: the part in its pose (:func:`gafd.workpiece.make_part`).
+        gripper: the gripper (stroke, finger length, jaw face).
+        materials: materials table (friction of ``finger_material`` on ``part.material``).
+        finger_material: the finger's material.
+        n_points, top, seed: override the same fields of ``params``.
+        params: every other grasp-stage parameter.
+
+    Returns:
+        :class:`RankResult`; ``n_feasible == 0`` with ``reasons`` when nothing is feasible
+        (not an error).
+    """
+    p = params or GraspParams()
+    over = {k: v for k, v in (("n_points", n_points), ("top", top), ("seed", seed)) if v is not None}
+    if over:
+        p = GraspParams(**{**asdict(p), **over})
+    t0 = time.perf_counter()
+    timing: dict[str, float] = {}
+    mu = materials.mu(finger_material, part.material)
+    spec = contact_model(mu, p.patch_radius_mm)
+    rng = np.random.default_rng(p.seed)
+    cloud = point_cloud(part, p.n_points, min_height_mm=gripper.finger_clearance_mm, seed=rng)
+    timing["point_cloud"] = time.perf_counter() - t0
+
+    t = time.perf_counter()
+    cand, n_cand, removed, reasons = _generate(part, cloud, spec, gripper, p, rng)
+    timing["candidates"] = time.perf_counter() - t
+    B = len(cand.idx)
+
+    t = time.perf_counter()
+    grasps: list[GraspSet] = []
+    stats: dict[str, float] = {}
+    if B:
+        com = part.center_mass
+        R = _local_frames(cand.axis)
+        pts = cloud.points[cand.idx]  # (B, k, 3) world
+        nrm = cloud.normals[cand.idx]
+        lp = np.einsum("bji,bkj->bki", R, pts - com)
+        ln = np.einsum("bji,bkj->bki", R, nrm)
+        w = contact_wrenches(lp, ln, spec.mu, model=spec.model, cone_edges=p.cone_edges, torque_scale=1.0 / part.r_max, torsion_mm=spec.torsion_mm)
+        timing["wrenches"] = time.perf_counter() - t
+        t = time.perf_counter()
+        chosen, eps, stats = rank_candidates(
+            w, top=p.top, tolerance=p.tolerance, contact_points=pts, jaw=cand.jaw, dedup_mm=p.dedup_mm, max_hulls=p.max_hulls
+        )
+        for b, e in zip(chosen, eps):
+            jw = cand.jaw[b]
+            c = 0.5 * (pts[b][jw < 0].mean(axis=0) + pts[b][jw > 0].mean(axis=0))
+            grasps.append(
+                GraspSet(
+                    contacts=pts[b].copy(), normals=nrm[b].copy(), jaw=jw.copy(), axis=cand.axis[b].copy(),
+                    center=c, opening_mm=float(cand.opening[b]), epsilon=float(e), indices=cand.idx[b].copy(),
+                )
+            )
+        if not grasps:
+            reasons["closure"] = f"none of the {B} feasible candidates is {spec.closure} closure with {spec.model} contacts"
+    timing["ranking"] = time.perf_counter() - t
+    timing["total"] = time.perf_counter() - t0
+    return RankResult(
+        part=part.name, contact=spec, n_candidates=n_cand, n_feasible=B, grasps=grasps,
+        reasons=reasons, removed=removed, stats=stats, timing_s=timing, cloud=cloud,
+    )

@@ -1,0 +1,66 @@
+"""The grasp set: the grasp stage's output and the finger design stage's input."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class GraspSet:
+    """k contacts of a parallel-jaw grasp on a part, in the world frame (part in its stable pose).
+
+    Attributes:
+        contacts: (k, 3) contact points on the part surface, mm, world frame.
+        normals: (k, 3) outward unit surface normals of the part at the contacts.
+        jaw: (k,) int, -1 for a contact made by the left jaw, +1 for the right jaw.
+        axis: (3,) unit closing axis, horizontal; the left jaw moves along +axis to close.
+        center: (3,) grasp centre (the gripper frame's origin, TCP), mm, world frame: the midpoint
+            of the left and right contact centroids.
+        opening_mm: jaw opening needed to pass the part, mm (part width along the axis plus the
+            clearance on both sides).
+        epsilon: Ferrari-Canny epsilon of the grasp (L1 wrench space, L2 ball), dimensionless
+            (torques scaled by ``torque_scale``).
+        indices: (k,) indices of the contacts in the part's point cloud (-1 where not from it).
+    """
+
+    contacts: np.ndarray
+    normals: np.ndarray
+    jaw: np.ndarray
+    axis: np.ndarray
+    center: np.ndarray
+    opening_mm: float
+    epsilon: float
+    indices: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+
+    @property
+    def k(self) -> int:
+        """Number of contacts."""
+        return int(len(self.contacts))
+
+    def gripper_frame(self) -> np.ndarray:
+        """4x4 homogeneous transform from the gripper frame to the world frame.
+
+        Gripper x = closing axis, z = world up, y = z cross x; origin at ``center``.
+        """
+        x = np.asarray(self.axis, dtype=float)
+        x = x - np.array([0.0, 0.0, x[2]])
+        x = x / np.linalg.norm(x)
+        z = np.array([0.0, 0.0, 1.0])
+        y = np.cross(z, x)
+        T = np.eye(4)
+        T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, self.center
+        return T
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict (lists of floats)."""
+        return {
+            "epsilon": float(self.epsilon),
+            "opening_mm": float(self.opening_mm),
+            "axis": [float(v) for v in self.axis],
+            "center": [float(v) for v in self.center],
+            "contacts": np.asarray(self.contacts, float).round(4).tolist(),
+            "normals": np.asarray(self.normals, float).round(6).tolist(),
+            "jaw": ["left" if j < 0 else "right" for j in self.jaw],
+        }

@@ -1,0 +1,441 @@
+"""The multi-function merge of the paper's Fig. 2, per jaw, on height-field fingertips.
+
+Procedure (one jaw; the left and the right jaw are merged separately, each with its own order):
+
+1. Every part gets its own fingertip from its own grasp (:func:`gafd.fingertip.fingertip_pair`);
+   its Ap and As ("before") feed :func:`paper_order`, the paper's rule, which is only one of the
+   orders :func:`merge` accepts (an agent may choose any permutation).
+2. All parts share one face grid per jaw, centred on the MAIN part's (the first in the order)
+   contact centroid; the face bottom is clipped above the table for every part. Each part is
+   placed in the gripper frame by its own grasp, so all grasp centres (TCPs) coincide.
+3. The main part makes the blank: ``s = min(u_hit_main, u_front)``.
+4. Each next part P, in order: its surface is shifted along u so that its contact point (the
+   largest u of its contacts on this jaw) lands on the CURRENT surface at the main contact point
+   (the centre node), then ``delta_mm`` further toward the base:
+   ``shift = s[centre] - u_contact_P - delta_mm``; then ``s <- min(s, u_hit_P + shift)``.
+   A later part is aligned to the surface as it stands after the earlier subtractions, so the
+   order matters.
+5. Afterwards every part is checked against the finished surfaces: the jaw closes along u until
+   it first touches the part, ``advance = min(u_hit_P - s)`` (the jaw displacement from the
+   design position toward the part, mm; negative means the jaw stops earlier); the contact
+   nodes are ``u_hit_P - s <= advance + tol``. Ap, As, the advance and a few representative
+   contact points (the first-touch node, then farthest-point sampling over the contact nodes)
+   are reported per jaw, and epsilon_final comes from :func:`gafd.quality.ferrari_canny` on the
+   left + right representative contacts in the world frame, about the part's centre of mass.
+   ``epsilon_initial`` is the same measure on the part's own (unmerged) fingertips, so a merge
+   that spoils a part's contact shows as a drop from ``epsilon_initial`` to ``epsilon_final``
+   and from ``ap_before`` to ``ap_after``.
+
+Each jaw closes on its own until it touches (a real parallel gripper couples the jaws; the part
+then slides by the difference of the two advances, which is reported, not simulated).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+
+from gafd.errors import ConfigError
+from gafd.fingertip import (
+    MIN_COS,
+    Fingertip,
+    FingertipParams,
+    PartSurface,
+    cast_part,
+    face_grid,
+    fingertip_pair,
+    jaw_contact,
+    node_weights,
+    part_in_gripper_frame,
+    table_z,
+)
+from gafd.grasp_set import GraspSet
+
+__all__ = [
+    "JawContact",
+    "MergeParams",
+    "MergeResult",
+    "PartResult",
+    "jaw_contacts_after",
+    "merge",
+    "paper_order",
+    "representative_nodes",
+]
+
+JAWS = {"left": -1, "right": 1}
+
+
+def paper_order(
+    ap_as: Mapping[str, tuple[float, float]], *, tol_mm2: float = 1.0, rel_tol: float = 0.005
+) -> list[str]:
+    """The paper's order: Ap descending; equal Ap (within tolerance) to the smaller As first.
+
+    Two Ap values are "equal" when they differ by at most ``max(tol_mm2, rel_tol * max(Ap))``.
+    Ties are resolved by grouping: parts are scanned in descending Ap and a part joins the current
+    group while it is within the tolerance of the group's largest Ap; each group is then sorted by
+    As ascending (remaining ties keep the input order).
+
+    Args:
+        ap_as: part name -> (Ap, As), mm^2.
+        tol_mm2: absolute Ap tolerance, mm^2.
+        rel_tol: relative Ap tolerance.
+
+    Returns:
+        Part names, main fingertip first.
+    """
+    names = list(ap_as)
+    if not names:
+        return []
+    ap = np.array([float(ap_as[n][0]) for n in names])
+    as_ = np.array([float(ap_as[n][1]) for n in names])
+    by_ap = sorted(range(len(names)), key=lambda i: -ap[i])  # stable
+    out: list[str] = []
+    group: list[int] = []
+    for i in by_ap:
+        if group:
+            lead = ap[group[0]]
+            if lead - ap[i] > max(tol_mm2, rel_tol * max(lead, ap[i])):
+                out += [names[g] for g in sorted(group, key=lambda g: as_[g])]
+                group = []
+        group.append(i)
+    out += [names[g] for g in sorted(group, key=lambda g: as_[g])]
+    return out
+
+
+@dataclass(frozen=True)
+class MergeParams:
+    """Parameters of the merge and of the post-merge quality check.
+
+    Attributes:
+        fingertip: the fingertip parameters (face, resolution, imprint, tolerance...).
+        delta_mm: each subtracted part is moved this far beyond the current surface, toward the
+            fingertip base, mm.
+        n_contacts_per_jaw: representative contact points kept per jaw for epsilon.
+        mu: friction coefficient finger/part.
+        model: contact model, ``"soft"``, ``"hard"`` or ``"frictionless"``.
+        cone_edges: friction pyramid edges.
+        torque_scale: torque factor, 1/mm; None: 1 / r_max of each part (largest distance from the
+            centre of mass to a vertex), GAFD's characteristic length.
+        torsion_mm: soft-contact torsion coefficient, mm; None: the quality module's default.
+    """
+
+    fingertip: FingertipParams = field(default_factory=FingertipParams)
+    delta_mm: float = 0.5
+    n_contacts_per_jaw: int = 6
+    mu: float = 0.5
+    model: str = "soft"
+    cone_edges: int = 8
+    torque_scale: float | None = None
+    torsion_mm: float | None = None
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.delta_mm) and self.delta_mm >= 0):
+            raise ConfigError(f"MergeParams.delta_mm must be a finite number >= 0, got {self.delta_mm!r}")
+        if int(self.n_contacts_per_jaw) < 1:
+            raise ConfigError(f"MergeParams.n_contacts_per_jaw must be >= 1, got {self.n_contacts_per_jaw!r}")
+        if self.model not in ("soft", "hard", "frictionless"):
+            raise ConfigError(f"MergeParams.model must be 'soft', 'hard' or 'frictionless', got {self.model!r}")
+        if not (math.isfinite(self.mu) and self.mu >= 0):
+            raise ConfigError(f"MergeParams.mu must be a finite number >= 0, got {self.mu!r}")
+
+
+@dataclass
+class JawContact:
+    """What one jaw's fingertip still does for one part.
+
+    Attributes:
+        ap_mm2: projected contact area, mm^2.
+        as_mm2: true contact area, mm^2.
+        advance_mm: jaw displacement along u from the design position until first touch, mm
+            (nan where the jaw face never meets the part).
+        jaw_x_mm: gripper-frame x of the fingertip base plane at first touch, mm.
+        n_nodes: number of contact nodes.
+        points: (n, 3) representative contact points on the part, world frame, mm.
+        normals: (n, 3) outward part normals there, world frame.
+    """
+
+    ap_mm2: float
+    as_mm2: float
+    advance_mm: float
+    jaw_x_mm: float
+    n_nodes: int
+    points: np.ndarray
+    normals: np.ndarray
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict."""
+        return {
+            "ap_mm2": float(self.ap_mm2), "as_mm2": float(self.as_mm2),
+            "advance_mm": float(self.advance_mm), "jaw_x_mm": float(self.jaw_x_mm),
+            "n_nodes": int(self.n_nodes),
+            "points": np.round(self.points, 4).tolist(), "normals": np.round(self.normals, 6).tolist(),
+        }
+
+
+@dataclass
+class PartResult:
+    """One part's figures before and after the merge.
+
+    Attributes:
+        name: part name.
+        ap_before, as_before: jaw name -> Ap / As on the part's own fingertip, mm^2.
+        before: jaw name -> :class:`JawContact` on the part's own fingertip.
+        after: jaw name -> :class:`JawContact` on the merged fingertip.
+        shift_mm: jaw name -> u shift applied to the part when it was subtracted (None for the
+            main part of that jaw), mm.
+        epsilon_initial: epsilon on the own fingertips' representative contacts.
+        epsilon_final: epsilon on the merged fingertips' representative contacts.
+    """
+
+    name: str
+    ap_before: dict[str, float]
+    as_before: dict[str, float]
+    before: dict[str, JawContact]
+    after: dict[str, JawContact]
+    shift_mm: dict[str, float | None]
+    epsilon_initial: float
+    epsilon_final: float
+
+    @property
+    def ap_after(self) -> dict[str, float]:
+        """jaw name -> Ap on the merged fingertip, mm^2."""
+        return {k: v.ap_mm2 for k, v in self.after.items()}
+
+    @property
+    def as_after(self) -> dict[str, float]:
+        """jaw name -> As on the merged fingertip, mm^2."""
+        return {k: v.as_mm2 for k, v in self.after.items()}
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict."""
+        return {
+            "name": self.name,
+            "ap_before": self.ap_before, "as_before": self.as_before,
+            "ap_after": self.ap_after, "as_after": self.as_after,
+            "shift_mm": self.shift_mm,
+            "epsilon_initial": float(self.epsilon_initial), "epsilon_final": float(self.epsilon_final),
+            "after": {k: v.to_dict() for k, v in self.after.items()},
+        }
+
+
+@dataclass
+class MergeResult:
+    """Output of :func:`merge`.
+
+    Attributes:
+        left, right: the merged fingertips (grid centred on each jaw's main contact).
+        parts: part name -> :class:`PartResult`.
+        order_left, order_right: the subtraction orders used (main part first).
+        initial: part name -> (left, right) own fingertips.
+    """
+
+    left: Fingertip
+    right: Fingertip
+    parts: dict[str, PartResult]
+    order_left: list[str]
+    order_right: list[str]
+    initial: dict[str, tuple[Fingertip, Fingertip]]
+
+    def fingertip(self, jaw: str) -> Fingertip:
+        """The merged fingertip of ``"left"`` or ``"right"``."""
+        return self.left if jaw == "left" else self.right
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary."""
+        return {
+            "order_left": list(self.order_left), "order_right": list(self.order_right),
+            "n_floor": {"left": self.left.n_floor, "right": self.right.n_floor},
+            "parts": {k: v.to_dict() for k, v in self.parts.items()},
+        }
+
+
+def representative_nodes(mask: np.ndarray, y: np.ndarray, z: np.ndarray, first: int, n: int) -> np.ndarray:
+    """Up to ``n`` contact nodes spread over a region: ``first``, then farthest-point sampling.
+
+    Args:
+        mask: (ny, nz) bool contact nodes.
+        y, z: node coordinates, mm.
+        first: flat index of the first node (must be in the mask).
+        n: how many.
+
+    Returns:
+        Flat node indices (m,), m = min(n, mask.sum()); deterministic.
+    """
+    cand = np.flatnonzero(mask.ravel())
+    if cand.size == 0:
+        return cand
+    Y, Z = np.meshgrid(y, z, indexing="ij")
+    pts = np.column_stack([Y.ravel()[cand], Z.ravel()[cand]])
+    k = int(np.flatnonzero(cand == first)[0]) if np.any(cand == first) else 0
+    chosen = [k]
+    dist = np.linalg.norm(pts - pts[k], axis=1)
+    for _ in range(min(n, cand.size) - 1):
+        k = int(np.argmax(dist))
+        if dist[k] <= 0:
+            break
+        chosen.append(k)
+        dist = np.minimum(dist, np.linalg.norm(pts - pts[k], axis=1))
+    return cand[np.array(chosen)]
+
+
+def jaw_contacts_after(
+    tip: Fingertip, ps: PartSurface, grasp: GraspSet, *, tol: float, n_points: int
+) -> JawContact:
+    """Close one jaw with fingertip ``tip`` on a part until first touch, and measure the contact.
+
+    Args:
+        tip: the (merged or own) fingertip.
+        ps: the part's :class:`PartSurface` on ``tip``'s grid.
+        grasp: the part's grasp (its gripper frame maps the contacts back to the world).
+        tol: contact tolerance, mm.
+        n_points: representative contacts kept.
+    """
+    gap = ps.u_hit - tip.surface
+    finite = np.isfinite(gap)
+    if not finite.any():
+        return JawContact(0.0, 0.0, float("nan"), float("nan"), 0, np.zeros((0, 3)), np.zeros((0, 3)))
+    g = np.where(finite, gap, np.inf)
+    first = int(np.argmin(g))
+    advance = float(g.ravel()[first])
+    mask = g <= advance + tol
+    w = node_weights(len(tip.y), len(tip.z), tip.res_mm)
+    ap = float(w[mask].sum())
+    as_ = float((w[mask] / np.maximum(ps.cos[mask], MIN_COS)).sum())
+    sel = representative_nodes(mask, tip.y, tip.z, first, n_points)
+    iy, iz = np.unravel_index(sel, mask.shape)
+    x = -tip.jaw * ps.u_hit[iy, iz]
+    p_g = np.column_stack([x, tip.y[iy], tip.z[iz]])
+    n_g = ps.normals[iy, iz]
+    T = grasp.gripper_frame()
+    return JawContact(
+        ap_mm2=ap, as_mm2=as_, advance_mm=advance,
+        jaw_x_mm=float(-tip.jaw * (tip.u_base + advance)), n_nodes=int(mask.sum()),
+        points=p_g @ T[:3, :3].T + T[:3, 3], normals=n_g @ T[:3, :3].T,
+    )
+
+
+def _epsilon(part: trimesh.Trimesh, left: JawContact, right: JawContact, params: MergeParams) -> float:
+    """Ferrari-Canny epsilon on the left + right representative contacts (0 if a jaw has none)."""
+    if left.points.shape[0] == 0 or right.points.shape[0] == 0:
+        return 0.0
+    from gafd.quality import ferrari_canny  # local: quality is a sibling stage
+
+    com = np.asarray(part.center_mass, dtype=float)
+    ts = params.torque_scale
+    if ts is None:
+        ts = 1.0 / max(float(np.linalg.norm(part.vertices - com, axis=1).max()), 1e-9)
+    pts = np.concatenate([left.points, right.points])[None]
+    nrm = np.concatenate([left.normals, right.normals])[None]
+    eps = ferrari_canny(
+        pts, nrm, params.mu, model=params.model, cone_edges=params.cone_edges, torque_scale=ts,
+        center=com, torsion_mm=params.torsion_mm,
+    )
+    return float(np.asarray(eps).ravel()[0])
+
+
+def _check_order(order: Sequence[str] | None, names: list[str], jaw: str, default: list[str]) -> list[str]:
+    if order is None:
+        return default
+    order = list(order)
+    if sorted(order) != sorted(names) or len(set(order)) != len(order):
+        raise ConfigError(
+            f"order_{jaw} must be a permutation of the part names {sorted(names)}, got {order}"
+        )
+    return order
+
+
+def merge(
+    parts: Mapping[str, trimesh.Trimesh],
+    grasps: Mapping[str, GraspSet],
+    order_left: Sequence[str] | None = None,
+    order_right: Sequence[str] | None = None,
+    params: MergeParams | None = None,
+) -> MergeResult:
+    """Merge the fingertips of several parts into one left and one right fingertip (Fig. 2).
+
+    Args:
+        parts: name -> part mesh in the world frame (resting on the table), mm.
+        grasps: name -> the part's chosen grasp set.
+        order_left, order_right: subtraction orders (permutations of the names, main part
+            first); None: :func:`paper_order` on that jaw's own-fingertip (Ap, As).
+        params: :class:`MergeParams`.
+
+    Returns:
+        The :class:`MergeResult`.
+
+    Raises:
+        ConfigError: names of parts, grasps and orders disagree.
+        InfeasibleDesign: a grasp has no contact on a jaw, or a contact is too close to the table.
+    """
+    params = params or MergeParams()
+    fp = params.fingertip
+    names = list(parts)
+    if not names:
+        raise ConfigError("merge needs at least one part")
+    if sorted(grasps) != sorted(names):
+        raise ConfigError(f"parts {sorted(names)} and grasps {sorted(grasps)} must have the same names")
+    meshes_g = {n: part_in_gripper_frame(parts[n], grasps[n]) for n in names}
+    initial: dict[str, tuple[Fingertip, Fingertip]] = {}
+    for n in names:
+        initial[n] = fingertip_pair(parts[n], grasps[n], fp, mesh_g=meshes_g[n], name=n)
+
+    orders: dict[str, list[str]] = {}
+    merged: dict[str, Fingertip] = {}
+    surfaces: dict[str, dict[str, PartSurface]] = {}
+    shifts: dict[str, dict[str, float | None]] = {n: {} for n in names}
+    z_min = max(table_z(grasps[n]) + fp.min_height_above_table_mm for n in names)
+    for jname, j in JAWS.items():
+        k = 0 if j < 0 else 1
+        default = paper_order({n: (initial[n][k].projected_area_mm2(), initial[n][k].true_area_mm2()) for n in names})
+        order = _check_order(order_left if j < 0 else order_right, names, jname, default)
+        orders[jname] = order
+        main = order[0]
+        c_yz, u_c = jaw_contact(grasps[main], j)
+        y, z, ci = face_grid(c_yz, fp, z_min)
+        ps = {n: cast_part(meshes_g[n], j, y, z) for n in names}
+        surfaces[jname] = ps
+        u_front = u_c + fp.imprint_mm
+        u_base = u_front - fp.tip_thickness_mm
+        s = np.minimum(ps[main].u_hit, u_front)
+        shifts[main][jname] = None
+        for n in order[1:]:
+            _, u_cp = jaw_contact(grasps[n], j)
+            shift = float(s[ci] - u_cp - params.delta_mm)
+            s = np.minimum(s, ps[n].u_hit + shift)
+            shifts[n][jname] = shift
+        lo = u_base + fp.min_floor_mm
+        n_floor = int((s < lo).sum())
+        s = np.maximum(s, lo)
+        merged[jname] = Fingertip(
+            jaw=j, y=y, z=z, surface=s, u_front=u_front, u_base=u_base, res_mm=fp.res_mm,
+            center_index=ci, u_contact=u_c, frame=grasps[main].gripper_frame(), part=ps[main],
+            n_floor=n_floor, contact_tol_mm=fp.contact_tol_mm, name="+".join(order),
+        )
+
+    results: dict[str, PartResult] = {}
+    tol, npts = fp.contact_tol_mm, int(params.n_contacts_per_jaw)
+    for n in names:
+        before = {
+            jn: jaw_contacts_after(initial[n][k], initial[n][k].part, grasps[n], tol=tol, n_points=npts)  # type: ignore[arg-type]
+            for k, jn in enumerate(JAWS)
+        }
+        after = {
+            jn: jaw_contacts_after(merged[jn], surfaces[jn][n], grasps[n], tol=tol, n_points=npts)
+            for jn in JAWS
+        }
+        results[n] = PartResult(
+            name=n,
+            ap_before={jn: initial[n][k].projected_area_mm2() for k, jn in enumerate(JAWS)},
+            as_before={jn: initial[n][k].true_area_mm2() for k, jn in enumerate(JAWS)},
+            before=before, after=after, shift_mm=shifts[n],
+            epsilon_initial=_epsilon(parts[n], before["left"], before["right"], params),
+            epsilon_final=_epsilon(parts[n], after["left"], after["right"], params),
+        )
+    return MergeResult(
+        left=merged["left"], right=merged["right"], parts=results,
+        order_left=orders["left"], order_right=orders["right"], initial=initial,
+    )
