@@ -60,6 +60,41 @@ def tangent_basis(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return t1, t2
 
 
+def _reference_tangent(p: np.ndarray, n_in: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """One reference vector per grasp that moves with the grasp, (B, 3).
+
+    The friction pyramids' first edge points along this vector's projection on each tangent plane,
+    so that a rigid motion of the whole grasp (points, normals and centre) leaves epsilon
+    unchanged. It is the candidate, among (p_i - p_0), the normals and (c - p_0), with the largest
+    component orthogonal to the first contact's normal; for a configuration symmetric about
+    that normal's line any perpendicular serves and one is taken from :func:`tangent_basis`.
+    """
+    a = n_in[:, 0, :]
+    cand = np.concatenate([p - p[:, :1, :], n_in, (c - p[:, :1, :])], axis=1)  # (B, 2k+1, 3)
+    orth = cand - np.einsum("bmi,bi->bm", cand, a)[:, :, None] * a[:, None, :]
+    norms = np.linalg.norm(orth, axis=-1)
+    best = norms.argmax(axis=1)
+    ref = orth[np.arange(len(p)), best]
+    scale = np.maximum(np.abs(cand).max(axis=(1, 2)), 1.0)
+    degenerate = norms[np.arange(len(p)), best] < 1e-9 * scale
+    if degenerate.any():
+        ref[degenerate] = tangent_basis(a[degenerate])[0]
+    return ref / np.linalg.norm(ref, axis=-1, keepdims=True)
+
+
+def _covariant_basis(n_in: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Tangent basis per contact from the grasp's reference vector, (B, k, 3) each."""
+    r = np.broadcast_to(ref[:, None, :], n_in.shape)
+    t1 = r - np.einsum("bki,bki->bk", r, n_in)[..., None] * n_in
+    nrm = np.linalg.norm(t1, axis=-1)
+    bad = nrm < 1e-9
+    if bad.any():  # reference along this normal: fall back to the axis rule for that contact
+        t1[bad] = tangent_basis(n_in[bad])[0]
+        nrm = np.linalg.norm(t1, axis=-1)
+    t1 = t1 / nrm[..., None]
+    return t1, np.cross(n_in, t1)
+
+
 def contact_wrenches(
     points: np.ndarray,
     normals: np.ndarray,
@@ -103,7 +138,7 @@ def contact_wrenches(
     elif model in ("hard", "soft"):
         if cone_edges < 3:
             raise ValueError(f"cone_edges must be >= 3, got {cone_edges}")
-        t1, t2 = tangent_basis(n_in)
+        t1, t2 = _covariant_basis(n_in, _reference_tangent(p, n_in, np.broadcast_to(c, (B, 1, 3))))
         ang = 2.0 * np.pi * np.arange(cone_edges) / cone_edges
         ca, sa = np.cos(ang)[:, None], np.sin(ang)[:, None]
         forces = n_in[:, :, None, :] + mu * (ca * t1[:, :, None, :] + sa * t2[:, :, None, :])

@@ -1,0 +1,112 @@
+"""Benchmark of the simulated pick (gafd.sim).
+
+Prints, for a 40 mm ball (0.05 kg) held by two fingers with a 2 mm spherical cavity:
+collision geometry build time cold (empty cache) and warm (disk cache hit), model compile time,
+one trial's wall time (median over ``--trials``), its simulated time and real-time factor.
+
+    python bench/bench_sim.py [--trials 5] [--sdf]
+
+Runs on one core (MuJoCo steps single-threaded); the cache goes to a temporary folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+import trimesh  # noqa: E402
+
+
+def fixtures():
+    """(part, left finger, right finger, grasp frame): the ball and cavity fingers, mm."""
+    r = 20.0
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=r)
+    ball.apply_translation([0.0, 0.0, r])
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=r)
+
+    def block(x0, x1):
+        b = trimesh.creation.box(extents=[x1 - x0, 20.0, 30.0])
+        b.apply_translation([(x0 + x1) / 2.0, 0.0, 0.0])
+        return b.difference(sphere, engine="manifold")
+
+    T = np.eye(4)
+    T[:3, 3] = [0.0, 0.0, r]
+    return ball, block(-32.0, -18.0), block(18.0, 32.0), T
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, default=5)
+    ap.add_argument("--sdf", action="store_true", help="also time collision='sdf' (slow)")
+    args = ap.parse_args()
+
+    with tempfile.TemporaryDirectory() as tmp:
+        os.environ["GAFD_CACHE"] = tmp
+        from gafd.sim import (PickProtocol, PickSetup, build_geometry, build_scene,
+                              clear_memory_cache, run_pick)
+
+        ball, left, right, T = fixtures()
+        setup = PickSetup(part_mesh=ball, part_mass_kg=0.05, finger_left=left,
+                          finger_right=right, grasp_frame=T)
+        protocol = PickProtocol()
+        print(f"fingers: {len(left.faces)} + {len(right.faces)} triangles; "
+              f"part: {len(ball.faces)} triangles")
+        s = protocol.decomposition
+        print(f"decomposition: coacd tolerance {s.tolerance_mm} mm -> threshold per mesh, "
+              f"preprocess {s.preprocess_mode}, resolution {s.resolution}, mcts_iterations "
+              f"{s.mcts_iterations}, mcts_nodes {s.mcts_nodes}, depth {s.mcts_max_depth}, "
+              f"merge {s.merge}")
+        clear_memory_cache()
+        t0 = time.perf_counter()
+        geo = build_geometry(setup, protocol)
+        cold = time.perf_counter() - t0
+        clear_memory_cache()
+        t0 = time.perf_counter()
+        geo_warm = build_geometry(setup, protocol)
+        warm = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        build_geometry(setup, protocol)
+        memo = time.perf_counter() - t0
+        summ = geo.summary()
+        print(f"geometry: {summ['left_pieces']} + {summ['right_pieces']} finger pieces "
+              f"(threshold {summ['left_threshold']:.3g}), part {summ['part_method']} "
+              f"({summ['part_pieces']} piece)")
+        print(f"geometry build: cold {cold:.3f} s, warm (disk cache hit, "
+              f"{geo_warm.cache_hits} hits) {warm * 1e3:.1f} ms, in-memory {memo * 1e3:.2f} ms")
+        scene = build_scene(setup, protocol, geo)
+        print(f"model compile: {scene.compile_time_s * 1e3:.1f} ms "
+              f"(ngeom {scene.model.ngeom}, timestep {protocol.timestep_s * 1e3:g} ms)")
+        run_pick(scene)  # warm-up
+        results = [run_pick(scene) for _ in range(args.trials)]
+        walls = [r.wall_time_s for r in results]
+        r = results[0]
+        wall = statistics.median(walls)
+        print(f"trial: success {r.success}, slip {r.slip_mm:.2f} mm, rotation "
+              f"{r.rotation_deg:.2f} deg, holding force {r.holding_force_N:.1f} N")
+        print(f"trial wall time: median {wall:.3f} s (min {min(walls):.3f}, max {max(walls):.3f}) "
+              f"over {len(walls)} trials; simulated {r.sim_time_s:.2f} s "
+              f"({int(round(r.sim_time_s / protocol.timestep_s))} steps); real-time factor "
+              f"{r.sim_time_s / wall:.1f}x; {wall / r.sim_time_s * protocol.timestep_s * 1e6:.0f} "
+              "us/step")
+        nopull = [run_pick(scene, PickProtocol(pull=False)).wall_time_s for _ in range(args.trials)]
+        print(f"trial without pull: median {statistics.median(nopull):.3f} s")
+        if args.sdf:
+            p_sdf = PickProtocol(collision="sdf")
+            t0 = time.perf_counter()
+            sc = build_scene(setup, p_sdf)
+            tc = time.perf_counter() - t0
+            rs = run_pick(sc)
+            print(f"sdf: compile {tc:.2f} s, trial {rs.wall_time_s:.3f} s, success {rs.success}, "
+                  f"slip {rs.slip_mm:.2f} mm, rotation {rs.rotation_deg:.1f} deg")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,55 @@
+"""Simulated pick (MuJoCo): does a pair of designed fingers pick, hold and keep a part?
+
+Public API::
+
+    PickSetup, PickProtocol, PickResult      # inputs and outcome (mm, kg, N, s)
+    simulate_pick(setup, protocol=None, *, displacement_mm=(0, 0), yaw_deg=0.0, render_dir=None)
+    pick_robustness(setup, protocol=None, *, trials=8, max_shift_mm=2.0, max_yaw_deg=5.0, seed=0)
+    build_scene / run_pick                   # build once, run many trials
+    collision_geometry, DecompositionSettings  # convex pieces that keep cavities (disk-cached)
+
+MuJoCo collides a mesh as its convex hull, so fingers (and non-convex parts) are collided as a
+convex decomposition (CoACD, cached by content hash); see :mod:`gafd.sim.geometry`.
+
+Importing this package sets ``MUJOCO_GL=egl`` (headless offscreen rendering) unless it is
+already set, before MuJoCo is imported; rendering falls back to matplotlib when no GL works.
+"""
+
+from __future__ import annotations
+
+import os as _os
+
+_os.environ.setdefault("MUJOCO_GL", "egl")
+
+from gafd.sim.geometry import (  # noqa: E402
+    ConvexPieces,
+    DecompositionSettings,
+    cache_dir,
+    cache_key,
+    clear_memory_cache,
+    collision_geometry,
+    is_convex,
+)
+from gafd.sim.pick import PickResult, pick_robustness, run_pick, simulate_pick  # noqa: E402
+from gafd.sim.scene import PickScene, SceneGeometry, build_geometry, build_scene  # noqa: E402
+from gafd.sim.setup import PickProtocol, PickSetup  # noqa: E402
+
+__all__ = [
+    "ConvexPieces",
+    "DecompositionSettings",
+    "PickProtocol",
+    "PickResult",
+    "PickScene",
+    "PickSetup",
+    "SceneGeometry",
+    "build_geometry",
+    "build_scene",
+    "cache_dir",
+    "cache_key",
+    "clear_memory_cache",
+    "collision_geometry",
+    "is_convex",
+    "pick_robustness",
+    "run_pick",
+    "simulate_pick",
+]

@@ -1,0 +1,470 @@
+"""The simulated pick protocol: settle, descend, close, lift, hold, shake, pull.
+
+Entry points: :func:`simulate_pick` (one trial), :func:`pick_robustness` (success rate over
+randomly displaced starts), :func:`run_pick` (one trial on an already built :class:`PickScene`).
+
+Judging (see :class:`~gafd.sim.setup.PickProtocol`): the part's pose is measured relative to the
+fingers (the gripper base frame moved to the midpoint of the two jaws); the reference is the pose at
+the end of ``grip`` (jaws closed and settled). ``slip_mm`` is the largest displacement of the part's
+centre of mass from that reference and ``rotation_deg`` the largest rotation, over lift, hold and
+the shakes; the pick succeeds when both stay within ``success_slip_mm`` / ``success_rot_deg``.
+``holding_force_N`` is the downward pull (beyond gravity) at which the part, after the shakes,
+slips ``pull_slip_mm`` (or rotates ``success_rot_deg``) relative to the fingers; 0 when the part
+was already lost, ``pull_max_N`` (with ``phases['pull']['capped']``) when it never slipped.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gafd.errors import ConfigError
+from gafd.sim.scene import MM, PickScene, SceneGeometry, build_scene
+from gafd.sim.setup import G, PickProtocol, PickSetup
+
+__all__ = ["PickResult", "pick_robustness", "run_pick", "simulate_pick"]
+
+_JUDGED = ("lift", "hold", "shake_x", "shake_y", "shake_z")
+_FRAMES = {"descend": "approach", "grip": "closed", "lift": "lifted", "shake_z": "after_shake"}
+
+
+@dataclass
+class PickResult:
+    """Outcome of one simulated pick.
+
+    Attributes:
+        success: the part stayed within the tolerances relative to the fingers through lift, hold
+            and shake.
+        slip_mm: largest displacement of the part's centre of mass relative to the fingers over the
+            judged phases (those that ran), mm.
+        rotation_deg: largest rotation relative to the fingers over the judged phases, deg.
+        holding_force_N: downward pull beyond gravity at which the held part slips, N (0 if lost
+            before the pull, ``nan`` if no pull was run).
+        approach_contact: a finger touched the part or the table before closing started.
+        phases: per phase ``{"t_start_s", "t_end_s", "slip_mm", "rotation_deg", ...}``; slip and
+            rotation are maxima within the phase, relative to the grasp reference (for ``pull``,
+            relative to the pull's start); skipped phases have ``{"skipped": True}``.
+        sim_time_s: simulated time, s.
+        wall_time_s: wall time of the simulation (stepping and judging; not the scene build), s.
+        build_time_s: wall time of building the collision geometry and compiling the model, s
+            (0 when the scene was passed in).
+        displacement_mm: (dx, dy) start displacement of the part in the gripper frame, mm.
+        yaw_deg: start yaw of the part about the vertical through its centre of mass, deg.
+        grasp_offset_mm: (3,) part centre of mass relative to the fingers at the grasp reference,
+            minus its designed position, mm (how far off the design the part was gripped).
+        render: ``{"backend", "files", "error"}`` when frames were requested, else ``None``.
+    """
+
+    success: bool
+    slip_mm: float
+    rotation_deg: float
+    holding_force_N: float
+    approach_contact: bool
+    phases: dict[str, dict]
+    sim_time_s: float
+    wall_time_s: float
+    build_time_s: float = 0.0
+    displacement_mm: tuple[float, float] = (0.0, 0.0)
+    yaw_deg: float = 0.0
+    grasp_offset_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    render: dict | None = None
+
+    def to_dict(self) -> dict:
+        """Plain JSON-able dict of every field."""
+        d = dataclasses.asdict(self)
+        d["displacement_mm"] = [float(v) for v in self.displacement_mm]
+        d["grasp_offset_mm"] = [float(v) for v in self.grasp_offset_mm]
+        return d
+
+
+# ----------------------------------------------------------------------------- trajectories
+def _cosine(p0: float, p1: float, n: int, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cosine move p0 -> p1 over n steps: (pos, vel, acc), each (n,), SI units."""
+    T = n * dt
+    t = (np.arange(n) + 1.0) * dt
+    s = 0.5 * (1.0 - np.cos(np.pi * t / T))
+    ds = 0.5 * np.pi / T * np.sin(np.pi * t / T)
+    dds = 0.5 * (np.pi / T) ** 2 * np.cos(np.pi * t / T)
+    h = p1 - p0
+    return p0 + h * s, h * ds, h * dds
+
+
+@dataclass
+class _Phase:
+    name: str
+    base_pos: np.ndarray  # (n, 3) m, gripper frame offsets of the base joints
+    base_vel: np.ndarray  # (n, 3) m/s
+    base_acc: np.ndarray  # (n, 3) m/s^2
+    jaw: np.ndarray  # (n,) jaw position target, m (+ closes)
+
+    @property
+    def n(self) -> int:
+        return len(self.jaw)
+
+
+def _steps(seconds: float, dt: float) -> int:
+    return max(1, int(round(seconds / dt))) if seconds > 0 else 0
+
+
+def _phases(protocol: PickProtocol, setup: PickSetup) -> list[_Phase]:
+    p, dt = protocol, protocol.timestep_s
+    h0 = p.approach_height_mm * MM
+    hl = p.lift_mm * MM
+    j_open = -setup.open_clearance_mm * MM
+    j_closed = setup.stroke_mm / 4.0 * MM
+    out: list[_Phase] = []
+
+    def hold_at(name, n, pos, jaw):
+        P = np.tile(np.asarray(pos, dtype=float), (n, 1))
+        out.append(_Phase(name, P, np.zeros((n, 3)), np.zeros((n, 3)), np.full(n, jaw)))
+
+    def move_z(name, n, z0, z1, jaw):
+        z, v, a = _cosine(z0, z1, n, dt)
+        P, V, A = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+        P[:, 2], V[:, 2], A[:, 2] = z, v, a
+        out.append(_Phase(name, P, V, A, np.full(n, jaw)))
+
+    hold_at("settle", _steps(p.settle_s, dt), (0, 0, h0), j_open)
+    move_z("descend", _steps(p.descend_s, dt), h0, 0.0, j_open)
+    n = _steps(p.close_s, dt)
+    jaw = j_open + (j_closed - j_open) * (np.arange(n) + 1.0) / n
+    out.append(_Phase("close", np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), jaw))
+    hold_at("grip", _steps(p.grip_s, dt), (0, 0, 0), j_closed)
+    move_z("lift", _steps(p.lift_s, dt), 0.0, hl, j_closed)
+    hold_at("hold", _steps(p.hold_s, dt), (0, 0, hl), j_closed)
+    for axis, name in enumerate(("shake_x", "shake_y", "shake_z")):
+        A = p.shake_amplitude_mm[axis] * MM
+        f = p.shake_freq_hz[axis]
+        if A <= 0 or p.shake_cycles <= 0:
+            continue
+        n = _steps(p.shake_cycles / f, dt)
+        t = (np.arange(n) + 1.0) * dt
+        w = 2.0 * np.pi * f
+        P, V, Acc = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+        P[:, 2] = hl
+        P[:, axis] += A * (1.0 - np.cos(w * t))
+        V[:, axis] = A * w * np.sin(w * t)
+        Acc[:, axis] = A * w * w * np.cos(w * t)
+        out.append(_Phase(name, P, V, Acc, np.full(n, j_closed)))
+    return out
+
+
+# ----------------------------------------------------------------------------- judging
+def _rel_pose(scene: PickScene, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Part pose relative to the fingers from recorded qpos rows.
+
+    Args:
+        Q: (n, nq) qpos history.
+
+    Returns:
+        ``(pos_mm, quat)``: (n, 3) part centre of mass in the finger frame (gripper axes, origin
+        at the TCP when the base is at the grasp pose), mm; (n, 4) world quaternions (w, x, y, z).
+    """
+    ids = scene.ids
+    pq, bq = ids["part_qpos"], ids["base_qpos"]
+    p_world = Q[:, pq:pq + 3] / MM
+    rel = (p_world - scene.tcp_mm) @ scene.R_grasp - Q[:, bq:bq + 3] / MM
+    rel[:, 0] -= 0.5 * (Q[:, ids["jaw_left_qpos"]] - Q[:, ids["jaw_right_qpos"]]) / MM
+    return rel, Q[:, pq + 3:pq + 7]
+
+
+def _slip(rel: np.ndarray, quat: np.ndarray, rel0: np.ndarray, quat0: np.ndarray):
+    """(n,) displacement (mm) and rotation (deg) from the reference pose."""
+    d = np.linalg.norm(rel - rel0, axis=1)
+    c = np.clip(np.abs(quat @ quat0) / np.linalg.norm(quat, axis=1) / np.linalg.norm(quat0), 0.0, 1.0)
+    return d, np.degrees(2.0 * np.arccos(c))
+
+
+# ----------------------------------------------------------------------------- running
+def _initial_state(scene: PickScene, data, displacement_mm, yaw_deg, h0, j_open) -> None:
+    import mujoco
+
+    model, ids = scene.model, scene.ids
+    mujoco.mj_resetData(model, data)
+    pq = ids["part_qpos"]
+    d = np.asarray(displacement_mm, dtype=float)
+    pos = scene.com_mm + scene.R_grasp[:, 0] * d[0] + scene.R_grasp[:, 1] * d[1]
+    data.qpos[pq:pq + 3] = pos * MM
+    yaw = math.radians(yaw_deg)
+    data.qpos[pq + 3:pq + 7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+    bq = ids["base_qpos"]
+    data.qpos[bq:bq + 3] = (0.0, 0.0, h0)
+    data.qpos[ids["jaw_left_qpos"]] = j_open
+    data.qpos[ids["jaw_right_qpos"]] = j_open
+    mujoco.mj_forward(model, data)
+
+
+def _contact_hit(data, finger: np.ndarray, target: np.ndarray) -> bool:
+    """Whether any active contact pairs a finger geom with a target geom."""
+    n = data.ncon
+    if n == 0:
+        return False
+    g = data.contact.geom[:n]
+    a, b = g[:, 0], g[:, 1]
+    return bool(np.any((finger[a] & target[b]) | (finger[b] & target[a])))
+
+
+def run_pick(
+    scene: PickScene,
+    protocol: PickProtocol | None = None,
+    *,
+    displacement_mm: tuple[float, float] = (0.0, 0.0),
+    yaw_deg: float = 0.0,
+    render_dir: Path | str | None = None,
+) -> PickResult:
+    """Run one pick trial on a built scene (see :func:`simulate_pick`).
+
+    ``protocol`` defaults to the scene's; only its timing/judging fields may differ from the
+    scene's (contact and actuator parameters are compiled into the model).
+    """
+    import mujoco
+
+    p = protocol or scene.protocol
+    p.validate()
+    if p.timestep_s != scene.protocol.timestep_s:
+        raise ConfigError(
+            "run_pick: protocol.timestep_s differs from the scene's; rebuild the scene "
+            "(build_scene) with this protocol."
+        )
+    setup, model, ids = scene.setup, scene.model, scene.ids
+    dt = p.timestep_s
+    t_wall0 = time.perf_counter()
+    data = mujoco.MjData(model)
+    phases = _phases(p, setup)
+    nu = model.nu
+    a_p, a_v, a_ff = ids["act_base_p"], ids["act_base_v"], ids["act_base_ff"]
+    a_gl, a_gr = ids["act_grip_left"], ids["act_grip_right"]
+    m_moving = p.base_mass_kg + 2.0 * p.jaw_mass_kg
+    j_open = -setup.open_clearance_mm * MM
+    _initial_state(scene, data, displacement_mm, yaw_deg, p.approach_height_mm * MM, j_open)
+
+    n_pull = _steps(p.pull_max_N / p.pull_rate_N_per_s, dt) if p.pull else 0
+    n_total = sum(ph.n for ph in phases) + n_pull
+    Q = np.empty((n_total + 1, model.nq))
+    Q[0] = data.qpos
+    k = 1
+    finger = scene.finger_geom
+    target = scene.part_geom.copy()
+    target[scene.table_geom] = True
+
+    recorder = None
+    if render_dir is not None:
+        from gafd.sim.render import FrameRecorder
+
+        recorder = FrameRecorder(scene, Path(render_dir))
+
+    approach_contact = False
+    info: dict[str, dict] = {}
+    spans: dict[str, tuple[int, int]] = {}
+    ref = None
+    failed = False
+    step = mujoco.mj_step
+    ctrl = data.ctrl
+    for ph in phases:
+        if failed and p.stop_on_failure and ph.name in _JUDGED:
+            info[ph.name] = {"skipped": True}
+            continue
+        C = np.zeros((ph.n, nu))
+        C[:, a_p:a_p + 3] = ph.base_pos
+        C[:, a_v:a_v + 3] = ph.base_vel
+        C[:, a_ff:a_ff + 3] = ph.base_acc * m_moving
+        C[:, a_gl] = ph.jaw
+        C[:, a_gr] = ph.jaw
+        k0 = k
+        check = ph.name in ("settle", "descend")
+        for i in range(ph.n):
+            ctrl[:] = C[i]
+            step(model, data)
+            Q[k] = data.qpos
+            k += 1
+            if check and not approach_contact:
+                approach_contact = _contact_hit(data, finger, target)
+        spans[ph.name] = (k0, k)
+        info[ph.name] = {"t_start_s": (k0 - 1) * dt, "t_end_s": (k - 1) * dt}
+        if ph.name == "grip":
+            rel, quat = _rel_pose(scene, Q[k - 1:k])
+            ref = (rel[0], quat[0])
+        if ref is not None and ph.name != "close":
+            rel, quat = _rel_pose(scene, Q[k0:k])
+            s, r = _slip(rel, quat, *ref)
+            info[ph.name]["slip_mm"] = float(s.max())
+            info[ph.name]["rotation_deg"] = float(r.max())
+            if ph.name in _JUDGED and (s.max() > p.success_slip_mm or r.max() > p.success_rot_deg):
+                failed = True
+        if ph.name.startswith("shake"):
+            axis = "xyz".index(ph.name[-1])
+            bq = ids["base_qpos"] + axis
+            x = Q[k0 - 1:k, bq]
+            acc = np.diff(x, 2) / (dt * dt) if len(x) > 2 else np.zeros(1)
+            info[ph.name]["peak_accel_g"] = float(np.max(np.abs(acc)) / G)
+            info[ph.name]["commanded_peak_accel_g"] = float(p.shake_peak_accel_g[axis])
+        if recorder is not None and ph.name in _FRAMES:
+            recorder.capture(_FRAMES[ph.name], data)
+    info.setdefault("settle", {})["approach_contact"] = approach_contact
+
+    judged = [info[n] for n in _JUDGED if n in info and "slip_mm" in info[n]]
+    slip = max((d["slip_mm"] for d in judged), default=float("nan"))
+    rot = max((d["rotation_deg"] for d in judged), default=float("nan"))
+    success = bool(judged) and not failed
+
+    # ---------------------------------------------------------------- pull test
+    holding = float("nan")
+    if p.pull:
+        if failed:
+            holding = 0.0
+            info["pull"] = {"skipped": True, "force_N": 0.0, "reason": "part lost before the pull"}
+        else:
+            pb = ids["part_body"]
+            last = phases[-1]
+            Cp = np.zeros(nu)
+            Cp[a_p:a_p + 3] = (0.0, 0.0, p.lift_mm * MM)
+            Cp[a_gl] = Cp[a_gr] = last.jaw[-1]
+            ctrl[:] = Cp
+            rel0, quat0 = _rel_pose(scene, Q[k - 1:k])
+            rel0, quat0 = rel0[0], quat0[0]
+            k0 = k
+            forces = p.pull_rate_N_per_s * (np.arange(n_pull) + 1.0) * dt
+            slipped_at = -1
+            chunk = max(1, int(round(0.01 / dt)))
+            for i in range(n_pull):
+                data.xfrc_applied[pb, 2] = -forces[i]
+                step(model, data)
+                Q[k] = data.qpos
+                k += 1
+                if (i + 1) % chunk == 0 or i == n_pull - 1:
+                    a = k - min(chunk, i + 1)
+                    rel, quat = _rel_pose(scene, Q[a:k])
+                    s, r = _slip(rel, quat, rel0, quat0)
+                    bad = np.nonzero((s > p.pull_slip_mm) | (r > p.success_rot_deg))[0]
+                    if len(bad):
+                        slipped_at = (a - k0) + int(bad[0])
+                        break
+            data.xfrc_applied[pb, :] = 0.0
+            rel, quat = _rel_pose(scene, Q[k0:k])
+            s, r = _slip(rel, quat, rel0, quat0)
+            capped = slipped_at < 0
+            holding = float(p.pull_max_N if capped else forces[max(slipped_at - 1, 0)])
+            info["pull"] = {
+                "t_start_s": (k0 - 1) * dt, "t_end_s": (k - 1) * dt, "force_N": holding,
+                "capped": capped, "slip_mm": float(s.max()), "rotation_deg": float(r.max()),
+                "total_with_gravity_N": holding + setup.part_mass_kg * G,
+            }
+
+    grasp_offset = (0.0, 0.0, 0.0)
+    if ref is not None:
+        designed = (scene.com_mm - scene.tcp_mm) @ scene.R_grasp
+        grasp_offset = tuple(float(v) for v in (ref[0] - designed))
+    render = recorder.report() if recorder is not None else None
+    return PickResult(
+        success=success,
+        slip_mm=float(slip),
+        rotation_deg=float(rot),
+        holding_force_N=float(holding),
+        approach_contact=bool(approach_contact),
+        phases=info,
+        sim_time_s=(k - 1) * dt,
+        wall_time_s=time.perf_counter() - t_wall0,
+        displacement_mm=(float(displacement_mm[0]), float(displacement_mm[1])),
+        yaw_deg=float(yaw_deg),
+        grasp_offset_mm=grasp_offset,
+        render=render,
+    )
+
+
+def simulate_pick(
+    setup: PickSetup,
+    protocol: PickProtocol | None = None,
+    *,
+    displacement_mm: tuple[float, float] = (0.0, 0.0),
+    yaw_deg: float = 0.0,
+    render_dir: Path | str | None = None,
+    geometry: SceneGeometry | None = None,
+) -> PickResult:
+    """Simulate one pick of ``setup``'s part with its fingers (MuJoCo).
+
+    Args:
+        setup: part (world frame, mm), fingers (gripper frame at the grasp, mm), grasp frame and
+            gripper parameters.
+        protocol: phases, tolerances and contact parameters (defaults: :class:`PickProtocol`).
+        displacement_mm: (dx, dy) start displacement of the part from its designed pose along the
+            gripper x (closing axis) and y axes, mm.
+        yaw_deg: start rotation of the part about the vertical through its centre of mass, deg.
+        render_dir: if given, PNG frames (approach, closed, lifted, after_shake) are written
+            there; rendering problems are reported in ``result.render``, never raised.
+        geometry: pre-built collision geometry (else built, through the disk cache).
+
+    Returns:
+        :class:`PickResult`; ``build_time_s`` holds the geometry + compile time.
+    """
+    protocol = protocol or PickProtocol()
+    scene = build_scene(setup, protocol, geometry)
+    result = run_pick(scene, protocol, displacement_mm=displacement_mm, yaw_deg=yaw_deg,
+                      render_dir=render_dir)
+    result.build_time_s = scene.build_time_s
+    return result
+
+
+def pick_robustness(
+    setup: PickSetup,
+    protocol: PickProtocol | None = None,
+    *,
+    trials: int = 8,
+    max_shift_mm: float = 2.0,
+    max_yaw_deg: float = 5.0,
+    seed: int | np.random.Generator = 0,
+    pull: bool = False,
+) -> dict:
+    """Success rate of the pick when the part starts displaced from its designed pose.
+
+    Each trial draws a shift uniformly in the disc of radius ``max_shift_mm`` (gripper x-y plane)
+    and a yaw uniformly in ``[-max_yaw_deg, max_yaw_deg]``; the scene is built once.
+    Deterministic for a given seed.
+
+    Args:
+        setup, protocol: as :func:`simulate_pick`.
+        trials: number of trials.
+        max_shift_mm: largest start shift, mm.
+        max_yaw_deg: largest start yaw, deg.
+        seed: seed or ``numpy.random.Generator``.
+        pull: also run the pull test in each trial (slower).
+
+    Returns:
+        ``{"success_rate", "n_success", "trials", "max_shift_mm", "max_yaw_deg", "seed",
+        "build_time_s", "wall_time_s", "results": [ {displacement_mm, yaw_deg, success, slip_mm,
+        rotation_deg, holding_force_N}, ... ]}``.
+    """
+    if trials < 1:
+        raise ConfigError(f"pick_robustness: trials={trials!r} must be >= 1.")
+    if max_shift_mm < 0 or max_yaw_deg < 0:
+        raise ConfigError("pick_robustness: max_shift_mm and max_yaw_deg must be >= 0.")
+    protocol = protocol or PickProtocol()
+    run_protocol = dataclasses.replace(protocol, pull=pull)
+    t0 = time.perf_counter()
+    scene = build_scene(setup, protocol)
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    r = max_shift_mm * np.sqrt(rng.random(trials))
+    phi = 2.0 * np.pi * rng.random(trials)
+    shifts = np.stack([r * np.cos(phi), r * np.sin(phi)], axis=1)
+    yaws = max_yaw_deg * (2.0 * rng.random(trials) - 1.0)
+    rows = []
+    for d, yaw in zip(shifts, yaws):
+        res = run_pick(scene, run_protocol, displacement_mm=(float(d[0]), float(d[1])),
+                       yaw_deg=float(yaw))
+        rows.append({
+            "displacement_mm": [float(d[0]), float(d[1])], "yaw_deg": float(yaw),
+            "success": res.success, "slip_mm": res.slip_mm, "rotation_deg": res.rotation_deg,
+            "holding_force_N": res.holding_force_N, "approach_contact": res.approach_contact,
+        })
+    n_ok = sum(int(x["success"]) for x in rows)
+    return {
+        "success_rate": n_ok / trials, "n_success": n_ok, "trials": trials,
+        "max_shift_mm": float(max_shift_mm), "max_yaw_deg": float(max_yaw_deg),
+        "seed": seed if isinstance(seed, int) else None,
+        "build_time_s": scene.build_time_s, "wall_time_s": time.perf_counter() - t0,
+        "results": rows,
+    }

@@ -1,0 +1,353 @@
+"""Tests of the simulated pick (gafd.sim): collision geometry that keeps cavities, the pick
+protocol, its negative controls, determinism, approach contact, the geometry cache, rendering.
+
+Fixtures are built here from trimesh/manifold3d primitives (the finger design stage is separate):
+a 40 mm ball (0.05 kg) resting on the table, the grasp centre at its centre; "cavity" fingers =
+20 (y) x 30 (z) blocks 14 mm thick at x in [-32, -18] and [18, 32] with the ball subtracted (a
+conformal cavity 2 mm deep); "flat" fingers = 12 mm blocks at x in [-32, -20] and [20, 32] whose
+faces touch the ball.
+
+Negative-control regime ("weak"): friction 0.2, grip force 2.5 N. Physically, flat fingers then
+carry at most 2 mu F = 1.0 N of friction, about 2 g for the 0.49 N ball: enough to lift and hold,
+not enough for the 2 g shakes (up to 3 g with gravity). The 2 mm cavity adds a wedge (rim angle
+asin(8.7/20) = 25.8 deg): about 2 F tan(25.8 deg + atan mu) = 3.8 N, so the cavity fingers keep
+the ball. A tenth of the grip (0.25 N) gives 0.38 N < the ball's weight; 10 mm off along y the
+ball meets the cavity's rim and the flat face only, i.e. friction alone.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import time
+
+import numpy as np
+import pytest
+import trimesh
+
+from gafd.errors import ConfigError, GafdError, WorkpieceError
+from gafd.sim import (
+    DecompositionSettings,
+    PickProtocol,
+    PickResult,
+    PickSetup,
+    build_scene,
+    clear_memory_cache,
+    collision_geometry,
+    is_convex,
+    pick_robustness,
+    run_pick,
+    simulate_pick,
+)
+from gafd.sim import geometry as geometry_mod
+from gafd.sim.scene import mesh_geoms_xml
+
+R_BALL = 20.0
+MASS = 0.05
+G = 9.81
+WEAK = {"friction": 0.2, "grip_force_N": 2.5}
+
+
+# ------------------------------------------------------------------------------ fixtures
+def _ball() -> trimesh.Trimesh:
+    """40 mm ball resting on the table (centre at z = 20 mm)."""
+    b = trimesh.creation.icosphere(subdivisions=3, radius=R_BALL)
+    b.apply_translation([0.0, 0.0, R_BALL])
+    return b
+
+
+def _block(x0: float, x1: float) -> trimesh.Trimesh:
+    b = trimesh.creation.box(extents=[x1 - x0, 20.0, 30.0])
+    b.apply_translation([(x0 + x1) / 2.0, 0.0, 0.0])
+    return b
+
+
+def _cavity_fingers(depth: float = 2.0, t: float = 14.0):
+    """Blocks at x in [-(R-depth)-t, -(R-depth)] and mirror, minus the ball at the origin."""
+    inner = R_BALL - depth
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=R_BALL)
+    left = _block(-inner - t, -inner).difference(sphere, engine="manifold")
+    right = _block(inner, inner + t).difference(sphere, engine="manifold")
+    return left, right
+
+
+def _flat_fingers(t: float = 12.0):
+    return _block(-R_BALL - t, -R_BALL), _block(R_BALL, R_BALL + t)
+
+
+def _grasp_frame() -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 3] = [0.0, 0.0, R_BALL]
+    return T
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _cache_dir(tmp_path_factory):
+    """Keep the decomposition cache of this test session in a temporary folder."""
+    old = os.environ.get("GAFD_CACHE")
+    os.environ["GAFD_CACHE"] = str(tmp_path_factory.mktemp("gafd_cache"))
+    clear_memory_cache()
+    yield
+    if old is None:
+        os.environ.pop("GAFD_CACHE", None)
+    else:
+        os.environ["GAFD_CACHE"] = old
+    clear_memory_cache()
+
+
+@pytest.fixture(scope="session")
+def cavity_setup() -> PickSetup:
+    left, right = _cavity_fingers()
+    return PickSetup(part_mesh=_ball(), part_mass_kg=MASS, finger_left=left, finger_right=right,
+                     grasp_frame=_grasp_frame())
+
+
+@pytest.fixture(scope="session")
+def flat_setup() -> PickSetup:
+    left, right = _flat_fingers()
+    return PickSetup(part_mesh=_ball(), part_mass_kg=MASS, finger_left=left, finger_right=right,
+                     grasp_frame=_grasp_frame())
+
+
+@pytest.fixture(scope="session")
+def cavity_result(cavity_setup) -> PickResult:
+    return simulate_pick(cavity_setup)
+
+
+# ------------------------------------------------------------------------------ geometry
+def _rest_height(pieces_finger: list[np.ndarray], settle_s: float = 0.5) -> float:
+    """Drop-free rest test: the finger lies with its cavity facing up; a 40 mm ball (0.05 kg)
+    starts 0.5 mm above the exact rest position and settles under gravity. Returns the ball
+    centre's height, mm. The finger is rotated so gripper +x -> world +z and lifted by 32 mm:
+    its top (cavity) face is at z = 14 mm and the cavity's sphere centre at z = 32 mm."""
+    import mujoco
+
+    Ry = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])  # x -> z
+    pieces = [p @ Ry.T + np.array([0.0, 0.0, 32.0]) for p in pieces_finger]
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=R_BALL)
+    attrs = 'friction="0.8 0.001 0" condim="4" solref="0.005 1"'
+    a_f, g_f, assets = mesh_geoms_xml("finger", pieces, attrs=attrs)
+    a_b, g_b, b = mesh_geoms_xml("ball", [np.asarray(ball.vertices)], attrs=attrs)
+    assets.update(b)
+    xml = f"""<mujoco><option timestep="0.002" integrator="implicitfast" cone="elliptic"/>
+      <asset>{a_f}{a_b}</asset>
+      <worldbody>{g_f}
+        <body name="ball" pos="0 0 0.0325"><freejoint/>
+          <inertial pos="0 0 0" mass="{MASS}" diaginertia="8e-6 8e-6 8e-6"/>{g_b}</body>
+      </worldbody></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml, assets=assets)
+    data = mujoco.MjData(model)
+    mujoco.mj_step(model, data, int(round(settle_s / model.opt.timestep)))
+    return float(data.qpos[2] * 1000.0)
+
+
+def test_cavity_kept_by_decomposition(cavity_setup):
+    """The ball rests ~2 mm deep in the cavity where the exact mesh says (centre at z = 32 mm),
+    not on the convex hull (centre at z = 34 mm, on the flat face)."""
+    pieces = collision_geometry(cavity_setup.finger_left)
+    assert pieces.method == "coacd" and pieces.n_pieces > 1
+    z_decomp = _rest_height(pieces.pieces)
+    z_hull = _rest_height([np.asarray(cavity_setup.finger_left.convex_hull.vertices)])
+    assert abs(z_decomp - 32.0) < 0.5, z_decomp
+    assert abs(z_hull - 34.0) < 0.5, z_hull  # the control: one hull loses the cavity
+    assert z_hull - z_decomp > 1.5
+
+
+def test_convex_part_uses_hull_nonconvex_is_decomposed(cavity_setup):
+    ball = _ball()
+    assert is_convex(ball)
+    g = collision_geometry(ball)
+    assert g.method == "hull" and g.n_pieces == 1
+    assert not is_convex(cavity_setup.finger_left)
+    # a non-convex part (a block with a slot, like a gear's tooth gap) is decomposed
+    slot = trimesh.creation.box(extents=[10.0, 30.0, 12.0])
+    slot.apply_translation([0.0, 0.0, 8.0])
+    part = trimesh.creation.box(extents=[30.0, 20.0, 16.0])
+    part.apply_translation([0.0, 0.0, 8.0])
+    part = part.difference(slot, engine="manifold")
+    gp = collision_geometry(part)
+    assert gp.method == "coacd" and gp.n_pieces >= 2
+
+
+def test_geometry_cache_hit_and_atomic_write(tmp_path, monkeypatch):
+    monkeypatch.setenv("GAFD_CACHE", str(tmp_path))
+    clear_memory_cache()
+    left, _ = _cavity_fingers(depth=2.5)  # a mesh no other test decomposes
+    replaced: list[tuple[str, str]] = []
+    real_replace = os.replace
+
+    def spy(src, dst):
+        replaced.append((str(src), str(dst)))
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(geometry_mod.os, "replace", spy)
+    t0 = time.perf_counter()
+    cold = collision_geometry(left)
+    t_cold = time.perf_counter() - t0
+    assert not cold.cache_hit and cold.cache_file is not None and cold.cache_file.exists()
+    # written through a temp file in the same folder, then os.replace'd onto the final name
+    assert len(replaced) == 1
+    src, dst = replaced[0]
+    assert dst == str(cold.cache_file)
+    assert os.path.dirname(src) == os.path.dirname(dst) and src != dst
+    assert not os.path.exists(src)
+    assert [p.name for p in cold.cache_file.parent.iterdir()] == [cold.cache_file.name]
+    clear_memory_cache()  # force a disk read
+    t0 = time.perf_counter()
+    warm = collision_geometry(left)
+    t_warm = time.perf_counter() - t0
+    assert warm.cache_hit and warm.key == cold.key
+    assert t_warm < 0.2 * t_cold, (t_warm, t_cold)
+    assert len(warm.pieces) == len(cold.pieces)
+    for a, b in zip(warm.pieces, cold.pieces):
+        np.testing.assert_array_equal(a, b)
+    # other settings -> other key
+    assert geometry_mod.cache_key(left, DecompositionSettings(tolerance_mm=0.5)) != cold.key
+
+
+def test_corrupt_cache_file_is_rebuilt(tmp_path, monkeypatch):
+    monkeypatch.setenv("GAFD_CACHE", str(tmp_path))
+    clear_memory_cache()
+    left, _ = _cavity_fingers(depth=1.5)
+    key = geometry_mod.cache_key(left, DecompositionSettings())
+    path = geometry_mod.cache_dir() / f"{key}.npz"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(b"not an npz")
+    g = collision_geometry(left)
+    assert not g.cache_hit and g.n_pieces > 1
+    clear_memory_cache()
+    assert collision_geometry(left).cache_hit
+
+
+# ------------------------------------------------------------------------------ the pick
+def test_designed_cavity_fingers_pick_ball(cavity_result):
+    r = cavity_result
+    assert r.success, r.phases
+    assert r.slip_mm < 5.0 and r.rotation_deg < 10.0
+    assert r.holding_force_N > MASS * G
+    assert not r.approach_contact
+    assert r.sim_time_s > 1.0
+    for name in ("lift", "hold", "shake_x", "shake_y", "shake_z", "pull"):
+        assert name in r.phases and not r.phases[name].get("skipped")
+    for ax in "xyz":  # the base really shook at about 2 g
+        assert 1.7 < r.phases[f"shake_{ax}"]["peak_accel_g"] < 2.6
+    assert np.linalg.norm(r.grasp_offset_mm) < 0.5
+    json.dumps(r.to_dict())
+
+
+def test_trial_wall_time(cavity_setup):
+    scene = build_scene(cavity_setup)
+    run_pick(scene)  # warm-up
+    r = run_pick(scene)
+    assert r.wall_time_s < 1.0, r.wall_time_s  # target 0.5 s on one core; slack for loaded CI
+
+
+def test_flat_fingers_lose_ball_under_shake_cavity_keeps_it(cavity_setup, flat_setup):
+    cav = simulate_pick(dataclasses.replace(cavity_setup, **WEAK))
+    flat = simulate_pick(dataclasses.replace(flat_setup, **WEAK))
+    assert cav.success, cav.phases
+    assert not flat.success
+    # the flat fingers lifted and held the ball: it is the shake that loses it
+    assert flat.phases["hold"]["slip_mm"] < 5.0
+    assert max(flat.phases[f"shake_{a}"].get("slip_mm", 0.0) for a in "xyz") > 5.0
+    assert flat.holding_force_N == 0.0
+
+
+def test_cavity_fingers_off_grasp_fail(cavity_setup):
+    r = simulate_pick(dataclasses.replace(cavity_setup, **WEAK), displacement_mm=(0.0, 10.0))
+    assert not r.success
+    assert abs(r.grasp_offset_mm[1] - 10.0) < 1.0
+
+
+def test_cavity_fingers_tenth_grip_force_fail(cavity_setup):
+    r = simulate_pick(dataclasses.replace(cavity_setup, friction=WEAK["friction"],
+                                          grip_force_N=WEAK["grip_force_N"] / 10.0))
+    assert not r.success
+    assert r.slip_mm > 5.0
+
+
+def test_heavy_part_slips(cavity_setup):
+    heavy = 5.0
+    r = simulate_pick(dataclasses.replace(cavity_setup, part_mass_kg=heavy))
+    assert not r.success
+    shake_factor = 1.0 + float(np.max(PickProtocol().shake_peak_accel_g))
+    assert r.holding_force_N < heavy * G * shake_factor
+
+
+def test_determinism(cavity_setup):
+    a = simulate_pick(cavity_setup).to_dict()
+    b = simulate_pick(cavity_setup).to_dict()
+    for d in (a, b):
+        d.pop("wall_time_s")
+        d.pop("build_time_s")
+    assert json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
+
+
+def test_approach_contact(cavity_setup, cavity_result):
+    assert cavity_result.approach_contact is False
+    # no clearance: the cavity fingers overlap the ball's silhouette by 2 mm on the way down
+    r = simulate_pick(dataclasses.replace(cavity_setup, open_clearance_mm=0.0))
+    assert r.approach_contact is True
+
+
+def test_robustness_deterministic(cavity_setup):
+    a = pick_robustness(cavity_setup, trials=3, seed=1)
+    b = pick_robustness(cavity_setup, trials=3, seed=1)
+    c = pick_robustness(cavity_setup, trials=3, seed=2)
+    assert a["trials"] == 3 and 0.0 <= a["success_rate"] <= 1.0
+    assert json.dumps(a["results"]) == json.dumps(b["results"])
+    assert json.dumps(a["results"]) != json.dumps(c["results"])
+    for row in a["results"]:
+        assert math.hypot(*row["displacement_mm"]) <= 2.0 and abs(row["yaw_deg"]) <= 5.0
+    assert a["success_rate"] == 1.0  # 2 mm / 5 deg is well inside this cavity's capture range
+
+
+def test_render_frames(cavity_setup, tmp_path):
+    r = simulate_pick(cavity_setup, dataclasses.replace(PickProtocol(), pull=False),
+                      render_dir=tmp_path)
+    assert r.render is not None
+    assert r.render["backend"] in ("mujoco", "matplotlib")
+    names = sorted(p.name for p in tmp_path.glob("*.png"))
+    assert names == ["after_shake.png", "approach.png", "closed.png", "lifted.png"]
+
+
+def test_render_falls_back_to_matplotlib(cavity_setup, tmp_path, monkeypatch):
+    from gafd.sim import render
+
+    def broken(self):
+        raise RuntimeError("no OpenGL here")
+
+    monkeypatch.setattr(render.FrameRecorder, "_mujoco_renderer", broken)
+    r = simulate_pick(cavity_setup, dataclasses.replace(PickProtocol(), pull=False),
+                      render_dir=tmp_path)
+    assert r.success
+    assert r.render["backend"] == "matplotlib"
+    assert "no OpenGL" in r.render["error"]
+    assert len(list(tmp_path.glob("*.png"))) == 4
+
+
+# ------------------------------------------------------------------------------ errors
+def test_bad_inputs_raise_gafd_errors(cavity_setup):
+    tilted = _grasp_frame()
+    c, s = math.cos(0.3), math.sin(0.3)
+    tilted[:3, :3] = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    with pytest.raises(ConfigError, match="grasp_frame"):
+        simulate_pick(dataclasses.replace(cavity_setup, grasp_frame=tilted))
+    with pytest.raises(ConfigError, match="open_clearance_mm"):
+        simulate_pick(dataclasses.replace(cavity_setup, open_clearance_mm=40.0))
+    with pytest.raises(ConfigError, match="part_mass_kg"):
+        simulate_pick(dataclasses.replace(cavity_setup, part_mass_kg=0.0))
+    sunk = _ball()
+    sunk.apply_translation([0.0, 0.0, -5.0])
+    with pytest.raises(WorkpieceError, match="below the"):
+        simulate_pick(dataclasses.replace(cavity_setup, part_mesh=sunk))
+    open_mesh = _ball()
+    open_mesh.update_faces(np.arange(len(open_mesh.faces)) > 3)
+    with pytest.raises(WorkpieceError, match="closed volume"):
+        simulate_pick(dataclasses.replace(cavity_setup, part_mesh=open_mesh))
+    with pytest.raises(ConfigError, match="solref"):
+        simulate_pick(cavity_setup, PickProtocol(timestep_s=0.004))
+    with pytest.raises(GafdError):
+        pick_robustness(cavity_setup, trials=0)
