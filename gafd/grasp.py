@@ -377,6 +377,7 @@ def rank_candidates(
     n_random_dirs: int = 128,
     facets_per_hull: int = 2,
     descent_iters: int = 12,
+    max_learned: int = 2048,
 ) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
     """Bound-and-prune search for the top K epsilons of a batch of wrench sets.
 
@@ -434,7 +435,8 @@ def rank_candidates(
         # tighten with the learned directions each has not seen yet
         stale = look[seen[look] < len(learned)]
         if len(stale):
-            lo = seen[stale].min()
+            # only the most recent `max_learned` directions: any subset gives a valid bound
+            lo = max(int(seen[stale].min()), len(learned) - max_learned)
             nb, na = support_bound(wrenches[stale], learned[lo:])
             better = nb < bound[stale]
             bound[stale[better]] = nb[better]

@@ -354,6 +354,7 @@ def merge(
     order_left: Sequence[str] | None = None,
     order_right: Sequence[str] | None = None,
     params: MergeParams | None = None,
+    part_params: Mapping[str, MergeParams] | None = None,
 ) -> MergeResult:
     """Merge the fingertips of several parts into one left and one right fingertip (Fig. 2).
 
@@ -363,6 +364,8 @@ def merge(
         order_left, order_right: subtraction orders (permutations of the names, main part
             first); None: :func:`paper_order` on that jaw's own-fingertip (Ap, As).
         params: :class:`MergeParams`.
+        part_params: per-part overrides used for that part's epsilon (its own friction and
+            contact model when the parts are of different materials).
 
     Returns:
         The :class:`MergeResult`.
@@ -432,8 +435,8 @@ def merge(
             ap_before={jn: initial[n][k].projected_area_mm2() for k, jn in enumerate(JAWS)},
             as_before={jn: initial[n][k].true_area_mm2() for k, jn in enumerate(JAWS)},
             before=before, after=after, shift_mm=shifts[n],
-            epsilon_initial=_epsilon(parts[n], before["left"], before["right"], params),
-            epsilon_final=_epsilon(parts[n], after["left"], after["right"], params),
+            epsilon_initial=_epsilon(parts[n], before["left"], before["right"], (part_params or {}).get(n, params)),
+            epsilon_final=_epsilon(parts[n], after["left"], after["right"], (part_params or {}).get(n, params)),
         )
     return MergeResult(
         left=merged["left"], right=merged["right"], parts=results,

@@ -89,7 +89,14 @@ def clean_mesh(mesh: trimesh.Trimesh, source: str = "mesh") -> trimesh.Trimesh:
         raise WorkpieceError(f"{source}: {bad} vertices have NaN or infinite coordinates")
     m = trimesh.Trimesh(vertices=v.copy(), faces=np.asarray(mesh.faces).copy(), process=False)
     m.merge_vertices(merge_tex=True, merge_norm=True)
-    m.update_faces(m.nondegenerate_faces())
+    nondegenerate = m.nondegenerate_faces()
+    if not nondegenerate.all():
+        # Zero-area slivers (three distinct collinear vertices) can be what closes a CAD export's
+        # surface (pb_diff_stand.stl): drop degenerate faces unless that opens a closed mesh.
+        trimmed = m.copy()
+        trimmed.update_faces(nondegenerate)
+        if trimmed.is_watertight or not m.is_watertight:
+            m = trimmed
     m.update_faces(m.unique_faces())
     m.remove_unreferenced_vertices()
     if len(m.faces) == 0:
