@@ -14,6 +14,12 @@ materials:
   pla:        {density_kg_m3: 1240, youngs_modulus_GPa: 3.5,   kind: both,   printable: true,  source: "[MW]"}
   petg:       {density_kg_m3: 1270, youngs_modulus_GPa: 2.1,   kind: both,   printable: true,  source: "[MW]"}
   tpu_95a:    {density_kg_m3: 1210, youngs_modulus_GPa: 0.026, kind: finger, printable: true,  source: "[MW]"}
+  # a PLA finger printed with a TPU 95A contact skin on the fingertip (two-material FDM): the body's
+  # stiffness and density are PLA's, the contact friction is TPU's (pairs below)
+  pla_tpu_pad: {density_kg_m3: 1240, youngs_modulus_GPa: 3.5, kind: finger, printable: true, source: "[MW] PLA body; friction of TPU 95A"}
+  # a PLA finger printed with a TPU 95A contact skin on the fingertip (two-material FDM): the body's
+  # stiffness and density are PLA's, the contact friction is TPU's (pairs below)
+  pla_tpu_pad: {density_kg_m3: 1240, youngs_modulus_GPa: 3.5, kind: finger, printable: true, source: "[MW] PLA body; friction of TPU 95A"}
   ptfe:       {density_kg_m3: 2200, youngs_modulus_GPa: 0.5,   kind: finger, printable: false, source: "[ET-D] [ET-E]"}
   aluminium:  {density_kg_m3: 2700, youngs_modulus_GPa: 69,    kind: both,   printable: false, source: "[ET-D] [ET-E]"}
   steel:      {density_kg_m3: 7850, youngs_modulus_GPa: 200,   kind: both,   printable: false, source: "[ET-D] [ET-E]"}
@@ -42,6 +48,14 @@ friction:
   - {finger: tpu_95a, part: petg,      mu: 0.70, source: "[PL] [ET-F]"}
   - {finger: tpu_95a, part: cardboard, mu: 0.60, source: "[ET-F]"}
   - {finger: tpu_95a, part: rubber,    mu: 0.90, source: "[ET-F]"}
+  # finger: pla_tpu_pad (the TPU skin touches the part: TPU's coefficients)
+  - {finger: pla_tpu_pad, part: steel,     mu: 0.60, source: "as tpu_95a"}
+  - {finger: pla_tpu_pad, part: aluminium, mu: 0.60, source: "as tpu_95a"}
+  - {finger: pla_tpu_pad, part: abs,       mu: 0.70, source: "as tpu_95a"}
+  - {finger: pla_tpu_pad, part: pla,       mu: 0.70, source: "as tpu_95a"}
+  - {finger: pla_tpu_pad, part: petg,      mu: 0.70, source: "as tpu_95a"}
+  - {finger: pla_tpu_pad, part: cardboard, mu: 0.60, source: "as tpu_95a"}
+  - {finger: pla_tpu_pad, part: rubber,    mu: 0.90, source: "as tpu_95a"}
   # finger: aluminium (machined jaws)
   - {finger: aluminium, part: steel,     mu: 0.60, source: "[ET-F] 0.61"}
   - {finger: aluminium, part: aluminium, mu: 0.60, source: "[ET-F] capped"}

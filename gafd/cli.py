@@ -19,7 +19,7 @@ def _add_part_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--units", default="mm", choices=["mm", "m", "cm", "inch"], help="unit the mesh file is stored in (default mm)")
     p.add_argument("--pose", type=int, default=0, help="stable pose index, most likely first (default 0)")
     p.add_argument("--gripper", default=None, help="shipped gripper name or YAML file (default yumi_smart_gripper)")
-    p.add_argument("--finger-material", default=None, help="finger material (default tpu_95a)")
+    p.add_argument("--finger-material", default=None, help="finger material (default pla_tpu_pad: PLA finger with a TPU contact skin)")
     p.add_argument("--part-material", default=None, help="part material (default aluminium)")
 
 
@@ -61,6 +61,91 @@ def _cmd_rank(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Progress:
+    """One tqdm bar over the pipeline's stages (on stderr)."""
+
+    def __init__(self, total: int, enabled: bool) -> None:
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, desc="gafd", unit="stage", disable=not enabled, file=sys.stderr, leave=False)
+
+    def __call__(self, stage: str) -> None:
+        self.bar.set_description_str(stage)
+        self.bar.update(1)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def _design_config_from_args(args: argparse.Namespace):
+    from gafd.design_config import DesignConfig, PartSpec, load_design_config
+
+    if args.part:
+        if args.config:
+            raise GafdError("give either a CONFIG or --part files, not both")
+        parts = [PartSpec(name=Path(p).stem, file=str(Path(p).resolve()), units=args.units, pose=args.pose, material=args.part_material or "aluminium") for p in args.part]
+        names = [p.name for p in parts]
+        if len(set(names)) != len(names):
+            parts = [p.model_copy(update={"name": f"{p.name}_{i}"}) for i, p in enumerate(parts)]
+        cfg = DesignConfig(name="_".join(p.name for p in parts)[:60], parts=parts)
+    else:
+        cfg = load_design_config(args.config or "case_study_1")
+    upd = {}
+    if args.gripper:
+        upd["gripper"] = args.gripper
+    if args.finger_material:
+        upd["finger_material"] = args.finger_material
+    return cfg.model_copy(update=upd) if upd else cfg
+
+
+def _cmd_design(args: argparse.Namespace) -> int:
+    from gafd.export import write_design
+    from gafd.pipeline import run_design, simulate_design
+    from gafd.report import design_markdown
+
+    cfg = _design_config_from_args(args)
+    out = Path(args.out) if args.out else Path("gafd-out") / cfg.name
+    if out.exists() and any(out.iterdir()) and not args.force:
+        raise GafdError(f"{out} exists and is not empty; pass --force to replace it")
+    bar = _Progress(total=len(cfg.parts) + 4 + (1 if args.validate else 0), enabled=not args.quiet)
+    try:
+        design = run_design(cfg, progress=bar)
+        if args.validate and design.feasible:
+            bar("MuJoCo pick")
+            design.sim = simulate_design(design, robustness_trials=args.robustness)
+    finally:
+        bar.close()
+    report = design.report()
+    path = write_design(out, report=report, report_md=design_markdown(report), force=args.force, design=design)
+    t = report["timing_s"]
+    if design.feasible:
+        print(f"designed {cfg.name}: {len(cfg.parts)} parts, fingers in {path} ({t.get('total', 0):.2f} s)")
+    else:
+        print(f"designed nothing for {cfg.name} ({t.get('total', 0):.2f} s); reasons:")
+        for r in design.reasons:
+            print(f"  - {r}")
+    for p in report["parts"]:
+        if "epsilon_final" in p:
+            line = (f"  {p['name']:<16} epsilon {p['grasp']['epsilon']:.4f} -> final {p['epsilon_final']:.4f}  "
+                    f"Ap L/R {p['contact']['left']['Ap_mm2']:.0f}/{p['contact']['right']['Ap_mm2']:.0f} mm2  "
+                    f"collision-free {p.get('collision_free')}")
+            if "sim" in p:
+                line += f"  pick {'ok' if p['sim']['success'] else 'FAILED'}"
+            print(line)
+    print(f"report: {path / 'report.md'}")
+    return 0
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    from gafd.validate import validate_folder
+
+    res = validate_folder(Path(args.dir), robustness_trials=args.robustness, render=not args.no_render)
+    for name, r in res.items():
+        print(f"  {name:<16} success {r['success']}  slip {r['slip_mm']:.2f} mm  rotation {r['rotation_deg']:.1f} deg  "
+              f"holding {r['holding_force_N']:.1f} N  robustness {r.get('robustness', {}).get('success_rate', float('nan')):.2f}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``gafd``."""
     ap = argparse.ArgumentParser(prog="gafd", description="Automated multi-function finger design for parallel-jaw grippers")
@@ -74,6 +159,23 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--json", type=Path, default=None, help="write the ranking as JSON here")
     r.set_defaults(func=_cmd_rank)
+
+    d = sub.add_parser("design", help="design multi-function fingers (default: the paper's case study 1)")
+    d.add_argument("config", nargs="?", default=None, help="design YAML or shipped case study name (default case_study_1)")
+    d.add_argument("--part", action="append", default=[], metavar="FILE", help="a part mesh (repeat for several parts) instead of a CONFIG")
+    _add_part_options(d)
+    d.add_argument("--out", default=None, help="output folder (default ./gafd-out/<name>)")
+    d.add_argument("--force", action="store_true", help="replace an existing output folder")
+    d.add_argument("--validate", action="store_true", help="also run the MuJoCo pick test of every part")
+    d.add_argument("--robustness", type=int, default=8, help="displaced-start pick trials per part with --validate (default 8)")
+    d.add_argument("--quiet", action="store_true", help="no progress bar")
+    d.set_defaults(func=_cmd_design)
+
+    v = sub.add_parser("validate", help="MuJoCo pick test of a design folder; adds a sim block per part to its report.json")
+    v.add_argument("dir", help="a folder written by gafd design")
+    v.add_argument("--robustness", type=int, default=8, help="displaced-start trials per part (default 8)")
+    v.add_argument("--no-render", action="store_true", help="no PNG frames")
+    v.set_defaults(func=_cmd_validate)
 
     return ap
 

@@ -201,5 +201,5 @@ def load_materials(path: str | Path | None = None) -> MaterialTable:
 
 
 DEFAULT_GRIPPER = "yumi_smart_gripper"
-DEFAULT_FINGER_MATERIAL = "tpu_95a"
+DEFAULT_FINGER_MATERIAL = "pla_tpu_pad"
 DEFAULT_PART_MATERIAL = "aluminium"

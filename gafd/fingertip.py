@@ -431,6 +431,33 @@ def _floor(surface: np.ndarray, u_base: float, params: FingertipParams) -> tuple
     return np.where(low, lo, surface), int(low.sum())
 
 
+def carve_surface(u_hit: np.ndarray, cap: float, res_mm: float, max_slope: float = 2.0) -> np.ndarray:
+    """The fingertip surface a part carves: ``min(u_hit, cap)``, made safe at steep steps.
+
+    The mesh interpolates linearly between grid nodes, so across a step (a part edge: a hit next
+    to a miss, a tooth next to a gap) the interpolated surface would cut into the part. Wherever a
+    node stands more than ``max_slope * res_mm`` above a neighbour (8-neighbourhood), it is lowered
+    to that neighbour: the step moves one cell outward, off the part. Smooth surfaces (slope below
+    ``max_slope``) are untouched, so their contact areas stay exact to the grid.
+
+    Args:
+        u_hit: (ny, nz) depth of the part along u, ``inf`` where the ray misses, mm.
+        cap: the blank's front, mm.
+        res_mm: grid spacing, mm.
+        max_slope: largest slope (rise per run) kept as it is.
+
+    Returns:
+        (ny, nz) surface depth, mm.
+    """
+    from scipy.ndimage import minimum_filter
+
+    s = np.minimum(u_hit, cap)
+    low = minimum_filter(s, size=3, mode="nearest")
+    with np.errstate(invalid="ignore"):  # inf - inf where a whole neighbourhood misses
+        step = (s - low) > max_slope * res_mm
+    return np.where(step, low, s)
+
+
 def build_fingertip(
     part: trimesh.Trimesh,
     grasp: GraspSet,
@@ -469,7 +496,7 @@ def build_fingertip(
     ps = cast_part(mesh_g, j, y, z)
     u_front = u_c + params.imprint_mm
     u_base = u_front - params.tip_thickness_mm
-    surface, n_floor = _floor(np.minimum(ps.u_hit, u_front), u_base, params)
+    surface, n_floor = _floor(carve_surface(ps.u_hit, u_front, params.res_mm), u_base, params)
     return Fingertip(
         jaw=j, y=y, z=z, surface=surface, u_front=u_front, u_base=u_base, res_mm=params.res_mm,
         center_index=ci, u_contact=u_c, frame=grasp.gripper_frame(), part=ps, n_floor=n_floor,

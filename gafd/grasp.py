@@ -9,6 +9,8 @@ Feasibility, in this order (each filter's removals are counted and explained):
 
 1. facing: each contact's outward normal is within ``max_facing_angle_deg`` of the direction
    against its jaw's motion (left: -axis, right: +axis);
+   level: the line between the pair's contacts tilts at most ``max_tilt_deg`` from horizontal
+   (the jaws push along the horizontal axis; contacts at different heights make a couple);
 2. stroke: the part's width along the axis plus the open clearance on both sides fits the
    gripper's largest opening;
 3. reach: the lowest contact is within the finger length below the part's top;
@@ -35,7 +37,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import trimesh
 
-from gafd.config import Gripper, MaterialTable
+from gafd.config import DEFAULT_FINGER_MATERIAL, Gripper, MaterialTable
 from gafd.contact import ContactSpec, contact_model
 from gafd.grasp_set import GraspSet
 from gafd.quality import contact_wrenches, fibonacci_directions, full_rank, hull_epsilon, support_bound
@@ -51,6 +53,8 @@ class GraspParams:
         top: K, grasp sets returned.
         max_facing_angle_deg: largest angle between a contact's outward normal and the direction
             against its jaw's motion, degrees.
+        max_tilt_deg: largest tilt from horizontal of the line between the left and the right
+            contact of the base pair, degrees.
         clearance_mm: open clearance per side between the part and a fingertip, mm.
         cone_edges: edges of the friction pyramid.
         tolerance: relative tie tolerance of the pruned search (0: exact top K).
@@ -60,12 +64,15 @@ class GraspParams:
         fit_margin_mm: margin of a jaw's contacts from the fingertip face's edges, mm.
         visibility_bins: number of horizontal directions on which contact visibility is cast.
         patch_radius_mm: soft-contact patch radius (torsional friction), mm.
+        min_tip_below_mm: contacts are at least this high above the lowest fingertip height
+            (gripper ``finger_clearance_mm``), so that the fingertip reaches below them, mm.
         seed: seed of the point cloud and the sampling.
     """
 
     n_points: int = 300
     top: int = 10
     max_facing_angle_deg: float = 40.0
+    max_tilt_deg: float = 15.0
     clearance_mm: float = 2.0
     cone_edges: int = 8
     tolerance: float = 0.005
@@ -75,6 +82,7 @@ class GraspParams:
     fit_margin_mm: float = 1.0
     visibility_bins: int = 120
     patch_radius_mm: float = 3.0
+    min_tip_below_mm: float = 2.0
     seed: int = 0
 
     def key(self) -> str:
@@ -216,6 +224,16 @@ def _generate(
             f"a contact's normal is more than {params.max_facing_angle_deg:g} deg from its jaw's closing direction: "
             f"{removed['facing']} candidates"
         )
+    i, j, axis = i[ok], j[ok], axis[ok]
+
+    # 1b. level: the jaws squeeze along the horizontal axis; contacts at different heights make a
+    # couple F * dz that turns the part out of the grip
+    dz = np.abs(P[j, 2] - P[i, 2])
+    dh = np.einsum("bi,bi->b", P[j] - P[i], axis)
+    ok = dz <= np.tan(np.radians(params.max_tilt_deg)) * np.maximum(dh, 1e-9)
+    removed["level"] = int((~ok).sum())
+    if removed["level"]:
+        reasons["level"] = f"the line between the jaws' contacts tilts more than {params.max_tilt_deg:g} deg from horizontal: {removed['level']} candidates"
     i, j, axis = i[ok], j[ok], axis[ok]
 
     # 2. stroke
@@ -483,7 +501,7 @@ def rank_grasps(
     gripper: Gripper,
     materials: MaterialTable,
     *,
-    finger_material: str = "tpu_95a",
+    finger_material: str = DEFAULT_FINGER_MATERIAL,
     n_points: int | None = None,
     top: int | None = None,
     seed: int | None = None,
@@ -512,7 +530,7 @@ def rank_grasps(
     mu = materials.mu(finger_material, part.material)
     spec = contact_model(mu, p.patch_radius_mm)
     rng = np.random.default_rng(p.seed)
-    cloud = point_cloud(part, p.n_points, min_height_mm=gripper.finger_clearance_mm, seed=rng)
+    cloud = point_cloud(part, p.n_points, min_height_mm=gripper.finger_clearance_mm + p.min_tip_below_mm, seed=rng)
     timing["point_cloud"] = time.perf_counter() - t0
 
     t = time.perf_counter()

@@ -45,6 +45,7 @@ from gafd.fingertip import (
     Fingertip,
     FingertipParams,
     PartSurface,
+    carve_surface,
     cast_part,
     face_grid,
     fingertip_pair,
@@ -403,12 +404,12 @@ def merge(
         surfaces[jname] = ps
         u_front = u_c + fp.imprint_mm
         u_base = u_front - fp.tip_thickness_mm
-        s = np.minimum(ps[main].u_hit, u_front)
+        s = carve_surface(ps[main].u_hit, u_front, fp.res_mm)
         shifts[main][jname] = None
         for n in order[1:]:
             _, u_cp = jaw_contact(grasps[n], j)
             shift = float(s[ci] - u_cp - params.delta_mm)
-            s = np.minimum(s, ps[n].u_hit + shift)
+            s = np.minimum(s, carve_surface(ps[n].u_hit + shift, np.inf, fp.res_mm))
             shifts[n][jname] = shift
         lo = u_base + fp.min_floor_mm
         n_floor = int((s < lo).sum())

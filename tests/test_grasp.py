@@ -25,7 +25,7 @@ def _brute_force(part, params: GraspParams, finger: str = "tpu_95a"):
     """Exact epsilon of every feasible candidate, built the way rank_grasps builds them."""
     spec = contact_model(MATS.mu(finger, part.material), params.patch_radius_mm)
     rng = np.random.default_rng(params.seed)
-    cloud = point_cloud(part, params.n_points, min_height_mm=YUMI.finger_clearance_mm, seed=rng)
+    cloud = point_cloud(part, params.n_points, min_height_mm=YUMI.finger_clearance_mm + params.min_tip_below_mm, seed=rng)
     cand, *_ = _generate(part, cloud, spec, YUMI, params, rng)
     R = _local_frames(cand.axis)
     pts = cloud.points[cand.idx]

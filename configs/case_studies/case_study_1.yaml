@@ -7,7 +7,7 @@
 name: case_study_1
 description: Ball (40 mm) and rack gear in its first stable pose (lying on its side)
 gripper: yumi_smart_gripper
-finger_material: tpu_95a
+finger_material: pla_tpu_pad
 parts:
   - name: ball
     shape: {kind: ball, params: {diameter: 40.0}}

@@ -4,7 +4,7 @@
 name: case_study_2
 description: Ball (40 mm) and rack gear in its second stable pose (standing on its base, teeth up)
 gripper: yumi_smart_gripper
-finger_material: tpu_95a
+finger_material: pla_tpu_pad
 parts:
   - name: ball
     shape: {kind: ball, params: {diameter: 40.0}}

@@ -1,0 +1,150 @@
+"""Benchmark of ``gafd/MultiFunctionFinger-v0``: decision steps/s, episode times, cold reset.
+
+Run: ``python bench/bench_env.py [--episodes 200] [--sim] [--json out.json]``. Threads are pinned to
+one (``OMP_NUM_THREADS=1``, ``torch.set_num_threads(1)`` where torch is loaded) so the figures
+are those of one core, as when the env shares a 2-core machine with a learner.
+
+Figures (all wall-clock, this process):
+
+* ``steps_per_s``: decision steps that are not the final one, caches warm (the unwrapped env,
+  and through ``gymnasium.make`` with its wrappers);
+* ``episode_ms``: a whole 2-part case-study episode (reset + 4 steps) with every cache warm
+  (stage 1-2, candidate features and the built design), simulation off; ``episode_build_ms``:
+  the same with the design built afresh (build_design + clash check: the design cache cleared);
+* ``episode_sim_ms``: with the MuJoCo pick (``--sim``; needs ``gafd.pipeline.simulate_design``),
+  design cache cleared, so build + pick;
+* ``reset_cold_s``: reset on a procedural task never seen (stage 1-2 and candidate features).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+
+def _pin_threads() -> None:
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
+
+
+def _episode(env, options=None, policy="baseline", rng=None):
+    obs, info = env.reset(options=options)
+    u = env.unwrapped
+    done, total, steps = False, 0.0, 0
+    while not done:
+        if policy == "baseline":
+            a = u.baseline_action()
+        else:
+            m = u.action_masks()
+            a = int(rng.choice(np.flatnonzero(m)))
+        obs, r, term, trunc, info = env.step(a)
+        total += r
+        steps += 1
+        done = term or trunc
+    return total, steps, info
+
+
+def bench_steps(env, n: int = 20000) -> float:
+    """Non-final decision steps per second: reset once, replay the first decision repeatedly."""
+    u = env.unwrapped
+    env.reset(options={"task_index": 0})
+    # a 2-part episode has 3 non-final steps; time only those (restore the state by reset)
+    t_steps, count = 0.0, 0
+    while count < n:
+        env.reset(options={"task_index": count % 2})
+        for _ in range(3):
+            a = u.baseline_action()
+            t = time.perf_counter()
+            env.step(a)
+            t_steps += time.perf_counter() - t
+            count += 1
+        env.step(u.baseline_action())  # the final one, not timed
+    return count / t_steps
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=20000)
+    ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--cold", type=int, default=3, help="procedural cold resets to time")
+    ap.add_argument("--sim", action="store_true", help="also time episodes with the MuJoCo pick")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args(argv)
+    _pin_threads()
+
+    import gymnasium as gym
+
+    import envs  # noqa: F401
+    from envs.multifunction_finger import MultiFunctionFingerEnv, _DESIGNS
+
+    out: dict[str, float] = {}
+    raw = MultiFunctionFingerEnv("case_studies")
+    made = gym.make(envs.ENV_ID, task_set="case_studies")
+    for idx in (0, 1):  # warm every cache
+        _episode(raw, {"task_index": idx})
+    out["steps_per_s_unwrapped"] = bench_steps(raw, args.steps)
+    out["steps_per_s_make"] = bench_steps(made, args.steps)
+
+    times = []
+    for i in range(args.episodes):
+        t = time.perf_counter()
+        _episode(raw, {"task_index": i % 2})
+        times.append(time.perf_counter() - t)
+    out["episode_ms_median"] = 1000 * statistics.median(times)
+    out["episode_ms_max"] = 1000 * max(times)
+
+    times = []
+    for i in range(4):
+        _DESIGNS.clear()
+        t = time.perf_counter()
+        _episode(raw, {"task_index": i % 2})
+        times.append(time.perf_counter() - t)
+    out["episode_build_ms_median"] = 1000 * statistics.median(times)
+
+    rng = np.random.default_rng(0)
+    times = []
+    for i in range(args.episodes):
+        t = time.perf_counter()
+        _episode(raw, {"task_index": i % 2}, policy="random", rng=rng)
+        times.append(time.perf_counter() - t)
+    out["random_episode_ms_median (design cache fills)"] = 1000 * statistics.median(times)
+
+    if args.sim:
+        sim = MultiFunctionFingerEnv("case_studies", simulate=True)
+        times = []
+        for i in range(2):
+            _DESIGNS.clear()
+            t = time.perf_counter()
+            _, _, info = _episode(sim, {"task_index": i % 2})
+            times.append(time.perf_counter() - t)
+        out["episode_sim_ms_median"] = 1000 * statistics.median(times)
+
+    proc = MultiFunctionFingerEnv("procedural:train")
+    times, parts = [], []
+    for s in range(args.cold):
+        t = time.perf_counter()
+        proc.reset(seed=10_000 + s)
+        times.append(time.perf_counter() - t)
+        parts.append(proc.n_parts)
+    out["reset_cold_s_median"] = statistics.median(times)
+    out["reset_cold_s_max"] = max(times)
+    out["reset_cold_parts_mean"] = float(np.mean(parts))
+
+    for k, v in out.items():
+        print(f"{k:48s} {v:12.3f}")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,40 @@
+"""Gymnasium environments of GAFD.
+
+Importing this package registers ``gafd/MultiFunctionFinger-v0`` (entry point
+:class:`envs.multifunction_finger.MultiFunctionFingerEnv`), so that::
+
+    import gymnasium as gym
+    import envs  # noqa: F401  (or rely on the ``gymnasium.envs`` entry point of the package)
+    env = gym.make("gafd/MultiFunctionFinger-v0", task_set="case_studies")
+
+Task sets live in :mod:`envs.tasks`. The package never imports ``agents``; ``gafd`` never imports it.
+"""
+
+from __future__ import annotations
+
+ENV_ID = "gafd/MultiFunctionFinger-v0"
+
+__all__ = ["ENV_ID", "MultiFunctionFingerEnv", "register_envs"]
+
+
+def register_envs() -> None:
+    """Register the GAFD environments with Gymnasium (idempotent; the ``gymnasium.envs`` entry point)."""
+    from gymnasium.envs.registration import register, registry
+
+    if ENV_ID not in registry:
+        register(
+            id=ENV_ID,
+            entry_point="envs.multifunction_finger:MultiFunctionFingerEnv",
+            # no max_episode_steps: an episode has at most 3 * max_parts - 2 steps and ends itself
+        )
+
+
+def __getattr__(name: str):  # lazy: registering must not import the pipeline
+    if name == "MultiFunctionFingerEnv":
+        from envs.multifunction_finger import MultiFunctionFingerEnv
+
+        return MultiFunctionFingerEnv
+    raise AttributeError(name)
+
+
+register_envs()

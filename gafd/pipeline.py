@@ -1,0 +1,451 @@
+"""The whole GAFD pipeline: parts -> ranked grasps -> fingertips -> merge -> bodies -> clash -> files.
+
+Two steps, so that a caller (the CLI, the Gymnasium environment) can make the design decisions:
+
+* :func:`prepare` runs data arrangement and the grasp stage for every part (cached by a content
+  hash of mesh, pose, gripper, materials and every grasp-stage parameter);
+* :func:`build_design` takes the decisions (which ranked grasp set per part, the subtraction order
+  per finger) and runs the finger design stage, the body and the clash check.
+
+:func:`run_design` does both with the paper's decisions (best epsilon, order by Ap then As) and
+exports the result.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from collections import OrderedDict
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from gafd import shapes
+from gafd.body import BodyParams, Finger, build_finger
+from gafd.clash import ClashResult, clash_check
+from gafd.config import Gripper, MaterialTable, load_gripper, load_materials
+from gafd.contact import ContactSpec
+from gafd.design_config import DesignConfig, PartSpec
+from gafd.errors import ConfigError, InfeasibleDesign
+from gafd.fingertip import FingertipParams, part_in_gripper_frame, table_z
+from gafd.grasp import GraspParams, RankResult, rank_grasps
+from gafd.grasp_set import GraspSet
+from gafd.multifunction import MergeParams, MergeResult, merge, paper_order
+from gafd.workpiece import Part, load_mesh, make_part, mesh_hash
+
+Progress = Callable[[str], None]
+
+
+def _quiet(_: str) -> None:
+    pass
+
+
+# ----------------------------------------------------------------------------- stage 1-2, cached
+
+
+@dataclass
+class PreparedPart:
+    """A part in its pose with its ranked grasp sets."""
+
+    spec: PartSpec
+    part: Part
+    ranking: RankResult
+
+    @property
+    def name(self) -> str:
+        return self.part.name
+
+
+@dataclass
+class Prepared:
+    """Everything stages 1-2 produce for a job."""
+
+    config: DesignConfig
+    gripper: Gripper
+    materials: MaterialTable
+    parts: dict[str, PreparedPart]
+    timing_s: dict[str, float]
+
+    @property
+    def names(self) -> list[str]:
+        return list(self.parts)
+
+
+_CACHE: OrderedDict[str, tuple[Part, RankResult]] = OrderedDict()
+_CACHE_SIZE = 256
+_MESH_CACHE: OrderedDict[str, trimesh.Trimesh] = OrderedDict()
+
+
+def clear_cache() -> None:
+    """Forget every cached part and ranking."""
+    _CACHE.clear()
+    _MESH_CACHE.clear()
+
+
+def cache_info() -> dict[str, int]:
+    """Sizes of the in-memory caches."""
+    return {"rankings": len(_CACHE), "meshes": len(_MESH_CACHE)}
+
+
+def _spec_mesh(spec: PartSpec) -> trimesh.Trimesh:
+    if spec.shape is not None:
+        key = "shape:" + spec.shape.kind + repr(sorted(spec.shape.params.items()))
+    else:
+        p = Path(spec.file or "")
+        st = p.stat() if p.exists() else None
+        key = f"file:{p.resolve()}:{spec.units}:{st.st_mtime_ns if st else 0}:{st.st_size if st else 0}"
+    hit = _MESH_CACHE.get(key)
+    if hit is None:
+        hit = shapes.make_shape(spec.shape.kind, **spec.shape.params) if spec.shape is not None else load_mesh(spec.file, units=spec.units)  # type: ignore[arg-type]
+        _MESH_CACHE[key] = hit
+        while len(_MESH_CACHE) > _CACHE_SIZE:
+            _MESH_CACHE.popitem(last=False)
+    return hit
+
+
+def grasp_params(cfg: DesignConfig, gripper: Gripper) -> GraspParams:
+    """The grasp-stage parameters of a job."""
+    g = cfg.grasp
+    return GraspParams(
+        n_points=g.n_points, top=g.top, max_facing_angle_deg=g.max_facing_angle_deg,
+        clearance_mm=g.clearance_mm, tolerance=g.tolerance, dedup_mm=g.dedup_mm, seed=g.seed,
+    )
+
+
+def prepare_part(spec: PartSpec, gripper: Gripper, materials: MaterialTable, finger_material: str, params: GraspParams) -> tuple[Part, RankResult, bool]:
+    """Stage 1-2 for one part, cached. Returns (part, ranking, cache_hit).
+
+    The cache key covers the mesh content, the pose, the part material and its friction with
+    the finger material, the whole gripper record and every grasp-stage parameter.
+    """
+    mesh = _spec_mesh(spec)
+    mu = materials.mu(finger_material, spec.material)
+    key = hashlib.sha256(
+        "|".join([
+            mesh_hash(mesh), str(spec.pose), spec.name, spec.material, finger_material, repr(mu),
+            repr(materials.material(spec.material)), gripper.model_dump_json(), params.key(),
+        ]).encode()
+    ).hexdigest()
+    hit = _CACHE.get(key)
+    if hit is not None:
+        _CACHE.move_to_end(key)
+        return hit[0], hit[1], True
+    part = make_part(mesh, name=spec.name, material=spec.material, materials=materials, pose=spec.pose, gripper=gripper, source=spec.file)
+    ranking = rank_grasps(part, gripper, materials, finger_material=finger_material, params=params)
+    _CACHE[key] = (part, ranking)
+    while len(_CACHE) > _CACHE_SIZE:
+        _CACHE.popitem(last=False)
+    return part, ranking, False
+
+
+def prepare(cfg: DesignConfig, *, progress: Progress = _quiet) -> Prepared:
+    """Data arrangement and the grasp stage for every part of a job."""
+    t0 = time.perf_counter()
+    gripper = load_gripper(cfg.gripper)
+    materials = load_materials()
+    materials.material(cfg.finger_material)
+    params = grasp_params(cfg, gripper)
+    parts: dict[str, PreparedPart] = {}
+    for spec in cfg.parts:
+        progress(f"grasp stage: {spec.name}")
+        part, ranking, _ = prepare_part(spec, gripper, materials, cfg.finger_material, params)
+        parts[spec.name] = PreparedPart(spec, part, ranking)
+    return Prepared(cfg, gripper, materials, parts, {"grasp_stage": time.perf_counter() - t0})
+
+
+# ----------------------------------------------------------------------------- stage 3
+
+
+@dataclass
+class PartDesign:
+    """One part's outcome in a design."""
+
+    name: str
+    grasp: GraspSet
+    grasp_index: int
+    contact: ContactSpec
+    clash: ClashResult | None
+    mass_kg: float
+    source: dict = field(default_factory=dict)
+
+    def summary(self, merged: MergeResult | None) -> dict:
+        pr = merged.parts[self.name] if merged is not None else None
+        out: dict = {
+            "name": self.name,
+            "source": self.source,
+            "mass_kg": self.mass_kg,
+            "contact_model": self.contact.model,
+            "mu": self.contact.mu,
+            "grasp": {"index": self.grasp_index, **self.grasp.to_dict()},
+        }
+        if pr is not None:
+            out["contact"] = {
+                jaw: {
+                    "Ap_mm2": float(pr.after[jaw].ap_mm2), "As_mm2": float(pr.after[jaw].as_mm2),
+                    "Ap_own_mm2": float(pr.ap_before[jaw]), "As_own_mm2": float(pr.as_before[jaw]),
+                    "advance_mm": float(pr.after[jaw].advance_mm), "n_nodes": int(pr.after[jaw].n_nodes),
+                }
+                for jaw in ("left", "right")
+            }
+            out["epsilon_initial"] = float(pr.epsilon_initial)
+            out["epsilon_final"] = float(pr.epsilon_final)
+        if self.clash is not None:
+            out["collision_free"] = bool(self.clash.collision_free)
+            out["clash"] = self.clash.to_dict()
+        return out
+
+
+@dataclass
+class Design:
+    """A finished (or refused) multi-function finger design."""
+
+    prepared: Prepared
+    feasible: bool
+    reasons: list[str]
+    parts: dict[str, PartDesign]
+    merged: MergeResult | None = None
+    fingers: dict[str, Finger] = field(default_factory=dict)
+    order: dict[str, list[str]] = field(default_factory=dict)
+    timing_s: dict[str, float] = field(default_factory=dict)
+    sim: dict[str, dict] = field(default_factory=dict)
+
+    def placed(self, name: str) -> dict[str, trimesh.Trimesh]:
+        """Part ``name`` and both fingers placed for its grasp, gripper frame of its own grasp, mm."""
+        pd = self.parts[name]
+        part_g = part_in_gripper_frame(self.prepared.parts[name].part.mesh, pd.grasp)
+        out = {"part": part_g}
+        if self.merged is not None:
+            for jaw, sgn in (("left", -1), ("right", 1)):
+                f = self.fingers[jaw].mesh.copy()
+                adv = float(self.merged.parts[name].after[jaw].advance_mm)
+                f.apply_translation([-sgn * adv, 0.0, 0.0])
+                out[f"finger_{jaw}"] = f
+        return out
+
+    def report(self) -> dict:
+        """Every figure of the design (the ``report.json`` content)."""
+        cfg = self.prepared.config
+        rep: dict = {
+            "name": cfg.name,
+            "description": cfg.description,
+            "gripper": self.prepared.gripper.name,
+            "finger_material": cfg.finger_material,
+            "feasible": self.feasible,
+            "reasons": self.reasons,
+            "order": self.order,
+            "parts": [pd.summary(self.merged) | ({"sim": self.sim[n]} if n in self.sim else {}) for n, pd in self.parts.items()],
+            "fingers": {
+                jaw: {
+                    "file": f"finger_{jaw}.stl",
+                    "watertight": bool(f.mesh.is_watertight and f.mesh.is_volume),
+                    "tip_deflection_note": "cantilever estimate F L^3 / (3 E I) at the default grip force",
+                    **f.to_dict(),
+                }
+                for jaw, f in self.fingers.items()
+            },
+            "ranking": {
+                n: {k: v for k, v in pp.ranking.to_dict().items() if k != "grasps"} | {"n_ranked": len(pp.ranking.grasps)}
+                for n, pp in self.prepared.parts.items()
+            },
+            "timing_s": {k: round(float(v), 4) for k, v in self.timing_s.items()},
+        }
+        return rep
+
+
+def _source(spec: PartSpec) -> dict:
+    """How to rebuild a part (for ``gafd validate``): its shape or file, units, material, pose."""
+    src: dict = {"material": spec.material, "pose": spec.pose}
+    if spec.shape is not None:
+        src["shape"] = {"kind": spec.shape.kind, "params": dict(spec.shape.params)}
+    else:
+        src["file"], src["units"] = spec.file, spec.units
+    return src
+
+
+def _merge_params(prepared: Prepared, names: Sequence[str]) -> tuple[MergeParams, dict[str, MergeParams]]:
+    cfg = prepared.config
+    ft = cfg.fingertip
+    fp = FingertipParams(
+        face_width_mm=ft.face_width_mm, face_height_mm=ft.face_height_mm, res_mm=ft.res_mm,
+        imprint_mm=ft.imprint_mm, tip_thickness_mm=ft.tip_thickness_mm,
+        min_height_above_table_mm=prepared.gripper.finger_clearance_mm,
+    )
+    per: dict[str, MergeParams] = {}
+    for n in names:
+        pp = prepared.parts[n]
+        c = pp.ranking.contact
+        per[n] = MergeParams(fingertip=fp, delta_mm=ft.delta_mm, mu=c.mu, model=c.model, torque_scale=1.0 / pp.part.r_max, torsion_mm=c.torsion_mm)
+    first = per[names[0]]
+    return first, per
+
+
+def build_design(
+    prepared: Prepared,
+    grasp_choice: Mapping[str, int] | None = None,
+    order_left: Sequence[str] | None = None,
+    order_right: Sequence[str] | None = None,
+    *,
+    clash: bool = True,
+    progress: Progress = _quiet,
+) -> Design:
+    """Finger design stage for chosen grasp sets and subtraction orders.
+
+    Args:
+        prepared: output of :func:`prepare`.
+        grasp_choice: part -> index into its ranked grasp sets (default 0, the best epsilon).
+        order_left, order_right: subtraction orders, main part first (default: the paper's rule).
+        clash: run the clash check.
+
+    Returns:
+        A :class:`Design`; ``feasible`` False with ``reasons`` when nothing can be built (a part
+        without a feasible grasp, a merge or body that cannot be made, a clash).
+
+    Raises:
+        ConfigError: a grasp index out of range or an order that is not a permutation.
+    """
+    timing: dict[str, float] = dict(prepared.timing_s)
+    names = prepared.names
+    choice = dict(grasp_choice or {})
+    reasons: list[str] = []
+    parts: dict[str, PartDesign] = {}
+    for n in names:
+        pp = prepared.parts[n]
+        idx = int(choice.get(n, 0))
+        if not pp.ranking.grasps:
+            why = "; ".join(pp.ranking.reasons.values()) or "no feasible grasp set"
+            reasons.append(f"{n}: no feasible grasp set ({why})")
+            continue
+        if not 0 <= idx < len(pp.ranking.grasps):
+            raise ConfigError(f"grasp choice for {n!r} is {idx}, but it has {len(pp.ranking.grasps)} ranked grasp sets (0..{len(pp.ranking.grasps) - 1})")
+        parts[n] = PartDesign(n, pp.ranking.grasps[idx], idx, pp.ranking.contact, None, pp.part.mass_kg, _source(pp.spec))
+    design = Design(prepared, False, reasons, parts, timing_s=timing)
+    if reasons:
+        return design
+
+    t = time.perf_counter()
+    progress("fingertips and merge")
+    base, per = _merge_params(prepared, names)
+    meshes = {n: prepared.parts[n].part.mesh for n in names}
+    grasps = {n: parts[n].grasp for n in names}
+    try:
+        merged = merge(meshes, grasps, order_left, order_right, base, part_params=per)
+    except InfeasibleDesign as e:
+        reasons.append(f"merge: {e}")
+        timing["fingertips"] = time.perf_counter() - t
+        return design
+    design.merged = merged
+    design.order = {"left": list(merged.order_left), "right": list(merged.order_right)}
+    timing["fingertips"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    progress("finger bodies")
+    cfg = prepared.config
+    bp = BodyParams(thickness_mm=cfg.body.thickness_mm, clearance_mm=cfg.body.clearance_mm, open_clearance_mm=cfg.body.open_clearance_mm)
+    parts_g = {n: part_in_gripper_frame(meshes[n], grasps[n]) for n in names}
+    mat = prepared.materials.material(cfg.finger_material)
+    try:
+        for jaw in ("left", "right"):
+            advances = {n: float(merged.parts[n].after[jaw].advance_mm) for n in names}
+            design.fingers[jaw] = build_finger(merged.fingertip(jaw), jaw, parts_g, advances, prepared.gripper, mat, bp)
+    except InfeasibleDesign as e:
+        reasons.append(f"finger body: {e}")
+        timing["bodies"] = time.perf_counter() - t
+        return design
+    timing["bodies"] = time.perf_counter() - t
+
+    if clash:
+        t = time.perf_counter()
+        progress("clash check")
+        for n in names:
+            pr = merged.parts[n]
+            parts[n].clash = clash_check(
+                design.fingers["left"], design.fingers["right"], parts_g[n],
+                float(pr.after["left"].advance_mm), float(pr.after["right"].advance_mm), table_z(grasps[n]),
+                open_clearance_mm=bp.open_clearance_mm,
+            )
+            if not parts[n].clash.collision_free:
+                reasons.append(f"{n}: collision ({'; '.join(parts[n].clash.details) or 'see clash'})")
+        timing["clash"] = time.perf_counter() - t
+    for n in names:
+        if not np.isfinite(merged.parts[n].after["left"].advance_mm) or not np.isfinite(merged.parts[n].after["right"].advance_mm):
+            reasons.append(f"{n}: a fingertip does not touch the part after the merge")
+        elif merged.parts[n].epsilon_final <= 0:
+            reasons.append(f"{n}: no force closure left on the merged fingertips (epsilon_final 0)")
+    design.feasible = not reasons
+    return design
+
+
+def baseline_choices(prepared: Prepared) -> tuple[dict[str, int], None, None]:
+    """The paper's decisions: the best-epsilon grasp set per part; orders by the paper's rule."""
+    return {n: 0 for n in prepared.names}, None, None
+
+
+def run_design(cfg: DesignConfig, *, progress: Progress = _quiet, clash: bool = True) -> Design:
+    """Prepare and build a job with its configured (or the paper's) decisions."""
+    t0 = time.perf_counter()
+    prepared = prepare(cfg, progress=progress)
+    choice = {n: cfg.grasp_choice.get(n, 0) for n in prepared.names}
+    design = build_design(prepared, choice, cfg.order.left, cfg.order.right, clash=clash, progress=progress)
+    design.timing_s["total"] = time.perf_counter() - t0
+    return design
+
+
+__all__ = [
+    "Design", "PartDesign", "Prepared", "PreparedPart", "baseline_choices", "build_design", "cache_info",
+    "clear_cache", "grasp_params", "paper_order", "prepare", "prepare_part", "run_design",
+]
+
+
+# ----------------------------------------------------------------------------- simulated pick
+
+
+def pick_setup(design: Design, name: str):
+    """The :class:`gafd.sim.PickSetup` of part ``name`` in a built design."""
+    from gafd.sim import PickSetup
+
+    if design.merged is None or not design.fingers:
+        raise InfeasibleDesign(f"{name}: the design has no fingers to simulate ({'; '.join(design.reasons)})")
+    placed = design.placed(name)
+    pp = design.prepared.parts[name]
+    g = design.prepared.gripper
+    return PickSetup(
+        part_mesh=pp.part.mesh, part_mass_kg=pp.part.mass_kg,
+        finger_left=placed["finger_left"], finger_right=placed["finger_right"],
+        grasp_frame=design.parts[name].grasp.gripper_frame(),
+        open_clearance_mm=design.prepared.config.body.open_clearance_mm,
+        grip_force_N=g.grip_force.default_N, stroke_mm=g.stroke_mm,
+        friction=pp.ranking.contact.mu, part_name=name,
+    )
+
+
+def simulate_design(
+    design: Design,
+    names: Sequence[str] | None = None,
+    *,
+    robustness_trials: int = 0,
+    render_dir: Path | str | None = None,
+    seed: int = 0,
+) -> dict[str, dict]:
+    """MuJoCo pick test of every part (or ``names``) of a built design.
+
+    Returns:
+        part name -> the :class:`gafd.sim.PickResult` as a dict (``success``, ``slip_mm``,
+        ``rotation_deg``, ``holding_force_N``, ``approach_contact``...), plus ``robustness``
+        (success rate from displaced starts, +-2 mm and +-5 deg yaw) when ``robustness_trials``.
+        Deterministic: the same design gives the same numbers.
+    """
+    from gafd.sim import pick_robustness, simulate_pick
+
+    out: dict[str, dict] = {}
+    for n in names or list(design.parts):
+        setup = pick_setup(design, n)
+        rd = Path(render_dir) / f"sim_{n}" if render_dir is not None else None
+        res = simulate_pick(setup, render_dir=rd).to_dict()
+        if robustness_trials:
+            rob = pick_robustness(setup, trials=robustness_trials, seed=seed)
+            res["robustness"] = {k: v for k, v in rob.items() if k != "results"}
+        out[n] = res
+    return out

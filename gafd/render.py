@@ -1,0 +1,182 @@
+"""Pictures of fingers and grasps with matplotlib's Agg canvas (no display, no pyplot state).
+
+Meshes are decimated by vertex clustering (:func:`decimate`) to at most a few thousand faces, then
+drawn as flat-shaded polygons in orthographic views sorted back to front (painter's algorithm) in a
+2D ``PolyCollection``: much faster than ``mplot3d`` and exact enough for a report picture.
+
+Views (gripper frame: x closing axis, y jaw width, z up):
+
+* ``"side"``: looking along +y (screen x = x, screen up = z);
+* ``"top"``: looking down -z (screen x = x, screen up = y);
+* ``"iso"``: from (-1, -1, 1) toward the origin.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+__all__ = ["VIEWS", "decimate", "render_finger_png", "render_grasp_png"]
+
+#: view name -> (right, up, toward the viewer) unit vectors
+VIEWS: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def _view_axes() -> None:
+    VIEWS["side"] = (np.array([1.0, 0, 0]), np.array([0, 0, 1.0]), np.array([0, -1.0, 0]))
+    VIEWS["top"] = (np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), np.array([0, 0, 1.0]))
+    back = np.array([-1.0, -1.0, 1.0]) / np.sqrt(3.0)
+    right = np.cross(np.array([0, 0, 1.0]), back)
+    right /= np.linalg.norm(right)
+    VIEWS["iso"] = (right, np.cross(back, right), back)
+
+
+_view_axes()
+
+COLORS = {"part": (0.62, 0.64, 0.68), "left": (0.20, 0.45, 0.80), "right": (0.90, 0.50, 0.15)}
+
+
+def decimate(mesh: trimesh.Trimesh, max_faces: int = 4000) -> trimesh.Trimesh:
+    """A coarser copy for drawing: vertices clustered on a grid until at most ``max_faces`` remain.
+
+    Not a mesh for analysis (it may be non-manifold); the original is returned when already small.
+    """
+    if len(mesh.faces) <= max_faces:
+        return mesh
+    v = np.asarray(mesh.vertices, dtype=float)
+    f = np.asarray(mesh.faces)
+    ext = float(np.max(np.ptp(v, axis=0))) or 1.0
+    cell = ext / 60.0
+    for _ in range(12):
+        key = np.floor((v - v.min(0)) / cell).astype(np.int64)
+        _, inv = np.unique(key, axis=0, return_inverse=True)
+        inv = inv.ravel()
+        faces = inv[f]
+        keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
+        faces = faces[keep]
+        # drop duplicates (same vertex set), keep the first orientation
+        _, first = np.unique(np.sort(faces, axis=1), axis=0, return_index=True)
+        faces = faces[np.sort(first)]
+        if len(faces) <= max_faces:
+            break
+        cell *= 1.4
+    nv = inv.max() + 1
+    sums = np.zeros((nv, 3))
+    np.add.at(sums, inv, v)
+    cnt = np.bincount(inv, minlength=nv)[:, None]
+    return trimesh.Trimesh(vertices=sums / np.maximum(cnt, 1), faces=faces, process=False)
+
+
+def _polys(mesh: trimesh.Trimesh, view: str, color) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(polygons (n, 3, 2), depth (n,), rgb (n, 3)) of a mesh in a view, flat shaded."""
+    right, up, toward = VIEWS[view]
+    tri = np.asarray(mesh.triangles)
+    P = np.stack([tri @ right, tri @ up], axis=-1)
+    depth = (tri @ toward).mean(1)
+    n = np.asarray(mesh.face_normals)
+    light = np.abs(n @ (0.8 * toward + 0.35 * up + 0.2 * right) / np.linalg.norm(0.8 * toward + 0.35 * up + 0.2 * right))
+    shade = 0.35 + 0.65 * light
+    rgb = np.clip(np.asarray(color)[None, :] * shade[:, None], 0, 1)
+    return P, depth, rgb
+
+
+def _draw(ax, items: Sequence[tuple[trimesh.Trimesh, tuple]], view: str, title: str) -> None:
+    from matplotlib.collections import PolyCollection
+
+    P, depth, rgb = [], [], []
+    for mesh, color in items:
+        if mesh is None or len(mesh.faces) == 0:
+            continue
+        p, d, c = _polys(mesh, view, color)
+        P.append(p)
+        depth.append(d)
+        rgb.append(c)
+    ax.set_title(title, fontsize=9)
+    ax.set_aspect("equal")
+    ax.tick_params(labelsize=7)
+    if not P:
+        return
+    P, depth, rgb = np.concatenate(P), np.concatenate(depth), np.concatenate(rgb)
+    order = np.argsort(depth)  # far (small depth toward the viewer) first
+    ax.add_collection(
+        PolyCollection(P[order], facecolors=rgb[order], edgecolors=rgb[order] * 0.7, linewidths=0.15)
+    )
+    lo, hi = P.reshape(-1, 2).min(0), P.reshape(-1, 2).max(0)
+    pad = 0.05 * float(np.max(hi - lo) or 1.0)
+    ax.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+
+
+def _figure(ncols: int, title: str):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(4.0 * ncols, 4.2), dpi=100)
+    FigureCanvasAgg(fig)
+    fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def _save(fig, path: Path | str) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(str(path), format="png")
+    return path
+
+
+def render_finger_png(mesh: trimesh.Trimesh, path: Path | str, title: str = "", *, max_faces: int = 4000,
+                      color=COLORS["left"]) -> Path:
+    """A picture of one finger: iso, side (along y) and top views.
+
+    Args:
+        mesh: the finger, mm (any frame; gripper frame recommended).
+        path: the PNG to write (folders are created).
+        title: figure title.
+        max_faces: the mesh is decimated to about this many faces for drawing.
+
+    Returns:
+        The path written.
+    """
+    m = decimate(mesh, max_faces)
+    fig = _figure(3, title)
+    for k, (view, label) in enumerate((("iso", "iso"), ("side", "side (x-z)"), ("top", "top (x-y)"))):
+        ax = fig.add_subplot(1, 3, k + 1)
+        _draw(ax, [(m, color)], view, label)
+    return _save(fig, path)
+
+
+def render_grasp_png(
+    fingers: Mapping[str, trimesh.Trimesh] | Sequence[trimesh.Trimesh],
+    part: trimesh.Trimesh,
+    path: Path | str,
+    title: str = "",
+    *,
+    max_faces: int = 3000,
+) -> Path:
+    """Fingers around a part: a side view (looking along y) and a top view (from above).
+
+    Args:
+        fingers: the fingers placed for this part's grasp (``{"left": ..., "right": ...}`` or a
+            sequence, left first), gripper frame of that grasp, mm.
+        part: the part in the same frame.
+        path: the PNG to write.
+        title: figure title.
+        max_faces: each mesh is decimated to about this many faces.
+
+    Returns:
+        The path written.
+    """
+    if isinstance(fingers, Mapping):
+        items = [(decimate(m, max_faces), COLORS.get(k, COLORS["left"])) for k, m in fingers.items()]
+    else:
+        cols = [COLORS["left"], COLORS["right"]]
+        items = [(decimate(m, max_faces), cols[i % 2]) for i, m in enumerate(fingers)]
+    items.append((decimate(part, max_faces), COLORS["part"]))
+    fig = _figure(2, title)
+    _draw(fig.add_subplot(1, 2, 1), items, "side", "side (looking along y)")
+    _draw(fig.add_subplot(1, 2, 2), items, "top", "top (from above)")
+    return _save(fig, path)

@@ -1,0 +1,217 @@
+"""Tests of gafd.export (atomic design folder) and gafd.render (pictures without a display)."""
+
+from __future__ import annotations
+
+import json
+import struct
+
+import numpy as np
+import pytest
+import trimesh
+
+import gafd.render
+from gafd.body import build_finger
+from gafd.config import load_gripper, load_materials
+from gafd.errors import GafdError
+from gafd.export import write_design
+from gafd.fingertip import build_fingertip, part_in_gripper_frame
+from gafd.grasp_set import GraspSet
+from gafd.render import decimate, render_finger_png, render_grasp_png
+
+R = 20.0
+
+
+def antipodal_grasp(center, half_width: float) -> GraspSet:
+    c = np.asarray(center, dtype=float)
+    a = np.array([1.0, 0.0, 0.0])
+    return GraspSet(
+        contacts=np.array([c - half_width * a, c + half_width * a]), normals=np.array([-a, a]),
+        jaw=np.array([-1, 1]), axis=a, center=c, opening_mm=2 * half_width + 10.0, epsilon=0.1,
+    )
+
+
+@pytest.fixture(scope="module")
+def design():
+    ball = trimesh.creation.icosphere(subdivisions=4, radius=R)
+    ball.apply_translation([0.0, 0.0, R])
+    grasp = antipodal_grasp([0.0, 0.0, R], R)
+    ball_g = part_in_gripper_frame(ball, grasp)
+    grip = load_gripper("robotiq_2f_85")
+    pla = load_materials().material("pla")
+    f = {jn: build_finger(build_fingertip(ball, grasp, j), j, {"ball": ball_g}, {"ball": 0.0}, grip, pla)
+         for jn, j in (("left", -1), ("right", 1))}
+    fingers = {k: v.mesh for k, v in f.items()}
+    small = trimesh.creation.icosphere(subdivisions=3, radius=10.0)
+    scenes = {
+        "ball": {"part": ball_g, "left": fingers["left"], "right": fingers["right"]},
+        "small ball/odd name": {"part": small, "fingers": {"left": fingers["left"], "right": fingers["right"]}},
+    }
+    report = {"fingers": {k: v.to_dict() for k, v in f.items()}, "eps": np.float64(0.25), "nan": float("nan"),
+              "arr": np.arange(3)}
+    return {"fingers": fingers, "scenes": scenes, "report": report}
+
+
+def write(design, out, **kw):
+    return write_design(out, fingers=design["fingers"], scenes=design["scenes"], report=design["report"],
+                        report_md="# Finger design\n\nTwo fingers.\n", **kw)
+
+
+@pytest.fixture(scope="module")
+def written(design, tmp_path_factory):
+    out = tmp_path_factory.mktemp("designs") / "d1"
+    return write(design, out)
+
+
+def test_all_files_exist(written):
+    rep = json.loads((written / "report.json").read_text())
+    for name in ["finger_left.stl", "finger_right.stl", "fingers.3mf", "scene.glb", "report.json", "report.md"]:
+        assert (written / name).is_file() and name in rep["files"]
+    assert rep["pictures"] == ["finger_left.png", "finger_right.png", "grasp_ball.png", "grasp_small_ball_odd_name.png"]
+    for p in rep["pictures"]:
+        data = (written / p).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
+    md = (written / "report.md").read_text()
+    assert md.startswith("# Finger design")
+    for p in rep["pictures"]:
+        assert f"]({p})" in md
+    # no leftovers next to the folder
+    assert [x.name for x in written.parent.iterdir()] == [written.name]
+
+
+def test_stl_is_binary_and_watertight(written, design):
+    for k in ("left", "right"):
+        path = written / f"finger_{k}.stl"
+        data = path.read_bytes()
+        (n,) = struct.unpack("<I", data[80:84])
+        assert n == len(design["fingers"][k].faces) and len(data) == 84 + 50 * n  # binary layout
+        m = trimesh.load(path)
+        assert m.is_watertight and m.is_volume
+        assert m.volume == pytest.approx(design["fingers"][k].volume, rel=1e-4)  # float32 vertices
+
+
+def test_3mf_has_two_bodies(written):
+    s = trimesh.load(written / "fingers.3mf")
+    assert isinstance(s, trimesh.Scene) and len(s.geometry) == 2
+    assert all(g.is_volume for g in s.geometry.values())
+
+
+def test_glb_scene_has_every_part_apart(written):
+    s = trimesh.load(written / "scene.glb")
+    names = set(s.graph.nodes_geometry)
+    for p in ("ball", "small ball/odd name"):
+        assert {f"{p}/part", f"{p}/finger_left", f"{p}/finger_right"} <= names
+    spans = {}
+    for node in s.graph.nodes_geometry:
+        T, geom = s.graph[node]
+        m = s.geometry[geom].copy()
+        m.apply_transform(T)
+        part = node.rsplit("/", 1)[0]
+        lo, hi = spans.get(part, (np.inf, -np.inf))
+        spans[part] = (min(lo, m.bounds[0, 1]), max(hi, m.bounds[1, 1]))
+    (a_lo, a_hi), (b_lo, b_hi) = spans["ball"], spans["small ball/odd name"]
+    assert a_hi < b_lo or b_hi < a_lo  # the arrangements do not overlap along y
+    rep = json.loads((written / "report.json").read_text())
+    assert set(rep["scene_offsets_mm"]) == {"ball", "small ball/odd name"}
+
+
+def test_report_json_is_strict(written):
+    text = (written / "report.json").read_text()
+    rep = json.loads(text)
+    assert "NaN" not in text and rep["nan"] is None
+    assert rep["eps"] == 0.25 and rep["arr"] == [0, 1, 2]
+    assert rep["fingers"]["left"]["guideline"]["jaw"] == "left"
+
+
+def test_existing_folder_needs_force(design, tmp_path):
+    out = tmp_path / "d"
+    out.mkdir()
+    (out / "old.txt").write_text("old")
+    with pytest.raises(GafdError, match="--force"):
+        write(design, out, pictures=False)
+    assert (out / "old.txt").read_text() == "old"
+    write(design, out, pictures=False, force=True)
+    assert not (out / "old.txt").exists() and (out / "finger_left.stl").is_file()
+    assert json.loads((out / "report.json").read_text())["pictures"] == []
+    assert not list(out.glob("*.png"))
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["d"]
+
+
+def test_empty_folder_is_fine(design, tmp_path):
+    out = tmp_path / "empty"
+    out.mkdir()
+    assert write(design, out, pictures=False) == out
+    assert (out / "report.md").is_file()
+
+
+def test_failure_leaves_old_folder_and_no_temp(design, tmp_path, monkeypatch):
+    out = tmp_path / "d"
+    out.mkdir()
+    (out / "old.txt").write_text("old")
+
+    def boom(*a, **k):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(gafd.render, "render_grasp_png", boom)
+    with pytest.raises(RuntimeError, match="disk full"):
+        write(design, out, force=True)
+    assert sorted(x.name for x in out.iterdir()) == ["old.txt"]
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["d"]  # no temp folder behind
+    # a fresh folder is not created either
+    with pytest.raises(RuntimeError):
+        write(design, tmp_path / "new")
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["d"]
+
+
+def test_bad_inputs(design, tmp_path):
+    f = tmp_path / "file"
+    f.write_text("x")
+    with pytest.raises(GafdError, match="not a folder"):
+        write(design, f, pictures=False)
+    with pytest.raises(GafdError, match="right"):
+        write_design(tmp_path / "x", fingers={"left": design["fingers"]["left"]}, scenes={}, report={}, report_md="")
+    with pytest.raises(GafdError, match="part"):
+        write_design(tmp_path / "y", fingers=design["fingers"], scenes={"p": {"left": 1, "right": 2}}, report={},
+                     report_md="", pictures=False)
+    assert not (tmp_path / "y").exists()
+
+
+def test_pictures_are_quick_and_need_no_display(design, tmp_path, monkeypatch):
+    import time
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.setenv("MPLBACKEND", "TkAgg")  # ignored: the Agg canvas is used directly
+    m = design["fingers"]["left"]
+    t = time.perf_counter()
+    render_finger_png(m, tmp_path / "f.png", "left")
+    render_grasp_png(design["fingers"], design["scenes"]["ball"]["part"], tmp_path / "g.png", "ball")
+    assert time.perf_counter() - t < 6.0  # ~0.3-0.7 s each on the reference machine
+    assert (tmp_path / "f.png").stat().st_size > 5000 and (tmp_path / "g.png").stat().st_size > 5000
+    d = decimate(m, 2000)
+    assert len(d.faces) <= 2000 and len(d.faces) > 100
+
+
+def test_design_object_and_refused_design(design, tmp_path):
+    """A pipeline-like object (fingers with .mesh, parts, placed(name)); and one with no fingers."""
+
+    class _F:
+        def __init__(self, mesh):
+            self.mesh = mesh
+
+    class _Design:
+        def __init__(self, fingers):
+            self.fingers = fingers
+            self.parts = {"ball": None}
+
+        def placed(self, name):
+            e = design["scenes"][name]
+            return {"part": e["part"], "finger_left": e["left"], "finger_right": e["right"]}
+
+    ok = _Design({k: _F(m) for k, m in design["fingers"].items()})
+    out = write_design(tmp_path / "a", design=ok, report={"x": 1}, report_md="# a", pictures=False)
+    assert trimesh.load(out / "finger_right.stl").is_volume
+    assert set(trimesh.load(out / "scene.glb").graph.nodes_geometry) >= {"ball/part", "ball/finger_left"}
+    refused = write_design(tmp_path / "b", design=_Design({}), report={"feasible": False}, report_md="# none")
+    assert sorted(x.name for x in refused.iterdir()) == ["report.json", "report.md"]
+    assert json.loads((refused / "report.json").read_text())["pictures"] == []
+    with pytest.raises(GafdError, match="not both"):
+        write_design(tmp_path / "c", design=ok, fingers=design["fingers"], report={}, report_md="")
