@@ -177,6 +177,13 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--no-render", action="store_true", help="no PNG frames")
     v.set_defaults(func=_cmd_validate)
 
+    # Commands of packages built on gafd (the agents' train/compare): entry points in the group
+    # "gafd.commands", each a function taking the subparsers object. gafd itself never imports them.
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group="gafd.commands"):
+        ep.load()(sub)
+
     return ap
 
 

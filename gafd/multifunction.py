@@ -126,7 +126,7 @@ class MergeParams:
 
     fingertip: FingertipParams = field(default_factory=FingertipParams)
     delta_mm: float = 0.5
-    n_contacts_per_jaw: int = 6
+    n_contacts_per_jaw: int = 4
     mu: float = 0.5
     model: str = "soft"
     cone_edges: int = 8

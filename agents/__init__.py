@@ -1,0 +1,1 @@
+"""Policies for the GAFD environment: the paper's baseline, random, an exhaustive oracle, MaskablePPO."""
