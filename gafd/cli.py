@@ -83,7 +83,10 @@ def _design_config_from_args(args: argparse.Namespace):
     if args.part:
         if args.config:
             raise GafdError("give either a CONFIG or --part files, not both")
-        parts = [PartSpec(name=Path(p).stem, file=str(Path(p).resolve()), units=args.units, pose=args.pose, material=args.part_material or "aluminium") for p in args.part]
+        parts = []
+        for item in args.part:
+            path, _, units = item.rpartition(":") if item.rsplit(":", 1)[-1] in ("mm", "m", "cm", "inch") else (item, "", args.units)
+            parts.append(PartSpec(name=Path(path).stem, file=str(Path(path).resolve()), units=units, pose=args.pose, material=args.part_material or "aluminium"))
         names = [p.name for p in parts]
         if len(set(names)) != len(names):
             parts = [p.model_copy(update={"name": f"{p.name}_{i}"}) for i, p in enumerate(parts)]
@@ -162,7 +165,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("design", help="design multi-function fingers (default: the paper's case study 1)")
     d.add_argument("config", nargs="?", default=None, help="design YAML or shipped case study name (default case_study_1)")
-    d.add_argument("--part", action="append", default=[], metavar="FILE", help="a part mesh (repeat for several parts) instead of a CONFIG")
+    d.add_argument("--part", action="append", default=[], metavar="FILE[:UNITS]", help="a part mesh, optionally with its units (rs_can.obj:m); repeat for several parts; instead of a CONFIG")
     _add_part_options(d)
     d.add_argument("--out", default=None, help="output folder (default ./gafd-out/<name>)")
     d.add_argument("--force", action="store_true", help="replace an existing output folder")
@@ -191,6 +194,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``gafd`` console script; returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    warnings.formatwarning = lambda msg, cat, *a, **k: f"gafd: warning: {msg}\n"
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("default")

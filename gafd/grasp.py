@@ -77,7 +77,7 @@ class GraspParams:
     cone_edges: int = 8
     tolerance: float = 0.005
     dedup_mm: float = 3.0
-    max_candidates: int = 40000
+    max_candidates: int = 20000
     max_hulls: int = 20000
     fit_margin_mm: float = 1.0
     visibility_bins: int = 120

@@ -34,6 +34,29 @@ class GraspSet:
     epsilon: float
     indices: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
+    @classmethod
+    def antipodal(
+        cls, center, half_width_mm: float, axis=(1.0, 0.0, 0.0), *, clearance_mm: float = 5.0, epsilon: float = float("nan")
+    ) -> "GraspSet":
+        """Two contacts at ``center -+ half_width_mm * axis`` (left, right) with normals along the
+        axis: a hand-made grasp (tests, or a user who knows where to grip).
+
+        Args:
+            center: (3,) grasp centre, mm, world frame.
+            half_width_mm: distance of each contact from the centre, mm.
+            axis: closing axis (normalised and made horizontal).
+            clearance_mm: open clearance per side counted in ``opening_mm``.
+            epsilon: the grasp's epsilon if known.
+        """
+        c = np.asarray(center, dtype=float)
+        a = np.asarray(axis, dtype=float).copy()
+        a[2] = 0.0
+        a /= np.linalg.norm(a)
+        return cls(
+            contacts=np.array([c - half_width_mm * a, c + half_width_mm * a]), normals=np.array([-a, a]),
+            jaw=np.array([-1, 1]), axis=a, center=c, opening_mm=2 * half_width_mm + 2 * clearance_mm, epsilon=float(epsilon),
+        )
+
     @property
     def k(self) -> int:
         """Number of contacts."""

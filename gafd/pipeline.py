@@ -402,15 +402,31 @@ __all__ = [
 # ----------------------------------------------------------------------------- simulated pick
 
 
-def pick_setup(design: Design, name: str):
-    """The :class:`gafd.sim.PickSetup` of part ``name`` in a built design."""
-    from gafd.sim import PickSetup
+def pick_setup(design: Design, name: str, *, contact_margin_mm: float = 4.0):
+    """The :class:`gafd.sim.PickSetup` of part ``name`` in a built design.
+
+    The fingers carry :class:`gafd.sim.FingerCollision` recipes: each finger is decomposed once
+    at its design position (shared by every part), finely only where a part can reach (the boxes
+    of all the design's parts at their grasps, plus ``contact_margin_mm``), and shifted by the
+    part's advance.
+    """
+    from gafd.sim import FingerCollision, PickSetup, contact_zone
 
     if design.merged is None or not design.fingers:
         raise InfeasibleDesign(f"{name}: the design has no fingers to simulate ({'; '.join(design.reasons)})")
     placed = design.placed(name)
     pp = design.prepared.parts[name]
     g = design.prepared.gripper
+    coll = {}
+    for jaw, sgn in (("left", -1), ("right", 1)):
+        bounds = []
+        for n in design.parts:
+            b = part_in_gripper_frame(design.prepared.parts[n].part.mesh, design.parts[n].grasp).bounds.copy()
+            b[:, 0] += sgn * float(design.merged.parts[n].after[jaw].advance_mm)  # into the design frame
+            bounds.append(b)
+        cx, tz = contact_zone(sgn, bounds, contact_margin_mm)
+        shift = -sgn * float(design.merged.parts[name].after[jaw].advance_mm)
+        coll[jaw] = FingerCollision(design.fingers[jaw].mesh, sgn, shift, cx, tz)
     return PickSetup(
         part_mesh=pp.part.mesh, part_mass_kg=pp.part.mass_kg,
         finger_left=placed["finger_left"], finger_right=placed["finger_right"],
@@ -418,6 +434,7 @@ def pick_setup(design: Design, name: str):
         open_clearance_mm=design.prepared.config.body.open_clearance_mm,
         grip_force_N=g.grip_force.default_N, stroke_mm=g.stroke_mm,
         friction=pp.ranking.contact.mu, part_name=name,
+        collision_left=coll["left"], collision_right=coll["right"],
     )
 
 

@@ -18,16 +18,13 @@ from gafd.fingertip import build_fingertip, part_in_gripper_frame, table_z
 from gafd.grasp_set import GraspSet
 
 R = 20.0
+
+
+def antipodal_grasp(center, half_width: float, axis=(1.0, 0.0, 0.0)) -> GraspSet:
+    return GraspSet.antipodal(center, half_width, axis, epsilon=0.1)
 OC = 3.0
 
 
-def antipodal_grasp(center, half_width: float) -> GraspSet:
-    c = np.asarray(center, dtype=float)
-    a = np.array([1.0, 0.0, 0.0])
-    return GraspSet(
-        contacts=np.array([c - half_width * a, c + half_width * a]), normals=np.array([-a, a]),
-        jaw=np.array([-1, 1]), axis=a, center=c, opening_mm=2 * half_width + 10.0, epsilon=0.1,
-    )
 
 
 @pytest.fixture(scope="module")

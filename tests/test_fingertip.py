@@ -24,19 +24,9 @@ R = 20.0  # ball radius, mm
 
 
 def antipodal_grasp(center, half_width: float, axis=(1.0, 0.0, 0.0)) -> GraspSet:
-    """Two contacts at center -+ half_width * axis (left, right), world frame."""
-    c = np.asarray(center, dtype=float)
-    a = np.asarray(axis, dtype=float)
-    a = a / np.linalg.norm(a)
-    return GraspSet(
-        contacts=np.array([c - half_width * a, c + half_width * a]),
-        normals=np.array([-a, a]),
-        jaw=np.array([-1, 1]),
-        axis=a,
-        center=c,
-        opening_mm=2 * half_width + 10.0,
-        epsilon=0.1,
-    )
+    return GraspSet.antipodal(center, half_width, axis, epsilon=0.1)
+
+
 
 
 @pytest.fixture(scope="module")

@@ -28,15 +28,17 @@ from gafd.sim.geometry import (  # noqa: E402
     cache_key,
     clear_memory_cache,
     collision_geometry,
+    finger_geometry,
     is_convex,
 )
 from gafd.sim.pick import PickResult, pick_robustness, run_pick, simulate_pick  # noqa: E402
 from gafd.sim.scene import PickScene, SceneGeometry, build_geometry, build_scene  # noqa: E402
-from gafd.sim.setup import PickProtocol, PickSetup  # noqa: E402
+from gafd.sim.setup import FingerCollision, PickProtocol, PickSetup, contact_zone  # noqa: E402
 
 __all__ = [
     "ConvexPieces",
     "DecompositionSettings",
+    "FingerCollision",
     "PickProtocol",
     "PickResult",
     "PickScene",
@@ -48,6 +50,8 @@ __all__ = [
     "cache_key",
     "clear_memory_cache",
     "collision_geometry",
+    "contact_zone",
+    "finger_geometry",
     "is_convex",
     "pick_robustness",
     "run_pick",

@@ -32,7 +32,7 @@ import numpy as np
 import trimesh
 
 from gafd.errors import ConfigError
-from gafd.sim.geometry import ConvexPieces, collision_geometry, convex_pieces_of_hull
+from gafd.sim.geometry import ConvexPieces, collision_geometry, convex_pieces_of_hull, finger_geometry
 from gafd.sim.setup import G, PickProtocol, PickSetup
 
 __all__ = [
@@ -132,6 +132,8 @@ class SceneGeometry:
             "part_pieces": self.part.n_pieces,
             "left_pieces": self.left.n_pieces,
             "right_pieces": self.right.n_pieces,
+            "left_regions": dict(self.left.regions),
+            "right_regions": dict(self.right.regions),
             "left_threshold": self.left.threshold,
             "right_threshold": self.right.threshold,
             "build_time_s": self.build_time_s,
@@ -139,15 +141,31 @@ class SceneGeometry:
         }
 
 
+def _finger_pieces(setup: PickSetup, side: str, protocol: PickProtocol) -> ConvexPieces:
+    c = getattr(setup, f"collision_{side}")
+    if c is None:
+        return collision_geometry(getattr(setup, f"finger_{side}"), protocol.decomposition)
+    g = finger_geometry(c.mesh, c.jaw, c.contact_x_mm, c.top_z_mm, protocol.decomposition,
+                        protocol.body_decomposition)
+    shift = np.array([float(c.shift_mm), 0.0, 0.0])
+    g.pieces = [p + shift for p in g.pieces]
+    return g
+
+
 def build_geometry(setup: PickSetup, protocol: PickProtocol | None = None) -> SceneGeometry:
-    """Collision geometry of ``setup`` according to ``protocol.collision`` (cached, see geometry)."""
+    """Collision geometry of ``setup`` according to ``protocol.collision`` (cached, see geometry).
+
+    The part: ``protocol.part_decomposition`` (hull, exact prism or CoACD). The fingers: with
+    ``collision == "coacd"``, from their :class:`~gafd.sim.setup.FingerCollision` recipes when the
+    setup has them (contact region with ``protocol.decomposition``, the rest with
+    ``protocol.body_decomposition``), else each whole finger with ``protocol.decomposition``.
+    """
     protocol = protocol or PickProtocol()
     t0 = time.perf_counter()
-    settings = protocol.decomposition
-    part = collision_geometry(setup.part_mesh, settings)
+    part = collision_geometry(setup.part_mesh, protocol.part_decomposition)
     if protocol.collision == "coacd":
-        left = collision_geometry(setup.finger_left, settings)
-        right = collision_geometry(setup.finger_right, settings)
+        left = _finger_pieces(setup, "left", protocol)
+        right = _finger_pieces(setup, "right", protocol)
     else:
         left = ConvexPieces(convex_pieces_of_hull(setup.finger_left), "hull", float("nan"), 0.0, False, "")
         right = ConvexPieces(convex_pieces_of_hull(setup.finger_right), "hull", float("nan"), 0.0, False, "")

@@ -16,7 +16,7 @@ import trimesh
 from gafd.errors import ConfigError, WorkpieceError
 from gafd.sim.geometry import DecompositionSettings
 
-__all__ = ["PickProtocol", "PickSetup", "G"]
+__all__ = ["FingerCollision", "PickProtocol", "PickSetup", "G", "contact_zone"]
 
 G = 9.81
 """Standard gravity used by the simulated pick, m/s^2."""
@@ -25,6 +25,57 @@ G = 9.81
 def _shake_amplitude_for(accel_g: float, freq_hz: float) -> float:
     """Amplitude (mm) of ``A (1 - cos 2 pi f t)`` whose peak acceleration is ``accel_g`` g."""
     return accel_g * G / (2.0 * math.pi * freq_hz) ** 2 * 1000.0
+
+
+@dataclass
+class FingerCollision:
+    """Recipe of one finger's collision geometry, shared by every part a design's finger picks.
+
+    The finger is decomposed at its design position (so that every part of a multi-function
+    design reuses one cached decomposition) and the pieces are then shifted to the pick's grasp
+    configuration. Only the contact region is decomposed finely (see
+    :func:`gafd.sim.geometry.split_finger`).
+
+    Attributes:
+        mesh: the finger at its design position (gripper frame of the design's main grasp), mm;
+            a closed volume.
+        jaw: -1 left, +1 right.
+        shift_mm: translation along gripper x from the design position to this pick's grasp
+            configuration, mm (left finger: ``+advance_mm``, right finger: ``-advance_mm``).
+        contact_x_mm: the plane ``x = contact_x_mm`` (design frame) behind which no part can
+            reach (see :func:`contact_zone`); the finger on the part's side of it is decomposed
+            finely.
+        top_z_mm: above ``z = top_z_mm`` no part reaches; the finger above it is decomposed
+            coarsely (``None``: no such cut).
+    """
+
+    mesh: trimesh.Trimesh
+    jaw: int
+    shift_mm: float
+    contact_x_mm: float
+    top_z_mm: float | None = None
+
+
+def contact_zone(jaw: int, part_bounds: list[np.ndarray], margin_mm: float = 4.0) -> tuple[float, float]:
+    """``(contact_x_mm, top_z_mm)`` of a finger from the boxes of the parts it picks.
+
+    Args:
+        jaw: -1 left, +1 right.
+        part_bounds: per part, its (2, 3) axis-aligned bounds in the finger's design frame (the
+            part at its grasp, moved by minus the finger's shift to that grasp), mm.
+        margin_mm: how far beyond the parts the fine region reaches (covers the start
+            displacement of the robustness trials and the slip that the judging tolerates), mm.
+
+    Returns:
+        ``contact_x_mm`` = the deepest part point toward the finger minus (left) / plus (right)
+        the margin; ``top_z_mm`` = the highest part point plus the margin.
+    """
+    b = np.asarray(part_bounds, dtype=float).reshape(-1, 2, 3)
+    if jaw < 0:
+        cx = float(b[:, 0, 0].min()) - margin_mm
+    else:
+        cx = float(b[:, 1, 0].max()) + margin_mm
+    return cx, float(b[:, 1, 2].max()) + margin_mm
 
 
 @dataclass
@@ -51,6 +102,12 @@ class PickSetup:
         friction: sliding friction coefficient finger/part (set on both geoms, since MuJoCo takes
             the larger of a pair's coefficients).
         part_name: a name for reports.
+        collision_left, collision_right: optional :class:`FingerCollision` recipes; when given,
+            the fingers' collision geometry is built from them (contact region finely, the rest
+            coarsely, shared across the parts of a design) instead of decomposing
+            ``finger_left`` / ``finger_right`` whole. ``finger_*`` must then be the recipe's mesh
+            shifted by its ``shift_mm`` (they are still used for rendering and the ``sdf`` /
+            ``hull`` modes).
     """
 
     part_mesh: trimesh.Trimesh
@@ -63,6 +120,8 @@ class PickSetup:
     stroke_mm: float = 50.0
     friction: float = 0.8
     part_name: str = "part"
+    collision_left: FingerCollision | None = None
+    collision_right: FingerCollision | None = None
 
     def validate(self) -> None:
         """Check the setup; raise :class:`WorkpieceError` / :class:`ConfigError` naming the field."""
@@ -100,6 +159,19 @@ class PickSetup:
                 raise ConfigError(f"PickSetup.{name}={v!r} must be > 0.")
         if self.friction < 0.0:
             raise ConfigError(f"PickSetup.friction={self.friction!r} must be >= 0.")
+        for side, jaw in (("left", -1), ("right", 1)):
+            c = getattr(self, f"collision_{side}")
+            if c is None:
+                continue
+            if not isinstance(c, FingerCollision) or c.jaw != jaw:
+                raise ConfigError(f"PickSetup.collision_{side} must be a FingerCollision with jaw={jaw}.")
+            f = getattr(self, f"finger_{side}")
+            expect = np.asarray(c.mesh.bounds) + np.array([c.shift_mm, 0.0, 0.0])
+            if not np.allclose(np.asarray(f.bounds), expect, atol=1e-3):
+                raise ConfigError(
+                    f"PickSetup.collision_{side}: its mesh shifted by shift_mm={c.shift_mm:g} mm "
+                    f"does not match finger_{side} (bounds differ); pass the same finger."
+                )
         if self.open_clearance_mm < 0.0 or self.open_clearance_mm > self.stroke_mm / 4.0:
             raise ConfigError(
                 f"PickSetup.open_clearance_mm={self.open_clearance_mm!r} must lie in "
@@ -169,7 +241,12 @@ class PickProtocol:
             ``"sdf"`` (MuJoCo 4 mesh SDF of the exact finger meshes; experimental: ~0.5 s compile,
             ~3x slower here, and the cavity-finger ball pick fails by rotation, 14 deg) or
             ``"hull"`` (one convex hull per finger: cavities vanish; only to show why it is wrong).
-        decomposition: settings of the convex decomposition (fingers and non-convex parts).
+        decomposition: settings of the convex decomposition of the fingers' contact regions
+            (and of whole fingers when a setup has no :class:`FingerCollision`).
+        body_decomposition: settings for the rest of a finger (body, plate; coarse).
+        part_decomposition: settings for non-convex parts that are not extrusions (tolerance
+            1 % of the part's largest extent, at least 0.4 mm; at most 32 pieces). Extrusions
+            (gears, racks, brackets) are decomposed exactly.
         max_hull_vertices: cap on the vertices of each collision hull MuJoCo builds (``None``: none).
         render_size: (width, height) of rendered frames, px.
     """
@@ -210,6 +287,12 @@ class PickProtocol:
     base_servo_hz: float = 40.0
     collision: Literal["coacd", "sdf", "hull"] = "coacd"
     decomposition: DecompositionSettings = field(default_factory=DecompositionSettings)
+    body_decomposition: DecompositionSettings = field(
+        default_factory=lambda: DecompositionSettings(tolerance_mm=1.5, max_pieces=8)
+    )
+    part_decomposition: DecompositionSettings = field(
+        default_factory=lambda: DecompositionSettings(rel_tolerance=0.01, max_pieces=32)
+    )
     max_hull_vertices: int | None = None
     render_size: tuple[int, int] = (480, 360)
 
