@@ -25,10 +25,10 @@ from gafd.config import CONFIG_DIR, read_yaml, validate
 from gafd.design_config import DesignConfig, load_design_config
 from gafd.errors import ConfigError, GafdError, InvalidAction
 from gafd.fingertip import fingertip_pair
-from gafd.multifunction import _epsilon as _mf_epsilon  # the epsilon merge() reports (epsilon_initial)
+from gafd.multifunction import contact_epsilon as _mf_epsilon  # the epsilon merge() reports (epsilon_initial)
 from gafd.multifunction import jaw_contacts_after, paper_order
 from gafd.pipeline import Design, Prepared, build_design, prepare
-from gafd.pipeline import _merge_params as _pipeline_merge_params  # the exact parameters build_design uses
+from gafd.pipeline import merge_params as _pipeline_merge_params  # the exact parameters build_design uses
 
 from envs.tasks import TaskSet, load_task_set, task_key
 

@@ -61,6 +61,7 @@ __all__ = [
     "MergeParams",
     "MergeResult",
     "PartResult",
+    "contact_epsilon",
     "jaw_contacts_after",
     "merge",
     "paper_order",
@@ -319,7 +320,7 @@ def jaw_contacts_after(
     )
 
 
-def _epsilon(part: trimesh.Trimesh, left: JawContact, right: JawContact, params: MergeParams) -> float:
+def contact_epsilon(part: trimesh.Trimesh, left: JawContact, right: JawContact, params: MergeParams) -> float:
     """Ferrari-Canny epsilon on the left + right representative contacts (0 if a jaw has none)."""
     if left.points.shape[0] == 0 or right.points.shape[0] == 0:
         return 0.0
@@ -436,8 +437,8 @@ def merge(
             ap_before={jn: initial[n][k].projected_area_mm2() for k, jn in enumerate(JAWS)},
             as_before={jn: initial[n][k].true_area_mm2() for k, jn in enumerate(JAWS)},
             before=before, after=after, shift_mm=shifts[n],
-            epsilon_initial=_epsilon(parts[n], before["left"], before["right"], (part_params or {}).get(n, params)),
-            epsilon_final=_epsilon(parts[n], after["left"], after["right"], (part_params or {}).get(n, params)),
+            epsilon_initial=contact_epsilon(parts[n], before["left"], before["right"], (part_params or {}).get(n, params)),
+            epsilon_final=contact_epsilon(parts[n], after["left"], after["right"], (part_params or {}).get(n, params)),
         )
     return MergeResult(
         left=merged["left"], right=merged["right"], parts=results,

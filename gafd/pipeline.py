@@ -265,7 +265,9 @@ def _source(spec: PartSpec) -> dict:
     return src
 
 
-def _merge_params(prepared: Prepared, names: Sequence[str]) -> tuple[MergeParams, dict[str, MergeParams]]:
+def merge_params(prepared: Prepared, names: Sequence[str]) -> tuple[MergeParams, dict[str, MergeParams]]:
+    """The merge parameters :func:`build_design` uses: a base set and one per part (its own
+    friction, contact model and torque scale)."""
     cfg = prepared.config
     ft = cfg.fingertip
     fp = FingertipParams(
@@ -327,7 +329,7 @@ def build_design(
 
     t = time.perf_counter()
     progress("fingertips and merge")
-    base, per = _merge_params(prepared, names)
+    base, per = merge_params(prepared, names)
     meshes = {n: prepared.parts[n].part.mesh for n in names}
     grasps = {n: parts[n].grasp for n in names}
     try:
@@ -395,7 +397,7 @@ def run_design(cfg: DesignConfig, *, progress: Progress = _quiet, clash: bool = 
 
 __all__ = [
     "Design", "PartDesign", "Prepared", "PreparedPart", "baseline_choices", "build_design", "cache_info",
-    "clear_cache", "grasp_params", "paper_order", "prepare", "prepare_part", "run_design",
+    "clear_cache", "grasp_params", "merge_params", "paper_order", "prepare", "prepare_part", "run_design",
 ]
 
 
