@@ -55,6 +55,38 @@ def bench_rank(repeat: int) -> None:
             )
 
 
+def bench_brute_force() -> None:
+    """Pruned ranking against exact epsilon for every feasible candidate (same process, same part)."""
+    from gafd.contact import contact_model
+    from gafd.grasp import _generate, _local_frames
+    from gafd.quality import epsilon_from_wrenches
+    from gafd.workpiece import point_cloud
+
+    mats = load_materials()
+    g = load_gripper("yumi_smart_gripper")
+    part = make_part(shapes.ball(40.0), name="ball_40mm", material="aluminium", materials=mats)
+    params = GraspParams(n_points=300, top=10)
+    t = time.perf_counter()
+    res = rank_grasps(part, g, mats, params=params)
+    t_pruned = time.perf_counter() - t
+    t = time.perf_counter()
+    spec = contact_model(mats.mu("pla_tpu_pad", "aluminium"))
+    rng = np.random.default_rng(params.seed)
+    cloud = point_cloud(part, params.n_points, min_height_mm=g.finger_clearance_mm + params.min_tip_below_mm, seed=rng)
+    cand, *_ = _generate(part, cloud, spec, g, params, rng)
+    R = _local_frames(cand.axis)
+    lp = np.einsum("bji,bkj->bki", R, cloud.points[cand.idx] - part.center_mass)
+    ln = np.einsum("bji,bkj->bki", R, cloud.normals[cand.idx])
+    w = contact_wrenches(lp, ln, spec.mu, model=spec.model, torque_scale=1 / part.r_max, torsion_mm=spec.torsion_mm)
+    eps = epsilon_from_wrenches(w)
+    t_brute = time.perf_counter() - t
+    print(
+        f"\nranking the 40 mm ball (soft, 300 points, {len(w)} feasible): pruned {t_pruned:.3f} s "
+        f"({int(res.stats['hulls'])} hulls) vs brute force {t_brute:.3f} s (every hull) = x{t_brute / t_pruned:.1f}; "
+        f"best {res.grasps[0].epsilon:.5f} vs true best {eps.max():.5f}"
+    )
+
+
 def bench_epsilon(n: int = 10_000) -> None:
     rng = np.random.default_rng(0)
     R = 20.0
@@ -85,4 +117,5 @@ if __name__ == "__main__":
     ap.add_argument("--repeat", type=int, default=3)
     a = ap.parse_args()
     bench_rank(a.repeat)
+    bench_brute_force()
     bench_epsilon()

@@ -36,6 +36,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import trimesh
+from threadpoolctl import threadpool_limits
 
 from gafd.config import DEFAULT_FINGER_MATERIAL, Gripper, MaterialTable
 from gafd.contact import ContactSpec, contact_model
@@ -336,19 +337,18 @@ def _generate(
 
 
 def _distinct(order_idx: np.ndarray, pts: np.ndarray, jaw: np.ndarray, dedup_mm: float, top: int) -> list[int]:
-    """Greedy near-duplicate suppression over candidates sorted best first; returns positions."""
+    """Greedy near-duplicate suppression over candidates sorted best first; returns positions.
+
+    A candidate is a near-duplicate of an already chosen one when every one of its contacts lies
+    within ``dedup_mm`` of a contact of the chosen grasp on the same jaw.
+    """
     chosen: list[int] = []
     for b in order_idx:
-        if dedup_mm > 0:
-            dup = False
-            for c in chosen:
-                # every contact of b within dedup of a contact of c on the same jaw
-                dd = np.linalg.norm(pts[b][:, None, :] - pts[c][None, :, :], axis=-1)
-                same = jaw[b][:, None] == jaw[c][None, :]
-                if (np.where(same, dd, np.inf).min(axis=1) <= dedup_mm).all():
-                    dup = True
-                    break
-            if dup:
+        if dedup_mm > 0 and chosen:
+            c = np.asarray(chosen)
+            d = np.linalg.norm(pts[b][None, :, None, :] - pts[c][:, None, :, :], axis=-1)  # (C, k, k)
+            same = jaw[b][None, :, None] == jaw[c][:, None, :]
+            if (np.where(same, d, np.inf).min(axis=2) <= dedup_mm).all(axis=1).any():
                 continue
         chosen.append(int(b))
         if len(chosen) >= top:
@@ -470,18 +470,21 @@ def rank_candidates(
             continue
         take = look[np.argsort(-bound[look], kind="stable")[:batch]]
         new_dirs = []
+        best_new = 0.0
         for b in take:
             e, nrm = hull_epsilon(wrenches[b], n_facets=facets_per_hull)
             exact[b] = e
+            best_new = max(best_new, e)
             hulls += 1
             if nrm is not None:
                 new_dirs.append(nrm)
         if new_dirs:
             learned = np.concatenate([learned, *new_dirs])
-        evaluated = np.flatnonzero(np.nan_to_num(exact, nan=0.0) > 0)
-        order = evaluated[np.argsort(-exact[evaluated], kind="stable")]
-        chosen = _distinct(order, contact_points, jaw, dedup_mm, top)
-        kth = exact[chosen[-1]] if len(chosen) >= top else 0.0
+        if len(chosen) < top or best_new > kth:  # else the greedy distinct set cannot change
+            evaluated = np.flatnonzero(np.nan_to_num(exact, nan=0.0) > 0)
+            order = evaluated[np.argsort(-exact[evaluated], kind="stable")]
+            chosen = _distinct(order, contact_points, jaw, dedup_mm, top)
+            kth = exact[chosen[-1]] if len(chosen) >= top else 0.0
         thr = kth * (1.0 + tolerance) if len(chosen) >= top else 0.0
         pending = np.flatnonzero(np.isnan(exact) & (bound > thr))
     evaluated = np.flatnonzero(np.nan_to_num(exact, nan=0.0) > 0)
@@ -551,9 +554,11 @@ def rank_grasps(
         w = contact_wrenches(lp, ln, spec.mu, model=spec.model, cone_edges=p.cone_edges, torque_scale=1.0 / part.r_max, torsion_mm=spec.torsion_mm)
         timing["wrenches"] = time.perf_counter() - t
         t = time.perf_counter()
-        chosen, eps, stats = rank_candidates(
-            w, top=p.top, tolerance=p.tolerance, contact_points=pts, jaw=cand.jaw, dedup_mm=p.dedup_mm, max_hulls=p.max_hulls
-        )
+        # many small matrix products: one BLAS thread is ~5x faster than a pool fighting for 2 cores
+        with threadpool_limits(limits=1, user_api="blas"):
+            chosen, eps, stats = rank_candidates(
+                w, top=p.top, tolerance=p.tolerance, contact_points=pts, jaw=cand.jaw, dedup_mm=p.dedup_mm, max_hulls=p.max_hulls
+            )
         for b, e in zip(chosen, eps):
             jw = cand.jaw[b]
             c = 0.5 * (pts[b][jw < 0].mean(axis=0) + pts[b][jw > 0].mean(axis=0))
