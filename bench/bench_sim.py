@@ -3,8 +3,11 @@
 Prints, for a 40 mm ball (0.05 kg) held by two fingers with a 2 mm spherical cavity:
 collision geometry build time cold (empty cache) and warm (disk cache hit), model compile time,
 one trial's wall time (median over ``--trials``), its simulated time and real-time factor.
+Then, for every part of the case studies (designed fingers, ``run_design``): the collision
+geometry (pieces per finger region, part method) and its build time cold / warm (disk cache) /
+in-memory, and the trial wall time (median), simulated time and real-time factor.
 
-    python bench/bench_sim.py [--trials 5] [--sdf]
+    python bench/bench_sim.py [--trials 5] [--sdf] [--no-case-studies]
 
 Runs on one core (MuJoCo steps single-threaded); the cache goes to a temporary folder.
 """
@@ -46,6 +49,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=5)
     ap.add_argument("--sdf", action="store_true", help="also time collision='sdf' (slow)")
+    ap.add_argument("--no-case-studies", action="store_true", help="only the ball fixture")
     args = ap.parse_args()
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -106,6 +110,50 @@ def main() -> None:
             rs = run_pick(sc)
             print(f"sdf: compile {tc:.2f} s, trial {rs.wall_time_s:.3f} s, success {rs.success}, "
                   f"slip {rs.slip_mm:.2f} mm, rotation {rs.rotation_deg:.1f} deg")
+        if not args.no_case_studies:
+            case_studies(args.trials)
+
+
+def case_studies(trials: int) -> None:
+    """Trial time, real-time factor and geometry build cold/warm for the case-study parts."""
+    from gafd.design_config import load_design_config
+    from gafd.pipeline import pick_setup, run_design
+    from gafd.sim import PickProtocol, build_geometry, build_scene, clear_memory_cache, run_pick
+
+    protocol = PickProtocol()
+    print("\ncase studies (designed fingers; geometry: contact region finely, the rest coarsely)")
+    for cs in ("case_study_1", "case_study_2"):
+        t0 = time.perf_counter()
+        design = run_design(load_design_config(cs))
+        print(f"{cs}: design {time.perf_counter() - t0:.2f} s, feasible {design.feasible}")
+        for name in design.parts:
+            setup = pick_setup(design, name)
+            t0 = time.perf_counter()
+            geo = build_geometry(setup, protocol)  # cold for the first part (fingers shared)
+            cold = time.perf_counter() - t0
+            clear_memory_cache()
+            t0 = time.perf_counter()
+            build_geometry(setup, protocol)
+            warm = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            build_geometry(setup, protocol)
+            memo = time.perf_counter() - t0
+            g = geo.summary()
+            scene = build_scene(setup, protocol, geo)
+            run_pick(scene)  # warm-up
+            rs = [run_pick(scene) for _ in range(trials)]
+            walls = [r.wall_time_s for r in rs]
+            wall = statistics.median(walls)
+            r = rs[0]
+            print(f"  {name:<10} part {g['part_method']} ({g['part_pieces']} pieces), fingers "
+                  f"L {g['left_pieces']} {g['left_regions']} R {g['right_pieces']} {g['right_regions']}")
+            print(f"  {'':<10} geometry build: {cold:.2f} s ({geo.cache_hits} cache hits), warm "
+                  f"(disk) {warm * 1e3:.0f} ms, in-memory {memo * 1e3:.1f} ms; compile "
+                  f"{scene.compile_time_s * 1e3:.0f} ms")
+            print(f"  {'':<10} trial: success {r.success}, slip {r.slip_mm:.2f} mm, rotation "
+                  f"{r.rotation_deg:.2f} deg, holding {r.holding_force_N:.1f} N; wall median "
+                  f"{wall:.3f} s (min {min(walls):.3f}, max {max(walls):.3f}), simulated "
+                  f"{r.sim_time_s:.2f} s, real-time factor {r.sim_time_s / wall:.1f}x")
 
 
 if __name__ == "__main__":

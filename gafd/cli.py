@@ -103,23 +103,28 @@ def _design_config_from_args(args: argparse.Namespace):
 
 def _cmd_design(args: argparse.Namespace) -> int:
     from gafd.export import write_design
-    from gafd.pipeline import run_design, simulate_design
+    from gafd.pipeline import run_design
     from gafd.report import design_markdown
 
     cfg = _design_config_from_args(args)
     out = Path(args.out) if args.out else Path("gafd-out") / cfg.name
     if out.exists() and any(out.iterdir()) and not args.force:
         raise GafdError(f"{out} exists and is not empty; pass --force to replace it")
-    bar = _Progress(total=len(cfg.parts) + 4 + (1 if args.validate else 0), enabled=not args.quiet)
+    bar = _Progress(total=len(cfg.parts) + 4, enabled=not args.quiet)
     try:
         design = run_design(cfg, progress=bar)
-        if args.validate and design.feasible:
-            bar("MuJoCo pick")
-            design.sim = simulate_design(design, robustness_trials=args.robustness)
     finally:
         bar.close()
     report = design.report()
     path = write_design(out, report=report, report_md=design_markdown(report), force=args.force, design=design)
+    if args.validate and design.feasible:
+        from gafd.validate import validate_folder
+
+        # the pick test of the folder just written: sim blocks in report.json, PNG frames
+        sims = validate_folder(path, robustness_trials=args.robustness, render=True)
+        for p in report["parts"]:
+            if p["name"] in sims:
+                p["sim"] = sims[p["name"]]
     t = report["timing_s"]
     if design.feasible:
         print(f"designed {cfg.name}: {len(cfg.parts)} parts, fingers in {path} ({t.get('total', 0):.2f} s)")

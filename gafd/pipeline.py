@@ -447,24 +447,43 @@ def simulate_design(
     robustness_trials: int = 0,
     render_dir: Path | str | None = None,
     seed: int = 0,
+    protocol=None,
 ) -> dict[str, dict]:
     """MuJoCo pick test of every part (or ``names``) of a built design.
 
+    Each part's scene is built once (collision geometry from the disk cache when warm) and used
+    for the pick and the robustness trials.
+
+    Args:
+        design: a design with fingers (feasible or not).
+        names: parts to simulate (default all).
+        robustness_trials: displaced-start trials per part (+-2 mm, +-5 deg yaw); 0 skips them.
+        render_dir: if given, PNG frames of each pick go to ``render_dir/sim_<part>/``.
+        seed: seed of the robustness trials.
+        protocol: a :class:`gafd.sim.PickProtocol` (default: its defaults).
+
     Returns:
         part name -> the :class:`gafd.sim.PickResult` as a dict (``success``, ``slip_mm``,
-        ``rotation_deg``, ``holding_force_N``, ``approach_contact``...), plus ``robustness``
-        (success rate from displaced starts, +-2 mm and +-5 deg yaw) when ``robustness_trials``.
-        Deterministic: the same design gives the same numbers.
+        ``rotation_deg``, ``holding_force_N``, ``approach_contact``...), plus ``geometry`` (piece
+        counts, build time) and ``robustness`` (success rate from displaced starts) when
+        ``robustness_trials``. Deterministic: the same design gives the same numbers (except
+        the wall and build times).
     """
-    from gafd.sim import pick_robustness, simulate_pick
+    from gafd.sim import PickProtocol, build_scene, pick_robustness, run_pick
 
+    protocol = protocol or PickProtocol()
     out: dict[str, dict] = {}
     for n in names or list(design.parts):
         setup = pick_setup(design, n)
+        scene = build_scene(setup, protocol)
         rd = Path(render_dir) / f"sim_{n}" if render_dir is not None else None
-        res = simulate_pick(setup, render_dir=rd).to_dict()
+        result = run_pick(scene, protocol, render_dir=rd)
+        result.build_time_s = scene.build_time_s
+        res = result.to_dict()
+        res["geometry"] = scene.geometry.summary() | {"compile_time_s": scene.compile_time_s}
         if robustness_trials:
-            rob = pick_robustness(setup, trials=robustness_trials, seed=seed)
+            rob = pick_robustness(setup, protocol, trials=robustness_trials, seed=seed, scene=scene)
             res["robustness"] = {k: v for k, v in rob.items() if k != "results"}
+            res["robustness"]["trials_detail"] = rob["results"]
         out[n] = res
     return out

@@ -30,18 +30,22 @@ import trimesh
 from gafd.errors import ConfigError, GafdError, WorkpieceError
 from gafd.sim import (
     DecompositionSettings,
+    FingerCollision,
     PickProtocol,
     PickResult,
     PickSetup,
     build_scene,
     clear_memory_cache,
     collision_geometry,
+    contact_zone,
+    finger_geometry,
     is_convex,
     pick_robustness,
     run_pick,
     simulate_pick,
 )
 from gafd.sim import geometry as geometry_mod
+from gafd.sim.geometry import merge_pieces
 from gafd.sim.scene import mesh_geoms_xml
 
 R_BALL = 20.0
@@ -155,20 +159,62 @@ def test_cavity_kept_by_decomposition(cavity_setup):
     assert z_hull - z_decomp > 1.5
 
 
+def test_cavity_kept_by_split_heightfield_geometry(cavity_setup):
+    """A finger given as a FingerCollision recipe: the front slab (x > -24 mm: what the ball can
+    reach, plus 4 mm) is a height field over the cut plane, decomposed exactly up to the
+    tolerance; the rest coarsely. The ball rests in the cavity as on the exact mesh."""
+    left = cavity_setup.finger_left
+    cx, tz = contact_zone(-1, [cavity_setup.part_mesh.bounds - np.array([0.0, 0.0, R_BALL])])
+    assert cx == pytest.approx(-24.0, abs=0.05) and tz == pytest.approx(24.0, abs=0.05)
+    g = finger_geometry(left, -1, cx, tz)
+    assert g.method == "split" and set(g.regions) == {"front", "back"}
+    assert g.regions["back"] == 1  # a box behind the plane: its hull
+    assert 1 < g.regions["front"] <= 48
+    assert abs(_rest_height(g.pieces) - 32.0) < 0.5
+    # same pick outcome as the whole-finger decomposition
+    right = cavity_setup.finger_right
+    setup = dataclasses.replace(
+        cavity_setup,
+        collision_left=FingerCollision(left, -1, 0.0, cx, tz),
+        collision_right=FingerCollision(right, 1, 0.0, -cx, tz),
+    )
+    r = simulate_pick(dataclasses.replace(setup, **WEAK))
+    assert r.success, r.phases
+    with pytest.raises(ConfigError, match="collision_left"):
+        simulate_pick(dataclasses.replace(setup, collision_left=FingerCollision(left, -1, 5.0, cx, tz)))
+
+
+def test_merge_pieces_caps_the_count():
+    cubes = []
+    for i in range(6):
+        c = trimesh.creation.box(extents=[1.0, 1.0, 1.0])
+        c.apply_translation([float(i), 0.0, 0.0])
+        cubes.append(np.asarray(c.vertices))
+    merged = merge_pieces(cubes, 3)
+    assert len(merged) == 3
+    vol = sum(trimesh.Trimesh(vertices=p).convex_hull.volume for p in merged)
+    assert vol == pytest.approx(6.0)  # neighbours in a row merge without adding volume
+
+
 def test_convex_part_uses_hull_nonconvex_is_decomposed(cavity_setup):
     ball = _ball()
     assert is_convex(ball)
     g = collision_geometry(ball)
     assert g.method == "hull" and g.n_pieces == 1
     assert not is_convex(cavity_setup.finger_left)
-    # a non-convex part (a block with a slot, like a gear's tooth gap) is decomposed
+    # a non-convex part (a block with a slot, like a gear's tooth gap) is decomposed: exactly,
+    # as an extrusion, or by CoACD when the prism path is off
     slot = trimesh.creation.box(extents=[10.0, 30.0, 12.0])
     slot.apply_translation([0.0, 0.0, 8.0])
     part = trimesh.creation.box(extents=[30.0, 20.0, 16.0])
     part.apply_translation([0.0, 0.0, 8.0])
     part = part.difference(slot, engine="manifold")
     gp = collision_geometry(part)
-    assert gp.method == "coacd" and gp.n_pieces >= 2
+    assert gp.method == "prism" and gp.n_pieces == 4  # the section is a rectangular ring
+    vol = sum(trimesh.Trimesh(vertices=p).convex_hull.volume for p in gp.pieces)
+    assert abs(vol - part.volume) < 1e-6 * part.volume  # the pieces tile the part exactly
+    gc = collision_geometry(part, DecompositionSettings(prism=False))
+    assert gc.method == "coacd" and gc.n_pieces >= 2
 
 
 def test_geometry_cache_hit_and_atomic_write(tmp_path, monkeypatch):

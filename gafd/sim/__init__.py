@@ -8,8 +8,12 @@ Public API::
     build_scene / run_pick                   # build once, run many trials
     collision_geometry, DecompositionSettings  # convex pieces that keep cavities (disk-cached)
 
-MuJoCo collides a mesh as its convex hull, so fingers (and non-convex parts) are collided as a
-convex decomposition (CoACD, cached by content hash); see :mod:`gafd.sim.geometry`.
+MuJoCo collides a mesh as its convex hull, so fingers and non-convex parts are collided as convex
+pieces that keep their cavities, cached by content hash (see :mod:`gafd.sim.geometry`): a
+designed finger (:class:`FingerCollision`, from :func:`gafd.pipeline.pick_setup` or
+:mod:`gafd.validate`) finely only where the design's parts reach (an exact height-field
+decomposition of the fingertip), the rest coarsely; a part as its hull, exactly as an extrusion,
+or by CoACD finely beside the fingers and coarsely between them; a bare finger mesh by CoACD.
 
 Importing this package sets ``MUJOCO_GL=egl`` (headless offscreen rendering) unless it is
 already set, before MuJoCo is imported; rendering falls back to matplotlib when no GL works.
@@ -30,6 +34,7 @@ from gafd.sim.geometry import (  # noqa: E402
     collision_geometry,
     finger_geometry,
     is_convex,
+    part_geometry,
 )
 from gafd.sim.pick import PickResult, pick_robustness, run_pick, simulate_pick  # noqa: E402
 from gafd.sim.scene import PickScene, SceneGeometry, build_geometry, build_scene  # noqa: E402
@@ -53,6 +58,7 @@ __all__ = [
     "contact_zone",
     "finger_geometry",
     "is_convex",
+    "part_geometry",
     "pick_robustness",
     "run_pick",
     "simulate_pick",

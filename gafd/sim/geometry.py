@@ -2,7 +2,21 @@
 
 MuJoCo collides a mesh geom as its convex hull, so a finger with a conformal cavity loaded as one
 mesh loses its cavity (the part would rest on the hull, ~cavity depth higher). This module turns a
-mesh into a list of convex pieces that MuJoCo can collide exactly as pieces:
+mesh into a list of convex pieces that MuJoCo can collide exactly as pieces.
+
+Designed fingers and parts (few pieces, fine only where the other body can reach):
+
+* :func:`finger_geometry` cuts a finger by two planes (:func:`split_finger`): the ``front``
+  region, on the part's side of a plane just behind the deepest point any part of the design
+  reaches and below the parts' top, is a height field over the cut plane and is decomposed by
+  :func:`heightfield_pieces` (0.4 mm); the ``back`` and ``top`` regions coarsely (1.5 mm, <= 8
+  pieces; their hulls cannot leave their half-spaces, so they never fill a cavity);
+* :func:`part_geometry`: a convex part is its hull, an extrusion (gear, rack, bracket) its exact
+  :func:`prism_pieces`; anything else is cut by planes beside the fingers and decomposed by
+  CoACD finely in the outer slabs, coarsely in between;
+* :func:`merge_pieces` caps the number of pieces of any decomposition (``max_pieces``).
+
+Whole meshes (:func:`collision_geometry`):
 
 * a convex mesh (volume equal to its hull's volume within ``convex_rtol``, 1 % by default) is
   used as its own hull, one piece;
@@ -55,6 +69,7 @@ __all__ = [
     "finger_geometry",
     "is_convex",
     "merge_pieces",
+    "part_geometry",
     "prism_pieces",
     "split_finger",
 ]
@@ -109,7 +124,7 @@ class DecompositionSettings:
     seed: int = 0
     convex_rtol: float = 0.01
     rel_tolerance: float | None = None
-    max_pieces: int | None = 32
+    max_pieces: int | None = 48
     prism: bool = True
 
     def __post_init__(self) -> None:
@@ -290,6 +305,54 @@ def _load(path: Path) -> list[np.ndarray] | None:
     return [p.copy() for p in np.split(verts, np.cumsum(counts)[:-1])] if len(counts) else []
 
 
+def _load_meta(path: Path) -> dict | None:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return json.loads(str(z["meta"]))
+    except (OSError, ValueError, KeyError, EOFError):
+        return None
+
+
+def _composite_key(kind: str, mesh: trimesh.Trimesh, params: dict) -> str:
+    h = hashlib.sha256(kind.encode())
+    v = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
+    f = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+    h.update(np.asarray(v.shape, dtype=np.int64).tobytes())
+    h.update(v.tobytes())
+    h.update(np.asarray(f.shape, dtype=np.int64).tobytes())
+    h.update(f.tobytes())
+    h.update(json.dumps(params | {"_version": _CACHE_VERSION}, sort_keys=True, default=str).encode())
+    return kind + h.hexdigest()
+
+
+def _composite_cached(key: str, build, use_cache: bool) -> ConvexPieces:
+    """A composite result (split finger or part) from the memo / disk cache, else ``build()``."""
+    t0 = time.perf_counter()
+    path = cache_dir() / f"{key}.npz"
+    if use_cache:
+        with _MEMO_LOCK:
+            memo = _MEMO.get(key)
+        if memo is not None:
+            method, pieces, regions = memo
+            return ConvexPieces([p.copy() for p in pieces], method, float("nan"),
+                                time.perf_counter() - t0, True, key, path, dict(regions))
+        if path.exists():
+            pieces, meta = _load(path), _load_meta(path)
+            if pieces and meta and "method" in meta:
+                with _MEMO_LOCK:
+                    _MEMO[key] = (meta["method"], pieces, meta.get("regions", {}))
+                return ConvexPieces([p.copy() for p in pieces], meta["method"], float("nan"),
+                                    time.perf_counter() - t0, True, key, path, dict(meta.get("regions", {})))
+    g = build()
+    if use_cache:
+        _save_atomic(path, g.pieces, {"method": g.method, "regions": g.regions})
+        with _MEMO_LOCK:
+            _MEMO[key] = (g.method, [p.copy() for p in g.pieces], dict(g.regions))
+    g.key, g.cache_file = key, path if use_cache else None
+    g.build_time_s = time.perf_counter() - t0
+    return g
+
+
 def _run_coacd(mesh: trimesh.Trimesh, settings: DecompositionSettings, threshold: float):
     import coacd
 
@@ -302,20 +365,28 @@ def _run_coacd(mesh: trimesh.Trimesh, settings: DecompositionSettings, threshold
             stacklevel=3,
         )
         preprocess = "on"
-    cm = coacd.Mesh(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64))
-    parts = coacd.run_coacd(
-        cm,
-        threshold=threshold,
-        max_convex_hull=settings.max_convex_hull,
-        preprocess_mode=preprocess,
-        resolution=settings.resolution,
-        mcts_nodes=settings.mcts_nodes,
-        mcts_iterations=settings.mcts_iterations,
-        mcts_max_depth=settings.mcts_max_depth,
-        merge=settings.merge,
-        max_ch_vertex=settings.max_ch_vertex,
-        seed=settings.seed,
-    )
+    comps = mesh.split(only_watertight=False) if preprocess == "off" else [mesh]
+    if len(comps) == 0:
+        comps = [mesh]
+    parts = []
+    for comp in comps:  # one run per connected component (CoACD can blow up on several)
+        if is_convex(comp, settings.convex_rtol, settings.tolerance_for(comp)):
+            parts.append((np.asarray(comp.convex_hull.vertices), None))
+            continue
+        cm = coacd.Mesh(np.asarray(comp.vertices, dtype=np.float64), np.asarray(comp.faces, dtype=np.int64))
+        parts.extend(coacd.run_coacd(
+            cm,
+            threshold=threshold,
+            max_convex_hull=settings.max_convex_hull,
+            preprocess_mode=preprocess,
+            resolution=settings.resolution,
+            mcts_nodes=settings.mcts_nodes,
+            mcts_iterations=settings.mcts_iterations,
+            mcts_max_depth=settings.mcts_max_depth,
+            merge=settings.merge,
+            max_ch_vertex=settings.max_ch_vertex,
+            seed=settings.seed,
+        ))
     pieces = []
     for v, _f in parts:
         v = np.asarray(v, dtype=np.float64)
@@ -471,7 +542,8 @@ def prism_pieces(mesh: trimesh.Trimesh, *, angle_tol: float = 1e-4, max_candidat
         _, vid = np.unique(key, axis=0, return_inverse=True)
         vid = vid.reshape(-1, 3)
         pts = uv[tri.ravel()].reshape(-1, 3, 2)
-        tri_area = 0.5 * np.abs(np.cross(pts[:, 1] - pts[:, 0], pts[:, 2] - pts[:, 0]))
+        d1, d2 = pts[:, 1] - pts[:, 0], pts[:, 2] - pts[:, 0]
+        tri_area = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
         keep = tri_area > 1e-12 * ext * ext
         edges: dict[tuple[int, int], list[int]] = {}
         for t in np.nonzero(keep)[0]:
@@ -613,6 +685,168 @@ def collision_geometry(
                         path if use_cache else None)
 
 
+def heightfield_pieces(
+    mesh: trimesh.Trimesh,
+    axis_sign: float,
+    base: float,
+    tolerance_mm: float,
+    *,
+    min_patch_mm: float = 1.0,
+) -> list[np.ndarray] | None:
+    """Convex pieces of a height-field solid over the plane ``x = base`` (exact up to a tolerance).
+
+    The solid must be ``{p: base <= s x_p <= s x_top(y, z)}`` with ``s = axis_sign`` (+1: it rises
+    toward +x, the left finger's part side; -1: toward -x): every face that faces ``-s x`` lies
+    on the base plane, and the prisms under the faces that face ``+s x`` add up to its volume
+    (else ``None``: not a height field). A fingertip cut at a plane behind its deepest imprint is
+    one. Its (y, z) footprint is split recursively into rectangles; the piece of a rectangle is
+    the convex hull of its top faces (assigned by centroid) and their projections on the base.
+    A rectangle is split again while that hull lies more than ``tolerance_mm`` outside the solid
+    anywhere over its footprint (checked at the surface vertices: the height of the hull above
+    the surface, or beside a cliff of the surface the distance to the solid, from ~0.1 mm
+    surface samples) and it is larger than ``min_patch_mm``. Each split is taken, among cuts at
+    1/4, 1/2, 3/4 of either side and along the surface's cliffs (steep faces), where the two
+    halves' hulls waste the least volume. A spherical imprint of radius R needs patches of
+    about ``sqrt(8 R tolerance)`` (a 2 mm ball cavity, R = 20 mm: ~9 pieces at 0.4 mm); the
+    case-study fingertips (ball cavity plus rack-tooth slots) take 5-37 pieces, in ~0.2-1 s.
+
+    Returns:
+        List of (V_i, 3) vertex arrays (hull vertices, mm), or ``None``.
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    V = np.asarray(mesh.vertices, dtype=float)
+    Fc = np.asarray(mesh.faces)
+    nx = np.asarray(mesh.face_normals, dtype=float)[:, 0] * axis_sign
+    h_all = axis_sign * V[:, 0]
+    scale = float(np.max(mesh.extents))
+    eps = 1e-6 * max(scale, 1.0)
+    down = nx < -1e-6
+    if np.any(down) and np.max(np.abs(h_all[Fc[down]] - axis_sign * base)) > 1e-4 * max(scale, 1.0):
+        return None
+    up = np.nonzero(nx > 1e-6)[0]
+    if len(up) == 0:
+        return None
+    tri = V[Fc[up]]  # (m, 3, 3)
+    h = axis_sign * tri[:, :, 0]  # (m, 3)
+    hb = axis_sign * base
+    yz = tri[:, :, 1:]
+    e1, e2 = yz[:, 1] - yz[:, 0], yz[:, 2] - yz[:, 0]
+    area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    vol = float(np.sum(area * (h.mean(axis=1) - hb)))
+    if abs(vol - abs(float(mesh.volume))) > 5e-3 * abs(float(mesh.volume)):
+        return None
+    cen = yz.mean(axis=1)
+    # surface vertices to check (unique), in (h, y, z)
+    sv = np.unique(np.concatenate([h.reshape(-1, 1), yz.reshape(-1, 2)], axis=1).round(9), axis=0)
+
+    pieces: list[np.ndarray] = []
+    _tree: list = []
+
+    def tree():
+        """KD-tree of points sampled on the surface (~0.1 mm apart), built on first use."""
+        if not _tree:
+            from scipy.spatial import cKDTree
+
+            n = int(min(200_000, max(1000, float(mesh.area) / 0.01)))
+            pts, _ = trimesh.sample.sample_surface(mesh, n, seed=0)
+            _tree.append(cKDTree(np.concatenate([np.asarray(pts), V])))
+        return _tree[0]
+
+    def piece_of(idx: np.ndarray):
+        top = np.concatenate([h[idx].reshape(-1, 1), yz[idx].reshape(-1, 2)], axis=1)
+        bot = top.copy()
+        bot[:, 0] = hb
+        pts = np.unique(np.concatenate([top, bot]).round(9), axis=0)
+        try:
+            hull = ConvexHull(pts)
+        except (QhullError, ValueError):
+            return None, 0.0
+        P = pts[hull.vertices]
+        eq = hull.equations  # (a_h, a_y, a_z, e): inside when <= 0
+        upper = eq[eq[:, 0] > 1e-9]
+        lo, hi = pts[:, 1:].min(axis=0), pts[:, 1:].max(axis=0)
+        m = np.all((sv[:, 1:] >= lo - eps) & (sv[:, 1:] <= hi + eps), axis=1)
+        q = sv[m]
+        if len(q) == 0 or len(upper) == 0:
+            return P, 0.0
+        # points inside the footprint: the hull's vertical extent at (y, z) is non-empty
+        lower = eq[eq[:, 0] < -1e-9]
+        side = eq[np.abs(eq[:, 0]) <= 1e-9]
+        inside = np.ones(len(q), dtype=bool)
+        if len(side):
+            inside &= np.all(q[:, 1:] @ side[:, 1:3].T + side[:, 3] <= eps, axis=1)
+        top_h = np.min(-(q[:, 1:] @ upper[:, 1:3].T + upper[:, 3]) / upper[:, 0], axis=1)
+        if len(lower):
+            bot_h = np.max(-(q[:, 1:] @ lower[:, 1:3].T + lower[:, 3]) / lower[:, 0], axis=1)
+            inside &= bot_h <= top_h + eps
+        gap = (top_h - q[:, 0])[inside]
+        if not len(gap):
+            return P, 0.0
+        far = gap > tolerance_mm
+        if np.any(far):  # beside a cliff the hull may be close to the solid sideways
+            qi = q[inside][far]
+            pts3 = np.column_stack([axis_sign * top_h[inside][far], qi[:, 1], qi[:, 2]])
+            dist, _ = tree().query(pts3)
+            gap[far] = np.minimum(gap[far], dist)
+        return P, float(gap.max())
+
+    prism_vol = area * (h.mean(axis=1) - hb)
+    steep = nx[up] < 0.5  # faces of a cliff (more than 60 deg from the surface's axis)
+
+    def excess(idx: np.ndarray) -> float:
+        top = np.concatenate([h[idx].reshape(-1, 1), yz[idx].reshape(-1, 2)], axis=1)
+        bot = top.copy()
+        bot[:, 0] = hb
+        try:
+            return float(ConvexHull(np.concatenate([top, bot])).volume) - float(prism_vol[idx].sum())
+        except (QhullError, ValueError):
+            return 0.0
+
+    def rec(idx: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+        P, err = piece_of(idx)
+        size = hi - lo
+        if P is None:
+            return
+        if err <= tolerance_mm or len(idx) <= 1 or np.max(size) <= min_patch_mm:
+            pieces.append(P)
+            return
+        # split where the two halves' hulls waste the least volume (cliffs of an imprint
+        # are found this way), among a few cuts along y and z
+        best = None
+        st = idx[steep[idx]]
+        for k in (0, 1):
+            if size[k] <= min_patch_mm:
+                continue
+            cuts = list(lo[k] + np.array([0.25, 0.5, 0.75]) * size[k])
+            if len(st):  # cliffs of the surface: cut along them
+                c = np.unique(np.round(cen[st, k], 3))
+                c = c[(c > lo[k] + 0.05 * size[k]) & (c < hi[k] - 0.05 * size[k])]
+                if len(c) > 12:
+                    c = c[np.linspace(0, len(c) - 1, 12).astype(int)]
+                cuts.extend(c.tolist())
+            for cut in cuts:
+                a, b = idx[cen[idx, k] < cut], idx[cen[idx, k] >= cut]
+                if len(a) == 0 or len(b) == 0:
+                    continue
+                cost = excess(a) + excess(b)
+                if best is None or cost < best[0] - 1e-12:
+                    best = (cost, k, cut, a, b)
+        if best is None:
+            pieces.append(P)
+            return
+        _, k, cut, a, b = best
+        hi1, lo2 = hi.copy(), lo.copy()
+        hi1[k] = cut
+        lo2[k] = cut
+        rec(a, lo, hi1)
+        rec(b, lo2, hi)
+
+    all_idx = np.arange(len(up))
+    rec(all_idx, cen.min(axis=0), cen.max(axis=0))
+    return [np.column_stack([axis_sign * P[:, 0], P[:, 1], P[:, 2]]) for P in pieces]
+
+
 def split_finger(
     mesh: trimesh.Trimesh, jaw: int, contact_x_mm: float, top_z_mm: float | None
 ) -> dict[str, trimesh.Trimesh]:
@@ -647,6 +881,37 @@ def split_finger(
     return out
 
 
+def _heightfield_cached(
+    mesh: trimesh.Trimesh, axis_sign: float, base: float, tolerance_mm: float, use_cache: bool
+) -> tuple[list[np.ndarray] | None, bool, str]:
+    """:func:`heightfield_pieces` through the memo and the disk cache: (pieces, hit, key)."""
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
+    h.update(json.dumps({"hf": [float(axis_sign), float(base), float(tolerance_mm)],
+                         "_version": _CACHE_VERSION}).encode())
+    key = "hf" + h.hexdigest()
+    path = cache_dir() / f"{key}.npz"
+    if use_cache:
+        with _MEMO_LOCK:
+            memo = _MEMO.get(key)
+        if memo is not None:
+            return [p.copy() for p in memo[1]] if memo[1] is not None else None, True, key
+        if path.exists():
+            loaded = _load(path)
+            if loaded is not None:
+                with _MEMO_LOCK:
+                    _MEMO[key] = ("heightfield", loaded or None)
+                return ([p.copy() for p in loaded] or None), True, key
+    pieces = heightfield_pieces(mesh, axis_sign, base, tolerance_mm)
+    if use_cache:
+        # an empty file records "not a height field"
+        _save_atomic(path, pieces or [], {"heightfield": pieces is not None})
+        with _MEMO_LOCK:
+            _MEMO[key] = ("heightfield", [p.copy() for p in pieces] if pieces is not None else None)
+    return pieces, False, key
+
+
 def finger_geometry(
     mesh: trimesh.Trimesh,
     jaw: int,
@@ -659,37 +924,144 @@ def finger_geometry(
 ) -> ConvexPieces:
     """Collision pieces of a finger: its contact region finely, the rest coarsely.
 
-    The finger is cut by :func:`split_finger`; ``front`` goes through :func:`collision_geometry`
-    with ``fine`` (default :class:`DecompositionSettings`: 0.4 mm), ``back`` and ``top`` with
-    ``coarse`` (default 1.5 mm, at most 8 pieces each). Each region is cached on its own.
+    The finger is cut by :func:`split_finger`. Each connected component of the ``front`` region
+    becomes its hull if convex, else its :func:`heightfield_pieces` (tolerance
+    ``fine.tolerance_mm``; a fingertip is a height field over the cut plane), else a CoACD
+    decomposition with ``fine``; the front is then capped at ``fine.max_pieces``
+    (:func:`merge_pieces`). ``back`` and ``top`` go through :func:`collision_geometry` with
+    ``coarse`` (default 1.5 mm, at most 8 pieces each). Everything is cached (memo + disk).
 
     Returns:
         :class:`ConvexPieces` with ``method == "split"``, ``regions`` = pieces per region,
-        ``threshold`` = the front's CoACD threshold (nan when the front was convex).
+        ``threshold`` = nan (CoACD thresholds vary per region).
     """
     fine = fine or DecompositionSettings()
     coarse = coarse or DecompositionSettings(tolerance_mm=1.5, max_pieces=8)
+    key = _composite_key("finger", mesh, {
+        "jaw": int(jaw), "contact_x_mm": float(contact_x_mm),
+        "top_z_mm": None if top_z_mm is None else float(top_z_mm),
+        "fine": _settings_dict(fine), "coarse": _settings_dict(coarse)})
+    return _composite_cached(
+        key, lambda: _finger_geometry(mesh, jaw, contact_x_mm, top_z_mm, fine, coarse, use_cache), use_cache)
+
+
+def _finger_geometry(mesh, jaw, contact_x_mm, top_z_mm, fine, coarse, use_cache) -> ConvexPieces:
     t0 = time.perf_counter()
     regions = split_finger(mesh, jaw, contact_x_mm, top_z_mm)
     pieces: list[np.ndarray] = []
     counts: dict[str, int] = {}
     keys: list[str] = []
-    hits, threshold = [], float("nan")
+    hits: list[bool] = []
+    axis_sign = -1.0 if jaw > 0 else 1.0
     for name in ("front", "back", "top"):
         if name not in regions:
             continue
-        g = collision_geometry(regions[name], fine if name == "front" else coarse, use_cache=use_cache)
-        pieces.extend(g.pieces)
-        counts[name] = g.n_pieces
-        keys.append(g.key)
-        hits.append(g.cache_hit)
-        if name == "front":
-            threshold = g.threshold
+        if name != "front":
+            g = collision_geometry(regions[name], coarse, use_cache=use_cache)
+            pieces.extend(g.pieces)
+            counts[name] = g.n_pieces
+            keys.append(g.key)
+            hits.append(g.cache_hit)
+            continue
+        front: list[np.ndarray] = []
+        for comp in regions[name].split(only_watertight=False):
+            if is_convex(comp, fine.convex_rtol, fine.tolerance_mm):
+                front.extend(convex_pieces_of_hull(comp))
+                continue
+            hf, hit, key = _heightfield_cached(comp, axis_sign, contact_x_mm, fine.tolerance_mm, use_cache)
+            if hf is not None:
+                front.extend(hf)
+                keys.append(key)
+                hits.append(hit)
+                continue
+            g = collision_geometry(comp, fine, use_cache=use_cache)
+            front.extend(g.pieces)
+            keys.append(g.key)
+            hits.append(g.cache_hit)
+        if fine.max_pieces is not None:
+            front = merge_pieces(front, fine.max_pieces)
+        pieces.extend(front)
+        counts[name] = len(front)
     if not pieces:
         raise WorkpieceError("finger_geometry: the finger is empty after the split; check the mesh and the planes.")
     key = hashlib.sha256("|".join(keys).encode()).hexdigest()
-    return ConvexPieces(pieces, "split", threshold, time.perf_counter() - t0, all(hits), key,
-                        None, counts)
+    return ConvexPieces(pieces, "split", float("nan"), time.perf_counter() - t0, bool(hits) and all(hits),
+                        key, None, counts)
+
+
+def part_geometry(
+    mesh: trimesh.Trimesh,
+    grasp_frame: np.ndarray,
+    x_left_mm: float,
+    x_right_mm: float,
+    fine: DecompositionSettings | None = None,
+    coarse: DecompositionSettings | None = None,
+    *,
+    use_cache: bool = True,
+) -> ConvexPieces:
+    """Collision pieces of a part (world frame): fine where the fingers can touch it, coarse between.
+
+    A convex part is its hull and an extrusion its exact :func:`prism_pieces`, whatever the
+    fingers. Otherwise the part is cut by the planes ``x = x_left_mm`` and ``x = x_right_mm`` of
+    the gripper frame (``grasp_frame``: gripper -> world): the two outer slabs (``"left"``:
+    ``x < x_left_mm``, ``"right"``: ``x > x_right_mm``), where the fingers reach, are
+    decomposed finely: as a height field over the cut plane when they are one
+    (:func:`heightfield_pieces`, ``fine.tolerance_for`` the slab), else by CoACD with ``fine``;
+    the middle slab with ``coarse`` (its hulls stay between the planes, so they never fill what
+    the fingers touch). The part's rest on the table does not depend on any of this: a body on a
+    plane rests on its convex hull. When the slabs overlap the part is decomposed whole with
+    ``fine``.
+
+    Returns:
+        :class:`ConvexPieces`; ``method`` is ``"hull"``, ``"prism"``, ``"coacd"`` (whole) or
+        ``"split"`` (with ``regions``).
+    """
+    fine = fine or DecompositionSettings(rel_tolerance=0.01, max_pieces=24)
+    coarse = coarse or DecompositionSettings(rel_tolerance=0.05, max_pieces=8)
+    T = np.asarray(grasp_frame, dtype=float)
+    key = _composite_key("part", mesh, {
+        "frame": [round(float(v), 12) for v in T.ravel()], "x_left_mm": float(x_left_mm),
+        "x_right_mm": float(x_right_mm), "fine": _settings_dict(fine), "coarse": _settings_dict(coarse)})
+    return _composite_cached(
+        key, lambda: _part_geometry(mesh, T, x_left_mm, x_right_mm, fine, coarse, use_cache), use_cache)
+
+
+def _part_geometry(mesh, T, x_left_mm, x_right_mm, fine, coarse, use_cache) -> ConvexPieces:
+    t0 = time.perf_counter()
+    whole = dataclasses.replace(fine, max_pieces=None if fine.max_pieces is None else 2 * fine.max_pieces)
+    if x_left_mm >= x_right_mm or is_convex(mesh, fine.convex_rtol, fine.tolerance_for(mesh)):
+        return collision_geometry(mesh, whole, use_cache=use_cache)
+    if fine.prism and prism_pieces(mesh) is not None:  # exact; collision_geometry memoises it
+        return collision_geometry(mesh, whole, use_cache=use_cache)
+    from gafd.body import manifold_to_trimesh, trimesh_to_manifold
+
+    mesh_g = mesh.copy()
+    mesh_g.apply_transform(np.linalg.inv(T))  # gripper frame: the cuts are x planes
+    m = trimesh_to_manifold(mesh_g)
+    upper, left = m.split_by_plane((1.0, 0.0, 0.0), float(x_left_mm))
+    right, middle = upper.split_by_plane((1.0, 0.0, 0.0), float(x_right_mm))
+    pieces: list[np.ndarray] = []
+    counts: dict[str, int] = {}
+    for name, reg, sign, base in (("left", left, -1.0, x_left_mm), ("middle", middle, 0.0, 0.0),
+                                  ("right", right, 1.0, x_right_mm)):
+        if reg.is_empty():
+            continue
+        region = manifold_to_trimesh(reg)
+        if name == "middle":
+            got = collision_geometry(region, coarse, use_cache=use_cache).pieces
+        else:
+            got = []
+            for comp in region.split(only_watertight=False):
+                if is_convex(comp, fine.convex_rtol, fine.tolerance_for(comp)):
+                    got.extend(convex_pieces_of_hull(comp))
+                    continue
+                hf, _, _ = _heightfield_cached(comp, sign, base, fine.tolerance_for(comp), use_cache)
+                got.extend(hf if hf is not None else collision_geometry(comp, fine, use_cache=use_cache).pieces)
+            if fine.max_pieces is not None:
+                got = merge_pieces(got, fine.max_pieces)
+        counts[name] = len(got)
+        pieces.extend(np.asarray(p, dtype=float) @ T[:3, :3].T + T[:3, 3] for p in got)
+    return ConvexPieces(pieces, "split", float("nan"), time.perf_counter() - t0, False, "", None, counts)
 
 
 def clear_memory_cache() -> None:

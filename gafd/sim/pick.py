@@ -7,7 +7,12 @@ Judging (see :class:`~gafd.sim.setup.PickProtocol`): the part's pose is measured
 fingers (the gripper base frame moved to the midpoint of the two jaws); the reference is the pose at
 the end of ``grip`` (jaws closed and settled). ``slip_mm`` is the largest displacement of the part's
 centre of mass from that reference and ``rotation_deg`` the largest rotation, over lift, hold and
-the shakes; the pick succeeds when both stay within ``success_slip_mm`` / ``success_rot_deg``.
+the shakes; the pick succeeds when both stay within ``success_slip_mm`` / ``success_rot_deg`` AND
+the part was gripped where the fingers were designed to grip it: at the grasp reference its centre
+of mass lies within ``success_slip_mm`` of its designed position relative to the fingers and its
+orientation within ``success_rot_deg`` of the designed one (``grasp_error_mm`` /
+``grasp_error_deg``; ``PickProtocol.judge_grasp_offset``). A part held firmly but 10 mm off the
+designed grasp is not a success of the designed fingers.
 ``holding_force_N`` is the downward pull (beyond gravity) at which the part, after the shakes,
 slips ``pull_slip_mm`` (or rotates ``success_rot_deg``) relative to the fingers; 0 when the part
 was already lost, ``pull_max_N`` (with ``phases['pull']['capped']``) when it never slipped.
@@ -38,8 +43,8 @@ class PickResult:
     """Outcome of one simulated pick.
 
     Attributes:
-        success: the part stayed within the tolerances relative to the fingers through lift, hold
-            and shake.
+        success: the part was gripped within the tolerances of its designed grasp pose and stayed
+            within them relative to the fingers through lift, hold and shake.
         slip_mm: largest displacement of the part's centre of mass relative to the fingers over the
             judged phases (those that ran), mm.
         rotation_deg: largest rotation relative to the fingers over the judged phases, deg.
@@ -58,6 +63,11 @@ class PickResult:
         grasp_offset_mm: (3,) part centre of mass relative to the fingers at the grasp reference,
             minus its designed position, mm (how far off the design the part was gripped).
         render: ``{"backend", "files", "error"}`` when frames were requested, else ``None``.
+        grasp_error_mm: norm of ``grasp_offset_mm``, mm (nan if the grip never happened).
+        grasp_error_deg: rotation of the part at the grasp reference from its designed
+            orientation, deg.
+        failure: why the pick failed (``None`` on success): ``"gripped off the designed grasp
+            ..."``, ``"slipped in <phase> ..."``.
     """
 
     success: bool
@@ -73,6 +83,9 @@ class PickResult:
     yaw_deg: float = 0.0
     grasp_offset_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
     render: dict | None = None
+    grasp_error_mm: float = float("nan")
+    grasp_error_deg: float = float("nan")
+    failure: str | None = None
 
     def to_dict(self) -> dict:
         """Plain JSON-able dict of every field."""
@@ -263,6 +276,7 @@ def run_pick(
     spans: dict[str, tuple[int, int]] = {}
     ref = None
     failed = False
+    failure: str | None = None
     step = mujoco.mj_step
     ctrl = data.ctrl
     for ph in phases:
@@ -295,6 +309,9 @@ def run_pick(
             info[ph.name]["slip_mm"] = float(s.max())
             info[ph.name]["rotation_deg"] = float(r.max())
             if ph.name in _JUDGED and (s.max() > p.success_slip_mm or r.max() > p.success_rot_deg):
+                if not failed:
+                    failure = (f"slipped in {ph.name}: {s.max():.2f} mm, {r.max():.2f} deg relative "
+                               "to the fingers")
                 failed = True
         if ph.name.startswith("shake"):
             axis = "xyz".index(ph.name[-1])
@@ -310,7 +327,25 @@ def run_pick(
     judged = [info[n] for n in _JUDGED if n in info and "slip_mm" in info[n]]
     slip = max((d["slip_mm"] for d in judged), default=float("nan"))
     rot = max((d["rotation_deg"] for d in judged), default=float("nan"))
-    success = bool(judged) and not failed
+
+    grasp_offset = (0.0, 0.0, 0.0)
+    g_err_mm = g_err_deg = float("nan")
+    if ref is not None:
+        designed = (scene.com_mm - scene.tcp_mm) @ scene.R_grasp
+        grasp_offset = tuple(float(v) for v in (ref[0] - designed))
+        g_err_mm = float(np.linalg.norm(ref[0] - designed))
+        q = np.asarray(ref[1], dtype=float)
+        g_err_deg = float(np.degrees(2.0 * np.arccos(np.clip(abs(q[0]) / np.linalg.norm(q), 0.0, 1.0))))
+        info["grip"]["grasp_error_mm"] = g_err_mm
+        info["grip"]["grasp_error_deg"] = g_err_deg
+    off_grasp = p.judge_grasp_offset and ref is not None and (
+        g_err_mm > p.success_slip_mm or g_err_deg > p.success_rot_deg)
+    if off_grasp and failure is None:
+        failure = (f"gripped off the designed grasp: {g_err_mm:.2f} mm, {g_err_deg:.2f} deg from the "
+                   "designed pose relative to the fingers")
+    if ref is None:
+        failure = "no grip phase ran"
+    success = bool(judged) and not failed and not off_grasp
 
     # ---------------------------------------------------------------- pull test
     holding = float("nan")
@@ -355,10 +390,6 @@ def run_pick(
                 "total_with_gravity_N": holding + setup.part_mass_kg * G,
             }
 
-    grasp_offset = (0.0, 0.0, 0.0)
-    if ref is not None:
-        designed = (scene.com_mm - scene.tcp_mm) @ scene.R_grasp
-        grasp_offset = tuple(float(v) for v in (ref[0] - designed))
     render = recorder.report() if recorder is not None else None
     return PickResult(
         success=success,
@@ -373,6 +404,9 @@ def run_pick(
         yaw_deg=float(yaw_deg),
         grasp_offset_mm=grasp_offset,
         render=render,
+        grasp_error_mm=g_err_mm,
+        grasp_error_deg=g_err_deg,
+        failure=None if success else failure,
     )
 
 
@@ -418,6 +452,7 @@ def pick_robustness(
     max_yaw_deg: float = 5.0,
     seed: int | np.random.Generator = 0,
     pull: bool = False,
+    scene: PickScene | None = None,
 ) -> dict:
     """Success rate of the pick when the part starts displaced from its designed pose.
 
@@ -432,11 +467,13 @@ def pick_robustness(
         max_yaw_deg: largest start yaw, deg.
         seed: seed or ``numpy.random.Generator``.
         pull: also run the pull test in each trial (slower).
+        scene: an already built scene of ``setup`` and ``protocol`` (else built here).
 
     Returns:
         ``{"success_rate", "n_success", "trials", "max_shift_mm", "max_yaw_deg", "seed",
         "build_time_s", "wall_time_s", "results": [ {displacement_mm, yaw_deg, success, slip_mm,
-        rotation_deg, holding_force_N}, ... ]}``.
+        rotation_deg, holding_force_N, approach_contact, grasp_error_mm, grasp_error_deg,
+        failure}, ... ]}``.
     """
     if trials < 1:
         raise ConfigError(f"pick_robustness: trials={trials!r} must be >= 1.")
@@ -445,7 +482,8 @@ def pick_robustness(
     protocol = protocol or PickProtocol()
     run_protocol = dataclasses.replace(protocol, pull=pull)
     t0 = time.perf_counter()
-    scene = build_scene(setup, protocol)
+    if scene is None:
+        scene = build_scene(setup, protocol)
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     r = max_shift_mm * np.sqrt(rng.random(trials))
     phi = 2.0 * np.pi * rng.random(trials)
@@ -459,6 +497,8 @@ def pick_robustness(
             "displacement_mm": [float(d[0]), float(d[1])], "yaw_deg": float(yaw),
             "success": res.success, "slip_mm": res.slip_mm, "rotation_deg": res.rotation_deg,
             "holding_force_N": res.holding_force_N, "approach_contact": res.approach_contact,
+            "grasp_error_mm": res.grasp_error_mm, "grasp_error_deg": res.grasp_error_deg,
+            "failure": res.failure,
         })
     n_ok = sum(int(x["success"]) for x in rows)
     return {

@@ -32,7 +32,13 @@ import numpy as np
 import trimesh
 
 from gafd.errors import ConfigError
-from gafd.sim.geometry import ConvexPieces, collision_geometry, convex_pieces_of_hull, finger_geometry
+from gafd.sim.geometry import (
+    ConvexPieces,
+    collision_geometry,
+    convex_pieces_of_hull,
+    finger_geometry,
+    part_geometry,
+)
 from gafd.sim.setup import G, PickProtocol, PickSetup
 
 __all__ = [
@@ -130,6 +136,7 @@ class SceneGeometry:
             "collision": self.collision,
             "part_method": self.part.method,
             "part_pieces": self.part.n_pieces,
+            "part_regions": dict(self.part.regions),
             "left_pieces": self.left.n_pieces,
             "right_pieces": self.right.n_pieces,
             "left_regions": dict(self.left.regions),
@@ -155,14 +162,22 @@ def _finger_pieces(setup: PickSetup, side: str, protocol: PickProtocol) -> Conve
 def build_geometry(setup: PickSetup, protocol: PickProtocol | None = None) -> SceneGeometry:
     """Collision geometry of ``setup`` according to ``protocol.collision`` (cached, see geometry).
 
-    The part: ``protocol.part_decomposition`` (hull, exact prism or CoACD). The fingers: with
+    The part: :func:`~gafd.sim.geometry.part_geometry` (hull, exact prism, or CoACD with
+    ``protocol.part_decomposition`` where the fingers reach, i.e. beyond the fingers' innermost
+    points plus ``protocol.part_contact_margin_mm`` along the closing axis, and with
+    ``protocol.part_body_decomposition`` in between). The fingers: with
     ``collision == "coacd"``, from their :class:`~gafd.sim.setup.FingerCollision` recipes when the
     setup has them (contact region with ``protocol.decomposition``, the rest with
     ``protocol.body_decomposition``), else each whole finger with ``protocol.decomposition``.
     """
     protocol = protocol or PickProtocol()
     t0 = time.perf_counter()
-    part = collision_geometry(setup.part_mesh, protocol.part_decomposition)
+    m = protocol.part_contact_margin_mm
+    part = part_geometry(
+        setup.part_mesh, np.asarray(setup.grasp_frame, dtype=float),
+        float(setup.finger_left.bounds[1, 0]) + m, float(setup.finger_right.bounds[0, 0]) - m,
+        protocol.part_decomposition, protocol.part_body_decomposition,
+    )
     if protocol.collision == "coacd":
         left = _finger_pieces(setup, "left", protocol)
         right = _finger_pieces(setup, "right", protocol)
@@ -301,7 +316,10 @@ def build_scene(
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{p.timestep_s:.9g}" integrator="implicitfast" cone="{p.cone}"
           impratio="{p.impratio:.6g}" noslip_iterations="{int(p.noslip_iterations)}"
-          gravity="0 0 {-G}"/>
+          gravity="0 0 {-G}">
+    <flag multiccd="{'enable' if p.multiccd else 'disable'}"/>
+  </option>
+  <size memory="{int(p.arena_mb)}M"/>
   <visual><global offwidth="{max(640, p.render_size[0])}" offheight="{max(480, p.render_size[1])}"/></visual>
   <asset>
 {a_part}

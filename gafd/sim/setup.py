@@ -217,6 +217,10 @@ class PickProtocol:
         success_slip_mm: largest allowed displacement of the part's centre of mass relative to the
             fingers (from the pose at the end of ``grip``) through lift, hold and shake, mm.
         success_rot_deg: largest allowed rotation relative to the fingers, deg.
+        judge_grasp_offset: also require the part, once gripped (end of ``grip``), to lie within
+            ``success_slip_mm`` / ``success_rot_deg`` of its designed pose relative to the
+            fingers (a part gripped 10 mm off the designed grasp is not a success of the designed
+            fingers, however firmly it is held).
         stop_on_failure: skip the remaining phases once the pick has failed (faster; skipped
             phases are marked ``skipped``).
         timestep_s: MuJoCo timestep, s.
@@ -237,17 +241,28 @@ class PickProtocol:
             (kp = grip_force / band).
         base_servo_hz: natural frequency of the base's PD servo, Hz (critically damped, with
             velocity and acceleration feed-forward).
-        collision: collision geometry of the fingers: ``"coacd"`` (convex decomposition, default),
+        collision: collision geometry of the fingers: ``"coacd"`` (convex pieces, default: see
+            :mod:`gafd.sim.geometry`; CoACD, height fields and exact prisms),
             ``"sdf"`` (MuJoCo 4 mesh SDF of the exact finger meshes; experimental: ~0.5 s compile,
             ~3x slower here, and the cavity-finger ball pick fails by rotation, 14 deg) or
             ``"hull"`` (one convex hull per finger: cavities vanish; only to show why it is wrong).
         decomposition: settings of the convex decomposition of the fingers' contact regions
             (and of whole fingers when a setup has no :class:`FingerCollision`).
         body_decomposition: settings for the rest of a finger (body, plate; coarse).
-        part_decomposition: settings for non-convex parts that are not extrusions (tolerance
-            1 % of the part's largest extent, at least 0.4 mm; at most 32 pieces). Extrusions
-            (gears, racks, brackets) are decomposed exactly.
+        part_decomposition: settings for the parts of a non-convex part that the fingers can
+            reach (tolerance 1 % of the region's largest extent, at least 0.4 mm; at most 24
+            pieces per side). Convex parts are their hull; extrusions (gears, racks, brackets)
+            are decomposed exactly.
+        part_body_decomposition: settings for the rest of such a part (between the fingers;
+            5 %, at most 8 pieces).
+        part_contact_margin_mm: how far beyond the fingers' innermost points (along the closing
+            axis) the part is decomposed finely, mm.
         max_hull_vertices: cap on the vertices of each collision hull MuJoCo builds (``None``: none).
+        multiccd: MuJoCo's multi-point convex collision (several contacts per pair of touching
+            pieces; on by default in MuJoCo 4). Off is ~1.5-2x faster on flat contacts but a flat
+            face then touches a piece at one point (the case-study-1 rack's holding force halves).
+        arena_mb: MuJoCo's arena (``<size memory>``) for contacts and constraints, MiB. 64 MiB
+            holds ~25k constraint rows; MuJoCo allocates it lazily.
         render_size: (width, height) of rendered frames, px.
     """
 
@@ -270,6 +285,7 @@ class PickProtocol:
     pull_slip_mm: float = 2.0
     success_slip_mm: float = 5.0
     success_rot_deg: float = 10.0
+    judge_grasp_offset: bool = True
     stop_on_failure: bool = True
     timestep_s: float = 0.002
     solref: tuple[float, float] = (0.005, 1.0)
@@ -291,9 +307,15 @@ class PickProtocol:
         default_factory=lambda: DecompositionSettings(tolerance_mm=1.5, max_pieces=8)
     )
     part_decomposition: DecompositionSettings = field(
-        default_factory=lambda: DecompositionSettings(rel_tolerance=0.01, max_pieces=32)
+        default_factory=lambda: DecompositionSettings(rel_tolerance=0.01, max_pieces=24)
     )
+    part_body_decomposition: DecompositionSettings = field(
+        default_factory=lambda: DecompositionSettings(rel_tolerance=0.05, max_pieces=8)
+    )
+    part_contact_margin_mm: float = 4.0
     max_hull_vertices: int | None = None
+    multiccd: bool = True
+    arena_mb: int = 64
     render_size: tuple[int, int] = (480, 360)
 
     @staticmethod
@@ -335,5 +357,7 @@ class PickProtocol:
             raise ConfigError(f"PickProtocol.condim={self.condim!r}: use 1, 3, 4 or 6.")
         if self.cone not in ("elliptic", "pyramidal"):
             raise ConfigError(f"PickProtocol.cone={self.cone!r}: use 'elliptic' or 'pyramidal'.")
+        if not (isinstance(self.arena_mb, int) and self.arena_mb >= 1):
+            raise ConfigError(f"PickProtocol.arena_mb={self.arena_mb!r} must be an integer >= 1 (MiB).")
         if self.collision not in ("coacd", "sdf", "hull"):
             raise ConfigError(f"PickProtocol.collision={self.collision!r}: use 'coacd', 'sdf' or 'hull'.")
