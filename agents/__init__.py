@@ -1,1 +1,13 @@
-"""Policies for the GAFD environment: the paper's baseline, random, an exhaustive oracle, MaskablePPO."""
+"""Policies for the GAFD environment: the paper's baseline, random, an exhaustive oracle, MaskablePPO.
+
+``agents`` sits on top of ``envs`` (configs -> gafd -> envs -> agents); nothing below imports it.
+"""
+
+from pathlib import Path
+
+#: the shipped MaskablePPO checkpoint (``gafd train`` writes one like it; see its README.md)
+CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
+DEFAULT_CHECKPOINT = CHECKPOINT_DIR / "ppo_gafd.zip"
+#: training config shipped with the repository
+TRAIN_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "train" / "ppo.yaml"
+

@@ -5,6 +5,53 @@ from __future__ import annotations
 import argparse
 
 
+def _cmd_train(args: argparse.Namespace) -> int:
+    from agents.train import train
+
+    run = train(args.config, out_dir=args.out, total_timesteps=args.timesteps, max_wall_minutes=args.max_minutes, seed=args.seed)
+    print(f"model: {run / 'ppo_gafd.zip'}")
+    return 0
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from agents.compare import compare
+    from gafd.errors import ConfigError
+
+    names = [s.strip() for s in args.policies.split(",") if s.strip()]
+    if not names:
+        raise ConfigError("--policies is empty: give e.g. baseline,ppo,random,oracle")
+    if args.episodes < 1:
+        raise ConfigError(f"--episodes must be >= 1, got {args.episodes}")
+    res = compare(
+        names, args.tasks, episodes=args.episodes, seed=args.seed, out=args.out, checkpoint=args.checkpoint,
+        max_designs=args.max_designs, k=args.k, max_parts=args.max_parts, save_designs=args.save_designs,
+        progress=not args.quiet,
+    )
+    print(res["markdown"])
+    print(f"wrote {args.out}/results.json, results.md and plots")
+    return 0
+
+
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Add the agents' subcommands to the ``gafd`` parser."""
-    return None
+    p = sub.add_parser("train", help="train a MaskablePPO policy on the environment (configs/train/ppo.yaml)")
+    p.add_argument("--config", default=None, help="training config YAML (default configs/train/ppo.yaml)")
+    p.add_argument("--out", default=None, help="run folder parent (default: the config's out_dir, runs/ppo)")
+    p.add_argument("--timesteps", type=int, default=None, help="override total_timesteps")
+    p.add_argument("--max-minutes", type=float, default=None, help="override max_wall_minutes")
+    p.add_argument("--seed", type=int, default=None, help="override the seed")
+    p.set_defaults(func=_cmd_train)
+
+    c = sub.add_parser("compare", help="run policies side by side on the same tasks; write results.json, results.md, plots")
+    c.add_argument("--policies", default="baseline,ppo,random,oracle", help="comma-separated: baseline, ppo, random, oracle")
+    c.add_argument("--tasks", default="configs/train/pool_test.yaml", help="task set (name, YAML file, folder:PATH)")
+    c.add_argument("--episodes", type=int, default=20, help="number of tasks (one episode per policy each)")
+    c.add_argument("--seed", type=int, default=0, help="seed of the task draw and of the random policy")
+    c.add_argument("--out", required=True, help="output folder")
+    c.add_argument("--checkpoint", default=None, help="PPO checkpoint (default agents/checkpoints/ppo_gafd.zip)")
+    c.add_argument("--max-designs", type=int, default=256, help="the oracle searches tasks with at most this many designs")
+    c.add_argument("--k", type=int, default=None, help="grasp slots per part (default: the checkpoint's, else 4)")
+    c.add_argument("--max-parts", type=int, default=None, help="max parts (default: the checkpoint's, else 3)")
+    c.add_argument("--save-designs", type=int, default=0, help="export baseline and oracle designs of the N tasks where the baseline loses most")
+    c.add_argument("--quiet", action="store_true", help="no progress bar")
+    c.set_defaults(func=_cmd_compare)

@@ -1,4 +1,4 @@
-# Fixed pool of procedural tasks for training / evaluating agents (split "validation"): 20 tasks of 2-3
+# Fixed pool of procedural tasks for training / evaluating agents (split "validation"): 12 tasks of 2-3
 # parts from the eight families, the same generator as configs/tasks/procedural_validation.yaml (so the
 # splits share no part parameters) but a finite pool, so that the grasp-stage and design caches
 # of the environment hit during training.
@@ -6,7 +6,7 @@ kind: procedural
 name: pool:validation
 split: validation
 seed: 1
-n_tasks: 20
+n_tasks: 12
 n_parts: [2, 3]
 kinds: [ball, cylinder, box, rack_gear, spur_gear, hex_nut, l_bracket, stepped_shaft]
 part_materials: [aluminium, abs, pla, steel]

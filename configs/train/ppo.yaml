@@ -1,7 +1,7 @@
 # gafd train: MaskablePPO on a fixed pool of procedural train-split tasks (paths relative to this file).
 seed: 0
-train_tasks: pool_train.yaml        # 150 tasks of 2-3 parts, split train
-val_tasks: pool_validation.yaml     # 20 tasks, split validation (periodic evaluation)
+train_tasks: pool_train.yaml        # 60 tasks of 2-3 parts, split train
+val_tasks: pool_validation.yaml     # 12 tasks, split validation (periodic evaluation)
 env:
   k: 4                 # grasp slots per part: 4^n grasp choices x (n!)^2 orders (oracle: 64 designs for 2 parts)
   max_parts: 3
@@ -12,16 +12,16 @@ env:
 design_cache_size: 8192  # per process; the env's default (1024) thrashes on a 150-task pool
 n_envs: 2
 total_timesteps: 200000
-max_wall_minutes: 38     # training stops here even if total_timesteps is not reached
-eval_freq_steps: 4096    # total steps between evaluations on val_tasks
-eval_episodes: 20
-checkpoint_freq_steps: 16384
+max_wall_minutes: 27     # training stops here even if total_timesteps is not reached
+eval_freq_steps: 1024    # total steps between evaluations on val_tasks
+eval_episodes: 12
+checkpoint_freq_steps: 2048
 out_dir: runs/ppo        # relative to the current directory
 ppo:
-  learning_rate: 0.0003
-  n_steps: 256          # per env
-  batch_size: 128
-  n_epochs: 8
+  learning_rate: 0.001
+  n_steps: 128          # per env
+  batch_size: 64
+  n_epochs: 10
   gamma: 1.0            # the only reward is on the last step
   gae_lambda: 0.95
   ent_coef: 0.01

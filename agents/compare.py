@@ -1,0 +1,342 @@
+"""``gafd compare``: every policy on the same tasks, in the same order; figures, table and plots.
+
+For each task (one episode per policy; the oracle runs last on each task so that it cannot warm
+the design cache for the others' timings) it records the reward and its terms. ``results.json``:
+
+* ``policies[name]``: ``mean_reward``, ``ci95`` (bootstrap of the mean, 2000 resamples),
+  ``success_rate``, ``collision_free_rate``, ``mean_epsilon_final``, ``designs_evaluated`` (mean
+  per task), ``seconds_per_task``, ``n_tasks``;
+* ``tasks[i]``: index, name, parts, ``rewards`` (every policy's), the oracle's exactness;
+* ``gap``: on the tasks the oracle searched exhaustively, baseline / ppo / oracle means and the
+  fraction of the baseline-to-oracle gap the PPO closes.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gafd.errors import ConfigError
+
+__all__ = ["bootstrap_ci", "compare"]
+
+ORDER = ("baseline", "ppo", "random", "oracle")
+
+
+def bootstrap_ci(x, seed: int = 0, n: int = 2000) -> list[float]:
+    """95% bootstrap interval of the mean."""
+    x = np.asarray(x, float)
+    if x.size == 0:
+        return [math.nan, math.nan]
+    if x.size == 1:
+        return [float(x[0]), float(x[0])]
+    rng = np.random.default_rng(seed)
+    m = x[rng.integers(0, x.size, size=(n, x.size))].mean(axis=1)
+    return [float(np.percentile(m, 2.5)), float(np.percentile(m, 97.5))]
+
+
+def _episode(env, policy, index: int, save: str | None = None) -> dict[str, Any]:
+    t0 = time.perf_counter()
+    opts: dict[str, Any] = {"task_index": index}
+    if save is not None:
+        opts["save_design"] = save
+    obs, info = env.reset(options=opts)
+    policy.reset(env)
+    done, r, steps = False, 0.0, 0
+    while not done:
+        mask = env.unwrapped.action_masks()
+        a = int(policy.predict(obs, mask))
+        if not mask[a]:
+            raise ConfigError(f"policy {policy.name} chose masked action {a}")
+        obs, r, done, _, info = env.step(a)
+        steps += 1
+    parts = info.get("parts", {})
+    eps = [p.get("epsilon_final") for p in parts.values() if p.get("epsilon_final") is not None]
+    choice, left, right = env.unwrapped.decisions()
+    return {
+        "reward": float(r), "reward_epsilon": info["reward_epsilon"], "reward_collision_free": info["reward_collision_free"],
+        "reward_success": info["reward_success"], "reward_penalty": info["reward_penalty"],
+        "built": bool(info.get("built", False)), "success_rate": float(info.get("success_rate", 0.0)),
+        "collision_free_rate": float(info.get("collision_free_rate", 0.0)),
+        "epsilon_final": float(np.mean(eps)) if eps else 0.0, "steps": steps,
+        "designs_evaluated": int(policy.designs_evaluated), "too_large": bool(policy.too_large),
+        "decisions": {"grasp_ranks": choice, "left": left, "right": right},
+        "seconds": time.perf_counter() - t0, "saved_design": info.get("saved_design"),
+    }
+
+
+def _plots(out: Path, names: list[str], per: dict[str, list[dict]], learning_curve: Path | None) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = []
+    fig, ax = plt.subplots(figsize=(1.6 * len(names) + 2, 3.6))
+    data = [[e["reward"] for e in per[n]] for n in names]
+    ax.boxplot(data, showmeans=True)
+    ax.set_xticks(range(1, len(names) + 1), names)
+    for i, d in enumerate(data):
+        ax.scatter(np.full(len(d), i + 1) + np.random.default_rng(i).uniform(-0.12, 0.12, len(d)), d, s=8, alpha=0.5)
+    ax.set_ylabel("episode reward")
+    ax.set_title("reward per task")
+    fig.tight_layout()
+    fig.savefig(out / "reward_distribution.png", dpi=110)
+    plt.close(fig)
+    files.append("reward_distribution.png")
+    if "baseline" in per and "ppo" in per:
+        b = np.array([e["reward"] for e in per["baseline"]])
+        p = np.array([e["reward"] for e in per["ppo"]])
+        fig, ax = plt.subplots(figsize=(4, 4))
+        ax.scatter(b, p, s=14)
+        lo, hi = float(min(b.min(), p.min())) - 0.05, float(max(b.max(), p.max())) + 0.05
+        ax.plot([lo, hi], [lo, hi], "k--", lw=0.8)
+        ax.set_xlabel("baseline reward")
+        ax.set_ylabel("ppo reward")
+        ax.set_title("per task: baseline vs ppo")
+        fig.tight_layout()
+        fig.savefig(out / "baseline_vs_ppo.png", dpi=110)
+        plt.close(fig)
+        files.append("baseline_vs_ppo.png")
+    if learning_curve is not None and learning_curve.exists():
+        import csv
+
+        with open(learning_curve) as fh:
+            rows = list(csv.DictReader(fh))
+        fig, ax = plt.subplots(figsize=(5, 3.4))
+        for src in sorted({r["source"] for r in rows}):
+            xs = [int(r["timesteps"]) for r in rows if r["source"] == src]
+            ys = [float(r["reward"]) for r in rows if r["source"] == src]
+            ax.plot(xs, ys, marker="o", ms=3, label=src)
+        ax.set_xlabel("timesteps")
+        ax.set_ylabel("mean episode reward")
+        ax.set_title("PPO learning curve")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(out / "learning_curve.png", dpi=110)
+        plt.close(fig)
+        files.append("learning_curve.png")
+    return files
+
+
+def _fmt(x: float) -> str:
+    return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.3f}"
+
+
+def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 0, out: str | Path = "compare-out",
+            checkpoint: str | Path | None = None, max_designs: int = 256, k: int | None = None, max_parts: int | None = None,
+            save_designs: int = 0, progress: bool = True) -> dict[str, Any]:
+    """Run the policies on the same ``episodes`` tasks of ``tasks``; write results.json/.md and plots."""
+    from tqdm import tqdm
+
+    from agents.policies import make_policy
+    from agents.train import _single_thread, make_env
+
+    _single_thread()
+    bad = [p for p in policies if p not in ORDER]
+    if bad:
+        raise ConfigError(f"unknown policies {bad}: use {', '.join(ORDER)}")
+    if len(set(policies)) != len(policies):
+        raise ConfigError(f"--policies lists a policy twice: {policies}")
+    pols = {n: make_policy(n, seed=seed, checkpoint=checkpoint, max_designs=max_designs) for n in policies}
+    env_kw: dict[str, Any] = {"k": 4, "max_parts": 3}
+    lc = None
+    if "ppo" in pols:
+        meta = pols["ppo"].meta
+        env_kw.update({kk: v for kk, v in meta.get("env", {}).items() if kk in ("k", "max_parts", "distinct_mm", "simulate", "clash", "reward")})
+        cp = Path(pols["ppo"].path)
+        lc = cp.parent / "learning_curve.csv"
+    for kk, v in (("k", k), ("max_parts", max_parts)):
+        if v is not None:
+            if "ppo" in pols and env_kw.get(kk) != v:
+                raise ConfigError(f"--{kk.replace('_', '-')} {v} differs from the PPO checkpoint's {env_kw.get(kk)}")
+            env_kw[kk] = v
+    env = make_env(tasks, env_kw)
+    ts = env.task_set
+    size = len(ts)
+    if size >= 2**31 - 1:
+        rng = np.random.default_rng(seed)
+        idx: list[int] = []
+        while len(idx) < episodes:
+            i = ts.sample_index(rng)
+            if i not in idx:
+                idx.append(i)
+    else:
+        idx = [i % size for i in range(episodes)] if episodes > size else [int(i) for i in np.sort(np.random.default_rng(seed).choice(size, episodes, replace=False))]
+    names = [n for n in ORDER if n in pols]
+    per: dict[str, list[dict]] = {n: [] for n in names}
+    rows = []
+    bar = tqdm(total=len(idx) * len(names), desc="gafd compare", unit="episode", file=sys.stderr, disable=not progress)
+    for i in idx:
+        row: dict[str, Any] = {"index": int(i)}
+        for n in names:
+            bar.set_postfix_str(f"task {i} {n}")
+            e = _episode(env, pols[n], i)
+            per[n].append(e)
+            row.setdefault("rewards", {})[n] = e["reward"]
+            bar.update(1)
+        t = env.unwrapped.task
+        row.update({"name": t.name, "n_parts": len(t.parts), "parts": [p.name for p in t.parts], "description": t.description})
+        if "oracle" in per:
+            row["oracle_exact"] = not per["oracle"][-1]["too_large"]
+            row["oracle_designs"] = per["oracle"][-1]["designs_evaluated"]
+        row["decisions"] = {n: per[n][-1]["decisions"] for n in names}
+        rows.append(row)
+    bar.close()
+
+    summary: dict[str, dict] = {}
+    for n in names:
+        es = per[n]
+        r = [e["reward"] for e in es]
+        summary[n] = {
+            "mean_reward": float(np.mean(r)), "ci95": bootstrap_ci(r, seed),
+            "success_rate": float(np.mean([e["success_rate"] for e in es])),
+            "collision_free_rate": float(np.mean([e["collision_free_rate"] for e in es])),
+            "mean_epsilon_final": float(np.mean([e["epsilon_final"] for e in es])),
+            "built_rate": float(np.mean([e["built"] for e in es])),
+            "designs_evaluated": float(np.mean([e["designs_evaluated"] for e in es])),
+            "designs_evaluated_total": int(sum(e["designs_evaluated"] for e in es)),
+            "seconds_per_task": float(np.mean([e["seconds"] for e in es])),
+            "n_tasks": len(es),
+        }
+        if n == "oracle":
+            summary[n]["tasks_too_large"] = int(sum(e["too_large"] for e in es))
+    gap: dict[str, Any] = {}
+    if "oracle" in per and "baseline" in per:
+        ex = [j for j, e in enumerate(per["oracle"]) if not e["too_large"]]
+        gap["n_exact_tasks"] = len(ex)
+        if ex:
+            b = np.array([per["baseline"][j]["reward"] for j in ex])
+            o = np.array([per["oracle"][j]["reward"] for j in ex])
+            gap.update({"baseline": float(b.mean()), "oracle": float(o.mean()), "oracle_minus_baseline": float((o - b).mean()),
+                        "tasks_baseline_below_oracle": int(np.sum(o - b > 1e-9))})
+            if "ppo" in per:
+                p = np.array([per["ppo"][j]["reward"] for j in ex])
+                d = o.mean() - b.mean()
+                gap.update({"ppo": float(p.mean()), "ppo_minus_baseline": float((p - b).mean()),
+                            "ppo_minus_baseline_ci95": bootstrap_ci(p - b, seed),
+                            "gap_closed": float((p.mean() - b.mean()) / d) if d > 1e-12 else None,
+                            "ppo_over_oracle": float(p.mean() / o.mean()) if o.mean() != 0 else None})
+    if "ppo" in per and "baseline" in per:
+        dpb = np.array([a["reward"] - b["reward"] for a, b in zip(per["ppo"], per["baseline"])])
+        gap["all_tasks_ppo_minus_baseline"] = float(dpb.mean())
+        gap["all_tasks_ppo_minus_baseline_ci95"] = bootstrap_ci(dpb, seed)
+
+    outd = Path(out)
+    outd.mkdir(parents=True, exist_ok=True)
+    # the tasks where the paper's rules lose most against the oracle, with both designs exported
+    losers = []
+    if "oracle" in per and "baseline" in per:
+        order = sorted(range(len(rows)), key=lambda j: per["baseline"][j]["reward"] - per["oracle"][j]["reward"])
+        for j in order:
+            dlt = per["oracle"][j]["reward"] - per["baseline"][j]["reward"]
+            if dlt <= 1e-9:
+                break
+            losers.append({"index": rows[j]["index"], "name": rows[j]["name"], "description": rows[j]["description"],
+                           "baseline": per["baseline"][j]["reward"], "oracle": per["oracle"][j]["reward"], "delta": dlt,
+                           "baseline_terms": {kk: per["baseline"][j][kk] for kk in ("reward_epsilon", "reward_collision_free", "reward_penalty")},
+                           "oracle_terms": {kk: per["oracle"][j][kk] for kk in ("reward_epsilon", "reward_collision_free", "reward_penalty")},
+                           "baseline_decisions": per["baseline"][j]["decisions"], "oracle_decisions": per["oracle"][j]["decisions"]})
+        for L in losers[: max(int(save_designs), 0)]:
+            _save_pair(env_kw, tasks, L, outd / "designs", pols)
+    files = _plots(outd, names, per, lc)
+    res = {
+        "tasks_spec": str(tasks), "task_set": ts.name, "episodes": len(idx), "seed": seed, "env": env_kw,
+        "policies": summary, "gap": gap, "tasks": rows, "baseline_losses": losers, "plots": files,
+        "checkpoint": pols["ppo"].path if "ppo" in pols else None, "max_designs": max_designs,
+    }
+    md = _markdown(res, names)
+    res["markdown"] = md
+    (outd / "results.json").write_text(json.dumps({k2: v for k2, v in res.items() if k2 != "markdown"}, indent=2, default=str))
+    (outd / "results.md").write_text(md)
+    return res
+
+
+def _save_pair(env_kw: dict, tasks: str, L: dict, root: Path, pols: dict) -> None:
+    """Export the baseline's and the oracle's design of one task, with a picture of each."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from agents.policies import BaselinePolicy, OraclePolicy
+    from agents.train import make_env
+
+    env = make_env(tasks, env_kw, render_mode="rgb_array")
+    for name, pol in (("baseline", BaselinePolicy()), ("oracle", OraclePolicy(max_designs=pols["oracle"].max_designs))):
+        d = root / f"task{L['index']}" / name
+        try:
+            e = _episode(env, pol, L["index"], save=str(d))
+        except Exception as ex:  # export is a side show: record why it failed
+            L.setdefault("export_errors", {})[name] = str(ex)
+            continue
+        img = env.render()
+        d.mkdir(parents=True, exist_ok=True)
+        plt.imsave(d / "render.png", img)
+        L.setdefault("pictures", {})[name] = str(d / "render.png")
+        L.setdefault("exported", {})[name] = e["saved_design"]
+        L.setdefault("rewards", {})[name] = e["reward"]
+    pics = L.get("pictures", {})
+    if len(pics) == 2:
+        fig, axes = plt.subplots(2, 1, figsize=(7, 6.4))
+        for ax, name in zip(axes, ("baseline", "oracle")):
+            ax.imshow(plt.imread(pics[name]))
+            ax.set_axis_off()
+            d = L[f"{name}_decisions"]
+            ax.set_title(f"{name}: reward {L['rewards'][name]:.3f}; grasp ranks {list(d['grasp_ranks'].values())}, "
+                         f"left {d['left']}, right {d['right']}", fontsize=7)
+        fig.suptitle(f"{L['name']}: {L['description']}"[:140], fontsize=7)
+        fig.tight_layout()
+        f = root / f"baseline_vs_oracle_task{L['index']}.png"
+        fig.savefig(f, dpi=120)
+        plt.close(fig)
+        L["comparison_picture"] = str(f)
+
+
+def _markdown(res: dict, names: list[str]) -> str:
+    s = res["policies"]
+    lines = [f"# gafd compare: {res['task_set']} ({res['episodes']} tasks, seed {res['seed']}, env {res['env']})", "",
+             "| policy | mean reward | 95% CI | collision-free | mean eps_final | success (pick) | built | designs / task | s / task |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for n in names:
+        p = s[n]
+        lines.append(f"| {n} | {_fmt(p['mean_reward'])} | [{_fmt(p['ci95'][0])}, {_fmt(p['ci95'][1])}] | {_fmt(p['collision_free_rate'])} | "
+                     f"{p['mean_epsilon_final']:.4f} | {_fmt(p['success_rate'])} | {_fmt(p['built_rate'])} | {p['designs_evaluated']:.1f} | {p['seconds_per_task']:.2f} |")
+    g = res.get("gap") or {}
+    if g:
+        lines += ["", "## Baseline to oracle gap", ""]
+        if "n_exact_tasks" in g:
+            lines.append(f"- tasks searched exhaustively by the oracle: {g['n_exact_tasks']} of {res['episodes']} "
+                         f"(others have more than {res['max_designs']} designs: the oracle plays the baseline there)")
+        if "oracle_minus_baseline" in g:
+            lines.append(f"- on those: baseline {g['baseline']:.3f}, oracle {g['oracle']:.3f} (gap {g['oracle_minus_baseline']:.3f}; "
+                         f"baseline below the oracle on {g['tasks_baseline_below_oracle']} tasks)")
+        if g.get("ppo") is not None:
+            gc = g.get("gap_closed")
+            lines.append(f"- ppo {g['ppo']:.3f}: ppo - baseline {g['ppo_minus_baseline']:+.3f} (95% CI [{g['ppo_minus_baseline_ci95'][0]:+.3f}, "
+                         f"{g['ppo_minus_baseline_ci95'][1]:+.3f}]), gap closed {('%.1f%%' % (100 * gc)) if gc is not None else 'n/a'}, "
+                         f"ppo / oracle {('%.1f%%' % (100 * g['ppo_over_oracle'])) if g.get('ppo_over_oracle') is not None else 'n/a'}")
+        if "all_tasks_ppo_minus_baseline" in g:
+            c = g["all_tasks_ppo_minus_baseline_ci95"]
+            lines.append(f"- all tasks: ppo - baseline {g['all_tasks_ppo_minus_baseline']:+.3f} (95% CI [{c[0]:+.3f}, {c[1]:+.3f}])")
+    if res.get("baseline_losses"):
+        lines += ["", "## Where the paper's rules lose (oracle - baseline, largest first)", "",
+                  "| task | parts | baseline | oracle | delta | baseline eps / cf | oracle eps / cf | baseline decisions | oracle decisions |", "|---|---|---|---|---|---|---|---|---|"]
+        for L in res["baseline_losses"][:8]:
+            bt, ot = L["baseline_terms"], L["oracle_terms"]
+            bd, od = L["baseline_decisions"], L["oracle_decisions"]
+            f = lambda d: f"ranks {list(d['grasp_ranks'].values())}, L {d['left']}, R {d['right']}"  # noqa: E731
+            lines.append(f"| {L['name']} | {L['description']} | {L['baseline']:.3f} | {L['oracle']:.3f} | {L['delta']:.3f} | "
+                         f"{bt['reward_epsilon']:.3f} / {bt['reward_collision_free']:.3f} | {ot['reward_epsilon']:.3f} / {ot['reward_collision_free']:.3f} | {f(bd)} | {f(od)} |")
+        pics = [L["comparison_picture"] for L in res["baseline_losses"] if L.get("comparison_picture")]
+        if pics:
+            lines += ["", "Baseline vs oracle designs (exported as `gafd design` writes them, under designs/): "
+                      + ", ".join(Path(p).name for p in pics)]
+    lines += ["", "Per-task rewards: results.json (`tasks`). Plots: " + ", ".join(res["plots"]), ""]
+    return "\n".join(lines)

@@ -1,0 +1,321 @@
+"""``gafd train``: MaskablePPO on a fixed pool of procedural ``train``-split tasks.
+
+The run writes, under ``out_dir/<timestamp>/``: TensorBoard logs (``tb/``), one Monitor CSV per
+worker (``monitor/``), the periodic evaluation on the validation pool (``eval/evaluations.npz``
+and ``eval/best_model.zip``), checkpoints (``checkpoints/``), the final model ``ppo_gafd.zip`` with
+its metadata ``ppo_gafd.json`` (config, seeds, library versions, wall time, steps) and
+``learning_curve.csv`` (what ``gafd compare`` plots).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from gafd.config import read_yaml, validate
+from gafd.errors import ConfigError
+
+__all__ = ["EnvSettings", "PPOSettings", "TrainConfig", "load_train_config", "make_env", "train", "versions"]
+
+
+class EnvSettings(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    k: int = Field(default=4, ge=1)
+    max_parts: int = Field(default=3, ge=1, le=8)
+    distinct_mm: float = Field(default=6.0, ge=0)
+    simulate: bool = False
+    clash: bool = True
+    reward: Any = None
+
+
+class PPOSettings(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    learning_rate: float = Field(default=3e-4, gt=0)
+    n_steps: int = Field(default=256, ge=8)
+    batch_size: int = Field(default=128, ge=8)
+    n_epochs: int = Field(default=8, ge=1)
+    gamma: float = Field(default=1.0, gt=0, le=1)
+    gae_lambda: float = Field(default=0.95, gt=0, le=1)
+    ent_coef: float = Field(default=0.01, ge=0)
+    clip_range: float = Field(default=0.2, gt=0)
+    net_arch: list[int] = Field(default_factory=lambda: [128, 128])
+
+
+class TrainConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    seed: int = 0
+    train_tasks: str = "pool_train.yaml"
+    val_tasks: str = "pool_validation.yaml"
+    env: EnvSettings = Field(default_factory=EnvSettings)
+    design_cache_size: int = Field(default=8192, ge=16)
+    n_envs: int = Field(default=2, ge=1, le=16)
+    total_timesteps: int = Field(default=200_000, ge=1)
+    max_wall_minutes: float = Field(default=38.0, gt=0)
+    eval_freq_steps: int = Field(default=4096, ge=1)
+    eval_episodes: int = Field(default=20, ge=1)
+    checkpoint_freq_steps: int = Field(default=16384, ge=1)
+    out_dir: str = "runs/ppo"
+    ppo: PPOSettings = Field(default_factory=PPOSettings)
+
+
+def _resolve(spec: str, base: Path) -> str:
+    p = Path(spec)
+    if not p.is_absolute() and (base / p).exists():
+        return str((base / p).resolve())
+    return spec
+
+
+def load_train_config(path: str | Path | None = None) -> tuple[TrainConfig, Path]:
+    """The training config (``configs/train/ppo.yaml`` by default), task paths resolved."""
+    from agents import TRAIN_CONFIG
+
+    p = Path(path) if path is not None else TRAIN_CONFIG
+    if not p.is_file():
+        raise ConfigError(f"training config {p} not found")
+    cfg = validate(TrainConfig, read_yaml(p), str(p))
+    cfg = cfg.model_copy(update={"train_tasks": _resolve(cfg.train_tasks, p.parent), "val_tasks": _resolve(cfg.val_tasks, p.parent)})
+    return cfg, p
+
+
+def versions() -> dict[str, str]:
+    """Versions of the libraries a run depends on."""
+    import importlib.metadata as md
+
+    out = {"python": platform.python_version(), "platform": platform.platform()}
+    for name in ("gafd", "gymnasium", "stable-baselines3", "sb3-contrib", "torch", "numpy", "mujoco", "trimesh", "manifold3d"):
+        try:
+            out[name] = md.version(name)
+        except md.PackageNotFoundError:
+            out[name] = "absent"
+    return out
+
+
+def _single_thread() -> None:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    os.environ.setdefault("MKL_NUM_THREADS", "1")
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except Exception:  # pragma: no cover
+        pass
+
+
+def make_env(task_spec: str, env: EnvSettings | dict, *, design_cache_size: int | None = None, monitor: str | None = None, **extra):
+    """A ``MultiFunctionFingerEnv`` on ``task_spec`` with the given settings (optionally in a Monitor)."""
+    _single_thread()
+    import envs.multifunction_finger as mf
+
+    if design_cache_size is not None:
+        mf._DESIGN_CACHE_SIZE = max(int(design_cache_size), mf._DESIGN_CACHE_SIZE)
+    es = env if isinstance(env, EnvSettings) else EnvSettings(**env)
+    e = mf.MultiFunctionFingerEnv(task_spec, **es.model_dump(), **extra)
+    if monitor is not None:
+        from stable_baselines3.common.monitor import Monitor
+
+        e = Monitor(e, monitor, info_keywords=("reward_epsilon", "reward_collision_free"))
+    return e
+
+
+def _env_fn(task_spec: str, env: dict, cache: int, monitor: str | None, seed: int):
+    def _f():
+        e = make_env(task_spec, env, design_cache_size=cache, monitor=monitor)
+        e.reset(seed=seed)
+        return e
+
+    return _f
+
+
+def _callbacks(cfg: TrainConfig, run: Path, eval_env, total: int, t_start: float):
+    from sb3_contrib.common.maskable.callbacks import MaskableEvalCallback
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+    from tqdm import tqdm
+
+    class Progress(BaseCallback):
+        """tqdm bar over the timesteps; stops training at the wall-clock limit."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.bar = None
+            self.last = 0
+            self.stopped_by_time = False
+
+        def _on_training_start(self) -> None:
+            if self.bar is not None:
+                self.bar.close()
+            self.last = self.model.num_timesteps
+            self.bar = tqdm(total=total, initial=self.last, desc="gafd train", unit="step", file=sys.stderr, mininterval=2.0, dynamic_ncols=True)
+
+        def _on_step(self) -> bool:
+            n = self.num_timesteps
+            self.bar.update(n - self.last)
+            self.last = n
+            buf = self.model.ep_info_buffer
+            if buf and n % 64 < cfg.n_envs:
+                import numpy as np
+
+                self.bar.set_postfix(ep_rew=f"{np.mean([e['r'] for e in buf]):.3f}", refresh=False)
+            if time.perf_counter() - t_start > cfg.max_wall_minutes * 60:
+                self.stopped_by_time = True
+                return False
+            return True
+
+        def _on_training_end(self) -> None:
+            if self.bar is not None:
+                self.bar.close()
+                self.bar = None
+
+    prog = Progress()
+    ev = MaskableEvalCallback(
+        eval_env, n_eval_episodes=cfg.eval_episodes, eval_freq=max(cfg.eval_freq_steps // cfg.n_envs, 1),
+        log_path=str(run / "eval"), best_model_save_path=str(run / "eval"), deterministic=True, verbose=0,
+    )
+    ck = CheckpointCallback(save_freq=max(cfg.checkpoint_freq_steps // cfg.n_envs, 1), save_path=str(run / "checkpoints"), name_prefix="ppo")
+    return CallbackList([prog, ev, ck]), prog
+
+
+def _kill(venv) -> None:
+    """Stop the workers of a SubprocVecEnv whose pipes are broken (one worker died mid-step)."""
+    for proc in getattr(venv, "processes", []):
+        if proc.is_alive():
+            proc.terminate()
+        proc.join(timeout=5)
+    venv.closed = True
+
+
+def write_run_files(run: Path, model, cfg: "TrainConfig", cfg_path: Path, **extra) -> None:
+    """learning_curve.csv and ppo_gafd.json of a run (also used to ship a checkpoint of a run)."""
+    import torch
+
+    rows = _learning_curve(run)
+    with open(run / "learning_curve.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=["timesteps", "source", "reward"])
+        w.writeheader()
+        w.writerows(rows)
+    meta = {
+        "env": cfg.env.model_dump(), "train_tasks": cfg.train_tasks, "val_tasks": cfg.val_tasks,
+        "config_file": str(cfg_path), "config": cfg.model_dump(),
+        "seed": cfg.seed, "worker_seeds": [cfg.seed + 1000 * i for i in range(cfg.n_envs)],
+        "timesteps": int(model.num_timesteps), "torch_threads": torch.get_num_threads(), "versions": versions(),
+        "created": time.strftime("%Y-%m-%d %H:%M:%S"), **extra,
+    }
+    (run / "ppo_gafd.json").write_text(json.dumps(meta, indent=2, default=str))
+
+
+def _learning_curve(run: Path) -> list[dict]:
+    """Rows (timesteps, source, reward) from the eval file and the Monitor CSVs."""
+    import numpy as np
+
+    rows: list[dict] = []
+    f = run / "eval" / "evaluations.npz"
+    if f.exists():
+        d = np.load(f)
+        for t, r in zip(d["timesteps"], d["results"]):
+            rows.append({"timesteps": int(t), "source": "validation", "reward": float(np.mean(r))})
+    eps: list[tuple[float, float, float]] = []
+    for m in sorted((run / "monitor").glob("*.monitor.csv")):
+        with open(m) as fh:
+            head = fh.readline()
+            try:
+                t0 = float(json.loads(head.lstrip("#"))["t_start"])
+            except Exception:
+                t0 = 0.0
+            for row in csv.DictReader(fh):
+                eps.append((t0 + float(row["t"]), float(row["r"]), float(row["l"])))
+    eps.sort()
+    steps, win = 0, []
+    for i, (_, r, l) in enumerate(eps):
+        steps += int(l)
+        win.append(r)
+        if (i + 1) % 200 == 0:
+            rows.append({"timesteps": steps, "source": "train_mean_last_200", "reward": float(np.mean(win[-200:]))})
+    return rows
+
+
+def train(config: str | Path | None = None, *, out_dir: str | Path | None = None, total_timesteps: int | None = None,
+          max_wall_minutes: float | None = None, seed: int | None = None) -> Path:
+    """Run one training; returns the run folder (holding ``ppo_gafd.zip``)."""
+    _single_thread()
+    cfg, cfg_path = load_train_config(config)
+    upd = {k: v for k, v in {"total_timesteps": total_timesteps, "max_wall_minutes": max_wall_minutes, "seed": seed}.items() if v is not None}
+    if upd:
+        cfg = cfg.model_copy(update=upd)
+    import torch
+    from sb3_contrib import MaskablePPO
+    from stable_baselines3.common.utils import set_random_seed
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    t_start = time.perf_counter()
+    run = Path(out_dir or cfg.out_dir) / time.strftime("%Y%m%d-%H%M%S")
+    (run / "monitor").mkdir(parents=True, exist_ok=True)
+    env_d = cfg.env.model_dump()
+    # fail early (in this process) on a bad task set or env setting
+    make_env(cfg.train_tasks, env_d).close()
+    set_random_seed(cfg.seed)
+    def _venv(restart: int):
+        fns = [_env_fn(cfg.train_tasks, env_d, cfg.design_cache_size, str(run / "monitor" / f"{i}_r{restart}"), cfg.seed + 1000 * i + 100 * restart)
+               for i in range(cfg.n_envs)]
+        return SubprocVecEnv(fns) if cfg.n_envs > 1 else DummyVecEnv(fns)
+
+    venv = _venv(0)
+    eval_env = DummyVecEnv([_env_fn(cfg.val_tasks, env_d, cfg.design_cache_size, None, cfg.seed + 99)])
+    p = cfg.ppo
+    model = MaskablePPO(
+        "MultiInputPolicy", venv, learning_rate=p.learning_rate, n_steps=p.n_steps, batch_size=p.batch_size,
+        n_epochs=p.n_epochs, gamma=p.gamma, gae_lambda=p.gae_lambda, ent_coef=p.ent_coef, clip_range=p.clip_range,
+        policy_kwargs={"net_arch": list(p.net_arch)}, tensorboard_log=str(run / "tb"), seed=cfg.seed, device="cpu", verbose=0,
+    )
+    cbs, prog = _callbacks(cfg, run, eval_env, cfg.total_timesteps, t_start)
+    t_learn = time.perf_counter()
+    restarts: list[dict] = []
+    while True:
+        try:
+            model.learn(total_timesteps=cfg.total_timesteps - model.num_timesteps, callback=cbs, tb_log_name="ppo",
+                        reset_num_timesteps=not restarts)
+            break
+        except (EOFError, BrokenPipeError, ConnectionResetError) as e:
+            # a worker died (seen: a segfault inside embree during a design build); respawn the
+            # workers and go on from the current weights (the interrupted rollout is dropped)
+            restarts.append({"timesteps": int(model.num_timesteps), "error": type(e).__name__, "wall_s": time.perf_counter() - t_start})
+            print(f"\ngafd train: a worker died at step {model.num_timesteps} ({type(e).__name__}); respawning ({len(restarts)})", file=sys.stderr)
+            if len(restarts) > 20 or prog.stopped_by_time or time.perf_counter() - t_start > cfg.max_wall_minutes * 60:
+                break
+            _kill(venv)  # close() would wait forever on the surviving worker's pipe
+            venv = _venv(len(restarts))
+            model.set_env(venv)
+            model._last_obs = None  # make learn() reset the new workers
+    learn_s = time.perf_counter() - t_learn
+    model.save(str(run / "ppo_gafd.zip"))
+    if restarts and restarts[-1]["timesteps"] == model.num_timesteps:
+        _kill(venv)
+    else:
+        venv.close()
+    rows = _learning_curve(run)
+    with open(run / "learning_curve.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=["timesteps", "source", "reward"])
+        w.writeheader()
+        w.writerows(rows)
+    meta = {
+        "env": env_d,
+        "train_tasks": cfg.train_tasks, "val_tasks": cfg.val_tasks,
+        "config_file": str(cfg_path), "config": cfg.model_dump(),
+        "seed": cfg.seed, "worker_seeds": [cfg.seed + 1000 * i for i in range(cfg.n_envs)],
+        "timesteps": int(model.num_timesteps), "stopped_by_wall_clock": prog.stopped_by_time, "worker_restarts": restarts,
+        "learn_wall_s": learn_s, "total_wall_s": time.perf_counter() - t_start,
+        "torch_threads": torch.get_num_threads(), "versions": versions(),
+        "created": time.strftime("%Y-%m-%d %H:%M:%S"),
+    }
+    (run / "ppo_gafd.json").write_text(json.dumps(meta, indent=2, default=str))
+    print(f"trained {model.num_timesteps} steps in {learn_s / 60:.1f} min; wrote {run}", file=sys.stderr)
+    return run
