@@ -161,9 +161,16 @@ def table_z(grasp: GraspSet) -> float:
 
 
 def part_in_gripper_frame(part: trimesh.Trimesh, grasp: GraspSet) -> trimesh.Trimesh:
-    """A copy of ``part`` (world frame) moved into the grasp's gripper frame."""
+    """A copy of ``part`` (world frame) moved into the grasp's gripper frame.
+
+    The copy remembers its world-frame source (``metadata["gafd_world"]``: the mesh and the
+    gripper-to-world transform) so that :func:`cast_part` casts on the source's ray-tracing
+    scene, built once per part, instead of building one per placement.
+    """
+    T = grasp.gripper_frame()
     mesh = part.copy()
-    mesh.apply_transform(np.linalg.inv(grasp.gripper_frame()))
+    mesh.apply_transform(np.linalg.inv(T))
+    mesh.metadata["gafd_world"] = (part, T)
     return mesh
 
 
@@ -250,7 +257,14 @@ def cast_part(mesh_g: trimesh.Trimesh, jaw: int | str, y: np.ndarray, z: np.ndar
     x0 = mesh_g.bounds[0, 0] - 1.0 if j < 0 else mesh_g.bounds[1, 0] + 1.0
     origins = np.column_stack([np.full(n, x0), Y.ravel(), Z.ravel()])
     d = np.array([-float(j), 0.0, 0.0])
-    tri = np.asarray(mesh_g.ray.intersects_first(origins, np.broadcast_to(d, (n, 3))), dtype=np.int64)
+    src = mesh_g.metadata.get("gafd_world")
+    if src is not None and len(src[0].faces) == len(mesh_g.faces):
+        # same faces in the same order: cast the rigidly moved rays on the world mesh's scene
+        world, T = src
+        tri = world.ray.intersects_first(origins @ T[:3, :3].T + T[:3, 3], np.broadcast_to(T[:3, :3] @ d, (n, 3)))
+    else:
+        tri = mesh_g.ray.intersects_first(origins, np.broadcast_to(d, (n, 3)))
+    tri = np.asarray(tri, dtype=np.int64)
     hit = tri >= 0
     u = np.full(n, np.inf)
     normals = np.zeros((n, 3))
