@@ -21,7 +21,6 @@ old one deleted (restored if the rename fails). Any failure removes the temporar
 from __future__ import annotations
 
 import json
-import math
 import os
 import re
 import shutil
@@ -33,35 +32,13 @@ import numpy as np
 import trimesh
 
 from gafd.errors import GafdError
+from gafd.io import json_safe
 
 __all__ = ["write_design"]
 
 FINGER_NAMES = ("left", "right")
 _COLORS = {"part": [160, 163, 170, 255], "left": [51, 115, 204, 255], "right": [230, 128, 38, 255]}
 SCENE_GAP_MM = 20.0
-
-
-def _json_default(x):
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, Path):
-        return str(x)
-    if hasattr(x, "to_dict"):
-        return x.to_dict()
-    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
-
-
-def _clean(x):
-    """Replace non-finite floats by None (strict JSON)."""
-    if isinstance(x, dict):
-        return {str(k): _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, (float, np.floating)):
-        return float(x) if math.isfinite(float(x)) else None
-    return x
 
 
 def _slug(name: str) -> str:
@@ -152,7 +129,7 @@ def _build(tmp: Path, fingers, scenes, report, report_md, pictures) -> None:
     rep["files"] = files
     rep["pictures"] = pics
     rep["scene_offsets_mm"] = {k: [0.0, v, 0.0] for k, v in offsets.items()}
-    text = json.dumps(_clean(json.loads(json.dumps(rep, default=_json_default))), indent=2, allow_nan=False)
+    text = json.dumps(json_safe(rep), indent=2, allow_nan=False)
     (tmp / "report.json").write_text(text + "\n")
     md = report_md.rstrip() + "\n"
     if pics:

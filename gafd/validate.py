@@ -22,37 +22,18 @@ import json
 import math
 import os
 import re
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import trimesh
 
+from gafd.io import json_safe, write_json_atomic
 from gafd.errors import GafdError
 
 __all__ = ["folder_setups", "validate_folder"]
 
 _JAWS = (("left", -1), ("right", 1))
-
-
-def _clean(x: Any) -> Any:
-    """JSON-safe copy: numpy to Python, non-finite floats to None."""
-    if isinstance(x, dict):
-        return {str(k): _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _clean(x.tolist())
-    if isinstance(x, (bool, np.bool_)):
-        return bool(x)
-    if isinstance(x, (int, np.integer)):
-        return int(x)
-    if isinstance(x, (float, np.floating)):
-        return float(x) if math.isfinite(float(x)) else None
-    if isinstance(x, Path):
-        return str(x)
-    return x
 
 
 def _slug(name: str) -> str:
@@ -208,23 +189,6 @@ def folder_setups(folder: Path | str, *, contact_margin_mm: float = 4.0) -> dict
     return out
 
 
-def _write_json_atomic(path: Path, data: dict) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(data, fh, indent=2, allow_nan=False)
-            fh.write("\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-
-
 def validate_folder(
     folder: Path | str,
     *,
@@ -277,8 +241,8 @@ def validate_folder(
     report = json.loads(rpath.read_text())  # re-read: keep whatever else changed meanwhile
     for entry in report.get("parts", []):
         if entry.get("name") in results:
-            entry["sim"] = _clean(results[entry["name"]])
-    _write_json_atomic(rpath, report)
+            entry["sim"] = json_safe(results[entry["name"]])
+    write_json_atomic(rpath, report)
     _append_markdown(folder / "report.md", results, render)
     return results
 
