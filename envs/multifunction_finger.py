@@ -27,7 +27,7 @@ from gafd.errors import ConfigError, GafdError, InvalidAction
 from gafd.fingertip import fingertip_pair
 from gafd.multifunction import contact_epsilon as _mf_epsilon  # the epsilon merge() reports (epsilon_initial)
 from gafd.multifunction import jaw_contacts_after, paper_order
-from gafd.pipeline import Design, Prepared, build_design, prepare
+from gafd.pipeline import Design, Prepared, build_design, prepare, simulate_design
 from gafd.pipeline import merge_params as _pipeline_merge_params  # the exact parameters build_design uses
 
 from envs.tasks import TaskSet, load_task_set, task_key
@@ -387,11 +387,6 @@ class MultiFunctionFingerEnv(gym.Env):
         self.render_mode = render_mode
         self.weights = load_reward_weights(reward)
         self.task_set = load_task_set(task_set, max_parts=self.max_parts)
-        if self.simulate:
-            import gafd.pipeline as _p
-
-            if not hasattr(_p, "simulate_design"):
-                raise ConfigError("simulate=True needs gafd.pipeline.simulate_design, which this gafd version lacks; use simulate=False")
         self.n_actions = max(self.k, self.max_parts)
         N, K = self.max_parts, self.k
         lo_c = np.array([f[1] for f in CANDIDATE_FEATURES], np.float32)
@@ -823,13 +818,10 @@ class MultiFunctionFingerEnv(gym.Env):
         sim_out, sim_s, success = None, 0.0, 0.0
         simulated = False
         if self.simulate and built:
-            from gafd.pipeline import simulate_design  # type: ignore[attr-defined]
-
             ts = time.perf_counter()
             sims = simulate_design(design)
             sim_s = time.perf_counter() - ts
-            if hasattr(design, "sim"):
-                design.sim = sims
+            design.sim = sims
             sim_out = {}
             for name, res in dict(sims).items():
                 ok = bool(res["success"] if isinstance(res, Mapping) else res.success)

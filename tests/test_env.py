@@ -359,7 +359,7 @@ def test_maskable_ppo_learns_a_few_steps():
 
 def test_simulate_reward_term(monkeypatch):
     """The success term with a stand-in for the MuJoCo pick (the real one: test_simulated_episode)."""
-    import gafd.pipeline as pl
+    from envs import multifunction_finger as mf
 
     calls = []
 
@@ -367,17 +367,16 @@ def test_simulate_reward_term(monkeypatch):
         calls.append(design)
         return {n: {"success": n == "ball", "slip_mm": 0.1} for n in design.parts}
 
-    monkeypatch.setattr(pl, "simulate_design", fake, raising=False)
-    from envs import multifunction_finger as mf
+    monkeypatch.setattr(mf, "simulate_design", fake)
 
     mf._DESIGNS.clear()
     env = MultiFunctionFingerEnv("case_studies", simulate=True)
     O, R, I, A = run_episode(env, policy="baseline", options={"task_index": 1})
     last = I[-1]
-    if last["built"]:
-        assert calls and last["simulated"] and last["success_rate"] == 0.5
-        assert last["reward_success"] == pytest.approx(env.weights.success * 0.5)
-        assert last["sim"]["ball"]["success"] is True
+    assert last["built"]  # case study 2 with the paper's decisions is a feasible design
+    assert calls and last["simulated"] and last["success_rate"] == 0.5
+    assert last["reward_success"] == pytest.approx(env.weights.success * 0.5)
+    assert last["sim"]["ball"]["success"] is True
     mf._DESIGNS.clear()
 
 
