@@ -251,7 +251,6 @@ def train(config: str | Path | None = None, *, out_dir: str | Path | None = None
     upd = {k: v for k, v in {"total_timesteps": total_timesteps, "max_wall_minutes": max_wall_minutes, "seed": seed}.items() if v is not None}
     if upd:
         cfg = cfg.model_copy(update=upd)
-    import torch
     from sb3_contrib import MaskablePPO
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
@@ -301,21 +300,9 @@ def train(config: str | Path | None = None, *, out_dir: str | Path | None = None
         _kill(venv)
     else:
         venv.close()
-    rows = _learning_curve(run)
-    with open(run / "learning_curve.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=["timesteps", "source", "reward"])
-        w.writeheader()
-        w.writerows(rows)
-    meta = {
-        "env": env_d,
-        "train_tasks": cfg.train_tasks, "val_tasks": cfg.val_tasks,
-        "config_file": str(cfg_path), "config": cfg.model_dump(),
-        "seed": cfg.seed, "worker_seeds": [cfg.seed + 1000 * i for i in range(cfg.n_envs)],
-        "timesteps": int(model.num_timesteps), "stopped_by_wall_clock": prog.stopped_by_time, "worker_restarts": restarts,
-        "learn_wall_s": learn_s, "total_wall_s": time.perf_counter() - t_start,
-        "torch_threads": torch.get_num_threads(), "versions": versions(),
-        "created": time.strftime("%Y-%m-%d %H:%M:%S"),
-    }
-    (run / "ppo_gafd.json").write_text(json.dumps(meta, indent=2, default=str))
+    write_run_files(
+        run, model, cfg, cfg_path, env=env_d, stopped_by_wall_clock=prog.stopped_by_time,
+        worker_restarts=restarts, learn_wall_s=learn_s, total_wall_s=time.perf_counter() - t_start,
+    )
     print(f"trained {model.num_timesteps} steps in {learn_s / 60:.1f} min; wrote {run}", file=sys.stderr)
     return run

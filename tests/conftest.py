@@ -7,9 +7,13 @@ The real-part meshes in ``../shared/data/workpieces`` were made by others; tests
 from __future__ import annotations
 
 import csv
+import os
 from pathlib import Path
 
 import pytest
+import trimesh
+
+from gafd.grasp_set import GraspSet
 
 #: The repository's sibling folder ``../shared`` (CI checks it out beside the repository).
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
@@ -77,3 +81,58 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if SHARED_FIXTURES.intersection(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.shared)
+
+
+# ----------------------------------------------------------------------------- shared fixtures
+
+#: radius of the test ball, mm (the paper's 40 mm ball)
+BALL_R = 20.0
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _isolated_decomposition_cache(tmp_path_factory):
+    """Keep the collision-geometry cache of the test session in a temporary folder."""
+    from gafd.sim import clear_memory_cache
+
+    old = os.environ.get("GAFD_CACHE")
+    os.environ["GAFD_CACHE"] = str(tmp_path_factory.mktemp("gafd_cache"))
+    clear_memory_cache()
+    yield
+    if old is None:
+        os.environ.pop("GAFD_CACHE", None)
+    else:
+        os.environ["GAFD_CACHE"] = old
+    clear_memory_cache()
+
+
+@pytest.fixture(scope="module")
+def ball() -> trimesh.Trimesh:
+    """A 40 mm ball (icosphere) resting on the table, world frame."""
+    m = trimesh.creation.icosphere(subdivisions=4, radius=BALL_R)
+    m.apply_translation([0.0, 0.0, BALL_R])
+    return m
+
+
+@pytest.fixture(scope="module")
+def ball_grasp() -> GraspSet:
+    """The antipodal grasp of :func:`ball` across its equator along x."""
+    return GraspSet.antipodal([0.0, 0.0, BALL_R], BALL_R, epsilon=0.1)
+
+
+@pytest.fixture(scope="module")
+def ball_g(ball, ball_grasp) -> trimesh.Trimesh:
+    """:func:`ball` in the gripper frame of :func:`ball_grasp`."""
+    from gafd.fingertip import part_in_gripper_frame
+
+    return part_in_gripper_frame(ball, ball_grasp)
+
+
+def ball_fingers(ball, ball_grasp, ball_g, gripper: str = "yumi_smart_gripper", material: str = "pla") -> dict:
+    """Left (-1) and right (+1) fingers designed for the ball alone."""
+    from gafd.body import build_finger
+    from gafd.config import load_gripper, load_materials
+    from gafd.fingertip import build_fingertip
+
+    grip = load_gripper(gripper)
+    mat = load_materials().material(material)
+    return {j: build_finger(build_fingertip(ball, ball_grasp, j), j, {"ball": ball_g}, {"ball": 0.0}, grip, mat) for j in (-1, 1)}

@@ -27,23 +27,6 @@ def antipodal_grasp(center, half_width: float, axis=(1.0, 0.0, 0.0)) -> GraspSet
 
 
 @pytest.fixture(scope="module")
-def ball():
-    m = trimesh.creation.icosphere(subdivisions=4, radius=R)
-    m.apply_translation([0.0, 0.0, R])
-    return m
-
-
-@pytest.fixture(scope="module")
-def ball_grasp():
-    return antipodal_grasp([0.0, 0.0, R], R)
-
-
-@pytest.fixture(scope="module")
-def ball_g(ball, ball_grasp):
-    return part_in_gripper_frame(ball, ball_grasp)
-
-
-@pytest.fixture(scope="module")
 def pla():
     return load_materials().material("pla")
 

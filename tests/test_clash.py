@@ -17,6 +17,8 @@ from gafd.errors import ConfigError
 from gafd.fingertip import build_fingertip, part_in_gripper_frame, table_z
 from gafd.grasp_set import GraspSet
 
+from conftest import ball_fingers
+
 R = 20.0
 
 
@@ -28,18 +30,9 @@ OC = 3.0
 
 
 @pytest.fixture(scope="module")
-def setup():
-    ball = trimesh.creation.icosphere(subdivisions=4, radius=R)
-    ball.apply_translation([0.0, 0.0, R])
-    grasp = antipodal_grasp([0.0, 0.0, R], R)
-    ball_g = part_in_gripper_frame(ball, grasp)
-    grip = load_gripper("yumi_smart_gripper")
-    pla = load_materials().material("pla")
-    fingers = {
-        jaw: build_finger(build_fingertip(ball, grasp, jaw), jaw, {"ball": ball_g}, {"ball": 0.0}, grip, pla)
-        for jaw in (-1, 1)
-    }
-    return {"ball_g": ball_g, "table": table_z(grasp), "L": fingers[-1], "R": fingers[1]}
+def setup(ball, ball_grasp, ball_g):
+    fingers = ball_fingers(ball, ball_grasp, ball_g)
+    return {"ball_g": ball_g, "table": table_z(ball_grasp), "L": fingers[-1], "R": fingers[1]}
 
 
 def check(s, left=None, right=None, adv_l=0.0, adv_r=0.0, **kw):

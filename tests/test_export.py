@@ -16,6 +16,8 @@ from gafd.errors import GafdError
 from gafd.export import write_design
 from gafd.fingertip import build_fingertip, part_in_gripper_frame
 from gafd.grasp_set import GraspSet
+
+from conftest import ball_fingers
 from gafd.render import decimate, render_finger_png, render_grasp_png
 
 R = 20.0
@@ -28,15 +30,9 @@ def antipodal_grasp(center, half_width: float, axis=(1.0, 0.0, 0.0)) -> GraspSet
 
 
 @pytest.fixture(scope="module")
-def design():
-    ball = trimesh.creation.icosphere(subdivisions=4, radius=R)
-    ball.apply_translation([0.0, 0.0, R])
-    grasp = antipodal_grasp([0.0, 0.0, R], R)
-    ball_g = part_in_gripper_frame(ball, grasp)
-    grip = load_gripper("robotiq_2f_85")
-    pla = load_materials().material("pla")
-    f = {jn: build_finger(build_fingertip(ball, grasp, j), j, {"ball": ball_g}, {"ball": 0.0}, grip, pla)
-         for jn, j in (("left", -1), ("right", 1))}
+def design(ball, ball_grasp, ball_g):
+    built = ball_fingers(ball, ball_grasp, ball_g, gripper="robotiq_2f_85")
+    f = {"left": built[-1], "right": built[1]}
     fingers = {k: v.mesh for k, v in f.items()}
     small = trimesh.creation.icosphere(subdivisions=3, radius=10.0)
     scenes = {

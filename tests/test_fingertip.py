@@ -30,18 +30,6 @@ def antipodal_grasp(center, half_width: float, axis=(1.0, 0.0, 0.0)) -> GraspSet
 
 
 @pytest.fixture(scope="module")
-def ball():
-    m = trimesh.creation.icosphere(subdivisions=4, radius=R)
-    m.apply_translation([0.0, 0.0, R])
-    return m
-
-
-@pytest.fixture(scope="module")
-def ball_grasp():
-    return antipodal_grasp([0.0, 0.0, R], R)
-
-
-@pytest.fixture(scope="module")
 def box_part():
     # odd sizes so that no face edge falls on a grid node
     m = trimesh.creation.box(extents=[30.0, 20.1, 20.1])

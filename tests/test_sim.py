@@ -87,18 +87,6 @@ def _grasp_frame() -> np.ndarray:
     return T
 
 
-@pytest.fixture(scope="session", autouse=True)
-def _cache_dir(tmp_path_factory):
-    """Keep the decomposition cache of this test session in a temporary folder."""
-    old = os.environ.get("GAFD_CACHE")
-    os.environ["GAFD_CACHE"] = str(tmp_path_factory.mktemp("gafd_cache"))
-    clear_memory_cache()
-    yield
-    if old is None:
-        os.environ.pop("GAFD_CACHE", None)
-    else:
-        os.environ["GAFD_CACHE"] = old
-    clear_memory_cache()
 
 
 @pytest.fixture(scope="session")

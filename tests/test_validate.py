@@ -25,17 +25,6 @@ from gafd.sim import PickProtocol, build_geometry, build_scene, clear_memory_cac
 G = 9.81
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _cache_dir(tmp_path_factory):
-    old = os.environ.get("GAFD_CACHE")
-    os.environ["GAFD_CACHE"] = str(tmp_path_factory.mktemp("gafd_cache_validate"))
-    clear_memory_cache()
-    yield
-    if old is None:
-        os.environ.pop("GAFD_CACHE", None)
-    else:
-        os.environ["GAFD_CACHE"] = old
-    clear_memory_cache()
 
 
 @pytest.fixture(scope="module")
