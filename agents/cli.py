@@ -20,12 +20,14 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     names = [s.strip() for s in args.policies.split(",") if s.strip()]
     if not names:
         raise ConfigError("--policies is empty: give e.g. baseline,ppo,random,oracle")
+    if args.samples < 1:
+        raise ConfigError(f"--samples must be >= 1, got {args.samples}")
     if args.episodes < 1:
         raise ConfigError(f"--episodes must be >= 1, got {args.episodes}")
     res = compare(
         names, args.tasks, episodes=args.episodes, seed=args.seed, out=args.out, checkpoint=args.checkpoint,
         max_designs=args.max_designs, k=args.k, max_parts=args.max_parts, save_designs=args.save_designs,
-        progress=not args.quiet,
+        progress=not args.quiet, n_samples=args.samples, simulate=args.simulate,
     )
     print(res["markdown"])
     print(f"wrote {args.out}/results.json, results.md and plots")
@@ -43,7 +45,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_train)
 
     c = sub.add_parser("compare", help="run policies side by side on the same tasks; write results.json, results.md, plots")
-    c.add_argument("--policies", default="baseline,ppo,random,oracle", help="comma-separated: baseline, ppo, random, oracle")
+    c.add_argument("--policies", default="baseline,ppo,random,oracle",
+                   help="comma-separated: baseline, ppo, ppo_search, random, random_search, oracle")
     c.add_argument("--tasks", default="configs/train/pool_test.yaml", help="task set (name, YAML file, folder:PATH)")
     c.add_argument("--episodes", type=int, default=20, help="number of tasks (one episode per policy each)")
     c.add_argument("--seed", type=int, default=0, help="seed of the task draw and of the random policy")
@@ -53,5 +56,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--k", type=int, default=None, help="grasp slots per part (default: the checkpoint's, else 4)")
     c.add_argument("--max-parts", type=int, default=None, help="max parts (default: the checkpoint's, else 3)")
     c.add_argument("--save-designs", type=int, default=0, help="export baseline and oracle designs of the N tasks where the baseline loses most")
+    c.add_argument("--samples", type=int, default=8, help="designs proposed and scored per task by ppo_search / random_search")
+    c.add_argument("--simulate", default=None, action=argparse.BooleanOptionalAction,
+                   help="MuJoCo pick in the reward (default: the checkpoint's setting)")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(func=_cmd_compare)

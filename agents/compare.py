@@ -26,7 +26,10 @@ from gafd.errors import ConfigError
 
 __all__ = ["bootstrap_ci", "compare"]
 
-ORDER = ("baseline", "ppo", "random", "oracle")
+from agents.policies import POLICY_NAMES as ORDER  # noqa: E402  (table order)
+
+#: policies compared against the baseline and the oracle in ``gap``
+LEARNED = ("ppo", "ppo_search", "random", "random_search")
 
 
 def bootstrap_ci(x, seed: int = 0, n: int = 2000) -> list[float]:
@@ -67,8 +70,38 @@ def _episode(env, policy, index: int, save: str | None = None) -> dict[str, Any]
         "epsilon_final": float(np.mean(eps)) if eps else 0.0, "steps": steps,
         "designs_evaluated": int(policy.designs_evaluated), "too_large": bool(policy.too_large),
         "decisions": {"grasp_ranks": choice, "left": left, "right": right},
+        "parts": {n: dict(p) for n, p in parts.items()}, "reasons": list(info.get("reasons", [])),
         "seconds": time.perf_counter() - t0, "saved_design": info.get("saved_design"),
     }
+
+
+def failure_kinds(base: dict[str, Any], best: dict[str, Any]) -> list[str]:
+    """How the paper's decisions lose against a better design of the same task (episode records).
+
+    Kinds, each naming the parts concerned: ``no finger built`` (the baseline's merge or body
+    cannot be made), ``part unheld`` (a part the MuJoCo pick drops, or with no force closure left
+    after the merge, that the better design holds), ``collision`` (a part the clash check fails
+    that the better design passes), ``merge spoils contact`` (a part whose epsilon after the merge
+    is below its own fingertip's by more than 5% and at least 0.05 below the better design's).
+    """
+    if not base.get("built") and best.get("built"):
+        return ["no finger built (" + "; ".join(base.get("reasons", [])[:2])[:160] + ")"]
+    out: list[str] = []
+    bp, op = base.get("parts", {}), best.get("parts", {})
+    unheld = [n for n, d in bp.items()
+              if (d.get("pick_success") is False or (d.get("epsilon_final") is not None and d["epsilon_final"] <= 0))
+              and (op.get(n, {}).get("pick_success") is not False and (op.get(n, {}).get("epsilon_final") or 0) > 0)]
+    if unheld:
+        out.append(f"part unheld: {', '.join(unheld)}")
+    col = [n for n, d in bp.items() if d.get("collision_free") is False and op.get(n, {}).get("collision_free") is True]
+    if col:
+        out.append(f"collision: {', '.join(col)}")
+    spoiled = [n for n, d in bp.items()
+               if d.get("epsilon_score") is not None and d["epsilon_score"] < 0.95
+               and (op.get(n, {}).get("epsilon_score") or 0.0) - d["epsilon_score"] >= 0.05 and n not in unheld]
+    if spoiled:
+        out.append("merge spoils contact: " + ", ".join(f"{n} ({bp[n]['epsilon_score']:.2f} of its own fingertip's epsilon vs {op[n]['epsilon_score']:.2f})" for n in spoiled))
+    return out or ["smaller epsilon gains spread over the parts"]
 
 
 def _plots(out: Path, names: list[str], per: dict[str, list[dict]], learning_curve: Path | None) -> list[str]:
@@ -90,16 +123,20 @@ def _plots(out: Path, names: list[str], per: dict[str, list[dict]], learning_cur
     fig.savefig(out / "reward_distribution.png", dpi=110)
     plt.close(fig)
     files.append("reward_distribution.png")
-    if "baseline" in per and "ppo" in per:
+    learned = [n for n in ("ppo", "ppo_search") if n in per]
+    if "baseline" in per and learned:
         b = np.array([e["reward"] for e in per["baseline"]])
-        p = np.array([e["reward"] for e in per["ppo"]])
-        fig, ax = plt.subplots(figsize=(4, 4))
-        ax.scatter(b, p, s=14)
-        lo, hi = float(min(b.min(), p.min())) - 0.05, float(max(b.max(), p.max())) + 0.05
-        ax.plot([lo, hi], [lo, hi], "k--", lw=0.8)
+        fig, ax = plt.subplots(figsize=(4.2, 4.2))
+        lo, hi = float(b.min()), float(b.max())
+        for name, mk in zip(learned, ("o", "^")):
+            p = np.array([e["reward"] for e in per[name]])
+            ax.scatter(b, p, s=16, marker=mk, alpha=0.75, label=name)
+            lo, hi = min(lo, float(p.min())), max(hi, float(p.max()))
+        ax.plot([lo - 0.05, hi + 0.05], [lo - 0.05, hi + 0.05], "k--", lw=0.8)
         ax.set_xlabel("baseline reward")
-        ax.set_ylabel("ppo reward")
-        ax.set_title("per task: baseline vs ppo")
+        ax.set_ylabel("learned policy reward")
+        ax.set_title("per task: baseline vs " + " / ".join(learned) + "\n(above the diagonal: the policy wins)", fontsize=9)
+        ax.legend(fontsize=7)
         fig.tight_layout()
         fig.savefig(out / "baseline_vs_ppo.png", dpi=110)
         plt.close(fig)
@@ -131,7 +168,7 @@ def _fmt(x: float) -> str:
 
 def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 0, out: str | Path = "compare-out",
             checkpoint: str | Path | None = None, max_designs: int = 256, k: int | None = None, max_parts: int | None = None,
-            save_designs: int = 0, progress: bool = True) -> dict[str, Any]:
+            save_designs: int = 0, progress: bool = True, n_samples: int = 8, simulate: bool | None = None) -> dict[str, Any]:
     """Run the policies on the same ``episodes`` tasks of ``tasks``; write results.json/.md and plots."""
     from tqdm import tqdm
 
@@ -144,17 +181,20 @@ def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 
         raise ConfigError(f"unknown policies {bad}: use {', '.join(ORDER)}")
     if len(set(policies)) != len(policies):
         raise ConfigError(f"--policies lists a policy twice: {policies}")
-    pols = {n: make_policy(n, seed=seed, checkpoint=checkpoint, max_designs=max_designs) for n in policies}
+    pols = {n: make_policy(n, seed=seed, checkpoint=checkpoint, max_designs=max_designs, n_samples=n_samples) for n in policies}
     env_kw: dict[str, Any] = {"k": 4, "max_parts": 3}
     lc = None
-    if "ppo" in pols:
-        meta = pols["ppo"].meta
+    ppo_name = next((n for n in ("ppo", "ppo_search") if n in pols), None)
+    if ppo_name is not None:
+        meta = pols[ppo_name].meta
         env_kw.update({kk: v for kk, v in meta.get("env", {}).items() if kk in ("k", "max_parts", "distinct_mm", "simulate", "clash", "reward")})
-        cp = Path(pols["ppo"].path)
+        cp = Path(pols[ppo_name].path)
         lc = cp.parent / "learning_curve.csv"
+    if simulate is not None:
+        env_kw["simulate"] = bool(simulate)
     for kk, v in (("k", k), ("max_parts", max_parts)):
         if v is not None:
-            if "ppo" in pols and env_kw.get(kk) != v:
+            if ppo_name is not None and env_kw.get(kk) != v:
                 raise ConfigError(f"--{kk.replace('_', '-')} {v} differs from the PPO checkpoint's {env_kw.get(kk)}")
             env_kw[kk] = v
     env = make_env(tasks, env_kw)
@@ -216,17 +256,34 @@ def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 
             o = np.array([per["oracle"][j]["reward"] for j in ex])
             gap.update({"baseline": float(b.mean()), "oracle": float(o.mean()), "oracle_minus_baseline": float((o - b).mean()),
                         "tasks_baseline_below_oracle": int(np.sum(o - b > 1e-9))})
-            if "ppo" in per:
-                p = np.array([per["ppo"][j]["reward"] for j in ex])
+            oracle_designs = float(np.mean([per["oracle"][j]["designs_evaluated"] for j in ex]))
+            gap["oracle_designs_per_task"] = oracle_designs
+            gap["per_policy"] = {}
+            for name in (n for n in LEARNED if n in per):
+                p = np.array([per[name][j]["reward"] for j in ex])
                 d = o.mean() - b.mean()
-                gap.update({"ppo": float(p.mean()), "ppo_minus_baseline": float((p - b).mean()),
-                            "ppo_minus_baseline_ci95": bootstrap_ci(p - b, seed),
-                            "gap_closed": float((p.mean() - b.mean()) / d) if d > 1e-12 else None,
-                            "ppo_over_oracle": float(p.mean() / o.mean()) if o.mean() != 0 else None})
-    if "ppo" in per and "baseline" in per:
-        dpb = np.array([a["reward"] - b["reward"] for a, b in zip(per["ppo"], per["baseline"])])
-        gap["all_tasks_ppo_minus_baseline"] = float(dpb.mean())
-        gap["all_tasks_ppo_minus_baseline_ci95"] = bootstrap_ci(dpb, seed)
+                dev = float(np.mean([per[name][j]["designs_evaluated"] for j in ex]))
+                st = {"mean": float(p.mean()), "minus_baseline": float((p - b).mean()),
+                      "minus_baseline_ci95": bootstrap_ci(p - b, seed),
+                      "gap_closed": float((p.mean() - b.mean()) / d) if d > 1e-12 else None,
+                      "over_oracle": float(p.mean() / o.mean()) if o.mean() != 0 else None,
+                      "designs_per_task": dev, "designs_fraction_of_oracle": dev / oracle_designs if oracle_designs > 0 else None,
+                      "tasks_better_than_baseline": int(np.sum(p - b > 1e-9)), "tasks_worse_than_baseline": int(np.sum(b - p > 1e-9)),
+                      "tasks_equal_to_oracle": int(np.sum(np.abs(o - p) <= 1e-9))}
+                gap["per_policy"][name] = st
+                if name == "ppo":
+                    gap.update({"ppo": st["mean"], "ppo_minus_baseline": st["minus_baseline"],
+                                "ppo_minus_baseline_ci95": st["minus_baseline_ci95"], "gap_closed": st["gap_closed"],
+                                "ppo_over_oracle": st["over_oracle"]})
+    if "baseline" in per:
+        gap["all_tasks"] = {}
+        for name in (n for n in LEARNED + ("oracle",) if n in per):
+            dpb = np.array([a["reward"] - b["reward"] for a, b in zip(per[name], per["baseline"])])
+            gap["all_tasks"][name] = {"minus_baseline": float(dpb.mean()), "minus_baseline_ci95": bootstrap_ci(dpb, seed),
+                                      "tasks_better": int(np.sum(dpb > 1e-9)), "tasks_worse": int(np.sum(dpb < -1e-9))}
+            if name == "ppo":
+                gap["all_tasks_ppo_minus_baseline"] = float(dpb.mean())
+                gap["all_tasks_ppo_minus_baseline_ci95"] = bootstrap_ci(dpb, seed)
 
     outd = Path(out)
     outd.mkdir(parents=True, exist_ok=True)
@@ -240,16 +297,18 @@ def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 
                 break
             losers.append({"index": rows[j]["index"], "name": rows[j]["name"], "description": rows[j]["description"],
                            "baseline": per["baseline"][j]["reward"], "oracle": per["oracle"][j]["reward"], "delta": dlt,
-                           "baseline_terms": {kk: per["baseline"][j][kk] for kk in ("reward_epsilon", "reward_collision_free", "reward_penalty")},
-                           "oracle_terms": {kk: per["oracle"][j][kk] for kk in ("reward_epsilon", "reward_collision_free", "reward_penalty")},
-                           "baseline_decisions": per["baseline"][j]["decisions"], "oracle_decisions": per["oracle"][j]["decisions"]})
+                           "baseline_terms": {kk: per["baseline"][j][kk] for kk in ("reward_epsilon", "reward_collision_free", "reward_success", "reward_penalty")},
+                           "oracle_terms": {kk: per["oracle"][j][kk] for kk in ("reward_epsilon", "reward_collision_free", "reward_success", "reward_penalty")},
+                           "baseline_decisions": per["baseline"][j]["decisions"], "oracle_decisions": per["oracle"][j]["decisions"],
+                           "kinds": failure_kinds(per["baseline"][j], per["oracle"][j]),
+                           "baseline_parts": per["baseline"][j]["parts"], "oracle_parts": per["oracle"][j]["parts"]})
         for L in losers[: max(int(save_designs), 0)]:
             _save_pair(env_kw, tasks, L, outd / "designs", pols)
     files = _plots(outd, names, per, lc)
     res = {
         "tasks_spec": str(tasks), "task_set": ts.name, "episodes": len(idx), "seed": seed, "env": env_kw,
         "policies": summary, "gap": gap, "tasks": rows, "baseline_losses": losers, "plots": files,
-        "checkpoint": pols["ppo"].path if "ppo" in pols else None, "max_designs": max_designs,
+        "checkpoint": pols[ppo_name].path if ppo_name is not None else None, "n_samples": n_samples, "max_designs": max_designs,
     }
     md = _markdown(res, names)
     res["markdown"] = md
@@ -317,23 +376,35 @@ def _markdown(res: dict, names: list[str]) -> str:
         if "oracle_minus_baseline" in g:
             lines.append(f"- on those: baseline {g['baseline']:.3f}, oracle {g['oracle']:.3f} (gap {g['oracle_minus_baseline']:.3f}; "
                          f"baseline below the oracle on {g['tasks_baseline_below_oracle']} tasks)")
-        if g.get("ppo") is not None:
-            gc = g.get("gap_closed")
-            lines.append(f"- ppo {g['ppo']:.3f}: ppo - baseline {g['ppo_minus_baseline']:+.3f} (95% CI [{g['ppo_minus_baseline_ci95'][0]:+.3f}, "
-                         f"{g['ppo_minus_baseline_ci95'][1]:+.3f}]), gap closed {('%.1f%%' % (100 * gc)) if gc is not None else 'n/a'}, "
-                         f"ppo / oracle {('%.1f%%' % (100 * g['ppo_over_oracle'])) if g.get('ppo_over_oracle') is not None else 'n/a'}")
-        if "all_tasks_ppo_minus_baseline" in g:
-            c = g["all_tasks_ppo_minus_baseline_ci95"]
-            lines.append(f"- all tasks: ppo - baseline {g['all_tasks_ppo_minus_baseline']:+.3f} (95% CI [{c[0]:+.3f}, {c[1]:+.3f}])")
+        pct = lambda x: ("%.1f%%" % (100 * x)) if x is not None else "n/a"  # noqa: E731
+        for name, st in (g.get("per_policy") or {}).items():
+            c = st["minus_baseline_ci95"]
+            lines.append(f"- {name} {st['mean']:.3f}: {name} - baseline {st['minus_baseline']:+.3f} (paired 95% CI [{c[0]:+.3f}, {c[1]:+.3f}]; "
+                         f"better on {st['tasks_better_than_baseline']}, worse on {st['tasks_worse_than_baseline']}, equal to the oracle on "
+                         f"{st['tasks_equal_to_oracle']}), gap closed {pct(st['gap_closed'])}, {name} / oracle {pct(st['over_oracle'])}, "
+                         f"{st['designs_per_task']:.1f} designs per task = {pct(st['designs_fraction_of_oracle'])} of the oracle's {g['oracle_designs_per_task']:.1f}")
+        for name, st in (g.get("all_tasks") or {}).items():
+            c = st["minus_baseline_ci95"]
+            lines.append(f"- all {res['episodes']} tasks: {name} - baseline {st['minus_baseline']:+.3f} (paired 95% CI [{c[0]:+.3f}, {c[1]:+.3f}]; "
+                         f"better on {st['tasks_better']}, worse on {st['tasks_worse']})")
     if res.get("baseline_losses"):
         lines += ["", "## Where the paper's rules lose (oracle - baseline, largest first)", "",
-                  "| task | parts | baseline | oracle | delta | baseline eps / cf | oracle eps / cf | baseline decisions | oracle decisions |", "|---|---|---|---|---|---|---|---|---|"]
+                  "| task | parts | baseline | oracle | delta | how the baseline loses | baseline eps / cf / pick | oracle eps / cf / pick | baseline decisions | oracle decisions |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
         for L in res["baseline_losses"][:8]:
             bt, ot = L["baseline_terms"], L["oracle_terms"]
             bd, od = L["baseline_decisions"], L["oracle_decisions"]
             f = lambda d: f"ranks {list(d['grasp_ranks'].values())}, L {d['left']}, R {d['right']}"  # noqa: E731
             lines.append(f"| {L['name']} | {L['description']} | {L['baseline']:.3f} | {L['oracle']:.3f} | {L['delta']:.3f} | "
-                         f"{bt['reward_epsilon']:.3f} / {bt['reward_collision_free']:.3f} | {ot['reward_epsilon']:.3f} / {ot['reward_collision_free']:.3f} | {f(bd)} | {f(od)} |")
+                         f"{'; '.join(L.get('kinds', []))} | "
+                         f"{bt['reward_epsilon']:.3f} / {bt['reward_collision_free']:.3f} / {bt.get('reward_success', 0.0):.3f} | "
+                         f"{ot['reward_epsilon']:.3f} / {ot['reward_collision_free']:.3f} / {ot.get('reward_success', 0.0):.3f} | {f(bd)} | {f(od)} |")
+        kinds: dict[str, int] = {}
+        for L in res["baseline_losses"]:
+            for kd in L.get("kinds", []):
+                kinds[kd.split(":")[0].split(" (")[0]] = kinds.get(kd.split(":")[0].split(" (")[0], 0) + 1
+        lines += ["", "Kinds of loss over all " + str(len(res["baseline_losses"])) + " tasks where the baseline is below the oracle: "
+                  + ", ".join(f"{kd} {c}" for kd, c in sorted(kinds.items(), key=lambda x: -x[1]))]
         pics = [L["comparison_picture"] for L in res["baseline_losses"] if L.get("comparison_picture")]
         if pics:
             lines += ["", "Baseline vs oracle designs (exported as `gafd design` writes them, under designs/): "

@@ -13,6 +13,12 @@ policy built to decide (1 for a policy that just acts; the oracle's enumeration 
   second environment with the same settings; falls back to the baseline (and says so in
   ``too_large``) when the task has more than ``max_designs`` designs.
 * :class:`PPOPolicy`: a MaskablePPO (sb3-contrib) checkpoint, deterministic, with masks.
+* :class:`SearchPolicy` (``ppo_search``, ``random_search``): proposes ``n_samples`` complete
+  designs (for ``ppo_search``: the checkpoint's greedy decisions, then decisions sampled from its
+  masked action distribution; for ``random_search``: uniform random decisions), scores each with
+  the environment's own reward on a second environment, and plays the best. It evaluates at most
+  ``n_samples`` designs per task, a small fraction of the oracle's enumeration; ``random_search``
+  is the control that shows what the learned proposal distribution adds over blind sampling.
 """
 
 from __future__ import annotations
@@ -27,7 +33,7 @@ import numpy as np
 
 from gafd.errors import ConfigError, GafdError
 
-__all__ = ["BaselinePolicy", "OraclePolicy", "PPOPolicy", "Policy", "RandomPolicy", "make_policy", "n_designs"]
+__all__ = ["POLICY_NAMES", "BaselinePolicy", "DesignScorer", "OraclePolicy", "PPOPolicy", "Policy", "RandomPolicy", "SearchPolicy", "make_policy", "n_designs"]
 
 
 class Policy:
@@ -95,6 +101,58 @@ def n_designs(env) -> int:
     return int(math.prod(slots) * math.factorial(n) ** 2)
 
 
+class DesignScorer:
+    """Scores complete decision sequences with the environment's own reward.
+
+    Holds a second :class:`~envs.multifunction_finger.MultiFunctionFingerEnv` with the settings of
+    the environment being played (``k``, ``max_parts``, ``distinct_mm``, ``clash``, ``simulate``,
+    reward weights), rebuilt when they change. Designs are cached by the environment module per
+    decision tuple, so a design already built in this process is not built again.
+    """
+
+    def __init__(self) -> None:
+        self._env = None
+        self._sig = None
+
+    def env_for(self, u):
+        """The evaluation environment matching the unwrapped environment ``u``."""
+        from envs.multifunction_finger import MultiFunctionFingerEnv
+
+        sig = (u.max_parts, u.k, u.distinct_mm, u.simulate, u.clash, u.weights)
+        if self._env is None or self._sig != sig:
+            self._env = MultiFunctionFingerEnv(
+                u.task_set, max_parts=u.max_parts, k=u.k, distinct_mm=u.distinct_mm,
+                simulate=u.simulate, clash=u.clash, reward=u.weights,
+            )
+            self._sig = sig
+        return self._env
+
+    def score(self, u, seq: list[int]) -> tuple[float, Any]:
+        """(final reward, ``decisions()``) of playing ``seq`` on the task of ``u``."""
+        ev = self.env_for(u)
+        ev.reset(options={"task": u.task})
+        r, done = 0.0, False
+        for a in seq:
+            _, r, done, _, _ = ev.step(int(a))
+            if done:
+                break
+        if not done:
+            raise GafdError(f"decision sequence {seq} does not finish an episode of {u.n_parts} parts")
+        return float(r), ev.decisions()
+
+    def baseline_sequence(self, u) -> list[int]:
+        """The paper's decisions on the task of ``u`` as an action sequence."""
+        ev = self.env_for(u)
+        ev.reset(options={"task": u.task})
+        seq: list[int] = []
+        done = False
+        while not done:
+            a = int(ev.baseline_action())
+            seq.append(a)
+            _, _, done, _, _ = ev.step(a)
+        return seq
+
+
 class OraclePolicy(Policy):
     """Exhaustive search: every grasp-slot combination x left order x right order.
 
@@ -113,24 +171,11 @@ class OraclePolicy(Policy):
         if max_designs < 1:
             raise ConfigError(f"oracle max_designs must be >= 1, got {max_designs}")
         self.max_designs = int(max_designs)
-        self._eval_env = None
-        self._eval_sig = None
+        self._scorer = DesignScorer()
         self._plan: list[int] = []
         self._baseline = BaselinePolicy()
         self.best_reward: float | None = None
         self.best_decisions: Any = None
-
-    def _evaluator(self, u):
-        from envs.multifunction_finger import MultiFunctionFingerEnv
-
-        sig = (u.max_parts, u.k, u.distinct_mm, u.simulate, u.clash, u.weights)
-        if self._eval_env is None or self._eval_sig != sig:
-            self._eval_env = MultiFunctionFingerEnv(
-                u.task_set, max_parts=u.max_parts, k=u.k, distinct_mm=u.distinct_mm,
-                simulate=u.simulate, clash=u.clash, reward=u.weights,
-            )
-            self._eval_sig = sig
-        return self._eval_env
 
     def reset(self, env) -> None:
         super().reset(env)
@@ -145,40 +190,25 @@ class OraclePolicy(Policy):
             self._baseline.reset(env)
             return
         n = u.n_parts
-        ev = self._evaluator(u)
-        cfg = u.task
         slots = [range(max(len(u.slot_ranks(i)), 1)) for i in range(n)]
         perms = list(itertools.permutations(range(n)))
         # the paper's decisions first, so that ties go to them
-        ev.reset(options={"task": cfg})
-        base: list[int] = []
-        done = False
-        while not done:
-            a = int(ev.baseline_action())
-            base.append(a)
-            _, _, done, _, _ = ev.step(a)
-        best_r, best_seq, count = -math.inf, None, 0
-        seqs = [base]
+        seqs = [self._scorer.baseline_sequence(u)]
         for g in itertools.product(*slots):
             for lo in perms:
                 for ro in perms:
                     seqs.append(list(g) + list(lo[:-1]) + list(ro[:-1]))
+        best_r, best_seq, count = -math.inf, None, 0
         seen = set()
         for seq in seqs:
             key = tuple(seq)
             if key in seen:
                 continue
             seen.add(key)
-            ev.reset(options={"task": cfg})
-            r = 0.0
-            done = False
-            for a in seq:
-                _, r, done, _, _ = ev.step(a)
-                if done:
-                    break
+            r, dec = self._scorer.score(u, seq)
             count += 1
             if r > best_r:
-                best_r, best_seq, self.best_decisions = float(r), seq, ev.decisions()
+                best_r, best_seq, self.best_decisions = r, seq, dec
         self.designs_evaluated = count
         self.best_reward = best_r
         self._plan = list(best_seq or [])
@@ -240,16 +270,123 @@ class PPOPolicy(Policy):
         return self._check(int(np.asarray(a).reshape(())), action_masks, self.name)
 
 
-def make_policy(name: str, *, seed: int = 0, checkpoint: str | Path | None = None, max_designs: int = 256) -> Policy:
-    """A policy by name: baseline, random, oracle, ppo."""
+class SearchPolicy(Policy):
+    """Best of ``n_samples`` proposed designs, each scored by the environment's own reward.
+
+    ``proposer="ppo"``: the first proposal is the checkpoint's greedy (deterministic) decision
+    sequence, the others are sampled step by step from its masked action distribution.
+    ``proposer="random"``: every proposal is uniform over the unmasked actions. Samples are
+    seeded by ``seed`` and the task (the same task gives the same proposals in every run);
+    duplicate proposals are scored once, and ``designs_evaluated`` counts the distinct designs
+    scored. Ties go to the earlier proposal (for ``ppo``: the greedy one).
+    """
+
+    def __init__(self, proposer: str = "ppo", n_samples: int = 8, *, seed: int = 0, ppo: "PPOPolicy | None" = None) -> None:
+        super().__init__()
+        if proposer not in ("ppo", "random"):
+            raise ConfigError(f"search proposer must be 'ppo' or 'random', got {proposer!r}")
+        if not (isinstance(n_samples, (int, np.integer)) and n_samples >= 1):
+            raise ConfigError(f"search n_samples must be an integer >= 1, got {n_samples!r}")
+        if proposer == "ppo" and ppo is None:
+            raise ConfigError("ppo_search needs a PPO checkpoint (ppo=PPOPolicy.load(...))")
+        self.name = f"{proposer}_search"
+        self.proposer = proposer
+        self.n_samples = int(n_samples)
+        self.seed = int(seed)
+        self.ppo = ppo
+        self._scorer = DesignScorer()
+        self._plan: list[int] = []
+        self.best_reward: float | None = None
+        self.rewards: list[float] = []
+
+    @property
+    def meta(self) -> dict:
+        return self.ppo.meta if self.ppo is not None else {}
+
+    @property
+    def path(self) -> str | None:
+        return self.ppo.path if self.ppo is not None else None
+
+    def _probs(self, obs, mask: np.ndarray) -> np.ndarray:
+        import torch
+
+        pol = self.ppo.model.policy
+        with torch.no_grad():
+            t, _ = pol.obs_to_tensor(obs)
+            dist = pol.get_distribution(t, action_masks=mask[None, :])
+            p = dist.distribution.probs.cpu().numpy().reshape(-1).astype(float)
+        p = np.where(mask, np.clip(p, 0.0, None), 0.0)
+        s = p.sum()
+        return p / s if s > 0 else mask / mask.sum()
+
+    def _propose(self, u, rng: np.random.Generator, greedy: bool) -> list[int]:
+        ev = self._scorer.env_for(u)
+        obs, _ = ev.reset(options={"task": u.task})
+        seq: list[int] = []
+        done = False
+        while not done:
+            mask = np.asarray(ev.action_masks(), bool)
+            if self.proposer == "ppo" and greedy:
+                a = self.ppo.predict(obs, mask)
+            elif self.proposer == "ppo":
+                a = int(rng.choice(mask.size, p=self._probs(obs, mask)))
+            else:
+                valid = np.flatnonzero(mask)
+                a = int(valid[int(rng.integers(valid.size))])
+            seq.append(int(a))
+            obs, _, done, _, _ = ev.step(int(a))
+        return seq
+
+    def reset(self, env) -> None:
+        super().reset(env)
+        u = env.unwrapped
+        if self.ppo is not None:
+            self.ppo.reset(env)
+        import hashlib
+
+        h = int.from_bytes(hashlib.sha256(str(u.task.name).encode()).digest()[:4], "little")
+        rng = np.random.default_rng([self.seed, h])
+        seen: dict[tuple, float] = {}
+        best_r, best_seq = -math.inf, None
+        self.rewards = []
+        for i in range(self.n_samples):
+            seq = self._propose(u, rng, greedy=(i == 0))
+            key = tuple(seq)
+            if key in seen:
+                continue
+            r, _ = self._scorer.score(u, seq)
+            seen[key] = r
+            self.rewards.append(r)
+            if r > best_r:
+                best_r, best_seq = r, seq
+        self.designs_evaluated = len(seen)
+        self.best_reward = best_r
+        self._plan = list(best_seq or [])
+
+    def predict(self, obs, action_masks) -> int:
+        if not self._plan:
+            raise GafdError(f"{self.name}: no plan left (call reset(env) after env.reset())")
+        return self._check(self._plan.pop(0), action_masks, self.name)
+
+
+#: every policy name make_policy knows
+POLICY_NAMES = ("baseline", "ppo", "ppo_search", "random", "random_search", "oracle")
+
+
+def make_policy(name: str, *, seed: int = 0, checkpoint: str | Path | None = None, max_designs: int = 256,
+                n_samples: int = 8) -> Policy:
+    """A policy by name: baseline, ppo, ppo_search, random, random_search, oracle."""
     if name == "baseline":
         return BaselinePolicy()
     if name == "random":
         return RandomPolicy(seed)
     if name == "oracle":
         return OraclePolicy(max_designs=max_designs)
-    if name == "ppo":
+    if name in ("ppo", "ppo_search"):
         from agents import DEFAULT_CHECKPOINT
 
-        return PPOPolicy.load(checkpoint or DEFAULT_CHECKPOINT)
-    raise ConfigError(f"unknown policy {name!r}: use baseline, ppo, random, oracle")
+        ppo = PPOPolicy.load(checkpoint or DEFAULT_CHECKPOINT)
+        return ppo if name == "ppo" else SearchPolicy("ppo", n_samples, seed=seed, ppo=ppo)
+    if name == "random_search":
+        return SearchPolicy("random", n_samples, seed=seed)
+    raise ConfigError(f"unknown policy {name!r}: use {', '.join(POLICY_NAMES)}")

@@ -60,6 +60,9 @@ class TrainConfig(BaseModel):
     env: EnvSettings = Field(default_factory=EnvSettings)
     design_cache_size: int = Field(default=8192, ge=16)
     n_envs: int = Field(default=2, ge=1, le=16)
+    #: give each worker a disjoint slice of a finite task pool (task i to worker i % n_envs), so that
+    #: each task's grasp stage runs in one process only instead of in every worker
+    shard_tasks: bool = True
     total_timesteps: int = Field(default=200_000, ge=1)
     max_wall_minutes: float = Field(default=38.0, gt=0)
     eval_freq_steps: int = Field(default=4096, ge=1)
@@ -128,7 +131,19 @@ def make_env(task_spec: str, env: EnvSettings | dict, *, design_cache_size: int 
     return e
 
 
-def _env_fn(task_spec: str, env: dict, cache: int, monitor: str | None, seed: int):
+def _shard(task_spec: str, max_parts: int, worker: int, n_workers: int):
+    """Tasks ``worker, worker + n_workers, ...`` of a finite task set (the set itself when infinite or too small)."""
+    from envs.tasks import ConfigTaskSet, load_task_set
+
+    ts = load_task_set(task_spec, max_parts=max_parts)
+    if n_workers <= 1 or len(ts) >= 2**31 - 1 or len(ts) < n_workers:
+        return task_spec
+    cs = ConfigTaskSet([ts.task(i) for i in range(worker, len(ts), n_workers)], name=f"{ts.name}[{worker}::{n_workers}]")
+    cs.resample_infeasible = ts.resample_infeasible  # a generated task the grasp stage cannot take is redrawn as before
+    return cs
+
+
+def _env_fn(task_spec, env: dict, cache: int, monitor: str | None, seed: int):
     def _f():
         e = make_env(task_spec, env, design_cache_size=cache, monitor=monitor)
         e.reset(seed=seed)
@@ -263,7 +278,8 @@ def train(config: str | Path | None = None, *, out_dir: str | Path | None = None
     make_env(cfg.train_tasks, env_d).close()
     set_random_seed(cfg.seed)
     def _venv(restart: int):
-        fns = [_env_fn(cfg.train_tasks, env_d, cfg.design_cache_size, str(run / "monitor" / f"{i}_r{restart}"), cfg.seed + 1000 * i + 100 * restart)
+        specs = [_shard(cfg.train_tasks, cfg.env.max_parts, i, cfg.n_envs) if cfg.shard_tasks else cfg.train_tasks for i in range(cfg.n_envs)]
+        fns = [_env_fn(specs[i], env_d, cfg.design_cache_size, str(run / "monitor" / f"{i}_r{restart}"), cfg.seed + 1000 * i + 100 * restart)
                for i in range(cfg.n_envs)]
         return SubprocVecEnv(fns) if cfg.n_envs > 1 else DummyVecEnv(fns)
 

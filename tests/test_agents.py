@@ -18,7 +18,7 @@ import pytest
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 from agents import DEFAULT_CHECKPOINT  # noqa: E402
-from agents.policies import BaselinePolicy, OraclePolicy, PPOPolicy, RandomPolicy, n_designs  # noqa: E402
+from agents.policies import BaselinePolicy, OraclePolicy, PPOPolicy, RandomPolicy, SearchPolicy, make_policy, n_designs  # noqa: E402
 from agents.train import make_env  # noqa: E402
 
 ENV = {"k": 4, "max_parts": 3}
@@ -80,11 +80,41 @@ def test_oracle_flags_tasks_that_are_too_large(env):
     assert actions == _play(env, BaselinePolicy(), 0)[0]
 
 
+def test_ppo_search_is_never_below_the_greedy_ppo_and_is_reproducible(env):
+    ppo = PPOPolicy.load(DEFAULT_CHECKPOINT)
+    greedy_actions, greedy_r, _ = _play(env, ppo, 1)
+    runs = []
+    for _ in range(2):
+        s = SearchPolicy("ppo", 4, seed=0, ppo=ppo)
+        actions, r, info = _play(env, s, 1)
+        assert info["built"] and 1 <= s.designs_evaluated <= 4 and len(s.rewards) == s.designs_evaluated
+        assert s.rewards[0] == pytest.approx(greedy_r)  # the first proposal is the greedy one
+        assert r == pytest.approx(max(s.rewards)) and r >= greedy_r - 1e-12
+        runs.append((actions, r))
+    assert runs[0] == runs[1]
+
+
+def test_random_search_plays_its_best_proposal_and_validates_its_arguments(env):
+    s = SearchPolicy("random", 3, seed=5)
+    _, r, _ = _play(env, s, 0)
+    assert r == pytest.approx(max(s.rewards)) and s.designs_evaluated == len(s.rewards) <= 3
+    from gafd.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="n_samples"):
+        SearchPolicy("random", 0)
+    with pytest.raises(ConfigError, match="proposer"):
+        SearchPolicy("greedy", 2)
+    with pytest.raises(ConfigError, match="needs a PPO checkpoint"):
+        SearchPolicy("ppo", 2)
+    with pytest.raises(ConfigError, match="unknown policy"):
+        make_policy("ppo_serach")
+
+
 @pytest.mark.slow
 def test_gafd_compare_writes_consistent_files(tmp_path):
     out = tmp_path / "cmp"
-    cmd = [sys.executable, "-m", "gafd.cli", "compare", "--policies", "baseline,ppo,random,oracle", "--tasks",
-           "case_study_1", "--episodes", "1", "--seed", "3", "--out", str(out), "--max-designs", "64", "--quiet"]
+    cmd = [sys.executable, "-m", "gafd.cli", "compare", "--policies", "baseline,ppo,ppo_search,random,oracle", "--tasks",
+           "case_study_1", "--episodes", "1", "--seed", "3", "--out", str(out), "--max-designs", "64", "--samples", "3", "--quiet"]
     try:
         p = subprocess.run(cmd, capture_output=True, text=True, timeout=240, env={**os.environ, "OMP_NUM_THREADS": "1"})
     except subprocess.TimeoutExpired:  # pragma: no cover
@@ -95,7 +125,7 @@ def test_gafd_compare_writes_consistent_files(tmp_path):
     for f in ("results.json", "results.md", "reward_distribution.png", "baseline_vs_ppo.png"):
         assert (out / f).is_file(), f
     res = json.loads((out / "results.json").read_text())
-    names = ["baseline", "ppo", "random", "oracle"]
+    names = ["baseline", "ppo", "ppo_search", "random", "oracle"]
     assert set(res["policies"]) == set(names)
     for n in names:
         s = res["policies"][n]
@@ -110,6 +140,12 @@ def test_gafd_compare_writes_consistent_files(tmp_path):
             assert t["rewards"]["oracle"] >= t["rewards"][n] - 1e-9, (t["name"], n)
     assert res["policies"]["oracle"]["designs_evaluated"] == 64
     assert res["policies"]["baseline"]["designs_evaluated"] == 1
+    assert 1 <= res["policies"]["ppo_search"]["designs_evaluated"] <= 3
+    for t in res["tasks"]:
+        assert t["rewards"]["ppo_search"] >= t["rewards"]["ppo"] - 1e-9
+    g = res["gap"]["per_policy"]["ppo_search"]
+    assert g["designs_fraction_of_oracle"] == pytest.approx(res["policies"]["ppo_search"]["designs_evaluated"] / 64)
+    assert g["minus_baseline"] == pytest.approx(res["tasks"][0]["rewards"]["ppo_search"] - res["tasks"][0]["rewards"]["baseline"])
     md = (out / "results.md").read_text()
     assert "| oracle |" in md and f"{res['policies']['baseline']['mean_reward']:.3f}" in md
 

@@ -385,3 +385,41 @@ def test_bad_inputs_raise_gafd_errors(cavity_setup):
         simulate_pick(cavity_setup, PickProtocol(timestep_s=0.004))
     with pytest.raises(GafdError):
         pick_robustness(cavity_setup, trials=0)
+
+
+def _cavity_block() -> trimesh.Trimesh:
+    box = trimesh.creation.box((14.0, 20.0, 30.0))
+    ball = trimesh.creation.icosphere(3, 20.0).apply_translation((0.0, 0.0, 33.0))
+    return trimesh.boolean.difference([box, ball], engine="manifold")
+
+
+def test_coacd_in_the_helper_process_gives_the_in_process_pieces(monkeypatch):
+    m = _cavity_block()
+    s = geometry_mod.DecompositionSettings()
+    thr = s.threshold_for(m)
+    monkeypatch.setenv("GAFD_COACD_TIMEOUT_S", "0")
+    inproc = geometry_mod._run_coacd(m, s, thr)
+    monkeypatch.setenv("GAFD_COACD_TIMEOUT_S", "60")
+    n0 = len(geometry_mod.COACD_FALLBACKS)
+    helper = geometry_mod._run_coacd(m, s, thr)
+    assert len(geometry_mod.COACD_FALLBACKS) == n0 and len(helper) == len(inproc) > 1
+    for a, b in zip(inproc, helper):
+        np.testing.assert_allclose(a, b)
+
+
+def test_coacd_past_its_time_limit_falls_back_with_a_warning(monkeypatch):
+    m = _cavity_block()
+    s = geometry_mod.DecompositionSettings()
+    monkeypatch.setenv("GAFD_COACD_TIMEOUT_S", "0.000001")
+    n0 = len(geometry_mod.COACD_FALLBACKS)
+    with pytest.warns(UserWarning, match="GAFD_COACD_TIMEOUT_S"):
+        pieces = geometry_mod._run_coacd(m, s, s.threshold_for(m))
+    assert len(geometry_mod.COACD_FALLBACKS) == n0 + 1
+    assert geometry_mod.COACD_FALLBACKS[-1]["used"] == "the component's convex hull"
+    assert len(pieces) == 1 and len(pieces[0]) >= 4  # the hull, not a hang
+    # the helper is killed on a timeout and a fresh one serves the next call
+    monkeypatch.setenv("GAFD_COACD_TIMEOUT_S", "60")
+    assert len(geometry_mod._run_coacd(m, s, s.threshold_for(m))) > 1
+    monkeypatch.setenv("GAFD_COACD_TIMEOUT_S", "soon")
+    with pytest.raises(ConfigError, match="GAFD_COACD_TIMEOUT_S"):
+        geometry_mod.coacd_timeout_s()

@@ -38,6 +38,13 @@ iterations / 5 nodes / depth 1) give 24 pieces in ~0.4 s for the 414-triangle bl
 pieces in 0.5-1.2 s for a 4.7k-triangle one; a ball resting in the cavity sits 0.2-0.3 mm higher
 than on the exact mesh (2 mm higher on the hull).
 
+CoACD occasionally runs for minutes on an unlucky mesh (seen once in ~100 training episodes:
+more than 4 minutes on one finger region) and a C call cannot be interrupted, so each run goes to a
+helper process with a wall-clock limit, ``$GAFD_COACD_TIMEOUT_S`` (default 30 s; 0 runs CoACD in
+this process, unbounded). On a timeout the helper is killed and the component is decomposed again
+with a 3x coarser threshold, then, if that times out as well, replaced by its convex hull; each
+fallback is warned about and counted in :data:`COACD_FALLBACKS`.
+
 All lengths are millimetres (the library's unit); the scene builder converts to metres.
 """
 
@@ -353,10 +360,129 @@ def _composite_cached(key: str, build, use_cache: bool) -> ConvexPieces:
     return g
 
 
-def _run_coacd(mesh: trimesh.Trimesh, settings: DecompositionSettings, threshold: float):
+#: CoACD runs that hit the wall-clock limit: dicts (faces, threshold, what was used instead)
+COACD_FALLBACKS: list[dict] = []
+_HELPER = None
+_HELPER_LOCK = threading.Lock()
+
+
+def coacd_timeout_s() -> float:
+    """Wall-clock limit of one CoACD run, s (``$GAFD_COACD_TIMEOUT_S``, default 30; 0: none)."""
+    raw = os.environ.get("GAFD_COACD_TIMEOUT_S", "30")
+    try:
+        v = float(raw)
+    except ValueError:
+        raise ConfigError(f"GAFD_COACD_TIMEOUT_S must be a number of seconds, got {raw!r}") from None
+    if not (v >= 0 and np.isfinite(v)):
+        raise ConfigError(f"GAFD_COACD_TIMEOUT_S must be a finite number >= 0, got {raw!r}")
+    return v
+
+
+def _coacd_job(vertices: np.ndarray, faces: np.ndarray, kwargs: dict) -> list[tuple[np.ndarray, np.ndarray]]:
+    """One CoACD run (in the helper process)."""
     import coacd
 
     coacd.set_log_level("error")
+    out = coacd.run_coacd(coacd.Mesh(vertices, faces), **kwargs)
+    return [(np.asarray(v, dtype=np.float64), np.asarray(f)) for v, f in out]
+
+
+class _Helper:
+    """A CoACD helper process (``_coacd_worker.py``) spoken to over pipes."""
+
+    def __init__(self) -> None:
+        import subprocess
+        import sys
+
+        self.proc = subprocess.Popen(
+            [sys.executable, str(Path(__file__).with_name("_coacd_worker.py"))],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+            env={**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")},
+        )
+
+    def run(self, payload: bytes, timeout: float):
+        """The answer, or None when it did not come within ``timeout`` s."""
+        import pickle
+        import selectors
+        import struct
+
+        assert self.proc.stdin is not None and self.proc.stdout is not None
+        self.proc.stdin.write(struct.pack("<Q", len(payload)) + payload)
+        self.proc.stdin.flush()
+        fd = self.proc.stdout.fileno()
+        sel = selectors.DefaultSelector()
+        sel.register(fd, selectors.EVENT_READ)
+        deadline = time.monotonic() + timeout
+        buf = b""
+        need = 8
+        try:
+            while True:
+                left = deadline - time.monotonic()
+                if left <= 0 or not sel.select(left):
+                    return None
+                chunk = os.read(fd, 1 << 20)
+                if not chunk:
+                    raise RuntimeError("the CoACD helper process died")
+                buf += chunk
+                if need == 8 and len(buf) >= 8:
+                    need = 8 + struct.unpack("<Q", buf[:8])[0]
+                if need > 8 and len(buf) >= need:
+                    return pickle.loads(buf[8:need])
+        finally:
+            sel.close()
+
+    def kill(self) -> None:
+        try:
+            self.proc.kill()
+            self.proc.wait(timeout=5)
+        except Exception:  # pragma: no cover
+            pass
+        for fh in (self.proc.stdin, self.proc.stdout):
+            try:
+                if fh is not None:
+                    fh.close()
+            except Exception:  # pragma: no cover
+                pass
+
+
+def _kill_helper() -> None:
+    global _HELPER
+    h, _HELPER = _HELPER, None
+    if h is not None:
+        h.kill()
+
+
+def _coacd_bounded(vertices: np.ndarray, faces: np.ndarray, kwargs: dict, timeout: float):
+    """CoACD with a wall-clock limit; None when it ran out of time (the helper is then killed)."""
+    global _HELPER
+    import pickle
+
+    if timeout <= 0:
+        return _coacd_job(vertices, faces, kwargs)
+    payload = pickle.dumps((vertices, faces, kwargs), protocol=pickle.HIGHEST_PROTOCOL)
+    with _HELPER_LOCK:
+        for attempt in range(2):
+            if _HELPER is None or _HELPER.proc.poll() is not None:
+                _HELPER = _Helper()
+            try:
+                ans = _HELPER.run(payload, timeout)
+            except (RuntimeError, BrokenPipeError, OSError):  # the helper died: start a new one, once
+                _kill_helper()
+                if attempt:
+                    raise
+                continue
+            if ans is None:
+                _kill_helper()
+                return None
+            status, value = ans
+            if status != "ok":
+                raise RuntimeError(f"CoACD failed: {value}")
+            return value
+    return None  # pragma: no cover
+
+
+def _run_coacd(mesh: trimesh.Trimesh, settings: DecompositionSettings, threshold: float):
+    timeout = coacd_timeout_s()
     preprocess = settings.preprocess_mode
     if not mesh.is_volume and preprocess == "off":
         warnings.warn(
@@ -373,20 +499,27 @@ def _run_coacd(mesh: trimesh.Trimesh, settings: DecompositionSettings, threshold
         if is_convex(comp, settings.convex_rtol, settings.tolerance_for(comp)):
             parts.append((np.asarray(comp.convex_hull.vertices), None))
             continue
-        cm = coacd.Mesh(np.asarray(comp.vertices, dtype=np.float64), np.asarray(comp.faces, dtype=np.int64))
-        parts.extend(coacd.run_coacd(
-            cm,
-            threshold=threshold,
-            max_convex_hull=settings.max_convex_hull,
-            preprocess_mode=preprocess,
-            resolution=settings.resolution,
-            mcts_nodes=settings.mcts_nodes,
-            mcts_iterations=settings.mcts_iterations,
-            mcts_max_depth=settings.mcts_max_depth,
-            merge=settings.merge,
-            max_ch_vertex=settings.max_ch_vertex,
+        kw = dict(
+            threshold=threshold, max_convex_hull=settings.max_convex_hull, preprocess_mode=preprocess,
+            resolution=settings.resolution, mcts_nodes=settings.mcts_nodes, mcts_iterations=settings.mcts_iterations,
+            mcts_max_depth=settings.mcts_max_depth, merge=settings.merge, max_ch_vertex=settings.max_ch_vertex,
             seed=settings.seed,
-        ))
+        )
+        v, f = np.asarray(comp.vertices, dtype=np.float64), np.asarray(comp.faces, dtype=np.int64)
+        got = _coacd_bounded(v, f, kw, timeout)
+        used = f"coacd threshold {threshold:.4f}"
+        if got is None:
+            coarse = min(3.0 * threshold, 1.0)
+            got = _coacd_bounded(v, f, {**kw, "threshold": coarse}, timeout)
+            used = f"coacd threshold {coarse:.4f} (3x coarser)"
+            if got is None:
+                got = [(np.asarray(comp.convex_hull.vertices), None)]
+                used = "the component's convex hull"
+            COACD_FALLBACKS.append({"faces": int(len(f)), "threshold": float(threshold), "used": used, "timeout_s": timeout})
+            warnings.warn(
+                f"collision_geometry: CoACD ran past {timeout:g} s (GAFD_COACD_TIMEOUT_S) on a {len(f)}-face component "
+                f"at threshold {threshold:.4f}; used {used} instead", stacklevel=3)
+        parts.extend(got)
     pieces = []
     for v, _f in parts:
         v = np.asarray(v, dtype=np.float64)
