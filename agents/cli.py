@@ -27,7 +27,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     res = compare(
         names, args.tasks, episodes=args.episodes, seed=args.seed, out=args.out, checkpoint=args.checkpoint,
         max_designs=args.max_designs, k=args.k, max_parts=args.max_parts, save_designs=args.save_designs,
-        progress=not args.quiet, n_samples=args.samples, simulate=args.simulate,
+        progress=not args.quiet, n_samples=args.samples, simulate=args.simulate, jobs=args.jobs,
     )
     print(res["markdown"])
     print(f"wrote {args.out}/results.json, results.md and plots")
@@ -59,5 +59,6 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--samples", type=int, default=8, help="designs proposed and scored per task by ppo_search / random_search")
     c.add_argument("--simulate", default=None, action=argparse.BooleanOptionalAction,
                    help="MuJoCo pick in the reward (default: the checkpoint's setting)")
+    c.add_argument("--jobs", type=int, default=1, help="worker processes (tasks in parallel; same results for any number)")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(func=_cmd_compare)

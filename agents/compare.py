@@ -69,10 +69,44 @@ def _episode(env, policy, index: int, save: str | None = None) -> dict[str, Any]
         "collision_free_rate": float(info.get("collision_free_rate", 0.0)),
         "epsilon_final": float(np.mean(eps)) if eps else 0.0, "steps": steps,
         "designs_evaluated": int(policy.designs_evaluated), "too_large": bool(policy.too_large),
+        "designs_simulated": int(getattr(policy, "designs_simulated", 0)),
         "decisions": {"grasp_ranks": choice, "left": left, "right": right},
         "parts": {n: dict(p) for n, p in parts.items()}, "reasons": list(info.get("reasons", [])),
         "seconds": time.perf_counter() - t0, "saved_design": info.get("saved_design"),
     }
+
+
+def _run_task(env, pols: dict, names: list[str], i: int) -> tuple[dict[str, Any], dict[str, dict]]:
+    """Every policy on task ``i`` (the oracle last): the task's row and each policy's episode."""
+    eps: dict[str, dict] = {}
+    row: dict[str, Any] = {"index": int(i)}
+    for n in names:
+        eps[n] = _episode(env, pols[n], i)
+        row.setdefault("rewards", {})[n] = eps[n]["reward"]
+    t = env.unwrapped.task
+    row.update({"name": t.name, "n_parts": len(t.parts), "parts": [p.name for p in t.parts], "description": t.description})
+    if "oracle" in eps:
+        row["oracle_exact"] = not eps["oracle"]["too_large"]
+        row["oracle_designs"] = eps["oracle"]["designs_evaluated"]
+        row["oracle_designs_simulated"] = eps["oracle"].get("designs_simulated", 0)
+    row["decisions"] = {n: eps[n]["decisions"] for n in names}
+    return row, eps
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(policies, tasks, env_kw, seed, checkpoint, max_designs, n_samples) -> None:
+    from agents.policies import make_policy
+    from agents.train import _single_thread, make_env
+
+    _single_thread()
+    pols = {n: make_policy(n, seed=seed, checkpoint=checkpoint, max_designs=max_designs, n_samples=n_samples) for n in policies}
+    _WORKER.update(env=make_env(tasks, env_kw), pols=pols, names=[n for n in ORDER if n in pols])
+
+
+def _worker_task(i: int):
+    return _run_task(_WORKER["env"], _WORKER["pols"], _WORKER["names"], i)
 
 
 def failure_kinds(base: dict[str, Any], best: dict[str, Any]) -> list[str]:
@@ -168,8 +202,14 @@ def _fmt(x: float) -> str:
 
 def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 0, out: str | Path = "compare-out",
             checkpoint: str | Path | None = None, max_designs: int = 256, k: int | None = None, max_parts: int | None = None,
-            save_designs: int = 0, progress: bool = True, n_samples: int = 8, simulate: bool | None = None) -> dict[str, Any]:
-    """Run the policies on the same ``episodes`` tasks of ``tasks``; write results.json/.md and plots."""
+            save_designs: int = 0, progress: bool = True, n_samples: int = 8, simulate: bool | None = None,
+            jobs: int = 1) -> dict[str, Any]:
+    """Run the policies on the same ``episodes`` tasks of ``tasks``; write results.json/.md and plots.
+
+    ``jobs`` > 1 runs tasks in that many worker processes (each with its own environment and
+    policies); every policy's result on a task does not depend on which process ran it (the
+    random policies are seeded per task), so the files are the same for any ``jobs``.
+    """
     from tqdm import tqdm
 
     from agents.policies import make_policy
@@ -212,23 +252,32 @@ def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 
     names = [n for n in ORDER if n in pols]
     per: dict[str, list[dict]] = {n: [] for n in names}
     rows = []
-    bar = tqdm(total=len(idx) * len(names), desc="gafd compare", unit="episode", file=sys.stderr, disable=not progress)
-    for i in idx:
-        row: dict[str, Any] = {"index": int(i)}
-        for n in names:
-            bar.set_postfix_str(f"task {i} {n}")
-            e = _episode(env, pols[n], i)
-            per[n].append(e)
-            row.setdefault("rewards", {})[n] = e["reward"]
+    if jobs < 1:
+        raise ConfigError(f"--jobs must be >= 1, got {jobs}")
+    bar = tqdm(total=len(idx), desc="gafd compare", unit="task", file=sys.stderr, disable=not progress)
+    results: dict[int, tuple[dict, dict]] = {}
+    if jobs == 1 or len(idx) == 1:
+        for j, i in enumerate(idx):
+            bar.set_postfix_str(f"task {i}")
+            results[j] = _run_task(env, pols, names, i)
             bar.update(1)
-        t = env.unwrapped.task
-        row.update({"name": t.name, "n_parts": len(t.parts), "parts": [p.name for p in t.parts], "description": t.description})
-        if "oracle" in per:
-            row["oracle_exact"] = not per["oracle"][-1]["too_large"]
-            row["oracle_designs"] = per["oracle"][-1]["designs_evaluated"]
-        row["decisions"] = {n: per[n][-1]["decisions"] for n in names}
-        rows.append(row)
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        init = (list(policies), tasks, env_kw, seed, None if checkpoint is None else str(checkpoint), max_designs, n_samples)
+        with ProcessPoolExecutor(max_workers=min(jobs, len(idx)), mp_context=mp.get_context("forkserver"),
+                                 initializer=_init_worker, initargs=init) as ex:
+            futs = {ex.submit(_worker_task, i): j for j, i in enumerate(idx)}
+            for f in as_completed(futs):
+                results[futs[f]] = f.result()
+                bar.update(1)
     bar.close()
+    for j in range(len(idx)):
+        row, eps = results[j]
+        for n in names:
+            per[n].append(eps[n])
+        rows.append(row)
 
     summary: dict[str, dict] = {}
     for n in names:
@@ -317,6 +366,30 @@ def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 
     return res
 
 
+class ReplayPolicy:
+    """Plays recorded decisions (``{"grasp_ranks": {part: rank}, "left": [...], "right": [...]}``)."""
+
+    name = "replay"
+
+    def __init__(self, decisions: dict) -> None:
+        self.decisions = decisions
+        self.designs_evaluated = 0
+        self.too_large = False
+        self._plan: list[int] = []
+
+    def reset(self, env) -> None:
+        u = env.unwrapped
+        names = list(u.decisions()[0])
+        d = self.decisions
+        plan = [u.slot_ranks(i).index(int(d["grasp_ranks"][n])) if u.slot_ranks(i) else 0 for i, n in enumerate(names)]
+        for jaw in ("left", "right"):
+            plan += [names.index(n) for n in d[jaw][:-1]]
+        self._plan = plan
+
+    def predict(self, obs, action_masks) -> int:
+        return int(self._plan.pop(0))
+
+
 def _save_pair(env_kw: dict, tasks: str, L: dict, root: Path, pols: dict) -> None:
     """Export the baseline's and the oracle's design of one task, with a picture of each."""
     import matplotlib
@@ -324,11 +397,11 @@ def _save_pair(env_kw: dict, tasks: str, L: dict, root: Path, pols: dict) -> Non
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from agents.policies import BaselinePolicy, OraclePolicy
+    from agents.policies import BaselinePolicy
     from agents.train import make_env
 
     env = make_env(tasks, env_kw, render_mode="rgb_array")
-    for name, pol in (("baseline", BaselinePolicy()), ("oracle", OraclePolicy(max_designs=pols["oracle"].max_designs))):
+    for name, pol in (("baseline", BaselinePolicy()), ("oracle", ReplayPolicy(L["oracle_decisions"]))):
         d = root / f"task{L['index']}" / name
         try:
             e = _episode(env, pol, L["index"], save=str(d))

@@ -79,14 +79,28 @@ class BaselinePolicy(Policy):
         return self._check(int(self._env.baseline_action()), action_masks, self.name)
 
 
+def task_seed(seed: int, env) -> list[int]:
+    """A seed sequence for ``seed`` and the env's current task (stable across runs and processes)."""
+    import zlib
+
+    task = getattr(env.unwrapped, "task", None)
+    return [int(seed), zlib.crc32(str(getattr(task, "name", "")).encode())]
+
+
 class RandomPolicy(Policy):
-    """Uniform over the unmasked actions; the same seed gives the same actions."""
+    """Uniform over the unmasked actions; the same seed on the same task gives the same actions
+    (the generator is re-seeded from the seed and the task's name on every ``reset``)."""
 
     name = "random"
 
     def __init__(self, seed: int = 0) -> None:
         super().__init__()
+        self.seed = int(seed)
         self.rng = np.random.default_rng(seed)
+
+    def reset(self, env) -> None:
+        super().reset(env)
+        self.rng = np.random.default_rng(task_seed(self.seed, env))
 
     def predict(self, obs, action_masks) -> int:
         valid = np.flatnonzero(np.asarray(action_masks, bool))
@@ -111,33 +125,39 @@ class DesignScorer:
     """
 
     def __init__(self) -> None:
-        self._env = None
+        self._envs: dict[bool, Any] = {}
         self._sig = None
+        #: whether the design last scored could be built
+        self.last_built = False
 
-    def env_for(self, u):
-        """The evaluation environment matching the unwrapped environment ``u``."""
+    def env_for(self, u, simulate: bool | None = None):
+        """The evaluation environment matching the unwrapped environment ``u`` (optionally with
+        the MuJoCo pick switched on or off)."""
         from envs.multifunction_finger import MultiFunctionFingerEnv
 
-        sig = (u.max_parts, u.k, u.distinct_mm, u.simulate, u.clash, u.weights)
-        if self._env is None or self._sig != sig:
-            self._env = MultiFunctionFingerEnv(
+        sim = u.simulate if simulate is None else bool(simulate)
+        sig = (u.max_parts, u.k, u.distinct_mm, u.clash, u.weights)
+        if self._sig != sig:
+            self._envs, self._sig = {}, sig
+        if sim not in self._envs:
+            self._envs[sim] = MultiFunctionFingerEnv(
                 u.task_set, max_parts=u.max_parts, k=u.k, distinct_mm=u.distinct_mm,
-                simulate=u.simulate, clash=u.clash, reward=u.weights,
+                simulate=sim, clash=u.clash, reward=u.weights,
             )
-            self._sig = sig
-        return self._env
+        return self._envs[sim]
 
-    def score(self, u, seq: list[int]) -> tuple[float, Any]:
+    def score(self, u, seq: list[int], simulate: bool | None = None) -> tuple[float, Any]:
         """(final reward, ``decisions()``) of playing ``seq`` on the task of ``u``."""
-        ev = self.env_for(u)
+        ev = self.env_for(u, simulate)
         ev.reset(options={"task": u.task})
-        r, done = 0.0, False
+        r, done, info = 0.0, False, {}
         for a in seq:
-            _, r, done, _, _ = ev.step(int(a))
+            _, r, done, _, info = ev.step(int(a))
             if done:
                 break
         if not done:
             raise GafdError(f"decision sequence {seq} does not finish an episode of {u.n_parts} parts")
+        self.last_built = bool(info.get("built", False))
         return float(r), ev.decisions()
 
     def baseline_sequence(self, u) -> list[int]:
@@ -162,6 +182,14 @@ class OraclePolicy(Policy):
     (ties to the one enumerated first; the paper's decisions are enumerated first) is then played.
     Tasks with more than ``max_designs`` designs are not searched: the oracle plays the baseline
     and sets ``too_large``.
+
+    With the MuJoCo pick in the reward (``simulate=True``) the search is exact but does not
+    simulate every design: all designs are first built and scored without the pick (the pick term
+    is ``success x pick rate``, between 0 and ``success``, and the other terms do not depend on
+    it), then simulated in descending order of that score until no unsimulated design can beat the
+    best simulated one even with every part picked (score + ``success`` <= best). Designs that
+    cannot be built are never simulated (their reward is the infeasible penalty either way).
+    ``designs_evaluated`` counts the designs built, ``designs_simulated`` those also picked.
     """
 
     name = "oracle"
@@ -176,10 +204,12 @@ class OraclePolicy(Policy):
         self._baseline = BaselinePolicy()
         self.best_reward: float | None = None
         self.best_decisions: Any = None
+        self.designs_simulated = 0
 
     def reset(self, env) -> None:
         super().reset(env)
         u = env.unwrapped
+        self.designs_simulated = 0
         self._plan = []
         self.best_reward = None
         self.best_decisions = None
@@ -198,18 +228,38 @@ class OraclePolicy(Policy):
             for lo in perms:
                 for ro in perms:
                     seqs.append(list(g) + list(lo[:-1]) + list(ro[:-1]))
-        best_r, best_seq, count = -math.inf, None, 0
+        uniq: list[list[int]] = []
         seen = set()
         for seq in seqs:
-            key = tuple(seq)
-            if key in seen:
-                continue
-            seen.add(key)
-            r, dec = self._scorer.score(u, seq)
-            count += 1
-            if r > best_r:
-                best_r, best_seq, self.best_decisions = r, seq, dec
-        self.designs_evaluated = count
+            if tuple(seq) not in seen:
+                seen.add(tuple(seq))
+                uniq.append(seq)
+        best_r, best_seq = -math.inf, None
+        self.designs_simulated = 0
+        if not u.simulate:
+            for seq in uniq:
+                r, dec = self._scorer.score(u, seq)
+                if r > best_r:
+                    best_r, best_seq, self.best_decisions = r, seq, dec
+        else:
+            bonus = float(u.weights.success)
+            pre = []
+            for i, seq in enumerate(uniq):
+                r0, dec = self._scorer.score(u, seq, simulate=False)
+                pre.append((r0, i, seq, dec, self._scorer.last_built))
+            best_i = -1
+            for r0, i, seq, dec, built in sorted(pre, key=lambda x: (-x[0], x[1])):
+                if best_seq is not None and (r0 + bonus < best_r - 1e-12 or (r0 + bonus <= best_r + 1e-12 and i > best_i)):
+                    break  # nothing left can beat the best (or tie it from an earlier slot), even with every part picked
+                if built:
+                    r, dec = self._scorer.score(u, seq)
+                    self.designs_simulated += 1
+                else:
+                    r = r0
+                # ties to the design enumerated first (the paper's decisions are first)
+                if r > best_r + 1e-12 or (abs(r - best_r) <= 1e-12 and i < best_i):
+                    best_r, best_seq, best_i, self.best_decisions = r, seq, i, dec
+        self.designs_evaluated = len(uniq)
         self.best_reward = best_r
         self._plan = list(best_seq or [])
 
@@ -342,10 +392,7 @@ class SearchPolicy(Policy):
         u = env.unwrapped
         if self.ppo is not None:
             self.ppo.reset(env)
-        import hashlib
-
-        h = int.from_bytes(hashlib.sha256(str(u.task.name).encode()).digest()[:4], "little")
-        rng = np.random.default_rng([self.seed, h])
+        rng = np.random.default_rng(task_seed(self.seed, env))
         seen: dict[tuple, float] = {}
         best_r, best_seq = -math.inf, None
         self.rewards = []

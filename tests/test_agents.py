@@ -156,3 +156,83 @@ def test_cli_user_errors_exit_2(tmp_path):
     if "No module named gafd.cli" in p.stderr:  # pragma: no cover
         pytest.skip("gafd.cli not runnable as a module")
     assert p.returncode == 2 and "nope" in p.stderr
+
+
+def test_oracle_with_the_pick_is_exact_while_simulating_few_designs(monkeypatch):
+    """The oracle's bound (score without the pick + the pick weight) must find the same best
+    design as simulating all 64; a fake, deterministic pick keeps this fast."""
+    import zlib
+
+    import envs.multifunction_finger as mf
+
+    calls = []
+
+    def fake_pick(design):
+        calls.append(1)
+        out = {}
+        for n, pd in design.parts.items():
+            h = zlib.crc32(f"{n}:{pd.grasp_index}:{design.order}".encode())
+            out[n] = {"success": bool(h % 3)}
+        return out
+
+    monkeypatch.setattr(mf, "simulate_design", fake_pick)
+    mf.clear_caches()
+    e = make_env("case_studies", {**ENV, "simulate": True})
+    o = OraclePolicy(max_designs=64)
+    actions, r, info = _play(e, o, 0)
+    assert not o.too_large and o.designs_evaluated == 64 and 1 <= o.designs_simulated < 64
+    assert info["simulated"] and r == pytest.approx(o.best_reward)
+    # brute force: every design with the (fake) pick
+    best = -np.inf
+    for seq in _all_sequences(e, 0):
+        best = max(best, _play_seq(e, 0, seq))
+    assert r == pytest.approx(best)
+    mf.clear_caches()
+
+
+def _all_sequences(env, index):
+    import itertools
+
+    env.reset(options={"task_index": index})
+    u = env.unwrapped
+    n = u.n_parts
+    perms = list(itertools.permutations(range(n)))
+    for g in itertools.product(*[range(max(len(u.slot_ranks(i)), 1)) for i in range(n)]):
+        for lo in perms:
+            for ro in perms:
+                yield list(g) + list(lo[:-1]) + list(ro[:-1])
+
+
+def _play_seq(env, index, seq):
+    env.reset(options={"task_index": index})
+    r = 0.0
+    for a in seq:
+        _, r, done, _, _ = env.step(a)
+    assert done
+    return r
+
+
+def test_compare_in_two_processes_gives_the_same_files_as_in_one(tmp_path):
+    from agents.compare import compare
+
+    kw = dict(episodes=2, seed=1, max_designs=64, k=4, max_parts=3, progress=False, simulate=False)
+    one = compare(["baseline", "random", "random_search"], "case_studies", out=tmp_path / "one", jobs=1, n_samples=2, **kw)
+    two = compare(["baseline", "random", "random_search"], "case_studies", out=tmp_path / "two", jobs=2, n_samples=2, **kw)
+    strip = lambda r: [{k: v for k, v in t.items()} for t in r["tasks"]]  # noqa: E731
+    assert strip(one) == strip(two)
+    for n in ("baseline", "random", "random_search"):
+        assert one["policies"][n]["mean_reward"] == two["policies"][n]["mean_reward"]
+        assert one["policies"][n]["ci95"] == two["policies"][n]["ci95"]
+
+
+def test_training_workers_get_disjoint_slices_of_the_pool():
+    from agents.train import _shard, load_train_config
+
+    cfg, _ = load_train_config()
+    assert cfg.env.simulate, "the shipped training config trains with the MuJoCo pick in the reward"
+    shards = [_shard(cfg.train_tasks, cfg.env.max_parts, i, 3) for i in range(3)]
+    names = [[s.task(j).name for j in range(len(s))] for s in shards]
+    flat = [n for ns in names for n in ns]
+    assert len(flat) == len(set(flat)) == 100  # every pool task in exactly one worker
+    assert all(s.resample_infeasible for s in shards)
+    assert _shard("procedural:train", 3, 0, 3) == "procedural:train"  # an endless set is not sliced
