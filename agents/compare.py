@@ -478,9 +478,12 @@ def _markdown(res: dict, names: list[str]) -> str:
                 kinds[kd.split(":")[0].split(" (")[0]] = kinds.get(kd.split(":")[0].split(" (")[0], 0) + 1
         lines += ["", "Kinds of loss over all " + str(len(res["baseline_losses"])) + " tasks where the baseline is below the oracle: "
                   + ", ".join(f"{kd} {c}" for kd, c in sorted(kinds.items(), key=lambda x: -x[1]))]
-        pics = [L["comparison_picture"] for L in res["baseline_losses"] if L.get("comparison_picture")]
+        pics = [L for L in res["baseline_losses"] if L.get("comparison_picture")]
         if pics:
-            lines += ["", "Baseline vs oracle designs (exported as `gafd design` writes them, under designs/): "
-                      + ", ".join(Path(p).name for p in pics)]
-    lines += ["", "Per-task rewards: results.json (`tasks`). Plots: " + ", ".join(res["plots"]), ""]
+            lines += ["", "Baseline vs oracle designs (both exported as `gafd design` writes them, under `designs/task<N>/`):", ""]
+            for L in pics:
+                lines += [f"**{L['name']}** ({'; '.join(L.get('kinds', []))}):", "",
+                          f"![baseline vs oracle, {L['name']}](designs/{Path(L['comparison_picture']).name})", ""]
+    lines += ["", "Per-task rewards: results.json (`tasks`).", ""]
+    lines += [f"![{p}]({p})" for p in res["plots"]] + [""]
     return "\n".join(lines)

@@ -65,6 +65,10 @@ class TrainConfig(BaseModel):
     shard_tasks: bool = True
     total_timesteps: int = Field(default=200_000, ge=1)
     max_wall_minutes: float = Field(default=38.0, gt=0)
+    #: with ``env.simulate``: the first this many minutes of learning score designs without the
+    #: MuJoCo pick (several times faster), then the pick joins the reward for the rest of the run;
+    #: 0 keeps the pick in from the start. The validation curve always uses ``env`` as given.
+    pick_after_minutes: float = Field(default=0.0, ge=0)
     eval_freq_steps: int = Field(default=4096, ge=1)
     eval_episodes: int = Field(default=20, ge=1)
     checkpoint_freq_steps: int = Field(default=16384, ge=1)
@@ -152,10 +156,12 @@ def _env_fn(task_spec, env: dict, cache: int, monitor: str | None, seed: int):
     return _f
 
 
-def _callbacks(cfg: TrainConfig, run: Path, eval_env, total: int, t_start: float):
+def _callbacks(cfg: TrainConfig, run: Path, eval_env, total: int, t_start: float, t_learn0: float | None = None):
     from sb3_contrib.common.maskable.callbacks import MaskableEvalCallback
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
     from tqdm import tqdm
+
+    t_learn0 = t_start if t_learn0 is None else t_learn0
 
     class Progress(BaseCallback):
         """tqdm bar over the timesteps; stops training at the wall-clock limit."""
@@ -165,6 +171,8 @@ def _callbacks(cfg: TrainConfig, run: Path, eval_env, total: int, t_start: float
             self.bar = None
             self.last = 0
             self.stopped_by_time = False
+            self.pick_pending = bool(cfg.env.simulate and cfg.pick_after_minutes > 0)
+            self.pick_from_step = 0 if not self.pick_pending else None
 
         def _on_training_start(self) -> None:
             if self.bar is not None:
@@ -181,6 +189,11 @@ def _callbacks(cfg: TrainConfig, run: Path, eval_env, total: int, t_start: float
                 import numpy as np
 
                 self.bar.set_postfix(ep_rew=f"{np.mean([e['r'] for e in buf]):.3f}", refresh=False)
+            if self.pick_pending and time.perf_counter() - t_learn0 > cfg.pick_after_minutes * 60:
+                self.training_env.env_method("set_simulate", True)
+                self.pick_pending = False
+                self.pick_from_step = int(n)
+                print(f"\ngafd train: the MuJoCo pick joins the reward at step {n}", file=sys.stderr)
             if time.perf_counter() - t_start > cfg.max_wall_minutes * 60:
                 self.stopped_by_time = True
                 return False
@@ -218,9 +231,19 @@ def write_run_files(run: Path, model, cfg: "TrainConfig", cfg_path: Path, **extr
         w = csv.DictWriter(fh, fieldnames=["timesteps", "source", "reward"])
         w.writeheader()
         w.writerows(rows)
+    root = Path(__file__).resolve().parents[1]
+
+    def rel(x: str | Path) -> str:  # paths inside the repository are recorded relative to its root
+        try:
+            return str(Path(x).resolve().relative_to(root))
+        except ValueError:
+            return str(x)
+
+    conf = cfg.model_dump()
+    conf.update(train_tasks=rel(cfg.train_tasks), val_tasks=rel(cfg.val_tasks))
     meta = {
-        "env": cfg.env.model_dump(), "train_tasks": cfg.train_tasks, "val_tasks": cfg.val_tasks,
-        "config_file": str(cfg_path), "config": cfg.model_dump(),
+        "env": cfg.env.model_dump(), "train_tasks": rel(cfg.train_tasks), "val_tasks": rel(cfg.val_tasks),
+        "config_file": rel(cfg_path), "config": conf,
         "seed": cfg.seed, "worker_seeds": [cfg.seed + 1000 * i for i in range(cfg.n_envs)],
         "timesteps": int(model.num_timesteps), "torch_threads": torch.get_num_threads(), "versions": versions(),
         "created": time.strftime("%Y-%m-%d %H:%M:%S"), **extra,
@@ -284,6 +307,8 @@ def train(config: str | Path | None = None, *, out_dir: str | Path | None = None
         return SubprocVecEnv(fns) if cfg.n_envs > 1 else DummyVecEnv(fns)
 
     venv = _venv(0)
+    if cfg.env.simulate and cfg.pick_after_minutes > 0:
+        venv.env_method("set_simulate", False)
     eval_env = DummyVecEnv([_env_fn(cfg.val_tasks, env_d, cfg.design_cache_size, None, cfg.seed + 99)])
     p = cfg.ppo
     model = MaskablePPO(
@@ -291,8 +316,8 @@ def train(config: str | Path | None = None, *, out_dir: str | Path | None = None
         n_epochs=p.n_epochs, gamma=p.gamma, gae_lambda=p.gae_lambda, ent_coef=p.ent_coef, clip_range=p.clip_range,
         policy_kwargs={"net_arch": list(p.net_arch)}, tensorboard_log=str(run / "tb"), seed=cfg.seed, device="cpu", verbose=0,
     )
-    cbs, prog = _callbacks(cfg, run, eval_env, cfg.total_timesteps, t_start)
     t_learn = time.perf_counter()
+    cbs, prog = _callbacks(cfg, run, eval_env, cfg.total_timesteps, t_start, t_learn)
     restarts: list[dict] = []
     while True:
         try:
@@ -308,6 +333,8 @@ def train(config: str | Path | None = None, *, out_dir: str | Path | None = None
                 break
             _kill(venv)  # close() would wait forever on the surviving worker's pipe
             venv = _venv(len(restarts))
+            if prog.pick_pending:
+                venv.env_method("set_simulate", False)
             model.set_env(venv)
             model._last_obs = None  # make learn() reset the new workers
     learn_s = time.perf_counter() - t_learn
@@ -319,6 +346,7 @@ def train(config: str | Path | None = None, *, out_dir: str | Path | None = None
     write_run_files(
         run, model, cfg, cfg_path, env=env_d, stopped_by_wall_clock=prog.stopped_by_time,
         worker_restarts=restarts, learn_wall_s=learn_s, total_wall_s=time.perf_counter() - t_start,
+        pick_in_reward_from_step=prog.pick_from_step,
     )
     print(f"trained {model.num_timesteps} steps in {learn_s / 60:.1f} min; wrote {run}", file=sys.stderr)
     return run

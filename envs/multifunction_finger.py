@@ -431,6 +431,11 @@ class MultiFunctionFingerEnv(gym.Env):
         self._g_order = np.zeros((2, self.max_parts, self.max_parts), np.float32)
         self.last_timing: dict[str, float] = {}
 
+    def set_simulate(self, simulate: bool) -> None:
+        """Switch the MuJoCo pick in the reward on or off (from the next final step on); what a
+        vector env's ``env_method("set_simulate", flag)`` calls, e.g. to train first without it."""
+        self.simulate = bool(simulate)
+
     @property
     def task(self) -> DesignConfig | None:
         """The current task's design config (None before the first reset)."""

@@ -6,21 +6,22 @@ env:
   k: 4                 # grasp slots per part: 4^n grasp choices x (n!)^2 orders (oracle: 64 designs for 2 parts)
   max_parts: 3
   distinct_mm: 6.0
-  simulate: true       # MuJoCo pick of every part in the reward (~0.7 s per 2-3 part episode)
+  simulate: true       # MuJoCo pick of every part in the reward (~2-3 s per 2-3 part episode, cold)
   clash: true
   reward: null         # null: configs/env/reward.yaml
 design_cache_size: 8192  # per process; the env's default (1024) thrashes on a 150-task pool
-n_envs: 6            # more workers than cores: the costly last step of one episode does not stall the others
-shard_tasks: true    # worker i gets tasks i, i+6, ... (each task's grasp stage runs in one process)
+n_envs: 8            # more workers than cores: the costly last step of one episode stalls fewer others
+shard_tasks: true    # worker i gets tasks i, i+8, ... (each task's grasp stage runs in one process)
 total_timesteps: 200000
 max_wall_minutes: 55     # training stops here even if total_timesteps is not reached (<= 60 min in all)
-eval_freq_steps: 2048    # total steps between evaluations on val_tasks
+pick_after_minutes: 22   # designs scored without the MuJoCo pick for the first 22 min (~8x faster), then with it
+eval_freq_steps: 3072    # total steps between evaluations on val_tasks
 eval_episodes: 12
 checkpoint_freq_steps: 4096
 out_dir: runs/ppo        # relative to the current directory
 ppo:
   learning_rate: 0.0003
-  n_steps: 128          # per env (768 steps per update)
+  n_steps: 96           # per env (768 steps per update)
   batch_size: 128
   n_epochs: 10
   gamma: 1.0            # the only reward is on the last step

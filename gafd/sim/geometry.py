@@ -463,6 +463,10 @@ def _coacd_bounded(vertices: np.ndarray, faces: np.ndarray, kwargs: dict, timeou
     with _HELPER_LOCK:
         for attempt in range(2):
             if _HELPER is None or _HELPER.proc.poll() is not None:
+                if _HELPER is None:
+                    import atexit
+
+                    atexit.register(_kill_helper)
                 _HELPER = _Helper()
             try:
                 ans = _HELPER.run(payload, timeout)
