@@ -196,6 +196,15 @@ def _plots(out: Path, names: list[str], per: dict[str, list[dict]], learning_cur
     return files
 
 
+def _rel(path: str | Path) -> str:
+    """``path`` relative to the repository root when it lies inside it."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        return str(Path(path).resolve().relative_to(root))
+    except ValueError:
+        return str(path)
+
+
 def _fmt(x: float) -> str:
     return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.3f}"
 
@@ -357,7 +366,7 @@ def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 
     res = {
         "tasks_spec": str(tasks), "task_set": ts.name, "episodes": len(idx), "seed": seed, "env": env_kw,
         "policies": summary, "gap": gap, "tasks": rows, "baseline_losses": losers, "plots": files,
-        "checkpoint": pols[ppo_name].path if ppo_name is not None else None, "n_samples": n_samples, "max_designs": max_designs,
+        "checkpoint": _rel(pols[ppo_name].path) if ppo_name is not None else None, "n_samples": n_samples, "max_designs": max_designs,
     }
     md = _markdown(res, names)
     res["markdown"] = md
@@ -401,6 +410,7 @@ def _save_pair(env_kw: dict, tasks: str, L: dict, root: Path, pols: dict) -> Non
     from agents.train import make_env
 
     env = make_env(tasks, env_kw, render_mode="rgb_array")
+    designs = {}
     for name, pol in (("baseline", BaselinePolicy()), ("oracle", ReplayPolicy(L["oracle_decisions"]))):
         d = root / f"task{L['index']}" / name
         try:
@@ -408,12 +418,19 @@ def _save_pair(env_kw: dict, tasks: str, L: dict, root: Path, pols: dict) -> Non
         except Exception as ex:  # export is a side show: record why it failed
             L.setdefault("export_errors", {})[name] = str(ex)
             continue
+        designs[name] = env.unwrapped.design
         img = env.render()
         d.mkdir(parents=True, exist_ok=True)
         plt.imsave(d / "render.png", img)
         L.setdefault("pictures", {})[name] = str(d / "render.png")
         L.setdefault("exported", {})[name] = e["saved_design"]
         L.setdefault("rewards", {})[name] = e["reward"]
+    if designs:
+        from gafd.render import render_contact_maps
+
+        f = render_contact_maps(designs, root / f"contacts_task{L['index']}.png",
+                                f"{L['name']}: {L['description']}"[:140] + "\nwhere each part touches each merged fingertip (baseline vs oracle)")
+        L["contact_picture"] = str(f)
     pics = L.get("pictures", {})
     if len(pics) == 2:
         fig, axes = plt.subplots(2, 1, figsize=(7, 6.4))
@@ -484,6 +501,8 @@ def _markdown(res: dict, names: list[str]) -> str:
             for L in pics:
                 lines += [f"**{L['name']}** ({'; '.join(L.get('kinds', []))}):", "",
                           f"![baseline vs oracle, {L['name']}](designs/{Path(L['comparison_picture']).name})", ""]
+                if L.get("contact_picture"):
+                    lines += [f"![contact maps, {L['name']}](designs/{Path(L['contact_picture']).name})", ""]
     lines += ["", "Per-task rewards: results.json (`tasks`).", ""]
     lines += [f"![{p}]({p})" for p in res["plots"]] + [""]
     return "\n".join(lines)

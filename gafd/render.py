@@ -180,3 +180,67 @@ def render_grasp_png(
     _draw(fig.add_subplot(1, 2, 1), items, "side", "side (looking along y)")
     _draw(fig.add_subplot(1, 2, 2), items, "top", "top (from above)")
     return _save(fig, path)
+
+
+#: colours of the parts in contact maps, in task order
+PART_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive")
+
+
+def contact_nodes(design, name: str, jaw: str) -> np.ndarray:
+    """(ny, nz) bool: the merged fingertip nodes of ``jaw`` that touch part ``name`` when that jaw
+    closes on it (the contact :func:`gafd.multifunction.jaw_contacts_after` measures)."""
+    from gafd.fingertip import cast_part, part_in_gripper_frame
+
+    tip = design.merged.fingertip(jaw)
+    pd = design.parts[name]
+    ps = cast_part(part_in_gripper_frame(design.prepared.parts[name].part.mesh, pd.grasp), tip.jaw, tip.y, tip.z)
+    gap = np.where(np.isfinite(ps.u_hit - tip.surface), ps.u_hit - tip.surface, np.inf)
+    if not np.isfinite(gap).any():
+        return np.zeros(gap.shape, bool)
+    return gap <= gap.min() + tip.contact_tol_mm
+
+
+def render_contact_maps(designs: Mapping[str, object], path: Path | str, title: str = "") -> Path:
+    """One row per design, one column per jaw: the merged fingertip's depth map with the contact
+    nodes of every part on it, and each part's Ap after the merge against its own fingertip's.
+
+    A merge that spoils a part's contact shows as a part whose nodes (nearly) vanish from a jaw,
+    or whose Ap shrinks from "before" to "after".
+
+    Args:
+        designs: label -> a built :class:`gafd.pipeline.Design` (with ``merged``).
+        path: PNG to write.
+        title: figure title.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    rows = [(k, d) for k, d in designs.items() if getattr(d, "merged", None) is not None]
+    fig = Figure(figsize=(9.0, 3.6 * max(len(rows), 1) + 0.6), dpi=100)
+    FigureCanvasAgg(fig)
+    fig.suptitle(title, fontsize=8)
+    for r, (label, d) in enumerate(rows):
+        names = list(d.prepared.names)
+        for c, jaw in enumerate(("left", "right")):
+            ax = fig.add_subplot(len(rows), 2, 2 * r + c + 1)
+            tip = d.merged.fingertip(jaw)
+            ext = (float(tip.y[0]), float(tip.y[-1]), float(tip.z[0]), float(tip.z[-1]))
+            im = ax.imshow((tip.surface - tip.u_base).T, origin="lower", extent=ext, cmap="Greys", aspect="equal")
+            Y, Z = np.meshgrid(tip.y, tip.z, indexing="ij")
+            lines = []
+            for i, n in enumerate(names):
+                m = contact_nodes(d, n, jaw)
+                col = PART_COLORS[i % len(PART_COLORS)]
+                ax.scatter(Y[m], Z[m], s=3, c=col, marker="s", linewidths=0, label=n)
+                pr = d.merged.parts[n]
+                lines.append(f"{n}: Ap {pr.after[jaw].ap_mm2:.0f}/{pr.ap_before[jaw]:.0f} mm², eps {pr.epsilon_final:.3f}/{pr.epsilon_initial:.3f}")
+            order = d.merged.order_left if jaw == "left" else d.merged.order_right
+            ax.set_title(f"{label}, {jaw} jaw, order {' > '.join(order)}\n" + "\n".join(lines), fontsize=6)
+            ax.set_xlabel("y (mm)", fontsize=6)
+            ax.set_ylabel("z (mm)", fontsize=6)
+            ax.tick_params(labelsize=6)
+            ax.legend(fontsize=5, loc="upper right", markerscale=3)
+            cb = fig.colorbar(im, ax=ax, fraction=0.04)
+            cb.ax.tick_params(labelsize=5)
+            cb.set_label("surface above the base (mm)", fontsize=5)
+    return _save(fig, path)

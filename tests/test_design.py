@@ -126,3 +126,21 @@ def test_real_part_sets_are_designed_or_refused_with_reasons(label, workpiece_fi
             assert p["collision_free"] and p["epsilon_final"] > 0
     else:
         assert d.reasons and all(isinstance(r, str) and r for r in d.reasons)
+
+
+def test_contact_maps_show_each_parts_merged_contact(case_design, tmp_path):
+    from gafd.multifunction import JAWS
+    from gafd.render import contact_nodes, render_contact_maps
+    from gafd.fingertip import node_weights
+
+    name, design = case_design
+    for jaw in JAWS:
+        tip = design.merged.fingertip(jaw)
+        w = node_weights(len(tip.y), len(tip.z), tip.res_mm)
+        for n in design.prepared.names:
+            m = contact_nodes(design, n, jaw)
+            assert m.shape == tip.surface.shape
+            # the nodes drawn are exactly the contact the merge reports (its projected area)
+            assert float(w[m].sum()) == pytest.approx(design.merged.parts[n].after[jaw].ap_mm2, rel=1e-9, abs=1e-9)
+    f = render_contact_maps({"paper": design}, tmp_path / "c.png", name)
+    assert f.is_file() and f.stat().st_size > 10_000

@@ -1,0 +1,99 @@
+"""Write the model card (``agents/checkpoints/README.md``) from a checkpoint's files.
+
+    python -m agents.model_card [--checkpoint agents/checkpoints] [--notes NOTES.md]
+
+Reads ``ppo_gafd.json`` (training metadata), ``learning_curve.csv`` and every ``eval_*/results.json``
+next to the checkpoint (written by ``gafd compare``), and writes ``README.md`` there: training
+settings, seeds, wall time, versions, the validation curve and each evaluation's table, gap and
+the tasks where the paper's rules lose. ``--notes`` appends a hand-written section (what is still
+short). Every figure comes from those files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+
+from agents import CHECKPOINT_DIR
+
+
+def _pct(x) -> str:
+    return "n/a" if x is None else f"{100 * x:.1f}%"
+
+
+def _eval_section(d: Path) -> list[str]:
+    res = json.loads((d / "results.json").read_text())
+    md = (d / "results.md").read_text().splitlines()
+    # results.md's links are relative to its folder: make them relative to the card's
+    body = [ln.replace("](", f"]({d.name}/") if ln.startswith("![") else ln for ln in md[1:]]
+    head = [f"### {res['task_set']} ({res['episodes']} tasks, seed {res['seed']}; `{d.name}/`)", "",
+            f"Reproduce: `gafd compare --policies {','.join(res['policies'])} --tasks {res['tasks_spec']} "
+            f"--episodes {res['episodes']} --seed {res['seed']} --samples {res.get('n_samples', 8)} --max-designs {res['max_designs']} --out DIR`", ""]
+    return head + body + [""]
+
+
+def card(cp_dir: Path, notes: Path | None = None) -> str:
+    meta = json.loads((cp_dir / "ppo_gafd.json").read_text())
+    c = meta["config"]
+    p = c["ppo"]
+    v = meta["versions"]
+    lines = [
+        "# Model card: `ppo_gafd.zip` (MaskablePPO, gafd/MultiFunctionFinger-v0)", "",
+        "Load with `agents.policies.PPOPolicy.load(\"agents/checkpoints/ppo_gafd.zip\")`; the env settings it needs are in "
+        "`ppo_gafd.json` (`env`). `learning_curve.csv` is what `gafd compare` plots. This card is written by "
+        "`python -m agents.model_card` from those files and the `eval_*/` folders.", "",
+        "## Training", "", "| item | value |", "|---|---|",
+        f"| algorithm | sb3-contrib MaskablePPO, `MultiInputPolicy`, net_arch {p['net_arch']}, lr {p['learning_rate']}, n_steps {p['n_steps']} x "
+        f"{c['n_envs']} envs, batch {p['batch_size']}, epochs {p['n_epochs']}, gamma {p['gamma']}, gae_lambda {p['gae_lambda']}, "
+        f"ent_coef {p['ent_coef']}, clip {p['clip_range']} |",
+        f"| task set / split | `{meta['train_tasks']}` (split train), each worker a disjoint slice: {c.get('shard_tasks', False)} |",
+        f"| validation | `{meta['val_tasks']}`, {c['eval_episodes']} deterministic episodes every {c['eval_freq_steps']} steps |",
+        f"| environment | {meta['env']} |",
+        f"| MuJoCo pick in the reward | from step {meta.get('pick_in_reward_from_step')} on (the first {c.get('pick_after_minutes', 0)} min "
+        f"score designs without it); validation always with it |" if meta["env"].get("simulate") else "| MuJoCo pick in the reward | no |",
+        f"| steps | {meta['timesteps']} (stopped by the wall-clock limit: {meta.get('stopped_by_wall_clock')}) |",
+        f"| seed | {meta['seed']} (worker env seeds {meta['worker_seeds']}) |",
+        f"| wall time | {meta.get('learn_wall_s', 0) / 60:.1f} min learning, {meta.get('total_wall_s', 0) / 60:.1f} min in all "
+        f"(limit {c['max_wall_minutes']} min), 2-core machine |",
+        f"| worker restarts | {len(meta.get('worker_restarts', []))}: {meta.get('worker_restarts', [])} |",
+        f"| created | {meta['created']} |",
+        "| versions | " + ", ".join(f"{k} {val}" for k, val in v.items() if k != "platform") + " |", "",
+    ]
+    lc = cp_dir / "learning_curve.csv"
+    if lc.exists():
+        with open(lc) as fh:
+            rows = [r for r in csv.DictReader(fh) if r["source"] == "validation"]
+        if rows:
+            lines += ["Validation curve (mean reward of the deterministic validation episodes, MuJoCo pick included): "
+                      + ", ".join(f"{r['timesteps']}: {float(r['reward']):.3f}" for r in rows) + ".", "",
+                      "![learning curve](" + next((f"{d.name}/learning_curve.png" for d in sorted(cp_dir.glob("eval_*")) if (d / "learning_curve.png").exists()), "learning_curve.png") + ")", ""]
+    lines += ["## Evaluation (`gafd compare`, tasks never seen in training)", "",
+              "Policies: `baseline` (the paper's rules), `ppo` (this checkpoint, greedy, one design per task), `ppo_search` "
+              "(the greedy design plus designs sampled from this checkpoint's action distribution, the best by the environment's "
+              "reward), `random`, `random_search` (the same number of uniformly random designs: the control for `ppo_search`), "
+              "`oracle` (every design of the task). CIs of differences are paired bootstraps over tasks.", ""]
+    for d in sorted(cp_dir.glob("eval_*")):
+        if (d / "results.json").exists():
+            lines += _eval_section(d)
+    if notes is not None:
+        lines += [notes.read_text().rstrip(), ""]
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--checkpoint", default=str(CHECKPOINT_DIR), help="folder with ppo_gafd.zip / .json and eval_*/")
+    ap.add_argument("--notes", default=None, help="a Markdown file appended as is")
+    args = ap.parse_args()
+    d = Path(args.checkpoint)
+    text = card(d, Path(args.notes) if args.notes else None)
+    tmp = d / "README.md.tmp"
+    tmp.write_text(text)
+    tmp.replace(d / "README.md")
+    print(f"wrote {d / 'README.md'}")
+
+
+if __name__ == "__main__":
+    main()
