@@ -10,6 +10,7 @@ import hashlib
 import inspect
 import math
 import time
+import warnings
 from collections import OrderedDict
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -824,7 +825,13 @@ class MultiFunctionFingerEnv(gym.Env):
         simulated = False
         if self.simulate and built:
             ts = time.perf_counter()
-            sims = simulate_design(design)
+            sims = {}
+            for name in t.names:  # one part at a time: a scene MuJoCo rejects fails that part's pick only
+                try:
+                    sims.update(simulate_design(design, [name]))
+                except GafdError as e:
+                    warnings.warn(f"{t.cfg.name}: the MuJoCo pick of {name!r} could not be simulated ({e}); counted as not picked", stacklevel=2)
+                    sims[name] = {"success": False, "error": str(e)}
             sim_s = time.perf_counter() - ts
             design.sim = sims
             sim_out = {}

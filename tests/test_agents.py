@@ -167,10 +167,12 @@ def test_oracle_with_the_pick_is_exact_while_simulating_few_designs(monkeypatch)
 
     calls = []
 
-    def fake_pick(design):
+    def fake_pick(design, names=None):
         calls.append(1)
         out = {}
         for n, pd in design.parts.items():
+            if names is not None and n not in names:
+                continue
             h = zlib.crc32(f"{n}:{pd.grasp_index}:{design.order}".encode())
             out[n] = {"success": bool(h % 3)}
         return out
@@ -236,3 +238,21 @@ def test_training_workers_get_disjoint_slices_of_the_pool():
     assert len(flat) == len(set(flat)) == 100  # every pool task in exactly one worker
     assert all(s.resample_infeasible for s in shards)
     assert _shard("procedural:train", 3, 0, 3) == "procedural:train"  # an endless set is not sliced
+
+
+def test_model_card_matches_the_shipped_checkpoint_and_evaluations():
+    """The card's figures are the files' figures: it is what agents.model_card writes from them."""
+    from agents import CHECKPOINT_DIR
+    from agents.model_card import card
+
+    shipped = (CHECKPOINT_DIR / "README.md").read_text()
+    generated = card(CHECKPOINT_DIR)
+    assert shipped.startswith(generated.rstrip()), "agents/checkpoints/README.md is stale: run python -m agents.model_card --notes ..."
+    meta = json.loads((CHECKPOINT_DIR / "ppo_gafd.json").read_text())
+    assert f"| steps | {meta['timesteps']} " in shipped
+    for d in ("eval_test", "eval_case_studies"):
+        res = json.loads((CHECKPOINT_DIR / d / "results.json").read_text())
+        assert res["checkpoint"] == "agents/checkpoints/ppo_gafd.zip"
+        for t in res["tasks"]:  # the oracle is an upper bound wherever it searched exhaustively
+            if t.get("oracle_exact"):
+                assert all(t["rewards"]["oracle"] >= r - 1e-9 for r in t["rewards"].values()), t["name"]

@@ -380,6 +380,27 @@ def test_simulate_reward_term(monkeypatch):
     mf._DESIGNS.clear()
 
 
+def test_a_pick_scene_that_cannot_be_simulated_fails_that_part_only(monkeypatch):
+    from envs import multifunction_finger as mf
+    from gafd.errors import GafdError
+
+    def fake(design, names=None, **kw):
+        if names == ["ball"]:
+            raise GafdError("MuJoCo rejected the pick scene of 'ball': mesh volume is too small")
+        return {n: {"success": True} for n in names}
+
+    monkeypatch.setattr(mf, "simulate_design", fake)
+    mf._DESIGNS.clear()
+    env = MultiFunctionFingerEnv("case_studies", simulate=True)
+    with pytest.warns(UserWarning, match="could not be simulated"):
+        O, R, I, A = run_episode(env, policy="baseline", options={"task_index": 1})
+    last = I[-1]
+    assert last["simulated"] and last["success_rate"] == 0.5
+    assert last["sim"]["ball"]["success"] is False and "too small" in last["sim"]["ball"]["error"]
+    assert last["parts"]["ball"]["pick_success"] is False
+    mf._DESIGNS.clear()
+
+
 @pytest.mark.slow
 def test_simulated_episode():
     import gafd.pipeline as pl

@@ -79,6 +79,24 @@ def _stl_bytes(vertices: np.ndarray, faces: np.ndarray | None = None) -> bytes:
     return mesh.export(file_type="stl")
 
 
+#: convex pieces smaller than this are left out of a scene (slivers a decomposition can leave;
+#: MuJoCo rejects a mesh whose volume is below its minimum, ~1e-6 mm^3), mm^3
+MIN_PIECE_VOLUME_MM3 = 1e-3
+
+
+def _hull_volume_mm3(v: np.ndarray) -> float:
+    """Volume of the convex hull of (n, 3) points, mm^3 (0 for degenerate sets)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    v = np.asarray(v, dtype=float)
+    if len(v) < 4:
+        return 0.0
+    try:
+        return float(ConvexHull(v).volume)
+    except (QhullError, ValueError):
+        return 0.0
+
+
 def mesh_geoms_xml(
     prefix: str,
     pieces: list[np.ndarray],
@@ -91,7 +109,9 @@ def mesh_geoms_xml(
 
     Args:
         prefix: name prefix; geoms and meshes are named ``{prefix}_{i}``.
-        pieces: list of (V_i, 3) vertex arrays, mm (each piece is the hull of its vertices).
+        pieces: list of (V_i, 3) vertex arrays, mm (each piece is the hull of its vertices);
+            pieces with a hull volume below :data:`MIN_PIECE_VOLUME_MM3` are left out (the
+            others are numbered on without gaps).
         offset_mm: (3,) subtracted from every vertex before conversion (body-frame origin), mm.
         attrs: extra XML attributes for every geom (contype, friction, ...).
         max_hull_vertices: MuJoCo's ``maxhullvert`` per mesh (``None``: unlimited).
@@ -102,7 +122,7 @@ def mesh_geoms_xml(
     off = np.zeros(3) if offset_mm is None else np.asarray(offset_mm, dtype=float)
     asset_lines, geom_lines, assets = [], [], {}
     mhv = "" if max_hull_vertices is None else f' maxhullvert="{int(max_hull_vertices)}"'
-    for i, v in enumerate(pieces):
+    for i, v in enumerate(p for p in pieces if _hull_volume_mm3(p) >= MIN_PIECE_VOLUME_MM3):
         name = f"{prefix}_{i}"
         assets[f"{name}.stl"] = _stl_bytes((np.asarray(v, dtype=float) - off) * MM)
         asset_lines.append(f'<mesh name="{name}" file="{name}.stl" inertia="convex"{mhv}/>')
