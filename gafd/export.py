@@ -11,6 +11,7 @@
     report.md                           the given markdown + a "Pictures" section linking the PNGs
     finger_left.png, finger_right.png   pictures of each finger            (pictures=True)
     grasp_<part>.png                    the fingers around each part       (pictures=True)
+    contacts.png                        where each part touches each merged fingertip (design=)
 
 Everything is written to a temporary sibling folder first, which is renamed into place only once
 complete: a reader never sees a half-written design. An existing non-empty ``out_dir`` is an error
@@ -66,7 +67,7 @@ def _scene_meshes(entry: Mapping) -> tuple[trimesh.Trimesh, dict[str, trimesh.Tr
     return entry["part"], {k: fingers[k] for k in FINGER_NAMES}
 
 
-def _build(tmp: Path, fingers, scenes, report, report_md, pictures) -> None:
+def _build(tmp: Path, fingers, scenes, report, report_md, pictures, design=None) -> None:
     files: list[str] = []
     if not fingers:  # a refused design: the reports only
         scenes = {}
@@ -123,6 +124,12 @@ def _build(tmp: Path, fingers, scenes, report, report_md, pictures) -> None:
             used.add(name)
             render_grasp_png(placed, part, tmp / name, f"fingers on {pname}")
             pics.append(name)
+        if getattr(design, "merged", None) is not None and getattr(design, "prepared", None) is not None:
+            from gafd.render import render_contact_maps
+
+            render_contact_maps({"design": design}, tmp / "contacts.png",
+                                "where each part touches each merged fingertip (Ap after / before the merge, epsilon final / initial)")
+            pics.append("contacts.png")
 
     files += ["report.json", "report.md", *pics]
     rep = dict(report)
@@ -199,7 +206,7 @@ def write_design(
     tmp = out.parent / f".{out.name}.tmp-{tag}"
     tmp.mkdir()
     try:
-        _build(tmp, fingers, scenes, report, report_md, pictures)
+        _build(tmp, fingers, scenes, report, report_md, pictures, design)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -69,7 +69,7 @@ def test_cli_default_designs_case_study_1_into_gafd_out(tmp_path, monkeypatch, c
     assert main(["design", "--quiet"]) == 0
     out = tmp_path / "gafd-out" / "case_study_1"
     for f in ("finger_left.stl", "finger_right.stl", "fingers.3mf", "scene.glb", "report.json", "report.md",
-              "finger_left.png", "grasp_ball.png"):
+              "finger_left.png", "grasp_ball.png", "contacts.png"):
         assert (out / f).is_file(), f
     rep = json.loads((out / "report.json").read_text())
     assert rep["feasible"] is True
