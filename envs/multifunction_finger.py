@@ -342,7 +342,7 @@ class MultiFunctionFingerEnv(gym.Env):
     | ``max_parts`` | int | 5 | N, the most parts in a task (fixes the observation shapes) |
     | ``k`` | int | 8 | K, grasp slots per part |
     | ``distinct_mm`` | float | 6.0 | a ranked grasp set whose contacts all lie within this of a better one's is not offered |
-    | ``simulate`` | bool | False | run the MuJoCo pick on the final step (``gafd.pipeline.simulate_design``) |
+    | ``simulate`` | bool | False | run the MuJoCo pick on the final step (``gafd.pipeline.simulate_design``); switch it later with ``set_simulate`` |
     | ``clash`` | bool | True | run the clash check on the final step |
     | ``reward`` | path or mapping | ``configs/env/reward.yaml`` | reward weights (:class:`RewardWeights`) |
     | ``invalid_action`` | ``"raise"`` or ``"penalize"`` | ``"raise"`` | what a masked action does |
