@@ -469,21 +469,12 @@ def simulate_design(
         ``robustness_trials``. Deterministic: the same design gives the same numbers (except
         the wall and build times).
     """
-    from gafd.sim import PickProtocol, build_scene, pick_robustness, run_pick
+    from gafd.sim import PickProtocol, pick_report
 
     protocol = protocol or PickProtocol()
     out: dict[str, dict] = {}
     for n in names or list(design.parts):
-        setup = pick_setup(design, n)
-        scene = build_scene(setup, protocol)
         rd = Path(render_dir) / f"sim_{n}" if render_dir is not None else None
-        result = run_pick(scene, protocol, render_dir=rd)
-        result.build_time_s = scene.build_time_s
-        res = result.to_dict()
-        res["geometry"] = scene.geometry.summary() | {"compile_time_s": scene.compile_time_s}
-        if robustness_trials:
-            rob = pick_robustness(setup, protocol, trials=robustness_trials, seed=seed, scene=scene)
-            res["robustness"] = {k: v for k, v in rob.items() if k != "results"}
-            res["robustness"]["trials_detail"] = rob["results"]
+        res = pick_report(pick_setup(design, n), protocol, render_dir=rd, robustness_trials=robustness_trials, seed=seed)
         out[n] = res
     return out

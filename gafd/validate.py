@@ -216,25 +216,17 @@ def validate_folder(
     Raises:
         GafdError: the folder cannot be read or its parts rebuilt (see :func:`folder_setups`).
     """
-    from gafd.sim import PickProtocol, build_scene, pick_robustness, run_pick
+    from gafd.sim import PickProtocol, pick_report
 
     folder = Path(folder)
     protocol = protocol or PickProtocol()
     setups = folder_setups(folder)
     results: dict[str, dict] = {}
     for name, setup in setups.items():
-        scene = build_scene(setup, protocol)
         rd = folder / f"sim_{_slug(name)}" if render else None
-        res = run_pick(scene, protocol, render_dir=rd)
-        res.build_time_s = scene.build_time_s
-        d = res.to_dict()
+        d = pick_report(setup, protocol, render_dir=rd, robustness_trials=robustness_trials, seed=seed)
         if d.get("render"):
             d["render"]["files"] = [os.path.relpath(f, folder) for f in d["render"]["files"]]
-        d["geometry"] = scene.geometry.summary() | {"compile_time_s": scene.compile_time_s}
-        if robustness_trials:
-            rob = pick_robustness(setup, protocol, trials=robustness_trials, seed=seed, scene=scene)
-            d["robustness"] = {k: v for k, v in rob.items() if k != "results"}
-            d["robustness"]["trials_detail"] = rob["results"]
         results[name] = d
 
     rpath = folder / "report.json"

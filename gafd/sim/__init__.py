@@ -36,7 +36,7 @@ from gafd.sim.geometry import (  # noqa: E402
     is_convex,
     part_geometry,
 )
-from gafd.sim.pick import PickResult, pick_robustness, run_pick, simulate_pick  # noqa: E402
+from gafd.sim.pick import PickResult, pick_report, pick_robustness, run_pick, simulate_pick  # noqa: E402
 from gafd.sim.scene import PickScene, SceneGeometry, build_geometry, build_scene  # noqa: E402
 from gafd.sim.setup import FingerCollision, PickProtocol, PickSetup, contact_zone  # noqa: E402
 
@@ -59,6 +59,7 @@ __all__ = [
     "finger_geometry",
     "is_convex",
     "part_geometry",
+    "pick_report",
     "pick_robustness",
     "run_pick",
     "simulate_pick",

@@ -229,15 +229,20 @@ def _settings_dict(settings: DecompositionSettings) -> dict:
 
 def cache_key(mesh: trimesh.Trimesh, settings: DecompositionSettings) -> str:
     """SHA-256 hex digest of the mesh's vertices (float64), faces (int64) and ``settings``."""
-    h = hashlib.sha256()
+    h = _mesh_hash(hashlib.sha256(), mesh)
+    h.update(json.dumps(_settings_dict(settings), sort_keys=True).encode())
+    return h.hexdigest()
+
+
+def _mesh_hash(h, mesh: trimesh.Trimesh):
+    """``h`` updated with the mesh's vertex and face arrays (float64 / int64) and their shapes."""
     v = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
     f = np.ascontiguousarray(mesh.faces, dtype=np.int64)
     h.update(np.asarray(v.shape, dtype=np.int64).tobytes())
     h.update(v.tobytes())
     h.update(np.asarray(f.shape, dtype=np.int64).tobytes())
     h.update(f.tobytes())
-    h.update(json.dumps(_settings_dict(settings), sort_keys=True).encode())
-    return h.hexdigest()
+    return h
 
 
 def is_convex(mesh: trimesh.Trimesh, rtol: float = 0.01, tol_mm: float | None = 0.4) -> bool:
@@ -321,13 +326,7 @@ def _load_meta(path: Path) -> dict | None:
 
 
 def _composite_key(kind: str, mesh: trimesh.Trimesh, params: dict) -> str:
-    h = hashlib.sha256(kind.encode())
-    v = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
-    f = np.ascontiguousarray(mesh.faces, dtype=np.int64)
-    h.update(np.asarray(v.shape, dtype=np.int64).tobytes())
-    h.update(v.tobytes())
-    h.update(np.asarray(f.shape, dtype=np.int64).tobytes())
-    h.update(f.tobytes())
+    h = _mesh_hash(hashlib.sha256(kind.encode()), mesh)
     h.update(json.dumps(params | {"_version": _CACHE_VERSION}, sort_keys=True, default=str).encode())
     return kind + h.hexdigest()
 

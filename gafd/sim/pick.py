@@ -32,7 +32,7 @@ from gafd.errors import ConfigError
 from gafd.sim.scene import MM, PickScene, SceneGeometry, build_scene
 from gafd.sim.setup import G, PickProtocol, PickSetup
 
-__all__ = ["PickResult", "pick_robustness", "run_pick", "simulate_pick"]
+__all__ = ["PickResult", "pick_report", "pick_robustness", "run_pick", "simulate_pick"]
 
 _JUDGED = ("lift", "hold", "shake_x", "shake_y", "shake_z")
 _FRAMES = {"descend": "approach", "grip": "closed", "lift": "lifted", "shake_z": "after_shake"}
@@ -441,6 +441,34 @@ def simulate_pick(
                       render_dir=render_dir)
     result.build_time_s = scene.build_time_s
     return result
+
+
+def pick_report(
+    setup: PickSetup,
+    protocol: PickProtocol,
+    *,
+    render_dir: Path | str | None = None,
+    robustness_trials: int = 0,
+    seed: int = 0,
+) -> dict:
+    """The ``sim`` block of one part in a design report: one pick, the scene's geometry and,
+    with ``robustness_trials``, the displaced-start trials (the scene is built once).
+
+    Returns:
+        The :class:`PickResult` as a dict, plus ``geometry`` (piece counts, build and compile
+        time) and, when ``robustness_trials``, ``robustness`` (:func:`pick_robustness` without
+        ``results``, which go to ``robustness["trials_detail"]``).
+    """
+    scene = build_scene(setup, protocol)
+    result = run_pick(scene, protocol, render_dir=render_dir)
+    result.build_time_s = scene.build_time_s
+    res = result.to_dict()
+    res["geometry"] = scene.geometry.summary() | {"compile_time_s": scene.compile_time_s}
+    if robustness_trials:
+        rob = pick_robustness(setup, protocol, trials=robustness_trials, seed=seed, scene=scene)
+        res["robustness"] = {k: v for k, v in rob.items() if k != "results"}
+        res["robustness"]["trials_detail"] = rob["results"]
+    return res
 
 
 def pick_robustness(
