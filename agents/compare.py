@@ -96,12 +96,17 @@ def _run_task(env, pols: dict, names: list[str], i: int) -> tuple[dict[str, Any]
 _WORKER: dict[str, Any] = {}
 
 
-def _init_worker(policies, tasks, env_kw, seed, checkpoint, max_designs, n_samples) -> None:
+def _make_policies(policies, seed, checkpoint, max_designs, n_samples) -> dict:
     from agents.policies import make_policy
+
+    return {n: make_policy(n, seed=seed, checkpoint=checkpoint, max_designs=max_designs, n_samples=n_samples) for n in policies}
+
+
+def _init_worker(policies, tasks, env_kw, seed, checkpoint, max_designs, n_samples) -> None:
     from agents.train import _single_thread, make_env
 
     _single_thread()
-    pols = {n: make_policy(n, seed=seed, checkpoint=checkpoint, max_designs=max_designs, n_samples=n_samples) for n in policies}
+    pols = _make_policies(policies, seed, checkpoint, max_designs, n_samples)
     _WORKER.update(env=make_env(tasks, env_kw), pols=pols, names=[n for n in ORDER if n in pols])
 
 
@@ -221,7 +226,6 @@ def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 
     """
     from tqdm import tqdm
 
-    from agents.policies import make_policy
     from agents.train import _single_thread, make_env
 
     _single_thread()
@@ -230,7 +234,7 @@ def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 
         raise ConfigError(f"unknown policies {bad}: use {', '.join(ORDER)}")
     if len(set(policies)) != len(policies):
         raise ConfigError(f"--policies lists a policy twice: {policies}")
-    pols = {n: make_policy(n, seed=seed, checkpoint=checkpoint, max_designs=max_designs, n_samples=n_samples) for n in policies}
+    pols = _make_policies(policies, seed, checkpoint, max_designs, n_samples)
     env_kw: dict[str, Any] = {"k": 4, "max_parts": 3}
     lc = None
     ppo_name = next((n for n in ("ppo", "ppo_search") if n in pols), None)
@@ -509,7 +513,8 @@ def _markdown(res: dict, names: list[str]) -> str:
         kinds: dict[str, int] = {}
         for L in res["baseline_losses"]:
             for kd in L.get("kinds", []):
-                kinds[kd.split(":")[0].split(" (")[0]] = kinds.get(kd.split(":")[0].split(" (")[0], 0) + 1
+                kind = kd.split(":")[0].split(" (")[0]
+                kinds[kind] = kinds.get(kind, 0) + 1
         lines += ["", "Kinds of loss over all " + str(len(res["baseline_losses"])) + " tasks where the baseline is below the oracle: "
                   + ", ".join(f"{kd} {c}" for kd, c in sorted(kinds.items(), key=lambda x: -x[1]))]
         pics = [L for L in res["baseline_losses"] if L.get("comparison_picture")]

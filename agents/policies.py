@@ -79,6 +79,12 @@ class BaselinePolicy(Policy):
         return self._check(int(self._env.baseline_action()), action_masks, self.name)
 
 
+def uniform_action(action_masks: np.ndarray, rng: np.random.Generator) -> int:
+    """One action drawn uniformly from the unmasked ones."""
+    valid = np.flatnonzero(np.asarray(action_masks, bool))
+    return int(valid[int(rng.integers(valid.size))])
+
+
 def task_seed(seed: int, env) -> list[int]:
     """A seed sequence for ``seed`` and the env's current task (stable across runs and processes)."""
     import zlib
@@ -103,8 +109,7 @@ class RandomPolicy(Policy):
         self.rng = np.random.default_rng(task_seed(self.seed, env))
 
     def predict(self, obs, action_masks) -> int:
-        valid = np.flatnonzero(np.asarray(action_masks, bool))
-        return int(valid[int(self.rng.integers(valid.size))])
+        return uniform_action(action_masks, self.rng)
 
 
 def n_designs(env) -> int:
@@ -228,12 +233,7 @@ class OraclePolicy(Policy):
             for lo in perms:
                 for ro in perms:
                     seqs.append(list(g) + list(lo[:-1]) + list(ro[:-1]))
-        uniq: list[list[int]] = []
-        seen = set()
-        for seq in seqs:
-            if tuple(seq) not in seen:
-                seen.add(tuple(seq))
-                uniq.append(seq)
+        uniq = [list(t) for t in dict.fromkeys(map(tuple, seqs))]  # enumeration order kept
         best_r, best_seq = -math.inf, None
         self.designs_simulated = 0
         if not u.simulate:
@@ -369,11 +369,12 @@ class SearchPolicy(Policy):
         s = p.sum()
         return p / s if s > 0 else mask / mask.sum()
 
-    def _propose(self, u, rng: np.random.Generator, greedy: bool) -> list[int]:
+    def _propose(self, u, rng: np.random.Generator, greedy: bool) -> tuple[list[int], float]:
+        """One proposal played on the evaluation env: (its actions, its final reward)."""
         ev = self._scorer.env_for(u)
         obs, _ = ev.reset(options={"task": u.task})
         seq: list[int] = []
-        done = False
+        r, done = 0.0, False
         while not done:
             mask = np.asarray(ev.action_masks(), bool)
             if self.proposer == "ppo" and greedy:
@@ -381,11 +382,10 @@ class SearchPolicy(Policy):
             elif self.proposer == "ppo":
                 a = int(rng.choice(mask.size, p=self._probs(obs, mask)))
             else:
-                valid = np.flatnonzero(mask)
-                a = int(valid[int(rng.integers(valid.size))])
+                a = uniform_action(mask, rng)
             seq.append(int(a))
-            obs, _, done, _, _ = ev.step(int(a))
-        return seq
+            obs, r, done, _, _ = ev.step(int(a))
+        return seq, float(r)
 
     def reset(self, env) -> None:
         super().reset(env)
@@ -393,16 +393,14 @@ class SearchPolicy(Policy):
         if self.ppo is not None:
             self.ppo.reset(env)
         rng = np.random.default_rng(task_seed(self.seed, env))
-        seen: dict[tuple, float] = {}
+        seen: set[tuple] = set()
         best_r, best_seq = -math.inf, None
         self.rewards = []
         for i in range(self.n_samples):
-            seq = self._propose(u, rng, greedy=(i == 0))
-            key = tuple(seq)
-            if key in seen:
+            seq, r = self._propose(u, rng, greedy=(i == 0))
+            if tuple(seq) in seen:  # the same design again (its build came from the design cache)
                 continue
-            r, _ = self._scorer.score(u, seq)
-            seen[key] = r
+            seen.add(tuple(seq))
             self.rewards.append(r)
             if r > best_r:
                 best_r, best_seq = r, seq

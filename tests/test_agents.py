@@ -256,3 +256,19 @@ def test_model_card_matches_the_shipped_checkpoint_and_evaluations():
         for t in res["tasks"]:  # the oracle is an upper bound wherever it searched exhaustively
             if t.get("oracle_exact"):
                 assert all(t["rewards"]["oracle"] >= r - 1e-9 for r in t["rewards"].values()), t["name"]
+
+
+def test_failure_kinds_name_how_the_baseline_loses():
+    from agents.compare import failure_kinds
+
+    built = {"built": True, "reasons": []}
+    assert failure_kinds({"built": False, "reasons": ["merge: a contact below the table"]}, built)[0].startswith(
+        "no finger built (merge: a contact below the table")
+    base = {**built, "parts": {"a": {"epsilon_score": 0.4, "epsilon_final": 0.1, "collision_free": True, "pick_success": True},
+                               "b": {"epsilon_score": 1.0, "epsilon_final": 0.2, "collision_free": False, "pick_success": False}}}
+    best = {**built, "parts": {"a": {"epsilon_score": 0.9, "epsilon_final": 0.2, "collision_free": True, "pick_success": True},
+                               "b": {"epsilon_score": 1.0, "epsilon_final": 0.2, "collision_free": True, "pick_success": True}}}
+    kinds = failure_kinds(base, best)
+    assert kinds[0] == "part unheld: b" and kinds[1] == "collision: b"
+    assert kinds[2].startswith("merge spoils contact: a (0.40") and len(kinds) == 3
+    assert failure_kinds(best, best) == ["smaller epsilon gains spread over the parts"]
