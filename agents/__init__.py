@@ -11,3 +11,12 @@ DEFAULT_CHECKPOINT = CHECKPOINT_DIR / "ppo_gafd.zip"
 #: training config shipped with the repository
 TRAIN_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "train" / "ppo.yaml"
 
+
+
+def repo_relative(path: str | Path) -> str:
+    """``path`` relative to the repository root when it lies inside it (as run files record it)."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        return str(Path(path).resolve().relative_to(root))
+    except ValueError:
+        return str(path)

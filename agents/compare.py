@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from agents import repo_relative
 from gafd.errors import ConfigError, GafdError
 
 __all__ = ["bootstrap_ci", "compare"]
@@ -201,15 +202,6 @@ def _plots(out: Path, names: list[str], per: dict[str, list[dict]], learning_cur
     return files
 
 
-def _rel(path: str | Path) -> str:
-    """``path`` relative to the repository root when it lies inside it."""
-    root = Path(__file__).resolve().parents[1]
-    try:
-        return str(Path(path).resolve().relative_to(root))
-    except ValueError:
-        return str(path)
-
-
 def _fmt(x: float) -> str:
     return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.3f}"
 
@@ -387,7 +379,7 @@ def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 
     res = {
         "tasks_spec": str(tasks), "task_set": ts.name, "episodes": len(idx), "seed": seed, "env": env_kw,
         "policies": summary, "gap": gap, "tasks": rows, "baseline_losses": losers, "plots": files,
-        "checkpoint": _rel(pols[ppo_name].path) if ppo_name is not None else None, "n_samples": n_samples, "max_designs": max_designs,
+        "checkpoint": repo_relative(pols[ppo_name].path) if ppo_name is not None else None, "n_samples": n_samples, "max_designs": max_designs,
     }
     md = _markdown(res, names)
     res["markdown"] = md

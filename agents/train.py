@@ -231,13 +231,7 @@ def write_run_files(run: Path, model, cfg: "TrainConfig", cfg_path: Path, **extr
         w = csv.DictWriter(fh, fieldnames=["timesteps", "source", "reward"])
         w.writeheader()
         w.writerows(rows)
-    root = Path(__file__).resolve().parents[1]
-
-    def rel(x: str | Path) -> str:  # paths inside the repository are recorded relative to its root
-        try:
-            return str(Path(x).resolve().relative_to(root))
-        except ValueError:
-            return str(x)
+    from agents import repo_relative as rel
 
     conf = cfg.model_dump()
     conf.update(train_tasks=rel(cfg.train_tasks), val_tasks=rel(cfg.val_tasks))
