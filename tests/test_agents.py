@@ -119,8 +119,6 @@ def test_gafd_compare_writes_consistent_files(tmp_path):
         p = subprocess.run(cmd, capture_output=True, text=True, timeout=240, env={**os.environ, "OMP_NUM_THREADS": "1"})
     except subprocess.TimeoutExpired:  # pragma: no cover
         pytest.fail("gafd compare took more than 240 s")
-    if p.returncode != 0 and "No module named gafd.cli" in p.stderr:  # pragma: no cover
-        pytest.skip("gafd.cli not runnable as a module")
     assert p.returncode == 0, p.stderr[-2000:]
     for f in ("results.json", "results.md", "reward_distribution.png", "baseline_vs_ppo.png"):
         assert (out / f).is_file(), f
@@ -153,8 +151,6 @@ def test_gafd_compare_writes_consistent_files(tmp_path):
 def test_cli_user_errors_exit_2(tmp_path):
     p = subprocess.run([sys.executable, "-m", "gafd.cli", "compare", "--policies", "baseline,nope", "--tasks", "case_studies",
                         "--out", str(tmp_path / "x")], capture_output=True, text=True, timeout=120)
-    if "No module named gafd.cli" in p.stderr:  # pragma: no cover
-        pytest.skip("gafd.cli not runnable as a module")
     assert p.returncode == 2 and "nope" in p.stderr
 
 

@@ -403,16 +403,13 @@ def test_a_pick_scene_that_cannot_be_simulated_fails_that_part_only(monkeypatch)
 
 @pytest.mark.slow
 def test_simulated_episode():
-    import gafd.pipeline as pl
-
-    if not hasattr(pl, "simulate_design"):
-        pytest.skip("gafd.pipeline.simulate_design not available")
     env = MultiFunctionFingerEnv("case_studies", simulate=True)
     O, R, I, A = run_episode(env, policy="baseline", options={"task_index": 0})
     last = I[-1]
-    if last["built"]:
-        assert last["simulated"] and set(last["sim"]) == set(env.task.parts[i].name for i in range(2))
-        assert 0.0 <= last["success_rate"] <= 1.0
+    assert last["built"]  # case study 1 with the paper's decisions is a feasible design
+    assert last["simulated"] and set(last["sim"]) == set(env.task.parts[i].name for i in range(2))
+    assert last["success_rate"] == 1.0  # both parts are picked (measured: see agents/checkpoints/eval_case_studies)
+    assert last["reward_success"] == pytest.approx(env.weights.success)
 
 
 def test_render_rgb_array():
@@ -431,8 +428,7 @@ def test_save_design(tmp_path):
     env = MultiFunctionFingerEnv("case_studies")
     out = tmp_path / "design"
     O, R, I, A = run_episode(env, policy="baseline", options={"task_index": 1, "save_design": str(out)})
-    if not I[-1]["built"]:
-        pytest.skip("case study 2 builds no finger with this gafd version")
+    assert I[-1]["built"]
     assert I[-1]["saved_design"] == str(out)
     for f in ("finger_left.stl", "finger_right.stl", "report.json"):
         assert (out / f).is_file()
