@@ -27,13 +27,14 @@ from gafd.design_config import DesignConfig, load_design_config
 from gafd.errors import ConfigError, GafdError, InvalidAction
 from gafd.fingertip import fingertip_pair
 from gafd.multifunction import contact_epsilon as _mf_epsilon  # the epsilon merge() reports (epsilon_initial)
-from gafd.multifunction import jaw_contacts_after, paper_order
+from gafd.multifunction import jaw_contacts_after, pair_retention, paper_order
+from gafd.fingertip import part_in_gripper_frame
 from gafd.pipeline import Design, Prepared, build_design, prepare, simulate_design
 from gafd.pipeline import merge_params as _pipeline_merge_params  # the exact parameters build_design uses
 
 from envs.tasks import TaskSet, load_task_set, task_key
 
-__all__ = ["CANDIDATE_FEATURES", "PART_FEATURES", "MultiFunctionFingerEnv", "RewardWeights", "clear_caches"]
+__all__ = ["ACTION_FEATURES", "CANDIDATE_FEATURES", "PART_FEATURES", "MultiFunctionFingerEnv", "RewardWeights", "clear_caches"]
 
 #: reward weights shipped with the environment
 REWARD_FILE = CONFIG_DIR / "env" / "reward.yaml"
@@ -78,8 +79,27 @@ PART_FEATURES: tuple[tuple[str, float, float], ...] = (
     ("mu", 0.0, 1.0),                      # friction coefficient / 2, clipped
     ("epsilon_best", 0.0, 1.0),            # best own-fingertip epsilon / EPS_SCALE_FINGERTIP, clipped
 )
+#: (name, low, high) of each per-action feature of the decision at hand (observation
+#: ["action_features"][a, j]): what taking action ``a`` now does, from the pairwise merge figures
+#: (:func:`gafd.multifunction.pair_retention`: the share of a part's own-fingertip Ap that a
+#: two-part merge leaves). "keep(x -> y)" is the mean of both parts' shares when y's cavity is
+#: merged after x's; "best" the larger of the two orders; shares and keeps are per jaw.
+#: Features of the other phase, and of masked actions, are 0.
+ACTION_FEATURES: tuple[tuple[str, float, float], ...] = (
+    ("grasp_epsilon_rel", 0.0, 1.0),       # grasp phase: slot a's epsilon / the part's best
+    ("grasp_epsilon_initial_rel", 0.0, 1.0),  # ... its own-fingertip epsilon / the part's best
+    ("grasp_with_chosen", 0.0, 1.0),       # ... mean over jaws of min over parts already chosen of best keep
+    ("grasp_with_rest", 0.0, 1.0),         # ... the same over parts still to choose, each at its best slot
+    ("order_placed_keep", 0.0, 1.0),       # order phase: min share the placed parts keep if part a comes next
+    ("order_self_keep", 0.0, 1.0),         # ... min share part a keeps after the placed parts
+    ("order_self_before_rest", 0.0, 1.0),  # ... min share part a keeps with each unplaced part after it
+    ("order_rest_after_self", 0.0, 1.0),   # ... min share each unplaced part keeps after part a
+    ("order_ap", 0.0, 1.0),                # ... part a's own-fingertip Ap on this jaw / jaw face area
+    ("paper_choice", 0.0, 1.0),            # 1 for the paper's decision now (baseline_action)
+)
 _FC = len(CANDIDATE_FEATURES)
 _FP = len(PART_FEATURES)
+_FA = len(ACTION_FEATURES)
 
 
 class RewardWeights(BaseModel):
@@ -182,6 +202,9 @@ class _Task:
     part_obs: np.ndarray
     prepare_s: float
     features_s: float
+    #: (2, N, K, N, K, 2) pair shares r[jaw, i, s, j, t, who] of :func:`pair_retention` for part i
+    #: at slot s merged first and part j at slot t after it (who 0: i's share, 1: j's share)
+    pairs: np.ndarray | None = None
 
 
 @dataclass
@@ -298,10 +321,17 @@ class MultiFunctionFingerEnv(gym.Env):
     | ``phase`` | (3,) | one-hot: grasp, left order, right order (all 0 once the episode has ended) |
     | ``current`` | (N,) | one-hot: the part being decided (grasp phase) or the order position being filled |
     | ``action_mask`` | (max(K, N),) | 1 where the action is valid now |
+    | ``action_features`` | (max(K, N), 10) | what each action of the decision at hand does (:data:`ACTION_FEATURES`, 0 for masked actions): in the grasp phase the slot's epsilon (relative) and how well it merges with the slots chosen so far and with the best slots of the parts still to choose; in an order phase the share of contact the placed parts and the candidate keep, and the candidate and the unplaced parts keep if it comes next, its Ap; in every phase a 1 on the paper's decision |
 
     The own-fingertip features (Ap, As, epsilon) come from building each candidate's fingertips
     alone, once per part and candidate (cached); they are exactly the figures the paper's order
     rule and the epsilon normaliser use.
+
+    The pairwise figures behind ``action_features`` come from
+    :func:`gafd.multifunction.pair_retention` on every two candidates of two parts (both orders,
+    both jaws): the exact two-part merge's Ap after / Ap before, without epsilon, about 0.2-0.6 s
+    per task of 2-3 parts and K = 4 (cached with the task). With three or more parts they are
+    a pairwise view of the merge, not the merge itself.
 
     ## Rewards
 
@@ -352,6 +382,8 @@ class MultiFunctionFingerEnv(gym.Env):
 
     * v0: initial version (grasp slot per part, then left and right subtraction orders; reward
       from the merged fingers' epsilon, the clash check and optionally the MuJoCo pick).
+    * v0 (update): ``action_features`` added to the observation (the pairwise merge shares);
+      checkpoints trained on the older observation do not load.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 1}
@@ -400,6 +432,7 @@ class MultiFunctionFingerEnv(gym.Env):
         self.observation_shapes: dict[str, tuple[int, ...]] = {
             "candidates": (N, K, _FC), "parts": (N, _FP), "grasp_choice": (N, K), "order": (2, N, N),
             "phase": (3,), "current": (N,), "action_mask": (self.n_actions,),
+            "action_features": (self.n_actions, _FA),
         }
         lows = {"candidates": np.broadcast_to(lo_c, (N, K, _FC)), "parts": np.broadcast_to(lo_p, (N, _FP))}
         highs = {"candidates": np.broadcast_to(hi_c, (N, K, _FC)), "parts": np.broadcast_to(hi_p, (N, _FP))}
@@ -562,9 +595,85 @@ class MultiFunctionFingerEnv(gym.Env):
                 pp.ranking.contact.mu / 2.0, best0 / EPS_SCALE_FINGERTIP,
             ])
             part_obs[i] = np.clip(f, self._lo_p, self._hi_p)
-        task = _Task(key, cfg, prepared, names, cands, eps_best, cand_obs, part_obs, t1 - t0, t2 - t1)
+        pairs = self._pair_shares(prepared, names, cands)
+        t2 = time.perf_counter()
+        task = _Task(key, cfg, prepared, names, cands, eps_best, cand_obs, part_obs, t1 - t0, t2 - t1, pairs)
         _put(_TASKS, key, task, _TASK_CACHE_SIZE)
         return task
+
+    def _pair_shares(self, prepared: Prepared, names: list[str], cands: list[list[_Candidate]]) -> np.ndarray:
+        """(2, N, K, N, K, 2) pairwise merge shares of every two candidates of two parts (0 padding)."""
+        N, K = self.max_parts, self.k
+        out = np.zeros((2, N, K, N, K, 2), np.float32)
+        base, _ = _pipeline_merge_params(prepared, names)
+        placed = []
+        for i, n in enumerate(names):
+            pp = prepared.parts[n]
+            row = []
+            for c in cands[i]:
+                g = pp.ranking.grasps[c.rank]
+                row.append((part_in_gripper_frame(pp.part.mesh, g), g) if c.fingertip_ok else None)
+            placed.append(row)
+        for i in range(len(names)):
+            for j in range(len(names)):
+                if i == j:
+                    continue
+                later = [(t, x) for t, x in enumerate(placed[j]) if x is not None]
+                if not later:
+                    continue
+                for s, first in enumerate(placed[i]):
+                    if first is None:
+                        continue
+                    r = pair_retention(first, [x for _, x in later], base, [cands[j][t].ap for t, _ in later], cands[i][s].ap)
+                    out[:, i, s, j, [t for t, _ in later]] = r
+        return out
+
+    def _action_features(self) -> np.ndarray:
+        """(n_actions, len(ACTION_FEATURES)) features of each action of the decision at hand."""
+        f = np.zeros((self.n_actions, _FA), np.float32)
+        t = self._task
+        if t is None or self._done or self._phase >= 3:
+            return f
+        R = t.pairs
+        n = len(t.names)
+        mask = self._mask()
+        if self._phase == 0:
+            p = self._pos
+            ns = len(t.candidates[p])
+            if ns == 0:
+                return f
+            keep = 0.5 * (R[..., 0] + R[..., 1])                      # (2, N, K, N, K)
+            best = np.maximum(keep, keep.transpose(0, 3, 4, 1, 2))   # either order
+            f[:ns, 0] = t.cand_obs[p, :ns, 1]
+            f[:ns, 1] = t.cand_obs[p, :ns, 3]
+            chosen = [q for q in range(p) if t.candidates[q]]
+            rest = [q for q in range(p + 1, n) if t.candidates[q]]
+            if chosen:
+                v = np.stack([best[:, p, :ns, q, self._choice[q]] for q in chosen], -1)  # (2, ns, q)
+                f[:ns, 2] = v.min(-1).mean(0)
+            else:
+                f[:ns, 2] = 1.0
+            if rest:
+                v = np.stack([best[:, p, :ns, q, : len(t.candidates[q])].max(-1) for q in rest], -1)
+                f[:ns, 3] = v.min(-1).mean(0)
+            else:
+                f[:ns, 3] = 1.0
+        else:
+            k = self._phase - 1
+            placed = self._orders[PHASES[self._phase]]
+            c = [max(x, 0) for x in self._choice]
+            for a in range(n):
+                if not mask[a]:
+                    continue
+                rest = [r for r in range(n) if r != a and r not in placed]
+                f[a, 4] = min((R[k, q, c[q], a, c[a], 0] for q in placed), default=1.0)
+                f[a, 5] = min((R[k, q, c[q], a, c[a], 1] for q in placed), default=1.0)
+                f[a, 6] = min((R[k, a, c[a], r, c[r], 0] for r in rest), default=1.0)
+                f[a, 7] = min((R[k, a, c[a], r, c[r], 1] for r in rest), default=1.0)
+                if t.candidates[a]:
+                    f[a, 8] = t.cand_obs[a, c[a], 11 + k]
+        f[self.baseline_action(), 9] = 1.0
+        return f * mask[:, None]
 
     # ------------------------------------------------------------------ gymnasium API
 
@@ -730,6 +839,7 @@ class MultiFunctionFingerEnv(gym.Env):
             "phase": phase,
             "current": cur,
             "action_mask": self._mask().astype(np.float32),
+            "action_features": self._action_features().flatten(),
         }
 
     def _info(self) -> dict[str, Any]:

@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
-from gafd.errors import ConfigError
+from gafd.errors import ConfigError, InfeasibleDesign
 from gafd.fingertip import (
     MIN_COS,
     Fingertip,
@@ -64,8 +64,11 @@ __all__ = [
     "contact_epsilon",
     "jaw_contacts_after",
     "merge",
+    "merged_surface",
+    "pair_retention",
     "paper_order",
     "representative_nodes",
+    "touch_mask",
 ]
 
 JAWS = {"left": -1, "right": 1}
@@ -284,6 +287,56 @@ def representative_nodes(mask: np.ndarray, y: np.ndarray, z: np.ndarray, first: 
     return cand[np.array(chosen)]
 
 
+def touch_mask(surface: np.ndarray, u_hit: np.ndarray, tol: float) -> tuple[np.ndarray, int, float] | None:
+    """Where a jaw with fingertip ``surface`` touches a part once it has closed until first touch.
+
+    Args:
+        surface: (ny, nz) fingertip surface depth u, mm.
+        u_hit: (ny, nz) the part's depth on the same grid, ``inf`` where a ray misses, mm.
+        tol: contact tolerance, mm.
+
+    Returns:
+        (contact mask (ny, nz) bool, flat index of the first-touch node, advance mm), or None
+        when the part is nowhere under the face.
+    """
+    gap = u_hit - surface
+    finite = np.isfinite(gap)
+    if not finite.any():
+        return None
+    g = np.where(finite, gap, np.inf)
+    first = int(np.argmin(g))
+    advance = float(g.ravel()[first])
+    return g <= advance + tol, first, advance
+
+
+def merged_surface(
+    u_hit: Mapping[str, np.ndarray], u_contact: Mapping[str, float], order: Sequence[str],
+    center_index: tuple[int, int], u_front: float, res_mm: float, delta_mm: float,
+) -> tuple[np.ndarray, dict[str, float | None]]:
+    """Steps 3-4 of the merge on one jaw: the blank from the main part, then each next part.
+
+    Args:
+        u_hit: part name -> (ny, nz) depth of the part on the jaw's face grid, mm.
+        u_contact: part name -> jaw-local depth of its contact point (:func:`jaw_contact`), mm.
+        order: subtraction order, main part first.
+        center_index: the centre node (the main part's contact centroid).
+        u_front: the blank's front face, mm.
+        res_mm: grid spacing, mm.
+        delta_mm: each next part is placed this far beyond the current surface, mm.
+
+    Returns:
+        ((ny, nz) surface before the floor is applied, part name -> its shift along u (None for
+        the main part)), mm.
+    """
+    s = carve_surface(u_hit[order[0]], u_front, res_mm)
+    shifts: dict[str, float | None] = {order[0]: None}
+    for n in order[1:]:
+        shift = float(s[center_index] - u_contact[n] - delta_mm)
+        s = np.minimum(s, carve_surface(u_hit[n] + shift, np.inf, res_mm))
+        shifts[n] = shift
+    return s, shifts
+
+
 def jaw_contacts_after(
     tip: Fingertip, ps: PartSurface, grasp: GraspSet, *, tol: float, n_points: int
 ) -> JawContact:
@@ -296,14 +349,10 @@ def jaw_contacts_after(
         tol: contact tolerance, mm.
         n_points: representative contacts kept.
     """
-    gap = ps.u_hit - tip.surface
-    finite = np.isfinite(gap)
-    if not finite.any():
+    touch = touch_mask(tip.surface, ps.u_hit, tol)
+    if touch is None:
         return JawContact(0.0, 0.0, float("nan"), float("nan"), 0, np.zeros((0, 3)), np.zeros((0, 3)))
-    g = np.where(finite, gap, np.inf)
-    first = int(np.argmin(g))
-    advance = float(g.ravel()[first])
-    mask = g <= advance + tol
+    mask, first, advance = touch
     w = node_weights(len(tip.y), len(tip.z), tip.res_mm)
     ap = float(w[mask].sum())
     as_ = float((w[mask] / np.maximum(ps.cos[mask], MIN_COS)).sum())
@@ -405,13 +454,12 @@ def merge(
         surfaces[jname] = ps
         u_front = u_c + fp.imprint_mm
         u_base = u_front - fp.tip_thickness_mm
-        s = carve_surface(ps[main].u_hit, u_front, fp.res_mm)
-        shifts[main][jname] = None
-        for n in order[1:]:
-            _, u_cp = jaw_contact(grasps[n], j)
-            shift = float(s[ci] - u_cp - params.delta_mm)
-            s = np.minimum(s, carve_surface(ps[n].u_hit + shift, np.inf, fp.res_mm))
-            shifts[n][jname] = shift
+        s, sh = merged_surface(
+            {n: ps[n].u_hit for n in names}, {n: jaw_contact(grasps[n], j)[1] for n in order}, order,
+            ci, u_front, fp.res_mm, params.delta_mm,
+        )
+        for n, v in sh.items():
+            shifts[n][jname] = v
         lo = u_base + fp.min_floor_mm
         n_floor = int((s < lo).sum())
         s = np.maximum(s, lo)
@@ -444,3 +492,80 @@ def merge(
         left=merged["left"], right=merged["right"], parts=results,
         order_left=orders["left"], order_right=orders["right"], initial=initial,
     )
+
+
+def _own_ap(mesh_g: trimesh.Trimesh, grasp: GraspSet, j: int, fp: FingertipParams) -> float:
+    """Ap of a part on its own fingertip of jaw j (as :func:`gafd.fingertip.build_fingertip`), mm^2."""
+    c_yz, u_c = jaw_contact(grasp, j)
+    y, z, _ = face_grid(c_yz, fp, table_z(grasp) + fp.min_height_above_table_mm)
+    h = cast_part(mesh_g, j, y, z).u_hit
+    u_front = u_c + fp.imprint_mm
+    s = np.maximum(carve_surface(h, u_front, fp.res_mm), u_front - fp.tip_thickness_mm + fp.min_floor_mm)
+    t = touch_mask(s, h, fp.contact_tol_mm)
+    return float(node_weights(len(y), len(z), fp.res_mm)[t[0]].sum()) if t is not None else 0.0
+
+
+def pair_retention(
+    first: tuple[trimesh.Trimesh, GraspSet],
+    later: Sequence[tuple[trimesh.Trimesh, GraspSet]],
+    params: MergeParams | None = None,
+    ap_own: Sequence[tuple[float, float]] | None = None,
+    ap_first: tuple[float, float] | None = None,
+) -> np.ndarray:
+    """How much contact two parts keep when a later part's cavity is merged after ``first``'s.
+
+    For each part B of ``later``, the two-part merge with order [first, B] (steps 2-5 of
+    :func:`merge` on each jaw, without the representative contacts and epsilon): the share of
+    each part's projected contact area Ap that is left, against the part's own-fingertip Ap (the
+    ``ap_before`` of :func:`merge`; the exact ratio the merge reports for the pair). The
+    vectorised ray casts make this about 1 ms per part pair and jaw, against ~80 ms for a
+    :func:`merge` of the pair.
+
+    Args:
+        first: (the part mesh in its grasp's gripper frame, :func:`part_in_gripper_frame`; the grasp).
+        later: the same for each part merged after it.
+        params: merge parameters (face, resolution, imprint, floor, delta, contact tolerance).
+        ap_own: optional (left, right) own-fingertip Ap of each part of ``later``, mm^2
+            (computed when not given).
+        ap_first: the same for ``first``.
+
+    Returns:
+        (2, len(later), 2) array ``r[jaw, b, who]``: jaw 0 left, 1 right; who 0 = ``first``'s
+        share, 1 = B's share; each clipped to [0, 1]. 0 where the pair cannot share the jaw (a
+        grasp without a contact on that jaw, a contact below the face's lowest row).
+    """
+    params = params or MergeParams()
+    fp = params.fingertip
+    tol = fp.contact_tol_mm
+    mesh_a, grasp_a = first
+    out = np.zeros((2, len(later), 2))
+    for k, j in enumerate(JAWS.values()):
+        try:
+            c_yz, u_c = jaw_contact(grasp_a, j)
+        except InfeasibleDesign:
+            continue
+        u_front = u_c + fp.imprint_mm
+        lo = u_front - fp.tip_thickness_mm + fp.min_floor_mm
+        a0 = float(ap_first[k]) if ap_first is not None else _own_ap(mesh_a, grasp_a, j, fp)
+        cast_a: dict[int, np.ndarray] = {}  # rows kept by the table clip -> first's cast
+        for b, (mesh_b, grasp_b) in enumerate(later):
+            try:
+                _, u_cb = jaw_contact(grasp_b, j)
+                z_min = max(table_z(grasp_a), table_z(grasp_b)) + fp.min_height_above_table_mm
+                y, z, ci = face_grid(c_yz, fp, z_min)
+                b0 = float(ap_own[b][k]) if ap_own is not None else _own_ap(mesh_b, grasp_b, j, fp)
+            except InfeasibleDesign:
+                continue
+            w = node_weights(len(y), len(z), fp.res_mm)
+            if len(z) not in cast_a:
+                cast_a[len(z)] = cast_part(mesh_a, j, y, z).u_hit
+            ha = cast_a[len(z)]
+            hb = cast_part(mesh_b, j, y, z).u_hit
+            s, _ = merged_surface({"a": ha, "b": hb}, {"a": u_c, "b": u_cb}, ["a", "b"], ci, u_front, fp.res_mm, params.delta_mm)
+            s = np.maximum(s, lo)
+            ta, tb = touch_mask(s, ha, tol), touch_mask(s, hb, tol)
+            a1 = float(w[ta[0]].sum()) if ta is not None else 0.0
+            b1 = float(w[tb[0]].sum()) if tb is not None else 0.0
+            out[k, b, 0] = a1 / a0 if a0 > 0 else 0.0
+            out[k, b, 1] = b1 / b0 if b0 > 0 else 0.0
+    return np.clip(out, 0.0, 1.0)

@@ -20,7 +20,7 @@ import gymnasium as gym  # noqa: E402
 from gymnasium.utils.env_checker import check_env, data_equivalence  # noqa: E402
 
 import envs  # noqa: E402
-from envs.multifunction_finger import CANDIDATE_FEATURES, PART_FEATURES, MultiFunctionFingerEnv, load_reward_weights  # noqa: E402
+from envs.multifunction_finger import ACTION_FEATURES, CANDIDATE_FEATURES, PART_FEATURES, MultiFunctionFingerEnv, load_reward_weights  # noqa: E402
 from envs.tasks import ConfigTaskSet, FolderTaskSet, ProceduralSpec, ProceduralTaskSet, load_task_set, task_key  # noqa: E402
 from gafd import shapes  # noqa: E402
 from gafd.design_config import load_design_config  # noqa: E402
@@ -77,7 +77,8 @@ def test_registered_and_spaces():
     N, K = u.max_parts, u.k
     shapes_ = {k: int(np.prod(s)) for k, s in u.observation_shapes.items()}
     assert shapes_ == {"candidates": N * K * len(CANDIDATE_FEATURES), "parts": N * len(PART_FEATURES), "grasp_choice": N * K,
-                       "order": 2 * N * N, "phase": 3, "current": N, "action_mask": 8}
+                       "order": 2 * N * N, "phase": 3, "current": N, "action_mask": 8,
+                       "action_features": 8 * len(ACTION_FEATURES)}
     for key, box in env.observation_space.spaces.items():
         assert box.dtype == np.float32 and box.shape == (shapes_[key],)
         assert np.all(np.isfinite(box.low)) and np.all(np.isfinite(box.high))
@@ -508,3 +509,40 @@ def test_folder_task_episode(tmp_path):
     env = MultiFunctionFingerEnv(f"folder:{tmp_path}", max_parts=2)
     O, R, I, A = run_episode(env, np.random.default_rng(0), seed=0)
     assert env.n_parts == 2 and np.isfinite(R[-1])
+
+
+def test_action_features_follow_the_decision(cs_env):
+    """obs["action_features"]: the paper's decision is marked, masked actions are 0, and the order
+    phase reads the pairwise merge shares of the chosen slots (gafd.multifunction.pair_retention)."""
+    from gafd.fingertip import part_in_gripper_frame
+    from gafd.multifunction import pair_retention
+    from gafd.pipeline import merge_params
+
+    obs, info = cs_env.reset(options={"task_index": 0})
+    A, F = cs_env.n_actions, len(ACTION_FEATURES)
+    t = cs_env._task
+    while True:
+        f = obs["action_features"].reshape(A, F)
+        mask = info["action_mask"]
+        assert (f[~mask] == 0).all() and ((0 <= f) & (f <= 1)).all()
+        assert f[cs_env.baseline_action(), -1] == 1.0 and f[:, -1].sum() == 1.0
+        if cs_env.phase == "left":  # two parts: one step, the main part; the other one comes after it
+            names = t.names
+            base, _ = merge_params(t.prepared, names)
+            placed = [(part_in_gripper_frame(t.prepared.parts[n].part.mesh, g), g) for n, g in (
+                (n, t.prepared.parts[n].ranking.grasps[t.candidates[i][cs_env._choice[i]].rank]) for i, n in enumerate(names))]
+            for a in (0, 1):
+                r = pair_retention(placed[a], [placed[1 - a]], base)
+                assert f[a, 4] == f[a, 5] == 1.0  # nothing placed yet
+                assert f[a, 6] == pytest.approx(r[0, 0, 0], abs=1e-6)  # a's share with the other after it
+                assert f[a, 7] == pytest.approx(r[0, 0, 1], abs=1e-6)  # the other's share after a
+            assert len({round(float(x), 6) for x in f[:2, 6]}) == 2  # the order matters here
+        elif cs_env.phase == "grasp" and cs_env._pos == 0:
+            assert (f[mask, 2] == 1.0).all()  # nothing chosen yet
+            assert f[0, 0] == 1.0  # slot 0 has the best epsilon
+        if cs_env.phase == "done":
+            break
+        obs, _, done, _, info = cs_env.step(cs_env.baseline_action())
+        if done:
+            assert (obs["action_features"] == 0).all()
+            break

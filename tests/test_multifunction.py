@@ -206,3 +206,55 @@ def test_representative_nodes_spread_over_region():
     # the four corners of the square region
     assert set(zip(iy.tolist(), iz.tolist())) == {(2, 2), (2, 8), (8, 2), (8, 8)}
     assert len(representative_nodes(mask[:1, :1], y[:1], z[:1], 0, 6)) == 0
+
+
+# ----------------------------------------------------------------------------- pairwise shares
+
+
+@pytest.mark.parametrize("first,later", [("ball", "box"), ("box", "ball")])
+def test_pair_retention_equals_the_two_part_merge(parts, grasps, first, later):
+    """pair_retention's shares are exactly the Ap after / Ap before that merge() reports."""
+    from gafd.fingertip import part_in_gripper_frame
+    from gafd.multifunction import pair_retention
+
+    m = merge(parts, grasps, [first, later], [first, later])
+    r = pair_retention(
+        (part_in_gripper_frame(parts[first], grasps[first]), grasps[first]),
+        [(part_in_gripper_frame(parts[later], grasps[later]), grasps[later])],
+    )
+    assert r.shape == (2, 1, 2)
+    for k, jaw in enumerate(("left", "right")):
+        for who, n in enumerate((first, later)):
+            pr = m.parts[n]
+            want = min(pr.after[jaw].ap_mm2 / pr.ap_before[jaw], 1.0)
+            assert r[k, 0, who] == pytest.approx(want, abs=1e-12)
+
+
+def test_pair_retention_sees_a_spoiled_contact(parts, grasps, ball_then_box, box_then_ball):
+    """The ball loses contact under the box's cavity (ball first), not the other way round."""
+    from gafd.fingertip import part_in_gripper_frame
+    from gafd.multifunction import pair_retention
+
+    g = {n: (part_in_gripper_frame(parts[n], grasps[n]), grasps[n]) for n in parts}
+    ball_first = pair_retention(g["ball"], [g["box"]])
+    box_first = pair_retention(g["box"], [g["ball"]])
+    assert (ball_first[:, 0, 0] < 0.5).all()  # the ball keeps under half of its contact
+    assert (box_first[:, 0, 1] > ball_first[:, 0, 0]).all()  # better when the ball comes after the box
+    assert ball_first[0, 0, 0] == pytest.approx(ball_then_box.parts["ball"].after["left"].ap_mm2 / ball_then_box.parts["ball"].ap_before["left"])
+    # own Ap given or computed: the same shares
+    ap = [(ball_then_box.parts["box"].ap_before["left"], ball_then_box.parts["box"].ap_before["right"])]
+    np.testing.assert_allclose(pair_retention(g["ball"], [g["box"]], ap_own=ap), ball_first)
+
+
+def test_pair_retention_no_contact_on_a_jaw_gives_zero(parts, grasps):
+    from gafd.fingertip import part_in_gripper_frame
+    from gafd.multifunction import pair_retention
+
+    one_sided = GraspSet(
+        contacts=np.array([[-R, 0.0, R]]), normals=np.array([[1.0, 0.0, 0.0]]), jaw=np.array([-1]),
+        axis=np.array([1.0, 0.0, 0.0]), center=np.array([0.0, 0.0, R]), opening_mm=2 * R, epsilon=0.0,
+    )
+    r = pair_retention((part_in_gripper_frame(parts["ball"], one_sided), one_sided),
+                       [(part_in_gripper_frame(parts["box"], grasps["box"]), grasps["box"])])
+    assert (r[1] == 0).all()  # right jaw: no contact of the first part there
+    assert r[0, 0, 1] > 0
