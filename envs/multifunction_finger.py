@@ -6,6 +6,7 @@ See :class:`MultiFunctionFingerEnv` (its docstring is the manual).
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
 import inspect
 import math
@@ -128,10 +129,12 @@ def load_reward_weights(spec: str | Path | Mapping | RewardWeights | None = None
 
 _TASKS: OrderedDict[str, "_Task"] = OrderedDict()
 _CANDIDATES: OrderedDict[str, list["_Candidate"]] = OrderedDict()
-_DESIGNS: OrderedDict[tuple, "_Outcome"] = OrderedDict()
+_DESIGNS: OrderedDict[tuple, "_Outcome"] = OrderedDict()  # reward figures only (a few kB each)
+_FULL_DESIGNS: OrderedDict[tuple, Design] = OrderedDict()  # the last built Design objects (MBs each)
 _TASK_CACHE_SIZE = 256
 _CAND_CACHE_SIZE = 1024
 _DESIGN_CACHE_SIZE = 1024
+_FULL_DESIGN_CACHE_SIZE = 8
 
 
 def clear_caches() -> None:
@@ -139,6 +142,7 @@ def clear_caches() -> None:
     _TASKS.clear()
     _CANDIDATES.clear()
     _DESIGNS.clear()
+    _FULL_DESIGNS.clear()
 
 
 def _put(cache: OrderedDict, key, value, size: int) -> None:
@@ -209,10 +213,14 @@ class _Task:
 
 @dataclass
 class _Outcome:
-    """A built design and the reward figures derived from it (cached per decision tuple)."""
+    """A built design's reward figures (cached per decision tuple) and, while it is among the last
+    few built, the :class:`Design` itself (a cached outcome keeps only the figures: a Design with
+    its meshes, fingertips and clash samples takes several MB)."""
 
-    design: Design
+    design: Design | None
     built: bool
+    feasible: bool
+    reasons: list[str]
     epsilon_score: float
     collision_free_rate: float
     success_rate: float
@@ -482,8 +490,16 @@ class MultiFunctionFingerEnv(gym.Env):
 
     @property
     def design(self) -> Design | None:
-        """The design built on the final step (None before)."""
-        return None if self._outcome is None else self._outcome.design
+        """The design built on the final step (None before). A design that came from the reward
+        cache is rebuilt here (same decisions, same geometry; without the MuJoCo pick results)."""
+        out = self._outcome
+        if out is None:
+            return None
+        if out.design is None:
+            t = self._require_task()
+            choice, left, right = self.decisions()
+            out.design = build_design(t.prepared, choice, left, right, clash=self.clash)
+        return out.design
 
     @property
     def n_parts(self) -> int:
@@ -876,9 +892,11 @@ class MultiFunctionFingerEnv(gym.Env):
         cached = out is not None
         if out is None:
             out = self._build(t, choice, left, right)
-            _put(_DESIGNS, key, out, _DESIGN_CACHE_SIZE)
+            _put(_DESIGNS, key, dataclasses.replace(out, design=None), _DESIGN_CACHE_SIZE)
+            _put(_FULL_DESIGNS, key, out.design, _FULL_DESIGN_CACHE_SIZE)
         else:
             _DESIGNS.move_to_end(key)
+            out = dataclasses.replace(out, design=_FULL_DESIGNS.get(key))
         self._outcome = out
         self._done = True
         self._phase = 3
@@ -896,7 +914,7 @@ class MultiFunctionFingerEnv(gym.Env):
         info.update({
             "reward_epsilon": float(r_eps), "reward_success": float(r_suc),
             "reward_collision_free": float(r_cf), "reward_penalty": float(r_pen),
-            "built": out.built, "feasible": bool(out.design.feasible), "reasons": list(out.design.reasons),
+            "built": out.built, "feasible": bool(out.feasible), "reasons": list(out.reasons),
             "epsilon_score": out.epsilon_score, "collision_free_rate": out.collision_free_rate,
             "success_rate": out.success_rate, "simulated": out.simulated,
             "parts": copy.deepcopy(out.per_part), "design": copy.deepcopy(out.report),
@@ -904,7 +922,7 @@ class MultiFunctionFingerEnv(gym.Env):
         if out.sim is not None:
             info["sim"] = copy.deepcopy(out.sim)
         if self._save_dir is not None:
-            self._saved = str(self._export(out.design, self._save_dir))
+            self._saved = str(self._export(self.design, self._save_dir))
             info["saved_design"] = self._saved
         self.last_timing.update({"final_s": time.perf_counter() - t0, "build_s": out.build_s, "sim_s": out.sim_s, "cached": float(cached)})
         return self._obs(), reward, True, False, info
@@ -957,7 +975,7 @@ class MultiFunctionFingerEnv(gym.Env):
         report = design.report()
         report.pop("timing_s", None)
         return _Outcome(
-            design=design, built=built,
+            design=design, built=built, feasible=bool(design.feasible), reasons=list(design.reasons),
             epsilon_score=float(sum(eps_scores) / n) if built else 0.0,
             collision_free_rate=float(sum(cf) / n) if built else 0.0,
             success_rate=float(success), simulated=simulated, per_part=_clean(per_part),

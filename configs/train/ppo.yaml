@@ -9,7 +9,7 @@ env:
   simulate: true       # MuJoCo pick of every part in the reward (~2-3 s per 2-3 part episode, cold)
   clash: true
   reward: null         # null: configs/env/reward.yaml
-design_cache_size: 2048  # per worker; ~0.4 MB a design: 8192 x 8 workers ran out of memory (23 GB) once
+design_cache_size: 8192  # per worker; a cached design keeps only its reward figures (~7 kB), the last 8 built keep their meshes
 n_envs: 8            # more workers than cores: the costly last step of one episode stalls fewer others
 shard_tasks: true    # worker i gets tasks i, i+8, ... (each task's grasp stage runs in one process)
 total_timesteps: 200000
