@@ -56,7 +56,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--k", type=int, default=None, help="grasp slots per part (default: the checkpoint's, else 4)")
     c.add_argument("--max-parts", type=int, default=None, help="max parts (default: the checkpoint's, else 3)")
     c.add_argument("--save-designs", type=int, default=0, help="export baseline and oracle designs of the N tasks where the baseline loses most")
-    c.add_argument("--samples", type=int, default=8, help="designs proposed and scored per task by ppo_search / random_search")
+    c.add_argument("--samples", type=int, default=8, help="distinct designs scored per task by ppo_search / random_search (proposals are drawn until that many are distinct, at most 4x as many draws)")
     c.add_argument("--simulate", default=None, action=argparse.BooleanOptionalAction,
                    help="MuJoCo pick in the reward (default: the checkpoint's setting)")
     c.add_argument("--jobs", type=int, default=1, help="worker processes (tasks in parallel; same results for any number)")

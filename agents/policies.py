@@ -321,15 +321,21 @@ class PPOPolicy(Policy):
 
 
 class SearchPolicy(Policy):
-    """Best of ``n_samples`` proposed designs, each scored by the environment's own reward.
+    """Best of ``n_samples`` distinct proposed designs, each scored by the environment's own reward.
 
     ``proposer="ppo"``: the first proposal is the checkpoint's greedy (deterministic) decision
     sequence, the others are sampled step by step from its masked action distribution.
     ``proposer="random"``: every proposal is uniform over the unmasked actions. Samples are
-    seeded by ``seed`` and the task (the same task gives the same proposals in every run);
-    duplicate proposals are scored once, and ``designs_evaluated`` counts the distinct designs
-    scored. Ties go to the earlier proposal (for ``ppo``: the greedy one).
+    seeded by ``seed`` and the task (the same task gives the same proposals in every run).
+    Proposals are drawn until ``n_samples`` distinct designs are scored or ``MAX_DRAWS_PER_SAMPLE
+    * n_samples`` proposals are drawn (a peaked policy or a task with fewer designs repeats
+    itself; a repeat costs no build, its outcome comes from the design cache, and is not
+    counted). ``designs_evaluated`` counts the distinct designs scored, ``proposals_drawn`` the
+    draws. Ties go to the earlier proposal (for ``ppo``: the greedy one).
     """
+
+    #: the most proposals drawn per distinct design asked for
+    MAX_DRAWS_PER_SAMPLE = 4
 
     def __init__(self, proposer: str = "ppo", n_samples: int = 8, *, seed: int = 0, ppo: "PPOPolicy | None" = None) -> None:
         super().__init__()
@@ -348,6 +354,7 @@ class SearchPolicy(Policy):
         self._plan: list[int] = []
         self.best_reward: float | None = None
         self.rewards: list[float] = []
+        self.proposals_drawn = 0
 
     @property
     def meta(self) -> dict:
@@ -396,15 +403,18 @@ class SearchPolicy(Policy):
         seen: set[tuple] = set()
         best_r, best_seq = -math.inf, None
         self.rewards = []
-        for i in range(self.n_samples):
-            seq, r = self._propose(u, rng, greedy=(i == 0))
-            if tuple(seq) in seen:  # the same design again (its build came from the design cache)
+        draws = 0
+        while len(seen) < self.n_samples and draws < self.MAX_DRAWS_PER_SAMPLE * self.n_samples:
+            seq, r = self._propose(u, rng, greedy=(draws == 0))
+            draws += 1
+            if tuple(seq) in seen:  # the same design again (its outcome came from the design cache)
                 continue
             seen.add(tuple(seq))
             self.rewards.append(r)
             if r > best_r:
                 best_r, best_seq = r, seq
         self.designs_evaluated = len(seen)
+        self.proposals_drawn = draws
         self.best_reward = best_r
         self._plan = list(best_seq or [])
 

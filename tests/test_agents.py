@@ -88,6 +88,7 @@ def test_ppo_search_is_never_below_the_greedy_ppo_and_is_reproducible(env):
         s = SearchPolicy("ppo", 4, seed=0, ppo=ppo)
         actions, r, info = _play(env, s, 1)
         assert info["built"] and 1 <= s.designs_evaluated <= 4 and len(s.rewards) == s.designs_evaluated
+        assert s.designs_evaluated <= s.proposals_drawn <= 4 * SearchPolicy.MAX_DRAWS_PER_SAMPLE
         assert s.rewards[0] == pytest.approx(greedy_r)  # the first proposal is the greedy one
         assert r == pytest.approx(max(s.rewards)) and r >= greedy_r - 1e-12
         runs.append((actions, r))
@@ -97,7 +98,8 @@ def test_ppo_search_is_never_below_the_greedy_ppo_and_is_reproducible(env):
 def test_random_search_plays_its_best_proposal_and_validates_its_arguments(env):
     s = SearchPolicy("random", 3, seed=5)
     _, r, _ = _play(env, s, 0)
-    assert r == pytest.approx(max(s.rewards)) and s.designs_evaluated == len(s.rewards) <= 3
+    assert r == pytest.approx(max(s.rewards)) and s.designs_evaluated == len(s.rewards) == 3  # 3 distinct of 64
+    assert 3 <= s.proposals_drawn <= 3 * SearchPolicy.MAX_DRAWS_PER_SAMPLE
     from gafd.errors import ConfigError
 
     with pytest.raises(ConfigError, match="n_samples"):

@@ -546,3 +546,27 @@ def test_action_features_follow_the_decision(cs_env):
         if done:
             assert (obs["action_features"] == 0).all()
             break
+
+
+def test_design_cache_keeps_reward_figures_only(cs_env):
+    """A cached outcome holds no Design (several MB each); env.design rebuilds the same one."""
+    import envs.multifunction_finger as mf
+
+    def play():
+        cs_env.reset(options={"task_index": 0})
+        while True:
+            _, r, done, _, info = cs_env.step(cs_env.baseline_action())
+            if done:
+                return r, info
+
+    r1, info1 = play()
+    d1 = cs_env.design
+    assert all(o.design is None for o in mf._DESIGNS.values())
+    mf._FULL_DESIGNS.clear()
+    r2, info2 = play()
+    assert cs_env.last_timing["cached"] == 1.0 and r2 == r1 and info2["design"] == info1["design"]
+    assert cs_env._outcome.design is None  # not kept: rebuilt on first access
+    d2 = cs_env.design
+    assert d2 is not None and d2 is not d1 and d2.feasible
+    for jaw in ("left", "right"):
+        assert d2.fingers[jaw].mesh.volume == pytest.approx(d1.fingers[jaw].mesh.volume, rel=1e-9)
