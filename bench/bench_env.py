@@ -13,7 +13,11 @@ Figures (all wall-clock, this process):
   the same with the design built afresh (build_design + clash check: the design cache cleared);
 * ``episode_sim_ms``: with the MuJoCo pick (``--sim``; needs ``gafd.pipeline.simulate_design``),
   design cache cleared, so build + pick;
-* ``reset_cold_s``: reset on a procedural task never seen (stage 1-2 and candidate features).
+* ``reset_cold_s``: reset on a procedural task never seen (stage 1-2 and candidate features);
+* ``pair_shares_ms_per_pair``: the pairwise merge shares behind ``action_features`` (case study
+  1, every two candidates of the two parts, both orders), per ordered candidate pair, against
+  ``merge_ms_per_pair``: :func:`gafd.multifunction.merge` of one such pair (16 pairs timed), and
+  their ratio.
 """
 
 from __future__ import annotations
@@ -137,6 +141,31 @@ def main(argv=None) -> int:
     out["reset_cold_s_median"] = statistics.median(times)
     out["reset_cold_s_max"] = max(times)
     out["reset_cold_parts_mean"] = float(np.mean(parts))
+
+    from gafd.multifunction import merge
+    from gafd.pipeline import merge_params
+
+    raw.reset(options={"task_index": 0})
+    t_ = raw._task
+    t = time.perf_counter()
+    raw._pair_shares(t_.prepared, t_.names, t_.candidates)
+    n_pairs = 2 * len(t_.candidates[0]) * len(t_.candidates[1])
+    out["pair_shares_ms_per_pair"] = 1000 * (time.perf_counter() - t) / n_pairs
+    a, b = t_.names
+    base, per = merge_params(t_.prepared, t_.names)
+    meshes = {n: t_.prepared.parts[n].part.mesh for n in (a, b)}
+    times = []
+    for i in range(16):
+        sa, sb = t_.candidates[0][i % len(t_.candidates[0])], t_.candidates[1][(i // 2) % len(t_.candidates[1])]
+        grasps = {a: t_.prepared.parts[a].ranking.grasps[sa.rank], b: t_.prepared.parts[b].ranking.grasps[sb.rank]}
+        t = time.perf_counter()
+        try:
+            merge(meshes, grasps, [a, b], [a, b], base, per)
+        except Exception:  # an infeasible pair: not timed
+            continue
+        times.append(time.perf_counter() - t)
+    out["merge_ms_per_pair"] = 1000 * statistics.median(times)
+    out["merge_over_pair_shares"] = out["merge_ms_per_pair"] / out["pair_shares_ms_per_pair"]
 
     for k, v in out.items():
         print(f"{k:48s} {v:12.3f}")

@@ -517,9 +517,9 @@ def pair_retention(
     For each part B of ``later``, the two-part merge with order [first, B] (steps 2-5 of
     :func:`merge` on each jaw, without the representative contacts and epsilon): the share of
     each part's projected contact area Ap that is left, against the part's own-fingertip Ap (the
-    ``ap_before`` of :func:`merge`; the exact ratio the merge reports for the pair). The
-    vectorised ray casts make this about 1 ms per part pair and jaw, against ~80 ms for a
-    :func:`merge` of the pair.
+    ``ap_before`` of :func:`merge`; the exact ratio the merge reports for the pair). Measured
+    (``bench/bench_env.py``, case study 1): 2.3 ms per ordered pair with both jaws, against 77 ms
+    for a :func:`merge` of the pair (34x; the merge's time goes mostly into epsilon).
 
     Args:
         first: (the part mesh in its grasp's gripper frame, :func:`part_in_gripper_frame`; the grasp).
