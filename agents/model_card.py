@@ -19,10 +19,6 @@ from pathlib import Path
 from agents import CHECKPOINT_DIR
 
 
-def _pct(x) -> str:
-    return "n/a" if x is None else f"{100 * x:.1f}%"
-
-
 def _eval_section(d: Path) -> list[str]:
     res = json.loads((d / "results.json").read_text())
     md = (d / "results.md").read_text().splitlines()

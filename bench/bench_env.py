@@ -142,6 +142,7 @@ def main(argv=None) -> int:
     out["reset_cold_s_max"] = max(times)
     out["reset_cold_parts_mean"] = float(np.mean(parts))
 
+    from gafd.errors import InfeasibleDesign
     from gafd.multifunction import merge
     from gafd.pipeline import merge_params
 
@@ -161,7 +162,7 @@ def main(argv=None) -> int:
         t = time.perf_counter()
         try:
             merge(meshes, grasps, [a, b], [a, b], base, per)
-        except Exception:  # an infeasible pair: not timed
+        except InfeasibleDesign:  # a pair that cannot share a jaw: not timed
             continue
         times.append(time.perf_counter() - t)
     out["merge_ms_per_pair"] = 1000 * statistics.median(times)

@@ -208,7 +208,9 @@ class _Task:
     features_s: float
     #: (2, N, K, N, K, 2) pair shares r[jaw, i, s, j, t, who] of :func:`pair_retention` for part i
     #: at slot s merged first and part j at slot t after it (who 0: i's share, 1: j's share)
-    pairs: np.ndarray | None = None
+    pairs: np.ndarray
+    #: (2, N, K, N, K) the better of the two orders of each slot pair, of the mean of both shares
+    pair_best: np.ndarray
 
 
 @dataclass
@@ -337,7 +339,7 @@ class MultiFunctionFingerEnv(gym.Env):
 
     The pairwise figures behind ``action_features`` come from
     :func:`gafd.multifunction.pair_retention` on every two candidates of two parts (both orders,
-    both jaws): the exact two-part merge's Ap after / Ap before, without epsilon, about 0.2-0.6 s
+    both jaws): the exact two-part merge's Ap after / Ap before, without epsilon, 0.1-0.3 s
     per task of 2-3 parts and K = 4 (cached with the task). With three or more parts they are
     a pairwise view of the merge, not the merge itself.
 
@@ -590,7 +592,6 @@ class MultiFunctionFingerEnv(gym.Env):
         t1 = time.perf_counter()
         names = prepared.names
         cands = [self._candidates(prepared, n, self._candidate_key(cfg, n)) for n in names]
-        t2 = time.perf_counter()
         N, K = self.max_parts, self.k
         cand_obs = np.zeros((N, K, _FC), np.float32)
         part_obs = np.zeros((N, _FP), np.float32)
@@ -612,8 +613,10 @@ class MultiFunctionFingerEnv(gym.Env):
             ])
             part_obs[i] = np.clip(f, self._lo_p, self._hi_p)
         pairs = self._pair_shares(prepared, names, cands)
+        keep = 0.5 * (pairs[..., 0] + pairs[..., 1])  # (2, N, K, N, K)
+        pair_best = np.maximum(keep, keep.transpose(0, 3, 4, 1, 2))  # either order
         t2 = time.perf_counter()
-        task = _Task(key, cfg, prepared, names, cands, eps_best, cand_obs, part_obs, t1 - t0, t2 - t1, pairs)
+        task = _Task(key, cfg, prepared, names, cands, eps_best, cand_obs, part_obs, t1 - t0, t2 - t1, pairs, pair_best)
         _put(_TASKS, key, task, _TASK_CACHE_SIZE)
         return task
 
@@ -658,8 +661,7 @@ class MultiFunctionFingerEnv(gym.Env):
             ns = len(t.candidates[p])
             if ns == 0:
                 return f
-            keep = 0.5 * (R[..., 0] + R[..., 1])                      # (2, N, K, N, K)
-            best = np.maximum(keep, keep.transpose(0, 3, 4, 1, 2))   # either order
+            best = t.pair_best
             f[:ns, 0] = t.cand_obs[p, :ns, 1]
             f[:ns, 1] = t.cand_obs[p, :ns, 3]
             chosen = [q for q in range(p) if t.candidates[q]]

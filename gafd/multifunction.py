@@ -45,6 +45,7 @@ from gafd.fingertip import (
     Fingertip,
     FingertipParams,
     PartSurface,
+    build_fingertip,
     carve_surface,
     cast_part,
     face_grid,
@@ -495,14 +496,9 @@ def merge(
 
 
 def _own_ap(mesh_g: trimesh.Trimesh, grasp: GraspSet, j: int, fp: FingertipParams) -> float:
-    """Ap of a part on its own fingertip of jaw j (as :func:`gafd.fingertip.build_fingertip`), mm^2."""
-    c_yz, u_c = jaw_contact(grasp, j)
-    y, z, _ = face_grid(c_yz, fp, table_z(grasp) + fp.min_height_above_table_mm)
-    h = cast_part(mesh_g, j, y, z).u_hit
-    u_front = u_c + fp.imprint_mm
-    s = np.maximum(carve_surface(h, u_front, fp.res_mm), u_front - fp.tip_thickness_mm + fp.min_floor_mm)
-    t = touch_mask(s, h, fp.contact_tol_mm)
-    return float(node_weights(len(y), len(z), fp.res_mm)[t[0]].sum()) if t is not None else 0.0
+    """Ap of a part on its own fingertip of jaw j (the ``ap_before`` of :func:`merge`), mm^2."""
+    # build_fingertip reads its world-frame ``part`` only to make ``mesh_g``, which is given here
+    return build_fingertip(mesh_g, grasp, j, fp, mesh_g=mesh_g).projected_area_mm2()
 
 
 def pair_retention(

@@ -190,14 +190,13 @@ def contact_nodes(design, name: str, jaw: str) -> np.ndarray:
     """(ny, nz) bool: the merged fingertip nodes of ``jaw`` that touch part ``name`` when that jaw
     closes on it (the contact :func:`gafd.multifunction.jaw_contacts_after` measures)."""
     from gafd.fingertip import cast_part, part_in_gripper_frame
+    from gafd.multifunction import touch_mask
 
     tip = design.merged.fingertip(jaw)
     pd = design.parts[name]
     ps = cast_part(part_in_gripper_frame(design.prepared.parts[name].part.mesh, pd.grasp), tip.jaw, tip.y, tip.z)
-    gap = np.where(np.isfinite(ps.u_hit - tip.surface), ps.u_hit - tip.surface, np.inf)
-    if not np.isfinite(gap).any():
-        return np.zeros(gap.shape, bool)
-    return gap <= gap.min() + tip.contact_tol_mm
+    touch = touch_mask(tip.surface, ps.u_hit, tip.contact_tol_mm)
+    return np.zeros(tip.surface.shape, bool) if touch is None else touch[0]
 
 
 def render_contact_maps(designs: Mapping[str, object], path: Path | str, title: str = "") -> Path:

@@ -218,8 +218,7 @@ def test_compare_in_two_processes_gives_the_same_files_as_in_one(tmp_path):
     kw = dict(episodes=2, seed=1, max_designs=64, k=4, max_parts=3, progress=False, simulate=False)
     one = compare(["baseline", "random", "random_search"], "case_studies", out=tmp_path / "one", jobs=1, n_samples=2, **kw)
     two = compare(["baseline", "random", "random_search"], "case_studies", out=tmp_path / "two", jobs=2, n_samples=2, **kw)
-    strip = lambda r: [{k: v for k, v in t.items()} for t in r["tasks"]]  # noqa: E731
-    assert strip(one) == strip(two)
+    assert one["tasks"] == two["tasks"]
     for n in ("baseline", "random", "random_search"):
         assert one["policies"][n]["mean_reward"] == two["policies"][n]["mean_reward"]
         assert one["policies"][n]["ci95"] == two["policies"][n]["ci95"]
