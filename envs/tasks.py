@@ -101,6 +101,13 @@ class TaskSet:
         return int(rng.integers(self.size))
 
     def _check_index(self, index: int) -> int:
+        """``index`` as an int; a ConfigError naming the allowed range unless it is an integer
+        (Python or numpy; not a bool, not a float) in 0..size-1."""
+        if isinstance(index, (bool, np.bool_)) or not isinstance(index, (int, np.integer)):
+            raise ConfigError(
+                f"task set {self.name!r}: task_index must be an integer in 0..{self.size - 1}, "
+                f"got {type(index).__name__} {index!r:.60}"
+            )
         i = int(index)
         if not 0 <= i < self.size:
             raise ConfigError(f"task set {self.name!r}: task_index {index} out of range (0..{self.size - 1})")
