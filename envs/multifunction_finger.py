@@ -10,6 +10,7 @@ import dataclasses
 import hashlib
 import inspect
 import math
+import os
 import time
 import warnings
 from collections import OrderedDict
@@ -311,9 +312,16 @@ class MultiFunctionFingerEnv(gym.Env):
     | grasp (one step per part) | use the part's grasp slot ``a`` (slot 0 = best epsilon) | ``a`` < number of distinct grasp sets of the part (only ``a = 0`` when it has none) |
     | left, right (``n - 1`` steps each) | the part with task index ``a`` comes next in this finger's order (first = main fingertip) | ``a`` < n and the part is not placed yet |
 
-    An episode of ``n`` parts has ``3n - 2`` steps. A masked action raises
-    :class:`gafd.errors.InvalidAction` (``invalid_action="raise"``, default) or ends the episode
-    with ``-invalid_action_penalty`` (``"penalize"``). An action outside the space always raises.
+    An episode of ``n`` parts has ``3n - 2`` steps. Every action inside the space is accepted:
+    by default (``invalid_action="penalize"``) a masked action ends the episode at once with
+    reward ``-invalid_action_penalty`` (see Rewards and Episode End), so that
+    ``gymnasium.utils.env_checker.check_env`` and other callers of ``action_space.sample()``
+    never fail; ``invalid_action="raise"`` (for debugging a policy) raises
+    :class:`gafd.errors.InvalidAction` instead and leaves the state unchanged. An action outside
+    the space (a float, even ``2.0``; a string; an array of shape other than ``()``; an integer
+    outside ``0..max(K, N) - 1``; and a bool, which Python counts as an int) is a programming
+    error and always raises :class:`gafd.errors.InvalidAction` naming what it got and the
+    allowed range. Python ints, numpy integer scalars and 0-d integer arrays are accepted.
 
     ## Observation Space
 
@@ -354,7 +362,7 @@ class MultiFunctionFingerEnv(gym.Env):
     | ``reward_epsilon`` | ``epsilon`` x mean over parts of clip(epsilon_final / best own-fingertip epsilon among the part's slots, 0, 1) |
     | ``reward_success`` | ``success`` x MuJoCo pick success rate (0 when ``simulate=False``) |
     | ``reward_collision_free`` | ``collision_free`` x fraction of parts the clash check passes (0 when ``clash=False``) |
-    | ``reward_penalty`` | ``-infeasible_penalty`` when no finger can be built (a part without a grasp set, a merge or body that cannot be made; the other terms are then 0), ``-invalid_action_penalty`` for a refused action, else 0 |
+    | ``reward_penalty`` | ``-infeasible_penalty`` when no finger can be built (a part without a grasp set, a merge or body that cannot be made; the other terms are then 0), ``-invalid_action_penalty`` on a masked action (``invalid_action="penalize"``, the default; the other terms are then 0 and no design is built), else 0 |
 
     ## Starting State
 
@@ -365,10 +373,14 @@ class MultiFunctionFingerEnv(gym.Env):
 
     ## Episode End
 
-    Terminated on the step of the last decision (or on a refused action with
-    ``invalid_action="penalize"``). Never truncated (an episode has at most ``3 max_parts - 2``
-    steps). The final ``info`` holds ``design`` (the ``report.json`` content, figures only, no
-    timings), ``feasible``, ``reasons``, ``built``, ``epsilon_score``, ``collision_free_rate``,
+    Terminated on the step of the last decision, or on a masked action with
+    ``invalid_action="penalize"`` (the default). Never truncated (an episode has at most
+    ``3 max_parts - 2`` steps). After a masked action the final ``info`` holds
+    ``invalid_action`` (why: the action, the phase, the part or order position and the valid
+    actions), ``reasons`` (``[invalid_action]``), ``built = feasible = False``, ``reward_penalty
+    = -invalid_action_penalty``, the other reward terms 0, and ``phase = "done"``; nothing is
+    built and nothing is saved. Otherwise the final ``info`` holds ``design`` (the
+    ``report.json`` content, figures only, no timings), ``feasible``, ``reasons``, ``built``, ``epsilon_score``, ``collision_free_rate``,
     ``success_rate``, ``simulated`` and, with ``options={"save_design": DIR}`` on reset,
     ``saved_design`` (the folder, written as ``gafd design`` writes it).
 
@@ -385,7 +397,7 @@ class MultiFunctionFingerEnv(gym.Env):
     | ``simulate`` | bool | False | run the MuJoCo pick on the final step (``gafd.pipeline.simulate_design``); switch it later with ``set_simulate`` |
     | ``clash`` | bool | True | run the clash check on the final step |
     | ``reward`` | path or mapping | ``configs/env/reward.yaml`` | reward weights (:class:`RewardWeights`) |
-    | ``invalid_action`` | ``"raise"`` or ``"penalize"`` | ``"raise"`` | what a masked action does |
+    | ``invalid_action`` | ``"penalize"`` or ``"raise"`` | ``"penalize"`` | what a masked action does: end the episode with ``-invalid_action_penalty``, or raise :class:`gafd.errors.InvalidAction` (debugging) |
     | ``render_mode`` | ``None`` or ``"rgb_array"`` | None | ``"rgb_array"``: side views of every part with its chosen grasp, and the fingers once built |
 
     ## Version History
@@ -394,6 +406,15 @@ class MultiFunctionFingerEnv(gym.Env):
       from the merged fingers' epsilon, the clash check and optionally the MuJoCo pick).
     * v0 (update): ``action_features`` added to the observation (the pairwise merge shares);
       checkpoints trained on the older observation do not load.
+    * v0 (contract fix): every action inside the action space is accepted. The default of
+      ``invalid_action`` is now ``"penalize"`` (was ``"raise"``, which made ``check_env`` with
+      the default arguments fail whenever ``action_space.sample()`` drew a masked action); a
+      masked action ends the episode with ``-invalid_action_penalty`` and ``info["invalid_action"]``.
+      Actions outside the space (floats such as ``2.0``, shape-``(1,)`` arrays, lists) and bad
+      reset options (a ``task_index`` that is not an integer in range, a non-path
+      ``save_design``, an unknown key, ``task`` with ``task_index``) raise a clear
+      :class:`gafd.errors.InvalidAction` / :class:`gafd.errors.ConfigError` before any state
+      changes. Observation, action space and reward of valid episodes are unchanged.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 1}
@@ -408,7 +429,7 @@ class MultiFunctionFingerEnv(gym.Env):
         simulate: bool = False,
         clash: bool = True,
         reward: str | Path | Mapping | RewardWeights | None = None,
-        invalid_action: str = "raise",
+        invalid_action: str = "penalize",
         render_mode: str | None = None,
     ) -> None:
         if not (isinstance(max_parts, (int, np.integer)) and 1 <= int(max_parts) <= 8):
@@ -701,26 +722,21 @@ class MultiFunctionFingerEnv(gym.Env):
         Options:
             task: a :class:`DesignConfig`, or the name / path of a design config, to use instead of
                 drawing one.
-            task_index: the index of the task in the task set to use.
-            save_design: a folder; on the final step the design is written there as ``gafd
-                design`` writes it (``info["saved_design"]``).
+            task_index: the index of the task in the task set to use (an integer, Python or numpy,
+                in ``0..len(task_set) - 1``; not with ``task``).
+            save_design: a folder (str or path); on the final step the design is written there as
+                ``gafd design`` writes it (``info["saved_design"]``).
+
+        An option whose value is None counts as not given. A bad option raises
+        :class:`gafd.errors.ConfigError` naming it and what it accepts, before the seed or the
+        state changes.
         """
-        super().reset(seed=seed)
-        options = dict(options or {})
-        unknown = set(options) - {"task", "task_index", "save_design"}
-        if unknown:
-            raise ConfigError(f"reset options {sorted(unknown)} unknown; allowed: task, task_index, save_design")
         t0 = time.perf_counter()
+        options, cfg, index = self._check_options(options)
+        super().reset(seed=seed)
         self._reset_state()
-        if options.get("task") is not None:
-            cfg = options["task"]
-            if not isinstance(cfg, DesignConfig):
-                cfg = load_design_config(cfg)
+        if cfg is not None:
             task = self._load_task(cfg)
-            index = -1
-        elif options.get("task_index") is not None:
-            index = int(options["task_index"])
-            task = self._load_task(self.task_set.task(index))
         else:
             task = None
             tries = 20 if self.task_set.resample_infeasible else 1
@@ -742,10 +758,39 @@ class MultiFunctionFingerEnv(gym.Env):
         self._task_index = index
         self._choice = [-1] * len(task.names)
         self._done = False
-        if options.get("save_design") is not None:
+        if "save_design" in options:
             self._save_dir = Path(options["save_design"])
         self.last_timing = {"reset_s": time.perf_counter() - t0}
         return self._obs(), self._info()
+
+    def _check_options(self, options: Any) -> tuple[dict[str, Any], DesignConfig | None, int]:
+        """(the reset options without their None values, the task they name or None, its index in
+        the task set or -1), or a ConfigError naming the option and what it accepts; called before
+        anything of the environment's state changes."""
+        if options is None:
+            return {}, None, -1
+        if not isinstance(options, Mapping):
+            raise ConfigError(f"reset options must be a dict (keys: task, task_index, save_design) or None, got {type(options).__name__} {options!r:.60}")
+        unknown = [k for k in options if k not in ("task", "task_index", "save_design")]
+        if unknown:
+            raise ConfigError(f"reset options {', '.join(sorted(map(repr, unknown)))} unknown; allowed: task, task_index, save_design")
+        out = {k: v for k, v in options.items() if v is not None}
+        if "task" in out and "task_index" in out:
+            raise ConfigError("reset options task and task_index both given: give one of them")
+        if "save_design" in out and not isinstance(out["save_design"], (str, os.PathLike)):
+            v = out["save_design"]
+            raise ConfigError(f"reset option save_design must be a folder path (str or os.PathLike), got {type(v).__name__} {v!r:.60}")
+        cfg, index = None, -1
+        if "task" in out:
+            cfg = out["task"]
+            if not isinstance(cfg, (DesignConfig, str, os.PathLike)):
+                raise ConfigError(f"reset option task must be a DesignConfig or the name / path of a design config, got {type(cfg).__name__} {cfg!r:.60}")
+            if not isinstance(cfg, DesignConfig):
+                cfg = load_design_config(cfg)
+        elif "task_index" in out:
+            cfg = self.task_set.task(out["task_index"])  # checks the type and range (ConfigError)
+            index = int(out["task_index"])
+        return out, cfg, index
 
     def step(self, action):
         task = self._require_task()
@@ -761,7 +806,7 @@ class MultiFunctionFingerEnv(gym.Env):
             self._phase = 3
             info = self._info()
             pen = -float(self.weights.invalid_action_penalty)
-            info.update({"reward_penalty": pen, "invalid_action": msg})
+            info.update({"reward_penalty": pen, "invalid_action": msg, "built": False, "feasible": False, "reasons": [msg]})
             return self._obs(), pen, True, False, info
         self._steps += 1
         n = len(task.names)
@@ -798,15 +843,24 @@ class MultiFunctionFingerEnv(gym.Env):
             self._pos = 0
 
     def _action_int(self, action) -> int:
-        try:
-            arr = np.asarray(action)
-            if arr.size != 1 or not (np.issubdtype(arr.dtype, np.integer) or (np.issubdtype(arr.dtype, np.floating) and float(arr) == int(arr))):
-                raise ValueError
-            a = int(arr.reshape(()))
-        except (TypeError, ValueError):
-            raise InvalidAction(f"action must be one integer in 0..{self.n_actions - 1}, got {action!r}") from None
-        if not 0 <= a < self.n_actions:
-            raise InvalidAction(f"action {a} is outside the action space Discrete({self.n_actions}) (valid: 0..{self.n_actions - 1})")
+        """``action`` as an int in 0..n_actions-1, or InvalidAction saying what it was.
+
+        Accepted: a Python int, a numpy integer scalar of any width (signed or not) or a 0-d
+        integer array, in range; that is every member of ``Discrete(n_actions)`` but ``True`` /
+        ``False`` (a bool is an int to Python, never a meant action). Floats (even 2.0), strings,
+        arrays of another shape and out-of-range integers raise.
+        """
+        n = self.n_actions
+        space = f"the action space Discrete({n}) (an integer in 0..{n - 1})"
+        if isinstance(action, np.ndarray) and action.shape == () and np.issubdtype(action.dtype, np.integer):
+            action = action[()]
+        if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)):
+            what = (f"an array of shape {action.shape} and dtype {action.dtype}" if isinstance(action, np.ndarray)
+                    else f"{type(action).__name__} {action!r:.60}")
+            raise InvalidAction(f"action must be one integer of {space}, got {what}")
+        a = int(action)
+        if not 0 <= a < n:
+            raise InvalidAction(f"action {a!r:.60} is outside {space}")
         return a
 
     def _masked_message(self, a: int, mask: np.ndarray) -> str:

@@ -3,7 +3,7 @@
 #                              + success * (MuJoCo pick success rate; 0 when simulate=False)
 #                              + collision_free * (collision-free rate of the clash check)
 #                              - infeasible_penalty   when no finger could be built
-#                              - invalid_action_penalty  when invalid_action="penalize" refuses an action
+#                              - invalid_action_penalty  on a masked action (invalid_action="penalize", the default)
 epsilon: 1.0
 success: 1.0
 collision_free: 0.5
