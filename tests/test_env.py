@@ -215,13 +215,14 @@ def _masked_actions_raise(env, rng):
         env.step(0)
 
 
-def test_masked_actions_raise(cs_env):
-    _masked_actions_raise(cs_env, np.random.default_rng(2))
+def test_masked_actions_raise():
+    env = MultiFunctionFingerEnv("case_studies", invalid_action="raise")  # the default penalizes
+    _masked_actions_raise(env, np.random.default_rng(2))
 
 
 @pytest.mark.slow
 def test_masked_actions_raise_three_parts():
-    env = MultiFunctionFingerEnv(small_procedural(n_parts=(3, 3)), clash=False)
+    env = MultiFunctionFingerEnv(small_procedural(n_parts=(3, 3)), clash=False, invalid_action="raise")
     _masked_actions_raise(env, np.random.default_rng(3))
     assert env.n_parts == 3
 
