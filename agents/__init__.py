@@ -5,9 +5,10 @@
 
 from pathlib import Path
 
-#: the shipped MaskablePPO checkpoint (``gafd train`` writes one like it; see its README.md)
+#: the shipped MaskablePPO policy, a safe policy file (tensors and JSON, see ``agents.checkpoint``;
+#: ``gafd train`` writes one like it; see its README.md)
 CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
-DEFAULT_CHECKPOINT = CHECKPOINT_DIR / "ppo_gafd.zip"
+DEFAULT_CHECKPOINT = CHECKPOINT_DIR / "ppo_gafd.pt"
 #: training config shipped with the repository
 TRAIN_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "train" / "ppo.yaml"
 

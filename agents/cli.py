@@ -1,4 +1,4 @@
-"""``gafd train`` and ``gafd compare`` (registered through the ``gafd.commands`` entry point)."""
+"""``gafd train``, ``gafd compare`` and ``gafd convert-checkpoint`` (registered through the ``gafd.commands`` entry point)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,15 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from agents.train import train
 
     run = train(args.config, out_dir=args.out, total_timesteps=args.timesteps, max_wall_minutes=args.max_minutes, seed=args.seed)
-    print(f"model: {run / 'ppo_gafd.zip'}")
+    print(f"model: {run / 'ppo_gafd.pt'}")
+    return 0
+
+
+def _cmd_convert(args: argparse.Namespace) -> int:
+    from agents.checkpoint import convert_sb3_zip
+
+    dst = convert_sb3_zip(args.src, args.dst, trust_pickle=args.trust_pickle, force=args.force)
+    print(f"wrote {dst}")
     return 0
 
 
@@ -28,6 +36,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         names, args.tasks, episodes=args.episodes, seed=args.seed, out=args.out, checkpoint=args.checkpoint,
         max_designs=args.max_designs, k=args.k, max_parts=args.max_parts, save_designs=args.save_designs,
         progress=not args.quiet, n_samples=args.samples, simulate=args.simulate, jobs=args.jobs,
+        trust_pickle=args.trust_pickle,
     )
     print(res["markdown"])
     print(f"wrote {args.out}/results.json, results.md and plots")
@@ -51,7 +60,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--episodes", type=int, default=20, help="number of tasks (one episode per policy each)")
     c.add_argument("--seed", type=int, default=0, help="seed of the task draw and of the random policy")
     c.add_argument("--out", required=True, help="output folder")
-    c.add_argument("--checkpoint", default=None, help="PPO checkpoint (default agents/checkpoints/ppo_gafd.zip)")
+    c.add_argument("--checkpoint", default=None, help="PPO policy file (default agents/checkpoints/ppo_gafd.pt)")
+    c.add_argument("--trust-pickle", action="store_true",
+                   help="also accept a stable-baselines3 zip as --checkpoint: it is unpickled, which runs any code it holds (trusted files only)")
     c.add_argument("--max-designs", type=int, default=256, help="the oracle searches tasks with at most this many designs")
     c.add_argument("--k", type=int, default=None, help="grasp slots per part (default: the checkpoint's, else 4)")
     c.add_argument("--max-parts", type=int, default=None, help="max parts (default: the checkpoint's, else 3)")
@@ -62,3 +73,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--jobs", type=int, default=1, help="worker processes (tasks in parallel; same results for any number)")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(func=_cmd_compare)
+
+    v = sub.add_parser("convert-checkpoint", help="convert a stable-baselines3 MaskablePPO zip into a safe GAFD policy file (.pt)")
+    v.add_argument("src", help="the SB3 zip (e.g. a run's eval/best_model.zip); its env settings come from SRC's stem + .json if present")
+    v.add_argument("dst", nargs="?", default=None, help="the policy file to write (default: SRC with the suffix .pt)")
+    v.add_argument("--trust-pickle", action="store_true", help="required: reading the zip unpickles it, which runs any code it holds")
+    v.add_argument("--force", action="store_true", help="replace an existing DST")
+    v.set_defaults(func=_cmd_convert)

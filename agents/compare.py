@@ -97,17 +97,18 @@ def _run_task(env, pols: dict, names: list[str], i: int) -> tuple[dict[str, Any]
 _WORKER: dict[str, Any] = {}
 
 
-def _make_policies(policies, seed, checkpoint, max_designs, n_samples) -> dict:
+def _make_policies(policies, seed, checkpoint, max_designs, n_samples, trust_pickle=False) -> dict:
     from agents.policies import make_policy
 
-    return {n: make_policy(n, seed=seed, checkpoint=checkpoint, max_designs=max_designs, n_samples=n_samples) for n in policies}
+    return {n: make_policy(n, seed=seed, checkpoint=checkpoint, max_designs=max_designs, n_samples=n_samples, trust_pickle=trust_pickle)
+            for n in policies}
 
 
-def _init_worker(policies, tasks, env_kw, seed, checkpoint, max_designs, n_samples) -> None:
+def _init_worker(policies, tasks, env_kw, seed, checkpoint, max_designs, n_samples, trust_pickle=False) -> None:
     from agents.train import _single_thread, make_env
 
     _single_thread()
-    pols = _make_policies(policies, seed, checkpoint, max_designs, n_samples)
+    pols = _make_policies(policies, seed, checkpoint, max_designs, n_samples, trust_pickle)
     _WORKER.update(env=make_env(tasks, env_kw), pols=pols, names=[n for n in ORDER if n in pols])
 
 
@@ -209,8 +210,11 @@ def _fmt(x: float) -> str:
 def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 0, out: str | Path = "compare-out",
             checkpoint: str | Path | None = None, max_designs: int = 256, k: int | None = None, max_parts: int | None = None,
             save_designs: int = 0, progress: bool = True, n_samples: int = 8, simulate: bool | None = None,
-            jobs: int = 1) -> dict[str, Any]:
+            jobs: int = 1, trust_pickle: bool = False) -> dict[str, Any]:
     """Run the policies on the same ``episodes`` tasks of ``tasks``; write results.json/.md and plots.
+
+    ``trust_pickle``: accept a stable-baselines3 zip as ``checkpoint`` (unpickled on load: it can
+    run code; by default only GAFD's safe policy files are read, see :mod:`agents.checkpoint`).
 
     ``jobs`` > 1 runs tasks in that many worker processes (each with its own environment and
     policies); every policy's result on a task does not depend on which process ran it (the
@@ -226,7 +230,7 @@ def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 
         raise ConfigError(f"unknown policies {bad}: use {', '.join(ORDER)}")
     if len(set(policies)) != len(policies):
         raise ConfigError(f"--policies lists a policy twice: {policies}")
-    pols = _make_policies(policies, seed, checkpoint, max_designs, n_samples)
+    pols = _make_policies(policies, seed, checkpoint, max_designs, n_samples, trust_pickle)
     env_kw: dict[str, Any] = {"k": 4, "max_parts": 3}
     lc = None
     ppo_name = next((n for n in ("ppo", "ppo_search") if n in pols), None)
@@ -272,7 +276,7 @@ def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 
 
         from concurrent.futures.process import BrokenProcessPool
 
-        init = (list(policies), tasks, env_kw, seed, None if checkpoint is None else str(checkpoint), max_designs, n_samples)
+        init = (list(policies), tasks, env_kw, seed, None if checkpoint is None else str(checkpoint), max_designs, n_samples, trust_pickle)
         tries: dict[int, int] = {}
         todo = list(range(len(idx)))
         while todo:

@@ -36,10 +36,12 @@ def card(cp_dir: Path, notes: Path | None = None) -> str:
     p = c["ppo"]
     v = meta["versions"]
     lines = [
-        "# Model card: `ppo_gafd.zip` (MaskablePPO, gafd/MultiFunctionFinger-v0)", "",
-        "Load with `agents.policies.PPOPolicy.load(\"agents/checkpoints/ppo_gafd.zip\")`; the env settings it needs are in "
-        "`ppo_gafd.json` (`env`). `learning_curve.csv` is what `gafd compare` plots. This card is written by "
-        "`python -m agents.model_card` from those files and the `eval_*/` folders.", "",
+        "# Model card: `ppo_gafd.pt` (MaskablePPO, gafd/MultiFunctionFinger-v0)", "",
+        "Load with `agents.policies.PPOPolicy.load(\"agents/checkpoints/ppo_gafd.pt\")`. The file holds only tensors and JSON "
+        "(see `agents/checkpoint.py`): the policy's weights and the spec that rebuilds it, with the env settings it needs; "
+        "nothing in it runs on load. `ppo_gafd.json` holds the training metadata (and the same `env`). `learning_curve.csv` "
+        "is what `gafd compare` plots. This card is written by `python -m agents.model_card` from those files and the "
+        "`eval_*/` folders.", "",
         "## Training", "", "| item | value |", "|---|---|",
         f"| algorithm | sb3-contrib MaskablePPO, `MultiInputPolicy`, net_arch {p['net_arch']}, lr {p['learning_rate']}, n_steps {p['n_steps']} x "
         f"{c['n_envs']} envs, batch {p['batch_size']}, epochs {p['n_epochs']}, gamma {p['gamma']}, gae_lambda {p['gae_lambda']}, "
@@ -80,7 +82,7 @@ def card(cp_dir: Path, notes: Path | None = None) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--checkpoint", default=str(CHECKPOINT_DIR), help="folder with ppo_gafd.zip / .json and eval_*/")
+    ap.add_argument("--checkpoint", default=str(CHECKPOINT_DIR), help="folder with ppo_gafd.pt / .json and eval_*/")
     ap.add_argument("--notes", default=None, help="a Markdown file appended as is")
     args = ap.parse_args()
     d = Path(args.checkpoint)

@@ -12,7 +12,8 @@ policy built to decide (1 for a policy that just acts; the oracle's enumeration 
   orders of the current task, each complete design scored by the environment's own reward on a
   second environment with the same settings; falls back to the baseline (and says so in
   ``too_large``) when the task has more than ``max_designs`` designs.
-* :class:`PPOPolicy`: a MaskablePPO (sb3-contrib) checkpoint, deterministic, with masks.
+* :class:`PPOPolicy`: a MaskablePPO (sb3-contrib) policy read from a safe policy file
+  (:mod:`agents.checkpoint`), deterministic, with masks.
 * :class:`SearchPolicy` (``ppo_search``, ``random_search``): proposes ``n_samples`` complete
   designs (for ``ppo_search``: the checkpoint's greedy decisions, then decisions sampled from its
   masked action distribution; for ``random_search``: uniform random decisions), scores each with
@@ -272,31 +273,48 @@ class OraclePolicy(Policy):
 
 
 class PPOPolicy(Policy):
-    """A trained MaskablePPO checkpoint (MultiInputPolicy), deterministic prediction with masks."""
+    """A trained MaskablePPO policy (MultiInputPolicy), deterministic prediction with masks.
+
+    Read from a GAFD policy file (:mod:`agents.checkpoint`: tensors and JSON, nothing that runs
+    code); a stable-baselines3 zip only with ``trust_pickle=True``. ``policy`` is the rebuilt
+    sb3-contrib policy module, ``meta`` the training metadata (the JSON file beside the checkpoint
+    with its stem, as ``gafd train`` writes it; its ``env`` is the policy file's).
+    """
 
     name = "ppo"
 
-    def __init__(self, model, meta: dict | None = None, path: str | None = None) -> None:
+    def __init__(self, policy, meta: dict | None = None, path: str | None = None) -> None:
         super().__init__()
-        self.model = model
+        self.policy = policy
         self.meta = meta or {}
         self.path = path
 
     @classmethod
-    def load(cls, path: str | Path) -> "PPOPolicy":
-        from sb3_contrib import MaskablePPO
+    def load(cls, path: str | Path, *, trust_pickle: bool = False) -> "PPOPolicy":
+        """The policy in ``path`` (a policy file, or a folder holding ``ppo_gafd.pt``).
+
+        A stable-baselines3 zip (or a folder holding only ``ppo_gafd.zip``) is refused with a
+        :class:`~gafd.errors.CheckpointError` unless ``trust_pickle`` (it is unpickled on load).
+        """
+        from agents.checkpoint import load_policy
 
         p = Path(path)
         if p.is_dir():
-            p = p / "ppo_gafd.zip"
-        if not p.exists() and p.with_suffix(".zip").exists():
-            p = p.with_suffix(".zip")
+            p = next((p / n for n in ("ppo_gafd.pt", "ppo_gafd.zip") if (p / n).exists()), p / "ppo_gafd.pt")
         if not p.exists():
             raise ConfigError(f"PPO checkpoint {path} not found (train one with `gafd train`)")
-        model = MaskablePPO.load(str(p), device="cpu")
         meta_path = p.with_suffix(".json")
-        meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
-        return cls(model, meta, str(p))
+        try:
+            meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise ConfigError(f"{meta_path}: not valid JSON ({' '.join(str(e).split())})") from None
+        if not isinstance(meta, dict) or not isinstance(meta.get("env", {}), dict):
+            raise ConfigError(f"{meta_path}: must be a JSON object whose 'env' is an object")
+        lp = load_policy(p, trust_pickle=trust_pickle, env=meta.get("env"))
+        if lp.source_format != "sb3-zip" and "env" in meta and lp.env != meta["env"]:
+            raise ConfigError(f"{meta_path}'s env {meta['env']} differs from the env recorded in the policy file {p}: {lp.env}")
+        meta = {**meta, "env": lp.env}
+        return cls(lp.policy, meta, str(p))
 
     @property
     def env_kwargs(self) -> dict:
@@ -305,7 +323,7 @@ class PPOPolicy(Policy):
 
     def reset(self, env) -> None:
         super().reset(env)
-        want, got = self.model.observation_space, env.observation_space
+        want, got = self.policy.observation_space, env.observation_space
         if hasattr(want, "spaces") and hasattr(got, "spaces"):
             for key, sp in want.spaces.items():
                 if key not in got.spaces or got.spaces[key].shape != sp.shape:
@@ -316,7 +334,7 @@ class PPOPolicy(Policy):
                     )
 
     def predict(self, obs, action_masks) -> int:
-        a, _ = self.model.predict(obs, action_masks=np.asarray(action_masks, bool), deterministic=True)
+        a, _ = self.policy.predict(obs, action_masks=np.asarray(action_masks, bool), deterministic=True)
         return self._check(int(np.asarray(a).reshape(())), action_masks, self.name)
 
 
@@ -367,7 +385,7 @@ class SearchPolicy(Policy):
     def _probs(self, obs, mask: np.ndarray) -> np.ndarray:
         import torch
 
-        pol = self.ppo.model.policy
+        pol = self.ppo.policy
         with torch.no_grad():
             t, _ = pol.obs_to_tensor(obs)
             dist = pol.get_distribution(t, action_masks=mask[None, :])
@@ -429,8 +447,11 @@ POLICY_NAMES = ("baseline", "ppo", "ppo_search", "random", "random_search", "ora
 
 
 def make_policy(name: str, *, seed: int = 0, checkpoint: str | Path | None = None, max_designs: int = 256,
-                n_samples: int = 8) -> Policy:
-    """A policy by name: baseline, ppo, ppo_search, random, random_search, oracle."""
+                n_samples: int = 8, trust_pickle: bool = False) -> Policy:
+    """A policy by name: baseline, ppo, ppo_search, random, random_search, oracle.
+
+    ``trust_pickle``: let ``ppo`` / ``ppo_search`` read a stable-baselines3 zip checkpoint (it is
+    unpickled, which runs any code it carries; see :mod:`agents.checkpoint`)."""
     if name == "baseline":
         return BaselinePolicy()
     if name == "random":
@@ -440,7 +461,7 @@ def make_policy(name: str, *, seed: int = 0, checkpoint: str | Path | None = Non
     if name in ("ppo", "ppo_search"):
         from agents import DEFAULT_CHECKPOINT
 
-        ppo = PPOPolicy.load(checkpoint or DEFAULT_CHECKPOINT)
+        ppo = PPOPolicy.load(checkpoint or DEFAULT_CHECKPOINT, trust_pickle=trust_pickle)
         return ppo if name == "ppo" else SearchPolicy("ppo", n_samples, seed=seed, ppo=ppo)
     if name == "random_search":
         return SearchPolicy("random", n_samples, seed=seed)

@@ -2,9 +2,13 @@
 
 The run writes, under ``out_dir/<timestamp>/``: TensorBoard logs (``tb/``), one Monitor CSV per
 worker (``monitor/``), the periodic evaluation on the validation pool (``eval/evaluations.npz``
-and ``eval/best_model.zip``), checkpoints (``checkpoints/``), the final model ``ppo_gafd.zip`` with
-its metadata ``ppo_gafd.json`` (config, seeds, library versions, wall time, steps) and
-``learning_curve.csv`` (what ``gafd compare`` plots).
+and ``eval/best_model.zip``), checkpoints (``checkpoints/``), the final policy ``ppo_gafd.pt``
+(the safe format of :mod:`agents.checkpoint`: tensors and JSON) with its metadata
+``ppo_gafd.json`` (config, seeds, library versions, wall time, steps) and ``learning_curve.csv``
+(what ``gafd compare`` plots). ``ppo_gafd_sb3.zip`` is the whole final model in
+stable-baselines3's format (optimizer state included) for resuming training; it and the other
+SB3 zips of the run (``eval/best_model.zip``, ``checkpoints/``) are pickles, read by GAFD's
+loaders only with ``--trust-pickle`` (``gafd convert-checkpoint`` turns one into a ``.pt``).
 """
 
 from __future__ import annotations
@@ -277,7 +281,7 @@ def _learning_curve(run: Path) -> list[dict]:
 
 def train(config: str | Path | None = None, *, out_dir: str | Path | None = None, total_timesteps: int | None = None,
           max_wall_minutes: float | None = None, seed: int | None = None) -> Path:
-    """Run one training; returns the run folder (holding ``ppo_gafd.zip``)."""
+    """Run one training; returns the run folder (holding ``ppo_gafd.pt``)."""
     _single_thread()
     cfg, cfg_path = load_train_config(config)
     upd = {k: v for k, v in {"total_timesteps": total_timesteps, "max_wall_minutes": max_wall_minutes, "seed": seed}.items() if v is not None}
@@ -332,7 +336,10 @@ def train(config: str | Path | None = None, *, out_dir: str | Path | None = None
             model.set_env(venv)
             model._last_obs = None  # make learn() reset the new workers
     learn_s = time.perf_counter() - t_learn
-    model.save(str(run / "ppo_gafd.zip"))
+    from agents.checkpoint import save_policy
+
+    save_policy(model.policy, run / "ppo_gafd.pt", env=env_d)
+    model.save(str(run / "ppo_gafd_sb3.zip"))  # for resuming only: a pickle (see the module docstring)
     if restarts and restarts[-1]["timesteps"] == model.num_timesteps:
         _kill(venv)
     else:
