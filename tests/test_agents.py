@@ -249,7 +249,7 @@ def test_model_card_matches_the_shipped_checkpoint_and_evaluations():
     assert f"| steps | {meta['timesteps']} " in shipped
     for d in ("eval_test", "eval_case_studies"):
         res = json.loads((CHECKPOINT_DIR / d / "results.json").read_text())
-        assert res["checkpoint"] == "agents/checkpoints/ppo_gafd.zip"
+        assert res["checkpoint"] == "agents/checkpoints/ppo_gafd.pt"
         for t in res["tasks"]:  # the oracle is an upper bound wherever it searched exhaustively
             if t.get("oracle_exact"):
                 assert all(t["rewards"]["oracle"] >= r - 1e-9 for r in t["rewards"].values()), t["name"]
