@@ -32,7 +32,7 @@ import math
 import os
 import re
 import zipfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -272,7 +272,6 @@ class LoadedPolicy:
     path: Path
     #: "gafd-policy" (the safe format) or "sb3-zip" (loaded with trust_pickle=True)
     source_format: str = "gafd-policy"
-    extra: dict[str, Any] = field(default_factory=dict)
 
     @property
     def env(self) -> dict[str, Any]:
