@@ -22,10 +22,13 @@ import json
 import math
 import os
 import time
+import warnings
 
 import numpy as np
 import pytest
 import trimesh
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from gafd.errors import ConfigError, GafdError, WorkpieceError
 from gafd.sim import (
@@ -253,6 +256,126 @@ def test_corrupt_cache_file_is_rebuilt(tmp_path, monkeypatch):
     assert not g.cache_hit and g.n_pieces > 1
     clear_memory_cache()
     assert collision_geometry(left).cache_hit
+
+
+@pytest.fixture(scope="module")
+def cavity_entry(tmp_path_factory):
+    """(mesh, key, bytes of its valid cache file, the pieces) of a CoACD-decomposed cavity finger."""
+    old = os.environ.get("GAFD_CACHE")
+    os.environ["GAFD_CACHE"] = str(tmp_path_factory.mktemp("entry_cache"))
+    try:
+        clear_memory_cache()
+        left, _ = _cavity_fingers(depth=1.5)
+        g = collision_geometry(left)
+        assert g.method == "coacd" and g.cache_file is not None
+        return left, g.key, g.cache_file.read_bytes(), g.pieces
+    finally:
+        os.environ["GAFD_CACHE"] = old or ""
+        if old is None:
+            del os.environ["GAFD_CACHE"]
+        clear_memory_cache()
+
+
+def _damaged(data: bytes, how: str) -> bytes:
+    if how == "truncated":
+        return data[: len(data) // 2]
+    if how == "bad_crc":  # one byte of the first array's data flipped: the zip's CRC-32 no longer matches
+        i = data.index(b"\x93NUMPY") + 200
+        return data[:i] + bytes([data[i] ^ 0xFF]) + data[i + 1:]
+    if how == "empty":
+        return b""
+    if how == "wrong_arrays":  # a valid npz whose counts do not add up to the vertices
+        import io
+
+        buf = io.BytesIO()
+        np.savez(buf, counts=np.array([5, 5]), vertices=np.zeros((7, 3)), meta=np.asarray("{}"))
+        return buf.getvalue()
+    raise AssertionError(how)
+
+
+@pytest.mark.parametrize("how", ["truncated", "bad_crc", "empty", "wrong_arrays"])
+def test_damaged_cache_entry_is_recomputed_and_rewritten(cavity_entry, how, tmp_path, monkeypatch):
+    left, key, data, pieces = cavity_entry
+    monkeypatch.setenv("GAFD_CACHE", str(tmp_path))
+    clear_memory_cache()
+    path = geometry_mod.cache_dir() / f"{key}.npz"
+    path.parent.mkdir(parents=True)
+    path.write_bytes(_damaged(data, how))
+    assert geometry_mod.read_entry(path) is None
+    g = collision_geometry(left)  # no BadZipFile: recomputed
+    assert not g.cache_hit and g.cache_file == path
+    assert len(g.pieces) == len(pieces)
+    entry = geometry_mod.read_entry(path)  # rewritten, valid
+    assert entry is not None and len(entry[0]) == len(pieces)
+    clear_memory_cache()
+    again = collision_geometry(left)
+    assert again.cache_hit
+    for a, b in zip(again.pieces, pieces):
+        np.testing.assert_array_equal(a, b)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(cut=st.integers(min_value=0, max_value=10**6), pos=st.integers(min_value=0, max_value=10**6),
+       flip=st.integers(min_value=1, max_value=255))
+def test_read_entry_never_raises_on_damaged_bytes(cavity_entry, tmp_path, cut, pos, flip):
+    _, _, data, pieces = cavity_entry
+    bad = bytearray(data[: cut % (len(data) + 1)])
+    if bad:
+        bad[pos % len(bad)] ^= flip
+    path = tmp_path / "entry.npz"
+    path.write_bytes(bytes(bad))
+    entry = geometry_mod.read_entry(path)  # None, or an entry that passed every check
+    if entry is not None:
+        assert all(p.ndim == 2 and p.shape[1] == 3 and len(p) >= 4 and np.all(np.isfinite(p)) for p in entry[0])
+
+
+def test_cache_folder_in_the_way_warns_once(cavity_entry, tmp_path, monkeypatch):
+    left, _, _, pieces = cavity_entry
+    (tmp_path / "coacd").write_text("a file where the cache folder should be")
+    monkeypatch.setenv("GAFD_CACHE", str(tmp_path))
+    clear_memory_cache()
+    other, _ = _cavity_fingers(depth=2.5)
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        g = collision_geometry(left)
+        h = collision_geometry(other)
+    msgs = [str(w.message) for w in rec if "decomposition cache" in str(w.message)]
+    assert len(msgs) == 1 and str(tmp_path / "coacd") in msgs[0] and "not a folder" in msgs[0], msgs
+    assert g.cache_file is None and h.cache_file is None and h.n_pieces > 1
+    assert len(g.pieces) == len(pieces)
+    for a, b in zip(g.pieces, pieces):
+        np.testing.assert_array_equal(a, b)
+    assert (tmp_path / "coacd").read_text().startswith("a file")  # left alone
+
+
+def test_read_only_cache_folder_warns_once(cavity_entry, tmp_path, monkeypatch):
+    """A read-only folder: we run as root, for whom chmod 0o555 does not stop writes, so the
+    write is refused by a patched ``tempfile.mkstemp`` raising EACCES, as it would for a user."""
+    import errno
+
+    left, key, data, pieces = cavity_entry
+    monkeypatch.setenv("GAFD_CACHE", str(tmp_path))
+    clear_memory_cache()
+    folder = geometry_mod.cache_dir()
+    folder.mkdir(parents=True)
+    (folder / f"{key}.npz").write_bytes(data)  # an entry already there is still read
+
+    def refused(*a, **k):
+        raise PermissionError(errno.EACCES, "Permission denied", str(folder))
+
+    monkeypatch.setattr(geometry_mod.tempfile, "mkstemp", refused)
+    other, _ = _cavity_fingers(depth=2.5)
+    third, _ = _cavity_fingers(depth=1.0)
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        hit = collision_geometry(left)
+        g2 = collision_geometry(other)
+        g3 = collision_geometry(third)
+    msgs = [str(w.message) for w in rec if "decomposition cache" in str(w.message)]
+    assert len(msgs) == 1 and "Permission denied" in msgs[0], msgs
+    assert hit.cache_hit and len(hit.pieces) == len(pieces)
+    assert g2.cache_file is None and g3.cache_file is None and g2.n_pieces > 1 and g3.n_pieces > 1
+    assert sorted(p.name for p in folder.iterdir()) == [f"{key}.npz"]
 
 
 # ------------------------------------------------------------------------------ the pick

@@ -24,7 +24,10 @@ Whole meshes (:func:`collision_geometry`):
   (:class:`DecompositionSettings`), cached on disk by a content hash of (vertices, faces,
   settings) under ``$GAFD_CACHE`` (default ``~/.cache/gafd``) in the ``coacd`` sub-folder; files
   are written atomically (temp file in the same folder, then ``os.replace``) so that concurrent
-  runs never read a half-written cache entry.
+  runs never read a half-written cache entry. A damaged entry (truncated, bad CRC, not an npz,
+  wrong arrays) reads as absent and is recomputed and rewritten; a cache folder that cannot be
+  written (a file in its place, read-only) gives one warning and the run goes on without writing
+  to it (:class:`DiskCache`).
 
 CoACD normalises the mesh so that its largest bounding-box extent spans 2 units before it measures
 concavity; its ``threshold`` is therefore a relative error. :class:`DecompositionSettings` takes an
@@ -58,6 +61,8 @@ import tempfile
 import threading
 import time
 import warnings
+import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -69,6 +74,7 @@ from gafd.errors import ConfigError, WorkpieceError
 __all__ = [
     "ConvexPieces",
     "DecompositionSettings",
+    "DiskCache",
     "cache_dir",
     "cache_key",
     "collision_geometry",
@@ -78,6 +84,7 @@ __all__ = [
     "merge_pieces",
     "part_geometry",
     "prism_pieces",
+    "read_entry",
     "split_finger",
 ]
 
@@ -284,6 +291,11 @@ def convex_pieces_of_hull(mesh: trimesh.Trimesh) -> list[np.ndarray]:
 _MEMO: dict[str, list[np.ndarray]] = {}
 _MEMO_LOCK = threading.Lock()
 
+#: what reading a damaged npz can raise: truncated or foreign files (BadZipFile, EOFError,
+#: ValueError), a bad CRC (BadZipFile), a deflated member that does not inflate (zlib.error),
+#: a missing array (KeyError), an unreadable path (OSError)
+_READ_ERRORS = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error)
+
 
 def _save_atomic(path: Path, pieces: list[np.ndarray], meta: dict) -> None:
     """Write ``pieces`` to ``path`` (npz) atomically: temp file in the same folder + os.replace."""
@@ -305,24 +317,90 @@ def _save_atomic(path: Path, pieces: list[np.ndarray], meta: dict) -> None:
         raise
 
 
-def _load(path: Path) -> list[np.ndarray] | None:
+def read_entry(path: Path) -> tuple[list[np.ndarray], dict] | None:
+    """The (pieces, meta) of a cache file, or ``None`` when it is absent or not a valid entry.
+
+    Valid: an npz with ``counts`` (1-D integers, each >= 4: a convex piece has a volume),
+    ``vertices`` (``(sum(counts), 3)`` finite floats, mm) and ``meta`` (a JSON object). Anything
+    else (truncated, bad CRC, not an npz, wrong arrays, object arrays) reads as absent, so the
+    caller recomputes the entry and rewrites it; a cache file is data and never runs as code.
+    """
     try:
         with np.load(path, allow_pickle=False) as z:
-            counts = z["counts"]
-            verts = z["vertices"]
-    except (OSError, ValueError, KeyError, EOFError):
-        return None  # unreadable or foreign file: rebuild (and overwrite atomically)
-    if counts.sum() != len(verts):
+            counts = np.asarray(z["counts"])
+            verts = np.asarray(z["vertices"])
+            meta = json.loads(str(z["meta"][()]))
+    except _READ_ERRORS:
         return None
-    return [p.copy() for p in np.split(verts, np.cumsum(counts)[:-1])] if len(counts) else []
+    if (
+        not isinstance(meta, dict)
+        or counts.ndim != 1 or counts.dtype.kind not in "iu" or np.any(counts < 4)
+        or verts.ndim != 2 or verts.shape[1] != 3 or verts.dtype.kind != "f"
+        or int(counts.sum()) != len(verts) or not np.all(np.isfinite(verts))
+    ):
+        return None
+    pieces = [p.astype(np.float64) for p in np.split(verts, np.cumsum(counts)[:-1])] if len(counts) else []
+    return pieces, meta
 
 
-def _load_meta(path: Path) -> dict | None:
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            return json.loads(str(z["meta"]))
-    except (OSError, ValueError, KeyError, EOFError):
-        return None
+class DiskCache:
+    """The decomposition cache on disk: one ``<key>.npz`` per entry in :func:`cache_dir`.
+
+    Reading never fails: a damaged entry reads as absent (:func:`read_entry`), so the caller
+    recomputes it and :meth:`write` replaces it. A folder that cannot be written (a file in its
+    place, read-only, full) gives one warning per folder and the run goes on without writing to
+    it (entries already there are still read). The folder is looked up on every call
+    (``$GAFD_CACHE`` may change between calls).
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._unwritable: set[str] = set()
+
+    def path(self, key: str) -> Path:
+        """The file of entry ``key``."""
+        return cache_dir() / f"{key}.npz"
+
+    def read(self, key: str) -> tuple[list[np.ndarray], dict] | None:
+        """(pieces, meta) of entry ``key``, or ``None`` when it is absent or damaged."""
+        path = self.path(key)
+        try:
+            if not path.is_file():
+                return None
+        except OSError:
+            return None
+        return read_entry(path)
+
+    def write(self, key: str, pieces: list[np.ndarray], meta: dict) -> Path | None:
+        """Write entry ``key`` atomically; its path, or ``None`` when the folder cannot be written."""
+        path = self.path(key)
+        folder = str(path.parent)
+        with self._lock:
+            if folder in self._unwritable:
+                return None
+        try:
+            _save_atomic(path, pieces, meta)
+        except OSError as e:
+            with self._lock:
+                first = folder not in self._unwritable
+                self._unwritable.add(folder)
+            if first:
+                why = "it is not a folder" if path.parent.exists() and not path.parent.is_dir() else (e.strerror or str(e))
+                warnings.warn(
+                    f"the decomposition cache {folder} cannot be written ({why}); going on "
+                    "without caching convex decompositions (set GAFD_CACHE to a writable folder)",
+                    stacklevel=3,
+                )
+            return None
+        return path
+
+    def forget_unwritable(self) -> None:
+        """Try folders that could not be written again."""
+        with self._lock:
+            self._unwritable.clear()
+
+
+_DISK = DiskCache()
 
 
 def _composite_key(kind: str, mesh: trimesh.Trimesh, params: dict) -> str:
@@ -334,7 +412,7 @@ def _composite_key(kind: str, mesh: trimesh.Trimesh, params: dict) -> str:
 def _composite_cached(key: str, build, use_cache: bool) -> ConvexPieces:
     """A composite result (split finger or part) from the memo / disk cache, else ``build()``."""
     t0 = time.perf_counter()
-    path = cache_dir() / f"{key}.npz"
+    path = _DISK.path(key)
     if use_cache:
         with _MEMO_LOCK:
             memo = _MEMO.get(key)
@@ -342,19 +420,22 @@ def _composite_cached(key: str, build, use_cache: bool) -> ConvexPieces:
             method, pieces, regions = memo
             return ConvexPieces([p.copy() for p in pieces], method, float("nan"),
                                 time.perf_counter() - t0, True, key, path, dict(regions))
-        if path.exists():
-            pieces, meta = _load(path), _load_meta(path)
-            if pieces and meta and "method" in meta:
-                with _MEMO_LOCK:
-                    _MEMO[key] = (meta["method"], pieces, meta.get("regions", {}))
-                return ConvexPieces([p.copy() for p in pieces], meta["method"], float("nan"),
-                                    time.perf_counter() - t0, True, key, path, dict(meta.get("regions", {})))
+        entry = _DISK.read(key)
+        if entry is not None and entry[0] and isinstance(entry[1].get("method"), str):
+            pieces, meta = entry
+            regions = meta.get("regions", {})
+            regions = dict(regions) if isinstance(regions, dict) else {}
+            with _MEMO_LOCK:
+                _MEMO[key] = (meta["method"], pieces, regions)
+            return ConvexPieces([p.copy() for p in pieces], meta["method"], float("nan"),
+                                time.perf_counter() - t0, True, key, path, dict(regions))
     g = build()
+    written = None
     if use_cache:
-        _save_atomic(path, g.pieces, {"method": g.method, "regions": g.regions})
+        written = _DISK.write(key, g.pieces, {"method": g.method, "regions": g.regions})
         with _MEMO_LOCK:
             _MEMO[key] = (g.method, [p.copy() for p in g.pieces], dict(g.regions))
-    g.key, g.cache_file = key, path if use_cache else None
+    g.key, g.cache_file = key, written
     g.build_time_s = time.perf_counter() - t0
     return g
 
@@ -767,7 +848,7 @@ def collision_geometry(
     t0 = time.perf_counter()
     key = cache_key(mesh, settings) + ("f" if force_decompose else "")
     threshold = settings.threshold_for(mesh)
-    path = cache_dir() / f"{key}.npz"
+    path = _DISK.path(key)
     if use_cache:
         with _MEMO_LOCK:
             memo = _MEMO.get(key)
@@ -778,15 +859,15 @@ def collision_geometry(
                 threshold if method == "coacd" else float("nan"),
                 time.perf_counter() - t0, True, key, path if method == "coacd" else None,
             )
-        if path.exists():  # only non-convex, non-prism meshes are written to disk
-            loaded = _load(path)
-            if loaded is not None and loaded:
-                with _MEMO_LOCK:
-                    _MEMO[key] = ("coacd", loaded)
-                return ConvexPieces(
-                    [p.copy() for p in loaded], "coacd", threshold,
-                    time.perf_counter() - t0, True, key, path,
-                )
+        entry = _DISK.read(key)  # only non-convex, non-prism meshes are written to disk
+        if entry is not None and entry[0]:
+            loaded = entry[0]
+            with _MEMO_LOCK:
+                _MEMO[key] = ("coacd", loaded)
+            return ConvexPieces(
+                [p.copy() for p in loaded], "coacd", threshold,
+                time.perf_counter() - t0, True, key, path,
+            )
 
     def _memo(method: str, pieces: list[np.ndarray]) -> None:
         if use_cache:
@@ -813,12 +894,12 @@ def collision_geometry(
     n_coacd = len(pieces)
     if settings.max_pieces is not None:
         pieces = merge_pieces(pieces, settings.max_pieces)
+    written = None
     if use_cache:
-        _save_atomic(path, pieces, {"threshold": threshold, "coacd_pieces": n_coacd,
-                                    "settings": _settings_dict(settings)})
+        written = _DISK.write(key, pieces, {"threshold": threshold, "coacd_pieces": n_coacd,
+                                            "settings": _settings_dict(settings)})
         _memo("coacd", pieces)
-    return ConvexPieces(pieces, "coacd", threshold, time.perf_counter() - t0, False, key,
-                        path if use_cache else None)
+    return ConvexPieces(pieces, "coacd", threshold, time.perf_counter() - t0, False, key, written)
 
 
 def heightfield_pieces(
@@ -1027,22 +1108,21 @@ def _heightfield_cached(
     h.update(json.dumps({"hf": [float(axis_sign), float(base), float(tolerance_mm)],
                          "_version": _CACHE_VERSION}).encode())
     key = "hf" + h.hexdigest()
-    path = cache_dir() / f"{key}.npz"
     if use_cache:
         with _MEMO_LOCK:
             memo = _MEMO.get(key)
         if memo is not None:
             return [p.copy() for p in memo[1]] if memo[1] is not None else None, True, key
-        if path.exists():
-            loaded = _load(path)
-            if loaded is not None:
-                with _MEMO_LOCK:
-                    _MEMO[key] = ("heightfield", loaded or None)
-                return ([p.copy() for p in loaded] or None), True, key
+        entry = _DISK.read(key)
+        if entry is not None and isinstance(entry[1].get("heightfield"), bool):
+            loaded = entry[0]
+            with _MEMO_LOCK:
+                _MEMO[key] = ("heightfield", loaded or None)
+            return ([p.copy() for p in loaded] or None), True, key
     pieces = heightfield_pieces(mesh, axis_sign, base, tolerance_mm)
     if use_cache:
         # an empty file records "not a height field"
-        _save_atomic(path, pieces or [], {"heightfield": pieces is not None})
+        _DISK.write(key, pieces or [], {"heightfield": pieces is not None})
         with _MEMO_LOCK:
             _MEMO[key] = ("heightfield", [p.copy() for p in pieces] if pieces is not None else None)
     return pieces, False, key
@@ -1201,6 +1281,7 @@ def _part_geometry(mesh, T, x_left_mm, x_right_mm, fine, coarse, use_cache) -> C
 
 
 def clear_memory_cache() -> None:
-    """Forget the in-process memo (the disk cache stays)."""
+    """Forget the in-process memo and which cache folders could not be written (the disk cache stays)."""
     with _MEMO_LOCK:
         _MEMO.clear()
+    _DISK.forget_unwritable()
