@@ -31,7 +31,7 @@ import trimesh
 from gafd.io import json_safe, write_json_atomic
 from gafd.errors import GafdError
 
-__all__ = ["folder_setups", "validate_folder"]
+__all__ = ["folder_setups", "read_report", "validate_folder"]
 
 _JAWS = (("left", -1), ("right", 1))
 
@@ -39,6 +39,88 @@ _JAWS = (("left", -1), ("right", 1))
 def _slug(name: str) -> str:
     s = re.sub(r"[^A-Za-z0-9_.-]+", "_", str(name)).strip("._")
     return s or "part"
+
+
+_MISSING = object()
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _is_vec3(v: Any) -> bool:
+    return isinstance(v, list) and len(v) == 3 and all(_is_number(x) for x in v)
+
+
+def _is_pose(v: Any) -> bool:
+    if isinstance(v, int) and not isinstance(v, bool):
+        return v >= 0
+    return isinstance(v, list) and len(v) == 4 and all(
+        isinstance(r, list) and len(r) == 4 and all(_is_number(x) for x in r) for r in v)
+
+
+#: what each report.json value must be: (test, description for the message)
+_KINDS: dict[str, tuple[Any, str]] = {
+    "object": (lambda v: isinstance(v, dict), "a JSON object"),
+    "list": (lambda v: isinstance(v, list), "a list"),
+    "str": (lambda v: isinstance(v, str) and bool(v), "a non-empty string"),
+    "bool": (lambda v: isinstance(v, bool), "true or false"),
+    "number": (_is_number, "a finite number"),
+    "number_or_null": (lambda v: v is None or _is_number(v), "a number or null"),
+    "vec3": (_is_vec3, "a list of 3 numbers"),
+    "points": (lambda v: isinstance(v, list) and all(_is_vec3(x) for x in v), "a list of [x, y, z] points"),
+    "pose": (_is_pose, "a stable pose index (integer >= 0) or a 4x4 matrix"),
+}
+
+
+def _short(v: Any) -> str:
+    text = json.dumps(v) if isinstance(v, (dict, list, str, int, float, bool, type(None))) else repr(v)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _field(obj: dict, key: str, where: str, rpath: Path, kind: str, default: Any = _MISSING) -> Any:
+    """``obj[key]`` checked against ``kind`` (:data:`_KINDS`); ``default`` when absent (else an error).
+
+    Raises:
+        GafdError: the key is absent (without a default) or its value is of the wrong type; the
+            message names the file and the key's place in it (``parts[0].grasp.axis``).
+    """
+    test, desc = _KINDS[kind]
+    name = f"{where}.{key}" if where else key
+    if key not in obj:
+        if default is _MISSING:
+            raise GafdError(f"{rpath}: '{name}' is missing ({desc} expected); pass a folder written by gafd design")
+        return default
+    value = obj[key]
+    if not test(value):
+        raise GafdError(f"{rpath}: '{name}' must be {desc}, got {_short(value)}")
+    return value
+
+
+def read_report(folder: Path | str) -> dict:
+    """The ``report.json`` of a design folder, as a dict.
+
+    Raises:
+        GafdError: the file is missing, unreadable, empty, not JSON or not a JSON object.
+    """
+    rpath = Path(folder) / "report.json"
+    try:
+        text = rpath.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise GafdError(f"{rpath} not found: pass a folder written by gafd design") from None
+    except UnicodeDecodeError:
+        raise GafdError(f"{rpath}: not a text file (expected the JSON report written by gafd design)") from None
+    except OSError as e:
+        raise GafdError(f"{rpath}: cannot be read ({e.strerror or e})") from None
+    if not text.strip():
+        raise GafdError(f"{rpath} is empty: the design folder is incomplete; design it again")
+    try:
+        report = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise GafdError(f"{rpath}: not valid JSON ({e.msg} at line {e.lineno}, column {e.colno})") from None
+    if not isinstance(report, dict):
+        raise GafdError(f"{rpath}: must hold a JSON object (the report of gafd design), found {type(report).__name__ if not isinstance(report, list) else 'a list'}")
+    return report
 
 
 def _gripper_frame(grasp: dict) -> np.ndarray:
@@ -58,7 +140,10 @@ def _gripper_frame(grasp: dict) -> np.ndarray:
 def _load_finger(path: Path) -> trimesh.Trimesh:
     if not path.is_file():
         raise GafdError(f"{path} not found: validate needs the finger STL files written by gafd design")
-    mesh = trimesh.load(path, force="mesh")
+    try:
+        mesh = trimesh.load(path, force="mesh")
+    except Exception as e:  # a damaged file: trimesh's parsers raise many kinds
+        raise GafdError(f"{path}: cannot be read as a mesh ({type(e).__name__}: {e}); design the folder again") from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise GafdError(f"{path}: not a triangle mesh")
     if not mesh.is_volume:
@@ -85,21 +170,27 @@ def _rebuild_part(entry: dict, folder: Path, materials) -> tuple[trimesh.Trimesh
     from gafd import shapes
     from gafd.workpiece import load_mesh, make_part
 
-    name = entry.get("name", "?")
+    name = entry["name"]
     src = entry.get("source")
     if not isinstance(src, dict) or not ({"shape", "file"} & set(src)):
         raise GafdError(
             f"report.json part {name!r} has no 'source' (shape or file, units, material, pose): "
             "the folder was written by an older gafd; design it again"
         )
+    rpath = folder / "report.json"
+    where = f"parts[{name!r}].source"
     if "shape" in src:
-        shape = src["shape"]
-        mesh = shapes.make_shape(shape["kind"], **dict(shape.get("params", {})))
+        shape = _field(src, "shape", where, rpath, "object")
+        kind = _field(shape, "kind", f"{where}.shape", rpath, "str")
+        params = _field(shape, "params", f"{where}.shape", rpath, "object", {})
+        mesh = shapes.make_shape(kind, **params)
     else:
-        mesh = load_mesh(_resolve(src["file"], folder), units=src.get("units", "mm"))
-    pose = src.get("pose", 0)
-    pose = int(pose) if isinstance(pose, (int, np.integer)) else np.asarray(pose, dtype=float)
-    part = make_part(mesh, name=name, material=src.get("material", "aluminium"), materials=materials, pose=pose)
+        file = _field(src, "file", where, rpath, "str")
+        mesh = load_mesh(_resolve(file, folder), units=_field(src, "units", where, rpath, "str", "mm"))
+    pose = _field(src, "pose", where, rpath, "pose", 0)
+    pose = pose if isinstance(pose, int) else np.asarray(pose, dtype=float)
+    material = _field(src, "material", where, rpath, "str", "aluminium")
+    part = make_part(mesh, name=name, material=material, materials=materials, pose=pose)
     return part.mesh, float(part.mass_kg)
 
 
@@ -119,31 +210,55 @@ def folder_setups(folder: Path | str, *, contact_margin_mm: float = 4.0) -> dict
 
     folder = Path(folder)
     rpath = folder / "report.json"
-    if not rpath.is_file():
-        raise GafdError(f"{rpath} not found: pass a folder written by gafd design")
-    report = json.loads(rpath.read_text())
-    if not report.get("feasible", True) and not report.get("fingers"):
+    report = read_report(folder)
+    feasible = _field(report, "feasible", "", rpath, "bool", True)
+    finger_info = _field(report, "fingers", "", rpath, "object", {})
+    missing = _field(report, "missing_fingers", "", rpath, "object", {})
+    if missing:
+        why = "; ".join(f"{jaw}: {reason}" for jaw, reason in missing.items())
+        raise GafdError(f"{folder}: the design has no {' and no '.join(map(str, missing))} finger ({why}); nothing to validate")
+    if not feasible and not finger_info:
         raise GafdError(f"{folder}: the design is infeasible and has no fingers to validate")
-    gripper = load_gripper(report.get("gripper", "yumi_smart_gripper"))
+    entries = _field(report, "parts", "", rpath, "list")
+    gripper = load_gripper(_field(report, "gripper", "", rpath, "str", "yumi_smart_gripper"))
     materials = load_materials()
+    left_info = _field(finger_info, "left", "fingers", rpath, "object", {})
+    body = _field(left_info, "body_params", "fingers.left", rpath, "object", {})
+    open_clearance = float(_field(body, "open_clearance_mm", "fingers.left.body_params", rpath, "number", 3.0))
     fingers = {jaw: _load_finger(folder / f"finger_{jaw}.stl") for jaw, _ in _JAWS}
-    body = (report.get("fingers", {}).get("left", {}) or {}).get("body_params", {}) or {}
-    open_clearance = float(body.get("open_clearance_mm", 3.0))
 
     parts: list[dict] = []
-    for entry in report.get("parts", []):
-        name = entry.get("name", "?")
+    seen: set[str] = set()
+    for i, entry in enumerate(entries):
+        if not isinstance(entry, dict):
+            raise GafdError(f"{rpath}: 'parts[{i}]' must be a JSON object, got {_short(entry)}")
+        name = _field(entry, "name", f"parts[{i}]", rpath, "str")
+        if name in seen:
+            raise GafdError(f"{rpath}: two parts are named {name!r}; part names must be unique")
+        seen.add(name)
+        where = f"parts[{name!r}]"
         if "grasp" not in entry or "contact" not in entry:
             raise GafdError(f"report.json part {name!r} has no grasp/contact: nothing to simulate")
+        grasp = _field(entry, "grasp", where, rpath, "object")
+        _field(grasp, "center", f"{where}.grasp", rpath, "vec3")
+        _field(grasp, "axis", f"{where}.grasp", rpath, "vec3")
+        contact = _field(entry, "contact", where, rpath, "object")
+        adv = {}
+        for jaw, _ in _JAWS:
+            c = _field(contact, jaw, f"{where}.contact", rpath, "object")
+            a = _field(c, "advance_mm", f"{where}.contact.{jaw}", rpath, "number_or_null")
+            adv[jaw] = float("nan") if a is None else float(a)
+        rep_mass = _field(entry, "mass_kg", where, rpath, "number", None)
+        mu = float(_field(entry, "mu", where, rpath, "number", 0.5))
+        contacts = np.asarray(_field(grasp, "contacts", f"{where}.grasp", rpath, "points", []), dtype=float).reshape(-1, 3)
         mesh, mass = _rebuild_part(entry, folder, materials)
-        rep_mass = float(entry.get("mass_kg", mass))
+        rep_mass = mass if rep_mass is None else float(rep_mass)
         if abs(mass - rep_mass) > 5e-3 * rep_mass:
             raise GafdError(
                 f"{name}: the part rebuilt from its source weighs {mass:.5f} kg, the report says "
                 f"{rep_mass:.5f} kg: the source does not match the design"
             )
-        T = _gripper_frame(entry["grasp"])
-        contacts = np.asarray(entry["grasp"].get("contacts", []), dtype=float).reshape(-1, 3)
+        T = _gripper_frame(grasp)
         if len(contacts):
             _, dist, _ = trimesh.proximity.closest_point(mesh, contacts)
             if float(np.max(dist)) > 0.5:
@@ -153,11 +268,10 @@ def folder_setups(folder: Path | str, *, contact_margin_mm: float = 4.0) -> dict
                 )
         part_g = mesh.copy()
         part_g.apply_transform(np.linalg.inv(T))
-        adv = {jaw: float(entry["contact"][jaw]["advance_mm"]) for jaw, _ in _JAWS}
         if not all(math.isfinite(a) for a in adv.values()):
             raise GafdError(f"{name}: a fingertip does not reach the part (advance is not finite)")
         parts.append({"name": name, "mesh": mesh, "mass": mass, "T": T, "part_g": part_g,
-                      "adv": adv, "mu": float(entry.get("mu", 0.5))})
+                      "adv": adv, "mu": mu})
     if not parts:
         raise GafdError(f"{rpath}: no parts")
 
@@ -230,9 +344,9 @@ def validate_folder(
         results[name] = d
 
     rpath = folder / "report.json"
-    report = json.loads(rpath.read_text())  # re-read: keep whatever else changed meanwhile
-    for entry in report.get("parts", []):
-        if entry.get("name") in results:
+    report = read_report(folder)  # re-read: keep whatever else changed meanwhile
+    for entry in _field(report, "parts", "", rpath, "list"):
+        if isinstance(entry, dict) and entry.get("name") in results:
             entry["sim"] = json_safe(results[entry["name"]])
     write_json_atomic(rpath, report)
     _append_markdown(folder / "report.md", results, render)

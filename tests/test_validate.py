@@ -229,6 +229,95 @@ def test_validate_detects_a_wrong_source(cs1_folder, tmp_path):
         validate_folder(folder, robustness_trials=0, render=False)
 
 
+def _set(path: str, value):
+    """A report mutator: set (or, with value _DEL, delete) the key at a dotted path, ints index lists."""
+    def mutate(rep):
+        rep = json.loads(json.dumps(rep))
+        *head, last = [int(k) if k.isdigit() else k for k in path.split(".")]
+        obj = rep
+        for k in head:
+            obj = obj[k]
+        if value is _DEL:
+            del obj[last]
+        else:
+            obj[last] = value
+        return json.dumps(rep)
+    return mutate
+
+
+_DEL = object()
+
+#: damaged report.json (text, or a mutator of the good report) -> words the one-line error must hold
+BROKEN_REPORTS = {
+    "missing": (None, "report.json not found"),
+    "empty": (lambda rep: "", "is empty"),
+    "blank": (lambda rep: "  \n", "is empty"),
+    "not_json": (lambda rep: '{"parts": [', "not valid JSON"),
+    "not_text": (lambda rep: b"\xff\xfe\x00\x81".decode("latin-1"), "not"),
+    "a_list": (lambda rep: "[1, 2]", "JSON object"),
+    "a_number": (lambda rep: "3", "JSON object"),
+    "parts_missing": (_set("parts", _DEL), "'parts' is missing"),
+    "parts_not_list": (_set("parts", "ball"), "'parts' must be a list"),
+    "part_not_object": (_set("parts.0", 7), "'parts[0]' must be a JSON object"),
+    "part_name_missing": (_set("parts.0.name", _DEL), "'parts[0].name' is missing"),
+    "part_name_number": (_set("parts.0.name", 5), "'parts[0].name' must be a non-empty string"),
+    "grasp_not_object": (_set("parts.0.grasp", [1, 2]), "grasp' must be a JSON object"),
+    "center_missing": (_set("parts.0.grasp.center", _DEL), "grasp.center' is missing"),
+    "axis_text": (_set("parts.0.grasp.axis", "x"), "grasp.axis' must be a list of 3 numbers"),
+    "axis_short": (_set("parts.0.grasp.axis", [1, 0]), "grasp.axis' must be a list of 3 numbers"),
+    "contacts_bad": (_set("parts.0.grasp.contacts", [[1, 2]]), "grasp.contacts' must be a list of [x, y, z] points"),
+    "contact_no_right": (_set("parts.0.contact.right", _DEL), "contact.right' is missing"),
+    "advance_text": (_set("parts.0.contact.left.advance_mm", "0.0"), "advance_mm' must be a number or null"),
+    "advance_null": (_set("parts.0.contact.left.advance_mm", None), "does not reach the part"),
+    "mass_text": (_set("parts.0.mass_kg", "heavy"), "mass_kg' must be a finite number"),
+    "mu_bool": (_set("parts.0.mu", True), "mu' must be a finite number"),
+    "source_kind_number": (_set("parts.0.source.shape.kind", 3), "source.shape.kind' must be a non-empty string"),
+    "source_params_list": (_set("parts.0.source.shape.params", [40]), "source.shape.params' must be a JSON object"),
+    "pose_text": (_set("parts.0.source.pose", "zero"), "source.pose' must be a stable pose index"),
+    "pose_negative": (_set("parts.0.source.pose", -1), "source.pose' must be a stable pose index"),
+    "material_number": (_set("parts.0.source.material", 1), "source.material' must be a non-empty string"),
+    "gripper_number": (_set("gripper", 5), "'gripper' must be a non-empty string"),
+    "feasible_text": (_set("feasible", "yes"), "'feasible' must be true or false"),
+    "fingers_list": (_set("fingers", []), "'fingers' must be a JSON object"),
+    "open_clearance_text": (_set("fingers.left.body_params.open_clearance_mm", "3"), "open_clearance_mm' must be a finite number"),
+    "duplicate_names": (lambda rep: json.dumps(rep | {"parts": [rep["parts"][0], rep["parts"][0]]}), "two parts are named"),
+}
+
+
+@pytest.mark.parametrize("case", list(BROKEN_REPORTS))
+def test_validate_rejects_a_damaged_report_in_one_line(cs1_folder, tmp_path, capsys, case):
+    from gafd.cli import main
+
+    make, words = BROKEN_REPORTS[case]
+    folder = tmp_path / "d"
+    folder.mkdir()
+    for name in ("finger_left.stl", "finger_right.stl"):
+        shutil.copy(cs1_folder / name, folder / name)
+    good = json.loads((cs1_folder / "report.json").read_text())
+    if make is not None:
+        (folder / "report.json").write_text(make(good), encoding="latin-1")
+    capsys.readouterr()
+    assert main(["validate", str(folder), "--robustness", "0", "--no-render"]) == 2
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("gafd validate: error: "), err
+    assert words in lines[0], lines[0]
+    assert "Traceback" not in err
+    if make is not None:  # the report was not touched
+        assert (folder / "report.json").read_text(encoding="latin-1") == make(good)
+
+
+def test_validate_rejects_a_damaged_finger_file(cs1_folder, tmp_path, capsys):
+    from gafd.cli import main
+
+    folder = tmp_path / "d"
+    shutil.copytree(cs1_folder, folder)
+    (folder / "finger_right.stl").write_bytes(b"solid x\nfacet normal 0 0 1\nouter loop\nvertex 1 2\n")
+    assert main(["validate", str(folder), "--robustness", "0", "--no-render"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "finger_right.stl" in err[0], err
+
+
 # ------------------------------------------------------------------------------ real parts
 REAL = [("rs_lemon.stl", "m"), ("tm_angle_block.stl", "inch"), ("pb_diff_motor_cover.stl", "mm")]
 
