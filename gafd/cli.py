@@ -116,20 +116,28 @@ def _cmd_design(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     report = design.report()
-    path = write_design(out, report=report, report_md=design_markdown(report), force=args.force, design=design)
+    sims: dict = {}
+    validate = None
     if args.validate and design.feasible:
         from gafd.validate import validate_folder
 
-        # the pick test of the folder just written: sim blocks in report.json, PNG frames
-        sims = validate_folder(path, robustness_trials=args.robustness, render=True)
-        for p in report["parts"]:
-            if p["name"] in sims:
-                p["sim"] = sims[p["name"]]
+        def validate(folder: Path) -> None:
+            # the pick test of the complete folder before it is committed (sim blocks in
+            # report.json, PNG frames): if it fails, no folder is left behind
+            sims.update(validate_folder(folder, robustness_trials=args.robustness, render=True))
+
+    path = write_design(out, report=report, report_md=design_markdown(report), force=args.force, design=design,
+                        finalize=validate)
+    for p in report["parts"]:
+        if p["name"] in sims:
+            p["sim"] = sims[p["name"]]
     t = report["timing_s"]
     if design.feasible:
         print(f"designed {cfg.name}: {len(cfg.parts)} parts, fingers in {path} ({t.get('total', 0):.2f} s)")
     else:
-        print(f"designed nothing for {cfg.name} ({t.get('total', 0):.2f} s); reasons:")
+        what = f"only the {next(iter(design.fingers))} finger" if len(design.fingers) == 1 else "nothing"
+        where = f", in {path}" if design.fingers else ""
+        print(f"designed {what} for {cfg.name}{where} ({t.get('total', 0):.2f} s); reasons:")
         for r in design.reasons:
             print(f"  - {r}")
     for p in report["parts"]:

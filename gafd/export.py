@@ -13,20 +13,30 @@
     grasp_<part>.png                    the fingers around each part       (pictures=True)
     contacts.png                        where each part touches each merged fingertip (design=)
 
-Everything is written to a temporary sibling folder first, which is renamed into place only once
-complete: a reader never sees a half-written design. An existing non-empty ``out_dir`` is an error
-unless ``force``; with ``force`` the old folder is moved aside, the new one renamed in, and the
-old one deleted (restored if the rename fails). Any failure removes the temporary folder.
+Everything is written to a temporary sibling folder first (``.<out>.tmp-<host>-<pid>-<tag>``),
+which is renamed into place only once complete: a reader never sees a half-written design. An
+existing non-empty ``out_dir`` is an error unless ``force``; with ``force`` the old folder is moved
+aside (``.<out>.old-...``), the new one renamed in, and the old one deleted (restored if the rename
+fails). Any failure removes the temporary folder; the temporary folders of a killed export are
+removed by the next export into the same parent (:func:`remove_stale_temps`).
+
+A design with one finger (the other's body could not be built) writes that finger's files and
+says in ``report.json`` (``missing_fingers``: jaw -> why) and ``report.md`` which one is missing
+and why.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
 import shutil
+import socket
+import time
 import uuid
-from collections.abc import Mapping
+import warnings
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +45,7 @@ import trimesh
 from gafd.errors import GafdError
 from gafd.io import json_safe
 
-__all__ = ["write_design"]
+__all__ = ["remove_stale_temps", "write_design"]
 
 FINGER_NAMES = ("left", "right")
 _COLORS = {"part": [160, 163, 170, 255], "left": [51, 115, 204, 255], "right": [230, 128, 38, 255]}
@@ -53,31 +63,33 @@ def _colored(mesh: trimesh.Trimesh, rgba) -> trimesh.Trimesh:
     return m
 
 
-def _scene_meshes(entry: Mapping) -> tuple[trimesh.Trimesh, dict[str, trimesh.Trimesh]]:
-    """(part, {"left": ..., "right": ...}) of one scene entry (flat keys or a "fingers" dict)."""
+def _scene_meshes(entry: Mapping, jaws: tuple[str, ...] = FINGER_NAMES) -> tuple[trimesh.Trimesh, dict[str, trimesh.Trimesh]]:
+    """(part, {jaw: placed finger}) of one scene entry (flat keys or a "fingers" dict), for ``jaws``."""
     if "part" not in entry:
         raise GafdError("write_design: every scene needs a 'part' mesh")
     fingers = entry.get("fingers")
     if fingers is None:
         fingers = {k: entry[k] for k in FINGER_NAMES if k in entry}
         fingers |= {k: entry[f"finger_{k}"] for k in FINGER_NAMES if f"finger_{k}" in entry}
-    missing = [k for k in FINGER_NAMES if k not in fingers]
+    missing = [k for k in jaws if k not in fingers]
     if missing:
         raise GafdError(f"write_design: a scene lacks the placed finger(s) {missing}")
-    return entry["part"], {k: fingers[k] for k in FINGER_NAMES}
+    return entry["part"], {k: fingers[k] for k in jaws}
 
 
-def _build(tmp: Path, fingers, scenes, report, report_md, pictures, design=None) -> None:
+def _build(tmp: Path, fingers, scenes, report, report_md, pictures, design=None, missing=None) -> None:
     files: list[str] = []
+    missing = dict(missing or {})
+    jaws = tuple(k for k in FINGER_NAMES if k in fingers)
     if not fingers:  # a refused design: the reports only
         scenes = {}
-    for k in FINGER_NAMES if fingers else ():
+    for k in jaws:
         name = f"finger_{k}.stl"
         (tmp / name).write_bytes(fingers[k].export(file_type="stl"))  # trimesh writes binary STL
         files.append(name)
     if fingers:
         three = trimesh.Scene()
-        for k in FINGER_NAMES:
+        for k in jaws:
             three.add_geometry(_colored(fingers[k], _COLORS[k]), node_name=f"finger_{k}", geom_name=f"finger_{k}")
         (tmp / "fingers.3mf").write_bytes(three.export(file_type="3mf"))
         files.append("fingers.3mf")
@@ -86,7 +98,7 @@ def _build(tmp: Path, fingers, scenes, report, report_md, pictures, design=None)
     offsets: dict[str, float] = {}
     y_cursor = 0.0
     for pname, entry in scenes.items():
-        part, placed = _scene_meshes(entry)
+        part, placed = _scene_meshes(entry, jaws)
         group = [part, *placed.values()]
         lo = min(float(m.bounds[0, 1]) for m in group)
         hi = max(float(m.bounds[1, 1]) for m in group)
@@ -99,7 +111,7 @@ def _build(tmp: Path, fingers, scenes, report, report_md, pictures, design=None)
         for k, m in placed.items():
             glb.add_geometry(_colored(m, _COLORS[k]), node_name=f"{pname}/finger_{k}", geom_name=f"{pname}/finger_{k}", transform=T)
     if not scenes and fingers:
-        for k in FINGER_NAMES:
+        for k in jaws:
             glb.add_geometry(_colored(fingers[k], _COLORS[k]), node_name=f"finger_{k}", geom_name=f"finger_{k}")
     if fingers:
         (tmp / "scene.glb").write_bytes(glb.export(file_type="glb"))
@@ -109,13 +121,13 @@ def _build(tmp: Path, fingers, scenes, report, report_md, pictures, design=None)
     if pictures and fingers:
         from gafd.render import COLORS, render_finger_png, render_grasp_png
 
-        for k in FINGER_NAMES:
+        for k in jaws:
             name = f"finger_{k}.png"
             render_finger_png(fingers[k], tmp / name, f"{k} finger", color=COLORS[k])
             pics.append(name)
         used: set[str] = set()
         for pname, entry in scenes.items():
-            part, placed = _scene_meshes(entry)
+            part, placed = _scene_meshes(entry, jaws)
             base = f"grasp_{_slug(pname)}"
             name, i = f"{base}.png", 1
             while name in used:
@@ -136,13 +148,92 @@ def _build(tmp: Path, fingers, scenes, report, report_md, pictures, design=None)
     rep["files"] = files
     rep["pictures"] = pics
     rep["scene_offsets_mm"] = {k: [0.0, v, 0.0] for k, v in offsets.items()}
+    if missing:
+        rep["missing_fingers"] = missing
     text = json.dumps(json_safe(rep), indent=2, allow_nan=False)
     (tmp / "report.json").write_text(text + "\n")
     md = report_md.rstrip() + "\n"
+    if missing:
+        md += "\n## Missing fingers\n\n" + "".join(
+            f"- **{k}** finger (finger_{k}.stl) not built: {why}\n" for k, why in missing.items())
     if pics:
         md += "\n## Pictures\n\n" + "".join(f"![{Path(p).stem}]({p})\n\n" for p in pics)
     md += "\n## Files\n\n" + "".join(f"- [{f}]({f})\n" for f in files if f not in pics)
     (tmp / "report.md").write_text(md)
+
+
+#: how long a temporary folder of ours whose owner cannot be asked (written on another host, or
+#: by an older gafd whose names carry no pid) must sit unchanged before it counts as stale, s
+STALE_TEMP_AGE_S = 3600.0
+
+
+def _host_tag() -> str:
+    """Six hex digits naming this host in temporary folder names."""
+    return hashlib.sha1(socket.gethostname().encode()).hexdigest()[:6]
+
+
+def _temp_name(out_name: str, kind: str, tag: str) -> str:
+    """``.<out>.<kind>-<host>-<pid>-<tag>``: a temporary (``tmp``) or moved-aside (``old``) folder of ours."""
+    return f".{out_name}.{kind}-{_host_tag()}-{os.getpid()}-{tag}"
+
+
+#: our temporary folders: the name above, or the older ``.<out>.tmp-<8 hex>`` (no host, no pid)
+_TEMP_RE = re.compile(r"\.(?P<out>.+)\.(?P<kind>tmp|old)-(?:(?P<host>[0-9a-f]{6})-(?P<pid>[0-9]{1,10})-)?[0-9a-f]{8}")
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):
+        return True  # someone else's process (or not a pid we can ask about): assume alive
+    return True
+
+
+def _is_stale(path: Path, host: str | None, pid: str | None, now: float) -> bool:
+    """Whether a temporary folder of ours is left over: made on this host by a process that is
+    gone; or, owner unknown (another host, no pid in the name), unchanged for :data:`STALE_TEMP_AGE_S`."""
+    if host == _host_tag() and pid is not None:
+        return int(pid) != os.getpid() and not _pid_alive(int(pid))
+    try:
+        return now - path.lstat().st_mtime > STALE_TEMP_AGE_S
+    except OSError:
+        return False
+
+
+def remove_stale_temps(parent: Path | str) -> list[Path]:
+    """Remove the temporary folders a killed export left in ``parent``; returns those removed.
+
+    Only folders named as :func:`write_design` names them (``.<out>.tmp-<host>-<pid>-<tag>``, the
+    moved-aside ``.<out>.old-...`` and the older ``.<out>.tmp-<tag>``) and only stale ones: made
+    on this host by a process that is gone, or, when the owner cannot be asked (another host, no
+    pid in the name), unchanged for :data:`STALE_TEMP_AGE_S` s; so two exports into the same
+    parent never remove each other's. A moved-aside old design is
+    removed only when ``<out>`` exists (its replacement was committed); otherwise it is the
+    user's previous design, kept, with a warning saying where it is.
+    """
+    parent = Path(parent)
+    removed: list[Path] = []
+    try:
+        entries = list(parent.iterdir())
+    except OSError:
+        return removed
+    now = time.time()
+    for path in entries:
+        m = _TEMP_RE.fullmatch(path.name)
+        if m is None or path.is_symlink() or not path.is_dir():
+            continue
+        if not _is_stale(path, m["host"], m["pid"], now):
+            continue
+        if m["kind"] == "old" and not (parent / m["out"]).is_dir():
+            warnings.warn(f"{path} holds the previous content of {parent / m['out']}, left by an interrupted "
+                          f"export; rename it back to {m['out']} to restore it", stacklevel=3)
+            continue
+        shutil.rmtree(path, ignore_errors=True)
+        if not path.exists():
+            removed.append(path)
+    return removed
 
 
 def write_design(
@@ -155,34 +246,46 @@ def write_design(
     pictures: bool = True,
     force: bool = False,
     design=None,
+    missing: Mapping[str, str] | None = None,
+    finalize: Callable[[Path], object] | None = None,
 ) -> Path:
     """Write a finger design to ``out_dir`` atomically (see the module docstring for the files).
 
     Args:
         out_dir: the design folder to create (its parent is created if needed).
-        fingers: ``{"left": mesh, "right": mesh}``, the fingers at the design position, mm. Empty
-            (or None without ``design``): a refused design, only ``report.json`` and ``report.md``
-            are written.
+        fingers: ``{"left": mesh, "right": mesh}``, the fingers at the design position, mm; one
+            of them only when ``missing`` says why the other is absent. Empty (or None without
+            ``design``): a refused design, only ``report.json`` and ``report.md`` are written.
         scenes: part name -> ``{"part": mesh, "left": mesh, "right": mesh}`` (the fingers may also
             be keyed ``finger_left``/``finger_right`` or given as ``"fingers": {...}``): the part and
-            both fingers placed for that part's grasp, gripper frame of the grasp, mm.
+            the given fingers placed for that part's grasp, gripper frame of the grasp, mm.
         report: every figure of the design, JSON-ready (numpy arrays and objects with
             ``to_dict()`` are converted; non-finite floats become null).
-        report_md: a short human-readable report (markdown); a "Pictures" and a "Files" section are
-            appended.
+        report_md: a short human-readable report (markdown); a "Missing fingers" (when some are),
+            a "Pictures" and a "Files" section are appended.
         pictures: render the PNG pictures.
         force: replace an existing non-empty ``out_dir`` (only after the new one is complete).
         design: instead of ``fingers`` and ``scenes``: an object with ``fingers`` (jaw name ->
             object with a ``mesh``), ``parts`` (the part names) and ``placed(name)`` (the scene
-            entry of a part), e.g. :class:`gafd.pipeline.Design`.
+            entry of a part), e.g. :class:`gafd.pipeline.Design`; its ``missing_fingers()``, when
+            it has one, gives ``missing``.
+        missing: jaw -> why its finger was not built; written to ``report.json``
+            (``missing_fingers``) and ``report.md``.
+        finalize: called with the complete temporary folder before it is renamed into place (e.g.
+            the pick test of ``gafd design --validate``, which adds to the folder); if it raises,
+            nothing is committed: the temporary folder is removed and ``out_dir`` left as it was.
+
+    Before writing, stale temporary folders of earlier, killed exports in the same parent are
+    removed (:func:`remove_stale_temps`).
 
     Returns:
         The design folder.
 
     Raises:
         GafdError: ``out_dir`` exists and is not empty (and ``force`` is false), it is a file, or
-            the inputs are incomplete. Any other error while writing is re-raised as it is, after
-            the temporary folder is removed; an existing folder is left untouched.
+            the inputs are incomplete (a finger neither given nor said ``missing``). Any other
+            error while writing (or from ``finalize``) is re-raised as it is, after the temporary
+            folder is removed; an existing folder is left untouched.
     """
     out = Path(out_dir)
     if design is not None:
@@ -191,22 +294,35 @@ def write_design(
         have = dict(getattr(design, "fingers", {}) or {})
         fingers = {k: getattr(have[k], "mesh", have[k]) for k in FINGER_NAMES if k in have}
         scenes = {n: design.placed(n) for n in design.parts} if fingers else {}
+        if missing is None and callable(getattr(design, "missing_fingers", None)):
+            missing = design.missing_fingers()
     fingers = dict(fingers or {})
     scenes = dict(scenes or {})
-    missing = [k for k in FINGER_NAMES if k not in fingers]
-    if fingers and missing:
-        raise GafdError(f"write_design: fingers must have 'left' and 'right', missing {missing}")
+    missing = {str(k): str(v) for k, v in (missing or {}).items()}
+    unknown = [k for k in list(fingers) + list(missing) if k not in FINGER_NAMES]
+    if unknown:
+        raise GafdError(f"write_design: unknown finger name(s) {unknown}; use {list(FINGER_NAMES)}")
+    both = [k for k in FINGER_NAMES if k in fingers and k in missing]
+    if both:
+        raise GafdError(f"write_design: finger(s) {both} given and also said missing")
+    unexplained = [k for k in FINGER_NAMES if k not in fingers and k not in missing]
+    if fingers and unexplained:
+        raise GafdError(f"write_design: fingers must have 'left' and 'right', missing {unexplained} "
+                        "(say why in missing= to write a design with one finger)")
     if out.exists() and not out.is_dir():
         raise GafdError(f"{out} exists and is not a folder: choose another output path")
     nonempty = out.is_dir() and any(out.iterdir())
     if nonempty and not force:
         raise GafdError(f"{out} exists and is not empty: pass --force (force=True) to replace it, or choose another folder")
     out.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_temps(out.parent)
     tag = uuid.uuid4().hex[:8]
-    tmp = out.parent / f".{out.name}.tmp-{tag}"
+    tmp = out.parent / _temp_name(out.name, "tmp", tag)
     tmp.mkdir()
     try:
-        _build(tmp, fingers, scenes, report, report_md, pictures, design)
+        _build(tmp, fingers, scenes, report, report_md, pictures, design, missing)
+        if finalize is not None:
+            finalize(tmp)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -214,7 +330,7 @@ def write_design(
     try:
         if out.is_dir():
             if any(out.iterdir()):
-                old = out.parent / f".{out.name}.old-{tag}"
+                old = out.parent / _temp_name(out.name, "old", tag)
                 os.replace(out, old)
             else:
                 out.rmdir()

@@ -211,14 +211,30 @@ class Design:
     order: dict[str, list[str]] = field(default_factory=dict)
     timing_s: dict[str, float] = field(default_factory=dict)
     sim: dict[str, dict] = field(default_factory=dict)
+    finger_errors: dict[str, str] = field(default_factory=dict)
+
+    def missing_fingers(self) -> dict[str, str]:
+        """Jaw -> why its finger was not built, for every jaw without a finger (empty when both are).
+
+        A body that could not be made gives its own reason (``finger_errors``); a design refused
+        before the bodies (no grasp, the merge) gives the design's reasons.
+        """
+        before = "; ".join(self.reasons) or "the design was not built"
+        return {jaw: self.finger_errors.get(jaw, f"not designed: {before}")
+                for jaw in ("left", "right") if jaw not in self.fingers}
 
     def placed(self, name: str) -> dict[str, trimesh.Trimesh]:
-        """Part ``name`` and both fingers placed for its grasp, gripper frame of its own grasp, mm."""
+        """Part ``name`` and the built fingers placed for its grasp, gripper frame of its own grasp, mm.
+
+        Keys ``part`` and ``finger_left`` / ``finger_right`` (only those fingers that were built).
+        """
         pd = self.parts[name]
         part_g = part_in_gripper_frame(self.prepared.parts[name].part.mesh, pd.grasp)
         out = {"part": part_g}
         if self.merged is not None:
             for jaw, sgn in (("left", -1), ("right", 1)):
+                if jaw not in self.fingers:
+                    continue
                 f = self.fingers[jaw].mesh.copy()
                 adv = float(self.merged.parts[name].after[jaw].advance_mm)
                 f.apply_translation([-sgn * adv, 0.0, 0.0])
@@ -252,6 +268,9 @@ class Design:
             },
             "timing_s": {k: round(float(v), 4) for k, v in self.timing_s.items()},
         }
+        missing = self.missing_fingers()
+        if missing:
+            rep["missing_fingers"] = missing
         return rep
 
 
@@ -348,15 +367,16 @@ def build_design(
     bp = BodyParams(thickness_mm=cfg.body.thickness_mm, clearance_mm=cfg.body.clearance_mm, open_clearance_mm=cfg.body.open_clearance_mm)
     parts_g = {n: part_in_gripper_frame(meshes[n], grasps[n]) for n in names}
     mat = prepared.materials.material(cfg.finger_material)
-    try:
-        for jaw in ("left", "right"):
-            advances = {n: float(merged.parts[n].after[jaw].advance_mm) for n in names}
+    for jaw in ("left", "right"):  # each jaw on its own: one that cannot be built does not stop the other
+        advances = {n: float(merged.parts[n].after[jaw].advance_mm) for n in names}
+        try:
             design.fingers[jaw] = build_finger(merged.fingertip(jaw), jaw, parts_g, advances, prepared.gripper, mat, bp)
-    except InfeasibleDesign as e:
-        reasons.append(f"finger body: {e}")
-        timing["bodies"] = time.perf_counter() - t
-        return design
+        except InfeasibleDesign as e:
+            design.finger_errors[jaw] = str(e)
+            reasons.append(f"finger body: {e}")
     timing["bodies"] = time.perf_counter() - t
+    if design.finger_errors:
+        return design
 
     if clash:
         t = time.perf_counter()

@@ -373,6 +373,6 @@ def _append_markdown(path: Path, results: dict[str, dict], render: bool) -> None
               "from displaced starts (up to 2 mm and 5 deg yaw).", ""]
     if render:
         for name in results:
-            lines.append(f"![{name} after the shake](sim_{name}/after_shake.png)")
+            lines.append(f"![{name} after the shake](sim_{_slug(name)}/after_shake.png)")
         lines.append("")
     write_bytes_atomic(path, (old + "\n".join(lines) + "\n").encode())

@@ -144,3 +144,139 @@ def test_contact_maps_show_each_parts_merged_contact(case_design, tmp_path):
             assert float(w[m].sum()) == pytest.approx(design.merged.parts[n].after[jaw].ap_mm2, rel=1e-9, abs=1e-9)
     f = render_contact_maps({"paper": design}, tmp_path / "c.png", name)
     assert f.is_file() and f.stat().st_size > 10_000
+
+
+# ------------------------------------------------------------------------------ a finger that cannot be built
+def _overhang_column(path: Path) -> Path:
+    """A 20 x 40 x 70 mm column whose top overhangs one side by 20 mm (sloping down ~44 deg), as STL (mm).
+
+    Lying on its side (stable poses 2 and 3) it is gripped across its 20 mm; the finger on the
+    overhang's side has no body that clears the overhang within the YuMi's jaw opening, the
+    other finger has one.
+    """
+    import manifold3d
+
+    from gafd.body import manifold_to_trimesh
+
+    profile = [[-10.0, 0.0], [10.0, 0.0], [10.0, 50.952], [30.0, 70.0], [-10.0, 70.0]]  # (x, z), mm
+    m = manifold_to_trimesh(manifold3d.Manifold.extrude(manifold3d.CrossSection([profile]), 40.0))
+    v = np.asarray(m.vertices)
+    mesh = trimesh.Trimesh(np.column_stack([v[:, 0], v[:, 2] - 20.0, v[:, 1]]), np.asarray(m.faces)[:, ::-1])
+    assert mesh.is_volume
+    mesh.export(path)
+    return path
+
+
+@pytest.mark.parametrize("pose,missing", [(3, "right"), (2, "left")])
+def test_cli_exports_the_finger_that_exists_when_the_other_cannot_be_built(tmp_path, capsys, pose, missing) -> None:
+    part = _overhang_column(tmp_path / "overhang.stl")
+    out = tmp_path / "out"
+    assert main(["design", "--part", str(part), "--pose", str(pose), "--out", str(out), "--quiet"]) == 0  # was KeyError: 'right'
+    stdout = capsys.readouterr().out
+    built = "left" if missing == "right" else "right"
+    rep = json.loads((out / "report.json").read_text())
+    # this part in this pose leaves exactly the `missing` finger unbuilt (if not, the fixture needs a new part)
+    assert set(rep.get("missing_fingers", {})) == {missing}, rep["reasons"]
+    assert rep["missing_fingers"][missing].startswith(f"{missing} finger: body clearance")
+    assert rep["feasible"] is False and set(rep["fingers"]) == {built}
+    assert any(r.startswith(f"finger body: {missing} finger") for r in rep["reasons"])
+    assert not (out / f"finger_{missing}.stl").exists()
+    assert trimesh.load(out / f"finger_{built}.stl").is_volume
+    assert f"finger_{built}.stl" in rep["files"] and f"finger_{missing}.stl" not in rep["files"]
+    assert len(trimesh.load(out / "fingers.3mf").geometry) == 1
+    assert set(trimesh.load(out / "scene.glb").graph.nodes_geometry) == {"overhang/part", f"overhang/finger_{built}"}
+    md = (out / "report.md").read_text()
+    assert "## Missing fingers" in md and f"**{missing}** finger (finger_{missing}.stl) not built" in md
+    assert f"designed only the {built} finger" in stdout
+    # gafd validate on it: one line saying which finger is missing
+    assert main(["validate", str(out), "--no-render", "--robustness", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"no {missing} finger" in err[0], err
+
+
+BALL_YAML = "name: b\nparts:\n  - {name: ball, shape: {kind: ball, params: {diameter: 30}}}\n"
+
+
+@pytest.mark.parametrize("failing", [(), ("left",), ("right",), ("left", "right")], ids=["none", "left", "right", "both"])
+def test_any_combination_of_unbuilt_fingers_is_exported_and_reported(tmp_path, monkeypatch, capsys, failing) -> None:
+    import gafd.pipeline as pipeline
+    from gafd.errors import InfeasibleDesign
+
+    real = pipeline.build_finger
+
+    def build(tip, jaw, *a, **k):
+        if jaw in failing:
+            raise InfeasibleDesign(f"{jaw} finger: injected failure")
+        return real(tip, jaw, *a, **k)
+
+    monkeypatch.setattr(pipeline, "build_finger", build)
+    cfg = tmp_path / "b.yaml"
+    cfg.write_text(BALL_YAML)
+    out = tmp_path / "out"
+    assert main(["design", str(cfg), "--out", str(out), "--quiet"]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep.get("missing_fingers", {}) == {j: f"{j} finger: injected failure" for j in failing}
+    assert rep["feasible"] is (not failing)
+    for jaw in ("left", "right"):
+        assert (out / f"finger_{jaw}.stl").is_file() is (jaw not in failing)
+        assert (jaw in rep["fingers"]) is (jaw not in failing)
+        assert (f"finger body: {jaw} finger: injected failure" in rep["reasons"]) is (jaw in failing)
+    if failing == ("left", "right"):
+        assert sorted(x.name for x in out.iterdir()) == ["report.json", "report.md"]
+
+
+def test_a_design_refused_before_the_bodies_reports_both_fingers_missing(tmp_path) -> None:
+    big = tmp_path / "big.yaml"
+    big.write_text("name: big\nparts:\n  - {name: slab, shape: {kind: box, params: {size_x: 80, size_y: 70, size_z: 20}}, material: abs}\n")
+    assert main(["design", str(big), "--quiet", "--out", str(tmp_path / "c")]) == 0
+    rep = json.loads((tmp_path / "c" / "report.json").read_text())
+    assert set(rep["missing_fingers"]) == {"left", "right"}
+    assert all(w.startswith("not designed: slab: no feasible grasp set") for w in rep["missing_fingers"].values())
+
+
+# ------------------------------------------------------------------------------ design --validate
+def test_design_validate_failure_leaves_no_folder(tmp_path, monkeypatch, capsys) -> None:
+    import gafd.validate
+    from gafd.errors import GafdError
+
+    cfg = tmp_path / "b.yaml"
+    cfg.write_text(BALL_YAML)
+    out = tmp_path / "out"
+    seen: list[Path] = []
+
+    def failing(folder, **kw):
+        seen.append(Path(folder))
+        assert (Path(folder) / "finger_left.stl").is_file()  # the complete design, before it is committed
+        (Path(folder) / "sim_ball").mkdir()
+        raise GafdError("pick test: injected failure")
+
+    monkeypatch.setattr(gafd.validate, "validate_folder", failing)
+    assert main(["design", str(cfg), "--out", str(out), "--quiet", "--validate", "--robustness", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "injected failure" in err[0], err
+    assert seen and seen[0] != out
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["b.yaml"]  # no folder, no hidden temporary one
+
+    out.mkdir()  # an existing design stays as it was
+    (out / "report.json").write_text('{"old": true}')
+    assert main(["design", str(cfg), "--out", str(out), "--quiet", "--validate", "--force"]) == 2
+    assert sorted(x.name for x in out.iterdir()) == ["report.json"] and (out / "report.json").read_text() == '{"old": true}'
+
+    def crashing(folder, **kw):
+        raise RuntimeError("MuJoCo crashed (injected)")
+
+    monkeypatch.setattr(gafd.validate, "validate_folder", crashing)
+    with pytest.raises(RuntimeError, match="injected"):
+        main(["design", str(cfg), "--out", str(tmp_path / "new"), "--quiet", "--validate"])
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["b.yaml", "out"]
+
+    def passing(folder, **kw):
+        (Path(folder) / "sim_ball").mkdir()
+        (Path(folder) / "sim_ball" / "after_shake.png").write_bytes(b"png")
+        return {"ball": {"success": True}}
+
+    monkeypatch.setattr(gafd.validate, "validate_folder", passing)
+    assert main(["design", str(cfg), "--out", str(out), "--quiet", "--validate", "--force"]) == 0
+    assert (out / "sim_ball" / "after_shake.png").is_file() and (out / "finger_right.stl").is_file()
+    assert "pick ok" in capsys.readouterr().out
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["b.yaml", "out"]

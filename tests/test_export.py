@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import struct
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -208,3 +209,175 @@ def test_design_object_and_refused_design(design, tmp_path):
     assert json.loads((refused / "report.json").read_text())["pictures"] == []
     with pytest.raises(GafdError, match="not both"):
         write_design(tmp_path / "c", design=ok, fingers=design["fingers"], report={}, report_md="")
+
+
+# ------------------------------------------------------------------------------ one finger missing
+@pytest.mark.parametrize("built", [("left", "right"), ("left",), ("right",), ()], ids=["both", "left", "right", "none"])
+def test_any_set_of_built_fingers_is_exported_and_the_rest_reported(design, tmp_path, built):
+    missing = {k: f"the {k} body clashes (test)" for k in ("left", "right") if k not in built}
+    fingers = {k: design["fingers"][k] for k in built}
+    scenes = {"ball": {"part": design["scenes"]["ball"]["part"], **fingers}} if built else {}
+    out = write_design(tmp_path / "d", fingers=fingers, scenes=scenes, report={"feasible": not missing},
+                       report_md="# d\n", pictures=True, missing=missing)
+    names = {x.name for x in out.iterdir()}
+    for k in ("left", "right"):
+        assert (f"finger_{k}.stl" in names) == (k in built)
+        assert (f"finger_{k}.png" in names) == (k in built)
+    rep = json.loads((out / "report.json").read_text())
+    assert rep.get("missing_fingers", {}) == missing
+    md = (out / "report.md").read_text()
+    for k, why in missing.items():
+        assert f"**{k}** finger (finger_{k}.stl) not built: {why}" in md
+    assert ("## Missing fingers" in md) == bool(missing)
+    if built:
+        assert len(trimesh.load(out / "fingers.3mf").geometry) == len(built)
+        nodes = set(trimesh.load(out / "scene.glb").graph.nodes_geometry)
+        assert nodes == {"ball/part"} | {f"ball/finger_{k}" for k in built}
+        assert "grasp_ball.png" in names
+    else:
+        assert names == {"report.json", "report.md"}
+
+
+def test_a_missing_finger_needs_a_reason(design, tmp_path):
+    with pytest.raises(GafdError, match="missing"):
+        write_design(tmp_path / "x", fingers={"left": design["fingers"]["left"]}, scenes={}, report={}, report_md="")
+    with pytest.raises(GafdError, match="also said missing"):
+        write_design(tmp_path / "y", fingers=design["fingers"], scenes={}, report={}, report_md="", missing={"left": "no"})
+    with pytest.raises(GafdError, match="unknown finger"):
+        write_design(tmp_path / "z", fingers={"left": design["fingers"]["left"]}, scenes={}, report={}, report_md="",
+                     missing={"middle": "no"})
+    assert sorted(x.name for x in tmp_path.iterdir()) == []
+
+
+# ------------------------------------------------------------------------------ finalize
+def test_a_failing_finalize_commits_nothing(design, tmp_path):
+    seen = []
+
+    def fail(folder):
+        seen.append(sorted(x.name for x in folder.iterdir()))
+        (folder / "sim_ball").mkdir()  # what a pick test would add, then it fails
+        raise GafdError("the pick test failed")
+
+    with pytest.raises(GafdError, match="pick test"):
+        write(design, tmp_path / "new", pictures=False, finalize=fail)
+    assert "report.json" in seen[0] and "finger_left.stl" in seen[0]  # called on the complete folder
+    assert sorted(x.name for x in tmp_path.iterdir()) == []
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / "keep.txt").write_text("mine")
+    with pytest.raises(GafdError):
+        write(design, old, pictures=False, force=True, finalize=fail)
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["old"]
+    assert sorted(x.name for x in old.iterdir()) == ["keep.txt"]
+
+    def add(folder):
+        (folder / "extra.txt").write_text("from finalize")
+
+    write(design, old, pictures=False, force=True, finalize=add)
+    assert (old / "extra.txt").read_text() == "from finalize" and not (old / "keep.txt").exists()
+
+
+# ------------------------------------------------------------------------------ stale temporary folders
+def _dead_pid() -> int:
+    import subprocess
+    import sys
+
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    return p.pid
+
+
+def _our_temp_name(design, tmp_path) -> str:
+    """The name write_design gives its temporary folder in this process (seen from finalize)."""
+    names = []
+    write(design, tmp_path / "probe", pictures=False, finalize=lambda folder: names.append(folder.name))
+    import shutil
+
+    shutil.rmtree(tmp_path / "probe")
+    return names[0]
+
+
+def test_temporary_folder_names_carry_host_and_pid(design, tmp_path):
+    import os
+    import re
+
+    name = _our_temp_name(design, tmp_path)
+    m = re.fullmatch(r"\.probe\.tmp-([0-9a-f]{6})-([0-9]+)-([0-9a-f]{8})", name)
+    assert m and int(m[2]) == os.getpid(), name
+
+
+def test_stale_temporary_folders_are_removed_and_live_ones_kept(design, tmp_path):
+    import os
+    import time
+
+    import gafd.export as ex
+
+    host = _our_temp_name(design, tmp_path).split("-")[1]
+    other = "000000" if host != "000000" else "111111"
+    dead, me, parent_pid = _dead_pid(), os.getpid(), os.getppid()
+    old_t = time.time() - 2 * ex.STALE_TEMP_AGE_S
+    layout = {  # name -> (mtime or None, removed?)
+        f".d.tmp-{host}-{dead}-0123abcd": (None, True),           # killed export on this host
+        f".other.tmp-{host}-{dead}-0123abcd": (None, True),       # of another design in the same parent
+        f".d.tmp-{host}-{me}-89abcdef": (old_t, False),           # this process: never
+        f".d.tmp-{host}-{parent_pid}-89abcdef": (old_t, False),   # a live process: never, however old
+        ".d.tmp-0123abcd": (old_t, True),                          # older naming, untouched for long
+        ".d.tmp-456789ab": (None, False),                          # older naming, fresh
+        f".d.tmp-{other}-{dead}-0123abcd": (None, False),          # another host, fresh
+        f".e.tmp-{other}-{dead}-0123abcd": (old_t, True),          # another host, untouched for long
+        f".keep.old-{host}-{dead}-0123abcd": (None, True),         # moved-aside old design, replacement exists
+        ".d.tmp-nothex!!": (old_t, False),                         # not our pattern
+        ".d.tmpx-0123abcd": (old_t, False),
+        "d.tmp-0123abcd": (old_t, False),                          # not hidden: not ours
+    }
+    for name, (mtime, _) in layout.items():
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "finger_left.stl").write_bytes(b"x")
+        if mtime is not None:
+            os.utime(tmp_path / name, (mtime, mtime))
+    (tmp_path / "keep").mkdir()
+    file_like = tmp_path / f".f.tmp-{host}-{dead}-0123abcd"
+    file_like.write_text("a file, not a folder of ours")
+    write(design, tmp_path / "d", pictures=False)
+    left = {x.name for x in tmp_path.iterdir()}
+    for name, (_, removed) in layout.items():
+        assert (name not in left) == removed, name
+    assert {"d", "keep", file_like.name} <= left
+
+
+def test_a_moved_aside_design_without_replacement_is_kept_with_a_warning(design, tmp_path):
+    host = _our_temp_name(design, tmp_path).split("-")[1]
+    aside = tmp_path / f".mine.old-{host}-{_dead_pid()}-0123abcd"
+    aside.mkdir()
+    (aside / "report.json").write_text("{}")
+    with pytest.warns(UserWarning, match="rename it back"):
+        write(design, tmp_path / "d", pictures=False)
+    assert (aside / "report.json").is_file()
+
+
+def test_a_killed_export_leaves_a_temp_folder_that_the_next_export_removes(design, tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    script = (
+        "import sys, time, trimesh\n"
+        "from gafd.export import write_design\n"
+        "f = {k: trimesh.creation.box(extents=[5, 20, 30]) for k in ('left', 'right')}\n"
+        "write_design(sys.argv[1], fingers=f, scenes={}, report={}, report_md='# x', pictures=False,\n"
+        "             finalize=lambda tmp: (print('ready', flush=True), time.sleep(120)))\n"
+    )
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(gafd.render.__file__).parents[1]), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.Popen([sys.executable, "-c", script, str(tmp_path / "killed")], stdout=subprocess.PIPE, env=env, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    temps = [x for x in tmp_path.iterdir() if x.name.startswith(".killed.tmp-")]
+    assert len(temps) == 1 and (temps[0] / "report.json").is_file()
+    assert f"-{proc.pid}-" in temps[0].name  # the owner's pid is in the name
+    assert not (tmp_path / "killed").exists()
+    write(design, tmp_path / "next", pictures=False)
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["next"]
