@@ -290,10 +290,19 @@ def _damaged(data: bytes, how: str) -> bytes:
         buf = io.BytesIO()
         np.savez(buf, counts=np.array([5, 5]), vertices=np.zeros((7, 3)), meta=np.asarray("{}"))
         return buf.getvalue()
-    raise AssertionError(how)
+    import io
+
+    buf = io.BytesIO()
+    if how == "object_array":  # would need pickle to load: never
+        np.savez(buf, counts=np.array([4]), vertices=np.array([object()] * 12, dtype=object), meta=np.asarray("{}"))
+    elif how == "npy_array":  # a bare .npy, not an npz
+        np.save(buf, np.zeros((4, 3)))
+    else:
+        raise AssertionError(how)
+    return buf.getvalue()
 
 
-@pytest.mark.parametrize("how", ["truncated", "bad_crc", "empty", "wrong_arrays"])
+@pytest.mark.parametrize("how", ["truncated", "bad_crc", "empty", "wrong_arrays", "object_array", "npy_array"])
 def test_damaged_cache_entry_is_recomputed_and_rewritten(cavity_entry, how, tmp_path, monkeypatch):
     left, key, data, pieces = cavity_entry
     monkeypatch.setenv("GAFD_CACHE", str(tmp_path))

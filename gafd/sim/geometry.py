@@ -326,10 +326,15 @@ def read_entry(path: Path) -> tuple[list[np.ndarray], dict] | None:
     caller recomputes the entry and rewrites it; a cache file is data and never runs as code.
     """
     try:
-        with np.load(path, allow_pickle=False) as z:
-            counts = np.asarray(z["counts"])
-            verts = np.asarray(z["vertices"])
-            meta = json.loads(str(z["meta"][()]))
+        # our own file object: numpy leaves the file open when the zip cannot be parsed
+        with open(path, "rb") as fh:
+            z = np.load(fh, allow_pickle=False)
+            if not isinstance(z, np.lib.npyio.NpzFile):  # a bare .npy array
+                return None
+            with z:
+                counts = np.asarray(z["counts"])
+                verts = np.asarray(z["vertices"])
+                meta = json.loads(str(z["meta"][()]))
     except _READ_ERRORS:
         return None
     if (
