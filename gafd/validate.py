@@ -358,7 +358,7 @@ def _append_markdown(path: Path, results: dict[str, dict], render: bool) -> None
     from gafd.io import write_bytes_atomic
 
     marker = "## Simulated pick (MuJoCo)"
-    old = path.read_text() if path.exists() else ""
+    old = path.read_text(errors="replace") if path.is_file() else ""
     old = old.split(marker)[0].rstrip() + "\n\n"
     lines = [marker, "", "| part | success | slip mm | rotation deg | holding force N | approach contact | robustness |", "|---|---|---|---|---|---|---|"]
     for name, r in results.items():
