@@ -21,6 +21,7 @@ def _add_part_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gripper", default=None, help="shipped gripper name or YAML file (default yumi_smart_gripper)")
     p.add_argument("--finger-material", default=None, help="finger material (default pla_tpu_pad: PLA finger with a TPU contact skin)")
     p.add_argument("--part-material", default=None, help="part material (default aluminium)")
+    p.add_argument("--multi-body", action="store_true", help="hold a mesh file of separate bodies as one rigid part (otherwise refused)")
 
 
 def _cmd_rank(args: argparse.Namespace) -> int:
@@ -33,7 +34,7 @@ def _cmd_rank(args: argparse.Namespace) -> int:
     mats = load_materials()
     part = load_part(
         args.part, materials=mats, units=args.units, pose=args.pose,
-        material=args.part_material or DEFAULT_PART_MATERIAL, gripper=gripper,
+        material=args.part_material or DEFAULT_PART_MATERIAL, allow_multiple_bodies=args.multi_body,
     )
     if args.points < 10:
         raise GafdError(f"--points must be at least 10, got {args.points}")
@@ -86,13 +87,15 @@ def _design_config_from_args(args: argparse.Namespace):
         parts = []
         for item in args.part:
             path, _, units = item.rpartition(":") if item.rsplit(":", 1)[-1] in ("mm", "m", "cm", "inch") else (item, "", args.units)
-            parts.append(PartSpec(name=Path(path).stem, file=str(Path(path).resolve()), units=units, pose=args.pose, material=args.part_material or "aluminium"))
+            parts.append(PartSpec(name=Path(path).stem, file=str(Path(path).resolve()), units=units, pose=args.pose, material=args.part_material or "aluminium", allow_multiple_bodies=args.multi_body))
         names = [p.name for p in parts]
         if len(set(names)) != len(names):
             parts = [p.model_copy(update={"name": f"{p.name}_{i}"}) for i, p in enumerate(parts)]
         cfg = DesignConfig(name="_".join(p.name for p in parts)[:60], parts=parts)
     else:
         cfg = load_design_config(args.config or "case_study_1")
+        if args.multi_body:
+            cfg = cfg.model_copy(update={"parts": [p.model_copy(update={"allow_multiple_bodies": True}) for p in cfg.parts]})
     upd = {}
     if args.gripper:
         upd["gripper"] = args.gripper

@@ -36,6 +36,9 @@ class PartSpec(_Strict):
     shape: ShapeSpec | None = None
     material: str = DEFAULT_PART_MATERIAL
     pose: int = Field(default=0, ge=0)
+    allow_multiple_bodies: bool = Field(
+        default=False, description="a file of separate bodies is one rigid part (otherwise refused); CLI --multi-body",
+    )
 
     @model_validator(mode="after")
     def _one_source(self) -> "PartSpec":

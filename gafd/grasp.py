@@ -7,6 +7,8 @@ face one of the jaws, are visible from it and fit on its fingertip with the pair
 
 Feasibility, in this order (each filter's removals are counted and explained):
 
+0. payload: a part heavier than the gripper's payload has no feasible grasp set at all (a design
+   that cannot be made, reported like the filters below, not an error);
 1. facing: each contact's outward normal is within ``max_facing_angle_deg`` of the direction
    against its jaw's motion (left: -axis, right: +axis);
    level: the line between the pair's contacts tilts at most ``max_tilt_deg`` from horizontal
@@ -499,6 +501,11 @@ def rank_candidates(
     return np.array(chosen, dtype=np.int64), exact[chosen], stats
 
 
+def payload_reason(part: Part, gripper: Gripper) -> str:
+    """Why a part is too heavy for a gripper (its mass, material and the payload), one line."""
+    return f"heavier than the payload: {part.mass_kg:.3f} kg ({part.material}) > {gripper.payload_kg:g} kg of the {gripper.name}"
+
+
 def rank_grasps(
     part: Part,
     gripper: Gripper,
@@ -522,7 +529,8 @@ def rank_grasps(
 
     Returns:
         :class:`RankResult`; ``n_feasible == 0`` with ``reasons`` when nothing is feasible
-        (not an error).
+        (not an error), e.g. ``reasons["payload"]`` for a part heavier than the payload (then
+        nothing else is computed: no candidates, no cloud).
     """
     p = params or GraspParams()
     over = {k: v for k, v in (("n_points", n_points), ("top", top), ("seed", seed)) if v is not None}
@@ -532,6 +540,12 @@ def rank_grasps(
     timing: dict[str, float] = {}
     mu = materials.mu(finger_material, part.material)
     spec = contact_model(mu, p.patch_radius_mm)
+    if part.mass_kg > gripper.payload_kg:
+        timing["total"] = time.perf_counter() - t0
+        return RankResult(
+            part=part.name, contact=spec, n_candidates=0, n_feasible=0, grasps=[],
+            reasons={"payload": payload_reason(part, gripper)}, removed={}, stats={}, timing_s=timing,
+        )
     rng = np.random.default_rng(p.seed)
     cloud = point_cloud(part, p.n_points, min_height_mm=gripper.finger_clearance_mm + p.min_tip_below_mm, seed=rng)
     timing["point_cloud"] = time.perf_counter() - t0

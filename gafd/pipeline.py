@@ -96,10 +96,13 @@ def _spec_mesh(spec: PartSpec) -> trimesh.Trimesh:
     else:
         p = Path(spec.file or "")
         st = p.stat() if p.exists() else None
-        key = f"file:{p.resolve()}:{spec.units}:{st.st_mtime_ns if st else 0}:{st.st_size if st else 0}"
+        key = f"file:{p.resolve()}:{spec.units}:{st.st_mtime_ns if st else 0}:{st.st_size if st else 0}:{spec.allow_multiple_bodies}"
     hit = _MESH_CACHE.get(key)
     if hit is None:
-        hit = shapes.make_shape(spec.shape.kind, **spec.shape.params) if spec.shape is not None else load_mesh(spec.file, units=spec.units)  # type: ignore[arg-type]
+        hit = (
+            shapes.make_shape(spec.shape.kind, **spec.shape.params) if spec.shape is not None
+            else load_mesh(spec.file, units=spec.units, allow_multiple_bodies=spec.allow_multiple_bodies)  # type: ignore[arg-type]
+        )
         _MESH_CACHE[key] = hit
         while len(_MESH_CACHE) > _CACHE_SIZE:
             _MESH_CACHE.popitem(last=False)
@@ -133,7 +136,7 @@ def prepare_part(spec: PartSpec, gripper: Gripper, materials: MaterialTable, fin
     if hit is not None:
         _CACHE.move_to_end(key)
         return hit[0], hit[1], True
-    part = make_part(mesh, name=spec.name, material=spec.material, materials=materials, pose=spec.pose, gripper=gripper, source=spec.file)
+    part = make_part(mesh, name=spec.name, material=spec.material, materials=materials, pose=spec.pose, source=spec.file)
     ranking = rank_grasps(part, gripper, materials, finger_material=finger_material, params=params)
     _CACHE[key] = (part, ranking)
     while len(_CACHE) > _CACHE_SIZE:
@@ -170,6 +173,7 @@ class PartDesign:
     clash: ClashResult | None
     mass_kg: float
     source: dict = field(default_factory=dict)
+    load_notes: list[dict] = field(default_factory=list)
 
     def summary(self, merged: MergeResult | None) -> dict:
         pr = merged.parts[self.name] if merged is not None else None
@@ -177,6 +181,7 @@ class PartDesign:
             "name": self.name,
             "source": self.source,
             "mass_kg": self.mass_kg,
+            **({"load_notes": self.load_notes} if self.load_notes else {}),
             "contact_model": self.contact.model,
             "mu": self.contact.mu,
             "grasp": {"index": self.grasp_index, **self.grasp.to_dict()},
@@ -262,6 +267,8 @@ def _source(spec: PartSpec) -> dict:
         src["shape"] = {"kind": spec.shape.kind, "params": dict(spec.shape.params)}
     else:
         src["file"], src["units"] = spec.file, spec.units
+        if spec.allow_multiple_bodies:
+            src["allow_multiple_bodies"] = True
     return src
 
 
@@ -322,7 +329,7 @@ def build_design(
             continue
         if not 0 <= idx < len(pp.ranking.grasps):
             raise ConfigError(f"grasp choice for {n!r} is {idx}, but it has {len(pp.ranking.grasps)} ranked grasp sets (0..{len(pp.ranking.grasps) - 1})")
-        parts[n] = PartDesign(n, pp.ranking.grasps[idx], idx, pp.ranking.contact, None, pp.part.mass_kg, _source(pp.spec))
+        parts[n] = PartDesign(n, pp.ranking.grasps[idx], idx, pp.ranking.contact, None, pp.part.mass_kg, _source(pp.spec), pp.part.notes)
     design = Design(prepared, False, reasons, parts, timing_s=timing)
     if reasons:
         return design

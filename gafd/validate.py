@@ -96,7 +96,7 @@ def _rebuild_part(entry: dict, folder: Path, materials) -> tuple[trimesh.Trimesh
         shape = src["shape"]
         mesh = shapes.make_shape(shape["kind"], **dict(shape.get("params", {})))
     else:
-        mesh = load_mesh(_resolve(src["file"], folder), units=src.get("units", "mm"))
+        mesh = load_mesh(_resolve(src["file"], folder), units=src.get("units", "mm"), allow_multiple_bodies=bool(src.get("allow_multiple_bodies", False)))
     pose = src.get("pose", 0)
     pose = int(pose) if isinstance(pose, (int, np.integer)) else np.asarray(pose, dtype=float)
     part = make_part(mesh, name=name, material=src.get("material", "aluminium"), materials=materials, pose=pose)

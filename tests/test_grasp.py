@@ -140,7 +140,7 @@ REAL = [("rs_lemon.stl", "m"), ("tm_angle_block.stl", "inch"), ("pb_diff_motor_c
 def test_real_parts_rank(workpiece_file, name: str, units: str) -> None:
     from gafd.workpiece import load_part
 
-    part = load_part(workpiece_file(name), materials=MATS, units=units, material="abs", gripper=YUMI)
+    part = load_part(workpiece_file(name), materials=MATS, units=units, material="abs")
     res = rank_grasps(part, YUMI, MATS, params=GraspParams(n_points=200, top=5))
     if res.n_feasible == 0:
         assert res.reasons, "no feasible grasp must come with reasons"

@@ -503,16 +503,23 @@ def test_mass_is_volume_times_density(materials):
     assert steel.mass_kg / part.mass_kg == pytest.approx(7850.0 / 2700.0)
 
 
-def test_payload_check_names_gripper_and_payload(materials):
+def test_payload_is_a_reason_not_an_error(materials):
+    """A part over the gripper's payload is a design that cannot be made (issue #11): the part is
+    made, and the grasp stage reports no feasible grasp with a reason naming mass and payload."""
+    from gafd.grasp import rank_grasps
+
     gripper = load_gripper("yumi_smart_gripper")
     heavy = _ball(radius=30.0, subdivisions=3)  # steel, ~0.88 kg > 0.5 kg
-    with pytest.raises(WorkpieceError) as e:
-        make_part(heavy, name="heavy_ball", material="steel", materials=materials, pose=np.eye(4), gripper=gripper)
-    msg = str(e.value)
-    assert gripper.name in msg and str(gripper.payload_kg) in msg and "payload" in msg
-    assert "heavy_ball" in msg and "steel" in msg
-    light = make_part(heavy, name="light", material="pla", materials=materials, pose=np.eye(4), gripper=gripper)
+    part = make_part(heavy, name="heavy_ball", material="steel", materials=materials, pose=np.eye(4))
+    assert part.mass_kg > gripper.payload_kg
+    res = rank_grasps(part, gripper, materials)
+    assert res.n_feasible == 0 and res.grasps == []
+    msg = res.reasons["payload"]
+    assert gripper.name in msg and f"{gripper.payload_kg:g} kg" in msg and "payload" in msg
+    assert f"{part.mass_kg:.3f} kg" in msg and "steel" in msg
+    light = make_part(heavy, name="light", material="pla", materials=materials, pose=np.eye(4))
     assert light.mass_kg < gripper.payload_kg
+    assert "payload" not in rank_grasps(light, gripper, materials, n_points=60).reasons
 
 
 def test_unknown_part_material(materials):
