@@ -46,6 +46,8 @@ def _cmd_rank(args: argparse.Namespace) -> int:
     data["gripper"] = gripper.name
     data["part_file"] = str(args.part)
     data["mass_kg"] = part.mass_kg
+    if part.notes:
+        data["load_notes"] = part.notes
     print(
         f"{part.name}: {res.contact.model} contacts (mu {res.contact.mu:g}, k = {res.contact.k}), "
         f"{res.n_candidates} candidates, {res.n_feasible} feasible, {len(res.grasps)} ranked "

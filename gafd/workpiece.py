@@ -110,8 +110,10 @@ def _read(path: Path) -> trimesh.Trimesh:
     return loaded
 
 
-
 # ----------------------------------------------------------------------------- bodies
+
+#: Most closed surfaces (shells) a part's mesh may have: the nesting and union work grows with it.
+MAX_SHELLS = 1000
 
 
 def winding_numbers(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
@@ -185,7 +187,7 @@ def _from_manifold(mf: manifold3d.Manifold) -> trimesh.Trimesh:
 def _describe_bodies(tris: list[np.ndarray], solids: list[list[int]], vols: np.ndarray) -> list[str]:
     """'8000 mm3 at (0.0, 0.0, 10.0) mm' for each solid (volume net of cavities, centre of its
     bounding box), largest first."""
-    out = []
+    out: list[tuple[float, str]] = []
     for s in solids:
         lo, hi = tris[s[0]].reshape(-1, 3).min(axis=0), tris[s[0]].reshape(-1, 3).max(axis=0)
         c = (lo + hi) / 2.0
@@ -220,6 +222,11 @@ def resolve_bodies(mesh: trimesh.Trimesh, source: str = "mesh", *, allow_multipl
     labels, vols = _shells(mesh)
     if len(vols) == 1:
         return mesh
+    if len(vols) > MAX_SHELLS:
+        raise WorkpieceError(
+            f"{source}: {len(vols):,} separate closed surfaces (shells), over the {MAX_SHELLS:,} a part may have "
+            "(a scan with debris, or an assembly): keep the part's own shells and try again"
+        )
     scale = float(np.max(mesh.extents))
     tiny = 1e-9 * max(scale, 1e-12) ** 3
     flat = np.flatnonzero(np.abs(vols) <= tiny)

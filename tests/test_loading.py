@@ -379,6 +379,16 @@ def test_two_boxes_weigh_their_union_or_are_refused(size_a, size_b, offset) -> N
             assert clean_mesh(raw, "boxes", allow_multiple_bodies=True).volume == pytest.approx(union, rel=1e-9)
 
 
+def test_too_many_shells_are_refused_before_the_work() -> None:
+    from gafd.workpiece import MAX_SHELLS
+
+    grains = _join(*[_box((0.5, 0.5, 0.5), (float(i), 0.0, 0.0)) for i in range(MAX_SHELLS + 1)])
+    t0 = time.perf_counter()
+    with pytest.raises(WorkpieceError, match=f"{MAX_SHELLS + 1:,} separate closed surfaces"):
+        resolve_bodies(grains, "grains", allow_multiple_bodies=True)
+    assert time.perf_counter() - t0 < 5.0
+
+
 def test_single_shell_is_returned_untouched() -> None:
     m = trimesh.creation.box((1.0, 2.0, 3.0))
     assert resolve_bodies(m, "box") is m
@@ -428,6 +438,27 @@ def test_design_multi_body_flag_reaches_the_part(tmp_path) -> None:
     assert all(p.allow_multiple_bodies for p in _design_config_from_args(args).parts)
     args = build_parser().parse_args(["design", "case_study_1"])
     assert not any(p.allow_multiple_bodies for p in _design_config_from_args(args).parts)
+
+
+@pytest.mark.slow
+def test_design_and_validate_keep_a_multi_body_part_together(tmp_path, capsys) -> None:
+    from gafd.validate import folder_setups
+
+    path = tmp_path / "pair.stl"
+    _join(_box((12.0, 12.0, 12.0)), _box((12.0, 12.0, 12.0), (0.0, 18.0, 0.0))).export(path)
+    out = tmp_path / "out"
+    assert main(["design", "--part", str(path), "--part-material", "abs", "--quiet", "--out", str(out / "a")]) == 2
+    assert "2 separate bodies" in capsys.readouterr().err
+    assert main(["design", "--part", str(path), "--multi-body", "--part-material", "abs", "--quiet", "--out", str(out / "b")]) == 0
+    rep = json.loads((out / "b" / "report.json").read_text())
+    (part,) = rep["parts"]
+    assert part["source"]["allow_multiple_bodies"] is True
+    assert [n["kind"] for n in part["load_notes"]] == ["multiple_bodies"]
+    mass = 2 * 1728.0 * MATS.material("abs").density_kg_mm3
+    assert part["mass_kg"] == pytest.approx(mass)
+    # gafd validate rebuilds the part from its source: still one part of two bodies
+    (setup,) = folder_setups(out / "b").values()
+    assert setup.part_mass_kg == pytest.approx(mass)
 
 
 def test_same_part_in_stl_obj_3mf_glb_ranks_the_same(tmp_path, capsys) -> None:
