@@ -10,7 +10,6 @@ import subprocess
 import sys
 import time
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,7 +22,6 @@ from gafd import shapes
 from gafd.cli import main
 from gafd.config import load_gripper, load_materials
 from gafd.errors import WorkpieceError
-from gafd.grasp import GraspParams, rank_grasps
 from gafd.workpiece import (
     LoadLimits,
     RepairWarning,
