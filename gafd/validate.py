@@ -186,7 +186,10 @@ def _rebuild_part(entry: dict, folder: Path, materials) -> tuple[trimesh.Trimesh
         mesh = shapes.make_shape(kind, **params)
     else:
         file = _field(src, "file", where, rpath, "str")
-        mesh = load_mesh(_resolve(file, folder), units=_field(src, "units", where, rpath, "str", "mm"))
+        mesh = load_mesh(
+            _resolve(file, folder), units=_field(src, "units", where, rpath, "str", "mm"),
+            allow_multiple_bodies=bool(_field(src, "allow_multiple_bodies", where, rpath, "bool", False)),
+        )
     pose = _field(src, "pose", where, rpath, "pose", 0)
     pose = pose if isinstance(pose, int) else np.asarray(pose, dtype=float)
     material = _field(src, "material", where, rpath, "str", "aluminium")
