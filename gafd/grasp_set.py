@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 
 import numpy as np
+
+#: The two jaws of a parallel gripper, name -> sign: -1 the left jaw (on -x, closing along +x),
+#: +1 the right jaw. The one home of this constant (iterate it for "both jaws, left first").
+JAWS: Mapping[str, int] = MappingProxyType({"left": -1, "right": 1})
 
 
 @dataclass(frozen=True)

@@ -55,7 +55,7 @@ from gafd.fingertip import (
     part_in_gripper_frame,
     table_z,
 )
-from gafd.grasp_set import GraspSet
+from gafd.grasp_set import JAWS, GraspSet
 
 __all__ = [
     "JawContact",
@@ -71,8 +71,6 @@ __all__ = [
     "representative_nodes",
     "touch_mask",
 ]
-
-JAWS = {"left": -1, "right": 1}
 
 
 def paper_order(

@@ -129,7 +129,7 @@ def test_real_part_sets_are_designed_or_refused_with_reasons(label, workpiece_fi
 
 
 def test_contact_maps_show_each_parts_merged_contact(case_design, tmp_path):
-    from gafd.multifunction import JAWS
+    from gafd.grasp_set import JAWS
     from gafd.render import contact_nodes, render_contact_maps
     from gafd.fingertip import node_weights
 
