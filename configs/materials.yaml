@@ -17,9 +17,6 @@ materials:
   # a PLA finger printed with a TPU 95A contact skin on the fingertip (two-material FDM): the body's
   # stiffness and density are PLA's, the contact friction is TPU's (pairs below)
   pla_tpu_pad: {density_kg_m3: 1240, youngs_modulus_GPa: 3.5, kind: finger, printable: true, source: "[MW] PLA body; friction of TPU 95A"}
-  # a PLA finger printed with a TPU 95A contact skin on the fingertip (two-material FDM): the body's
-  # stiffness and density are PLA's, the contact friction is TPU's (pairs below)
-  pla_tpu_pad: {density_kg_m3: 1240, youngs_modulus_GPa: 3.5, kind: finger, printable: true, source: "[MW] PLA body; friction of TPU 95A"}
   ptfe:       {density_kg_m3: 2200, youngs_modulus_GPa: 0.5,   kind: finger, printable: false, source: "[ET-D] [ET-E]"}
   aluminium:  {density_kg_m3: 2700, youngs_modulus_GPa: 69,    kind: both,   printable: false, source: "[ET-D] [ET-E]"}
   steel:      {density_kg_m3: 7850, youngs_modulus_GPa: 200,   kind: both,   printable: false, source: "[ET-D] [ET-E]"}

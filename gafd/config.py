@@ -135,7 +135,8 @@ class MaterialTable(_Strict):
         )
 
 
-def _format_validation(err: ValidationError, source: str) -> str:
+def format_validation_error(err: ValidationError, source: str) -> str:
+    """One line for a pydantic ``ValidationError``: ``source: key.path: what is wrong; ...``."""
     parts = []
     for e in err.errors():
         loc = ".".join(str(x) for x in e["loc"]) or "(top level)"
@@ -146,15 +147,84 @@ def _format_validation(err: ValidationError, source: str) -> str:
     return f"{source}: " + "; ".join(parts)
 
 
+class DuplicateKeyError(yaml.constructor.ConstructorError):
+    """A YAML mapping repeats a key (PyYAML would silently keep the last value)."""
+
+
+class UniqueKeyLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that refuses a mapping with a repeated key.
+
+    Safe: only plain YAML types are built (no Python objects, nothing runs). Keys that a merge key
+    (``<<: *base``) brings in may be overridden, as YAML intends; a key written twice may not.
+    """
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:  # type: ignore[override]
+        if isinstance(node, yaml.MappingNode):
+            first: dict[Any, yaml.Node] = {}
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    seen = first.setdefault(key, key_node)
+                except TypeError:  # unhashable key: the base class reports it
+                    continue
+                if seen is not key_node:
+                    raise DuplicateKeyError(
+                        None, None,
+                        f"duplicate key {key!r} at line {key_node.start_mark.line + 1} "
+                        f"(first at line {seen.start_mark.line + 1})",
+                        key_node.start_mark,
+                    )
+        return super().construct_mapping(node, deep=deep)
+
+
+def _yaml_error_line(e: yaml.YAMLError) -> str:
+    """A YAML error as one line: ``at line L, column C: what is wrong`` (1-based)."""
+    if isinstance(e, DuplicateKeyError):
+        return f": {e.problem}"
+    if not isinstance(e, yaml.MarkedYAMLError):
+        return ": " + " ".join(str(e).split())
+    mark = e.problem_mark or e.context_mark
+    what = e.problem or e.context or "syntax error"
+    if e.context and e.problem:
+        started = ""
+        if e.context_mark is not None and mark is not None and e.context_mark.line != mark.line:
+            started = f" from line {e.context_mark.line + 1}"
+        what = f"{what} ({e.context}{started})"
+    where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+    return f"{where}: {' '.join(what.split())}"
+
+
+def parse_yaml(text: str, source: str) -> Any:
+    """Parse YAML text with :class:`UniqueKeyLoader`; ConfigError naming ``source``, line and column.
+
+    The one YAML parser of GAFD: every config file (grippers, materials, design jobs, task sets,
+    reward weights, training) is read through it.
+    """
+    try:
+        return yaml.load(text, Loader=UniqueKeyLoader)  # noqa: S506 (a SafeLoader subclass)
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{source}: not valid YAML{_yaml_error_line(e)}") from None
+    except RecursionError:
+        raise ConfigError(f"{source}: not valid YAML: nested too deeply") from None
+
+
 def read_yaml(path: Path | str) -> Any:
-    """Read a YAML file; ConfigError naming the file when it is missing or malformed."""
+    """Read a YAML file (UTF-8); ConfigError naming the file when it is missing, unreadable or
+    malformed, and the line and column of a syntax error or a repeated key."""
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"{p}: no such config file")
     try:
-        return yaml.safe_load(p.read_text())
-    except yaml.YAMLError as e:
-        raise ConfigError(f"{p}: not valid YAML ({e})") from None
+        raw = p.read_bytes()
+    except OSError as e:
+        raise ConfigError(f"{p}: cannot be read ({e.strerror or e})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{p}: not a text (UTF-8) file: byte {e.start} is {raw[e.start:e.start + 1]!r}") from None
+    return parse_yaml(text, str(p))
 
 
 def validate(model: type[BaseModel], data: Any, source: str) -> Any:
@@ -164,7 +234,7 @@ def validate(model: type[BaseModel], data: Any, source: str) -> Any:
     try:
         return model.model_validate(data)
     except ValidationError as e:
-        raise ConfigError(_format_validation(e, source)) from None
+        raise ConfigError(format_validation_error(e, source)) from None
 
 
 def available_grippers() -> list[str]:

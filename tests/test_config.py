@@ -318,3 +318,103 @@ def test_contact_model_matches_table(mu):
     expected = "frictionless" if mu < 0.1 else "hard" if mu < 0.5 else "soft"
     assert spec.model == expected
     assert spec.k == {"frictionless": 7, "hard": 3, "soft": 2}[expected]
+
+
+# --------------------------------------------------------------------------------------------
+# the YAML reader: syntax errors, repeated keys, nothing but plain data
+
+
+def test_duplicate_key_names_file_key_and_both_lines(tmp_path):
+    path = _write(tmp_path, "name: a\nstroke_mm: 50\nname: b\n", "dup.yaml")
+    with pytest.raises(ConfigError, match=r"dup\.yaml: .*duplicate key 'name' at line 3 \(first at line 1\)"):
+        read_yaml(path)
+    nested = _write(tmp_path, "materials:\n  pla: {density_kg_m3: 1}\n  steel: {}\n  pla: {density_kg_m3: 2}\nfriction: []\n", "m.yaml")
+    with pytest.raises(ConfigError, match=r"m\.yaml: .*duplicate key 'pla' at line 4 \(first at line 2\)"):
+        load_materials(nested)
+    flow = _write(tmp_path, "jaw: {face_width_mm: 20, face_width_mm: 30}\n", "f.yaml")
+    with pytest.raises(ConfigError, match="duplicate key 'face_width_mm' at line 1"):
+        read_yaml(flow)
+
+
+def test_merge_keys_may_override_what_they_bring(tmp_path):
+    path = _write(tmp_path, "base: &b {x: 1, y: 2}\nmine:\n  <<: *b\n  y: 3\n", "merge.yaml")
+    assert read_yaml(path) == {"base": {"x": 1, "y": 2}, "mine": {"x": 1, "y": 3}}
+
+
+@pytest.mark.parametrize("text, where, what", [
+    ("a: 1\n b: 2\n", "line 2, column 3", "mapping values are not allowed here"),
+    ("a: [1, 2\nb: 3\n", "line 2, column 2", "expected ',' or ']'"),
+    ("a: 'open\n", "line 2, column 1", "found unexpected end of stream"),
+    ("\tkey: 1\n", "line 1, column 1", "cannot start any token"),
+    ("a: *nowhere\n", "line 1, column 4", "undefined alias 'nowhere'"),
+])
+def test_syntax_error_is_one_line_with_file_line_and_column(tmp_path, text, where, what):
+    path = _write(tmp_path, text, "syntax.yaml")
+    with pytest.raises(ConfigError) as e:
+        read_yaml(path)
+    msg = str(e.value)
+    assert "\n" not in msg
+    assert msg.startswith(f"{path}: not valid YAML at {where}: ") and what in msg, msg
+
+
+def test_yaml_builds_plain_data_only(tmp_path):
+    path = _write(tmp_path, "a: !!python/object/apply:os.system ['echo hacked > /tmp/gafd_hacked']\n", "evil.yaml")
+    with pytest.raises(ConfigError, match="could not determine a constructor"):
+        read_yaml(path)
+
+
+def test_yaml_that_is_not_text_or_too_deep(tmp_path):
+    path = tmp_path / "bin.yaml"
+    path.write_bytes(b"name: \xff\xfe\x00junk\n")
+    with pytest.raises(ConfigError, match=r"bin\.yaml: not a text \(UTF-8\) file"):
+        read_yaml(path)
+    with pytest.raises(ConfigError, match="nested too deeply"):
+        read_yaml(_write(tmp_path, "[" * 3000, "deep.yaml"))
+
+
+def test_every_shipped_yaml_file_reads_without_repeated_keys():
+    files = sorted(CONFIG_DIR.rglob("*.yaml"))
+    assert len(files) >= 10
+    for f in files:
+        read_yaml(f)  # ConfigError on a repeated key
+
+
+def test_pla_tpu_pad_is_a_pla_body_with_tpu_friction():
+    m = load_materials()
+    pad, pla, tpu = m.material("pla_tpu_pad"), m.material("pla"), m.material("tpu_95a")
+    assert (pad.density_kg_m3, pad.youngs_modulus_GPa) == (pla.density_kg_m3, pla.youngs_modulus_GPa)
+    assert pad.kind == "finger" and pad.printable
+    for part in ("steel", "aluminium", "abs"):
+        assert m.mu("pla_tpu_pad", part) == m.mu("tpu_95a", part)
+    assert tpu.density_kg_m3 != pad.density_kg_m3
+
+
+_scalar = st.one_of(st.integers(-10**6, 10**6), st.floats(allow_nan=False, allow_infinity=False, width=32),
+                    st.text(st.characters(codec="utf-8", exclude_categories=["Cs", "Cc"]), max_size=8), st.booleans(), st.none())
+_key = st.text(st.characters(min_codepoint=97, max_codepoint=122), min_size=1, max_size=6)
+_tree = st.recursive(_scalar, lambda c: st.lists(c, max_size=3) | st.dictionaries(_key, c, max_size=4), max_leaves=12)
+
+
+YAML_CASES = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+@YAML_CASES
+@given(data=st.dictionaries(_key, _tree, min_size=1, max_size=5), flow=st.booleans())
+def test_reader_agrees_with_safe_load_on_valid_yaml(data, flow):
+    from gafd.config import parse_yaml
+
+    text = yaml.safe_dump(data, default_flow_style=flow, allow_unicode=True)
+    assert parse_yaml(text, "x.yaml") == yaml.safe_load(text) == data
+
+
+@YAML_CASES
+@given(data=st.dictionaries(_key, _scalar, min_size=1, max_size=6), pick=st.integers(0, 100), value=_scalar)
+def test_reader_refuses_any_repeated_key(data, pick, value):
+    from gafd.config import parse_yaml
+
+    lines = yaml.safe_dump(data, default_flow_style=False).splitlines()
+    key = sorted(data)[pick % len(data)]
+    first = next(i for i, line in enumerate(lines) if line.startswith(f"{key}:") or line.startswith(f"'{key}':"))
+    text = "\n".join(lines + [yaml.safe_dump({key: value}, default_flow_style=False).strip()]) + "\n"
+    with pytest.raises(ConfigError, match=rf"duplicate key {key!r} at line {len(lines) + 1} \(first at line {first + 1}\)"):
+        parse_yaml(text, "x.yaml")
