@@ -4,10 +4,21 @@ from __future__ import annotations
 
 import argparse
 
+from gafd.errors import ConfigError
+
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from agents.train import train
+    from agents.train import load_train_config, train
+    from gafd.cli import check_range, check_seed
+    from gafd.io import check_output_dir
 
+    if args.timesteps is not None:
+        check_range("--timesteps", args.timesteps, 1)
+    if args.max_minutes is not None:
+        check_range("--max-minutes", args.max_minutes, above=0)
+    check_seed("--seed", args.seed)
+    out = args.out if args.out is not None else load_train_config(args.config)[0].out_dir
+    check_output_dir(out, force=True, flag="--out" if args.out is not None else "the config's out_dir")
     run = train(args.config, out_dir=args.out, total_timesteps=args.timesteps, max_wall_minutes=args.max_minutes, seed=args.seed)
     print(f"model: {run / 'ppo_gafd.zip'}")
     return 0
@@ -15,15 +26,22 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 def _cmd_compare(args: argparse.Namespace) -> int:
     from agents.compare import compare
-    from gafd.errors import ConfigError
+    from gafd.cli import check_range, check_seed
+    from gafd.design_config import TOP_RANGE
+    from gafd.io import check_output_dir
 
     names = [s.strip() for s in args.policies.split(",") if s.strip()]
     if not names:
         raise ConfigError("--policies is empty: give e.g. baseline,ppo,random,oracle")
-    if args.samples < 1:
-        raise ConfigError(f"--samples must be >= 1, got {args.samples}")
-    if args.episodes < 1:
-        raise ConfigError(f"--episodes must be >= 1, got {args.episodes}")
+    check_range("--samples", args.samples, 1)
+    check_range("--episodes", args.episodes, 1)
+    check_range("--max-designs", args.max_designs, 1)
+    check_range("--save-designs", args.save_designs, 0)
+    check_range("--jobs", args.jobs, 1)
+    if args.k is not None:  # a part has at most TOP_RANGE[1] ranked grasp sets to fill the slots with
+        check_range("--k", args.k, *TOP_RANGE)
+    check_seed("--seed", args.seed)
+    check_output_dir(args.out, force=args.force, flag="--out")
     res = compare(
         names, args.tasks, episodes=args.episodes, seed=args.seed, out=args.out, checkpoint=args.checkpoint,
         max_designs=args.max_designs, k=args.k, max_parts=args.max_parts, save_designs=args.save_designs,
@@ -51,6 +69,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--episodes", type=int, default=20, help="number of tasks (one episode per policy each)")
     c.add_argument("--seed", type=int, default=0, help="seed of the task draw and of the random policy")
     c.add_argument("--out", required=True, help="output folder")
+    c.add_argument("--force", action="store_true", help="write into an existing, non-empty --out (its results files are replaced)")
     c.add_argument("--checkpoint", default=None, help="PPO checkpoint (default agents/checkpoints/ppo_gafd.zip)")
     c.add_argument("--max-designs", type=int, default=256, help="the oracle searches tasks with at most this many designs")
     c.add_argument("--k", type=int, default=None, help="grasp slots per part (default: the checkpoint's, else 4)")

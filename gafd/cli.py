@@ -14,9 +14,58 @@ from pathlib import Path
 
 from gafd.errors import GafdError
 
+#: The units a part's mesh file may be stored in (``--units``, ``--part FILE:UNITS``); the same as
+#: :class:`gafd.design_config.PartSpec`'s ``units`` (a test holds them equal; kept here so that
+#: building the parser imports nothing heavy).
+PART_UNITS = ("mm", "m", "cm", "inch")
+#: Most displaced-start pick trials per part (``--robustness``); each is a MuJoCo pick.
+MAX_ROBUSTNESS = 1000
+
+
+class UsageError(GafdError):
+    """A command-line option that is malformed, out of range or contradicts another."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """ArgumentParser whose errors are one line (no usage block) and raise :class:`UsageError`,
+    so that :func:`main` reports them like every other user mistake."""
+
+    def error(self, message: str):  # type: ignore[override]
+        raise UsageError(f"{self.prog}: error: {message} (see {self.prog} --help)")
+
+
+def check_range(flag: str, value: float, lo: float | None = None, hi: float | None = None, *, above: float | None = None) -> None:
+    """Refuse an option value that is not finite or lies outside ``[lo, hi]`` (either end may be
+    left open; ``above`` is a strict lower bound instead of ``lo``).
+
+    Raises:
+        UsageError: naming the flag, the limits and the value.
+    """
+    import math
+
+    if isinstance(value, float) and not math.isfinite(value):
+        raise UsageError(f"{flag} must be a finite number, got {value}")
+    low = f"at least {lo}" if lo is not None else f"more than {above}" if above is not None else None
+    if lo is not None and hi is not None:
+        want = f"from {lo} to {hi}"
+    elif low is not None and hi is not None:
+        want = f"{low} and at most {hi}"
+    else:
+        want = low or f"at most {hi}"
+    if (lo is not None and value < lo) or (above is not None and value <= above) or (hi is not None and value > hi):
+        raise UsageError(f"{flag} must be {want}, got {value}")
+
+
+def check_seed(flag: str, value: int | None) -> None:
+    """Refuse a seed outside :data:`gafd.design_config.SEED_RANGE` (None: not given)."""
+    from gafd.design_config import SEED_RANGE
+
+    if value is not None:
+        check_range(flag, value, *SEED_RANGE)
+
 
 def _add_part_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--units", default="mm", choices=["mm", "m", "cm", "inch"], help="unit the mesh file is stored in (default mm)")
+    p.add_argument("--units", default="mm", choices=PART_UNITS, help="unit the mesh file is stored in (default mm)")
     p.add_argument("--pose", type=int, default=0, help="stable pose index, most likely first (default 0)")
     p.add_argument("--gripper", default=None, help="shipped gripper name or YAML file (default yumi_smart_gripper)")
     p.add_argument("--finger-material", default=None, help="finger material (default pla_tpu_pad: PLA finger with a TPU contact skin)")
@@ -25,20 +74,23 @@ def _add_part_options(p: argparse.ArgumentParser) -> None:
 
 def _cmd_rank(args: argparse.Namespace) -> int:
     from gafd.config import DEFAULT_FINGER_MATERIAL, DEFAULT_GRIPPER, DEFAULT_PART_MATERIAL, load_gripper, load_materials
+    from gafd.design_config import N_POINTS_RANGE, TOP_RANGE
     from gafd.grasp import GraspParams, rank_grasps
-    from gafd.io import write_json_atomic
+    from gafd.io import check_output_file, write_json_atomic
     from gafd.workpiece import load_part
 
+    check_range("--points", args.points, *N_POINTS_RANGE)
+    check_range("--top", args.top, *TOP_RANGE)
+    check_range("--pose", args.pose, 0)
+    check_seed("--seed", args.seed)
+    if args.json is not None:
+        check_output_file(args.json, force=args.force, flag="--json")
     gripper = load_gripper(args.gripper or DEFAULT_GRIPPER)
     mats = load_materials()
     part = load_part(
         args.part, materials=mats, units=args.units, pose=args.pose,
         material=args.part_material or DEFAULT_PART_MATERIAL, gripper=gripper,
     )
-    if args.points < 10:
-        raise GafdError(f"--points must be at least 10, got {args.points}")
-    if args.top < 1:
-        raise GafdError(f"--top must be at least 1, got {args.top}")
     params = GraspParams(n_points=args.points, top=args.top, seed=args.seed)
     res = rank_grasps(part, gripper, mats, finger_material=args.finger_material or DEFAULT_FINGER_MATERIAL, params=params)
     data = res.to_dict()
@@ -56,7 +108,7 @@ def _cmd_rank(args: argparse.Namespace) -> int:
         for why in res.reasons.values():
             print(f"  - {why}")
     if args.json:
-        write_json_atomic(args.json, data)
+        write_json_atomic(args.json, data, force=args.force)
         print(f"wrote {args.json}")
     return 0
 
@@ -77,16 +129,35 @@ class _Progress:
         self.bar.close()
 
 
+def _part_spec(item: str, args: argparse.Namespace):
+    """The :class:`~gafd.design_config.PartSpec` of one ``--part FILE[:UNITS]``."""
+    from pydantic import ValidationError
+
+    from gafd.config import DEFAULT_PART_MATERIAL, format_validation_error
+    from gafd.design_config import PartSpec
+
+    path, units = item, args.units
+    head, sep, tail = item.rpartition(":")
+    if sep and tail in PART_UNITS:
+        path, units = head, tail
+    elif sep and head and not Path(item).exists() and Path(head).exists():
+        raise UsageError(f"--part {item}: unknown units {tail!r}; use one of {', '.join(PART_UNITS)}")
+    if not path.strip():
+        raise UsageError(f"--part {item!r}: no file name; give --part FILE or --part FILE:UNITS")
+    try:
+        return PartSpec(name=Path(path).stem or "part", file=str(Path(path).resolve()), units=units, pose=args.pose,
+                        material=args.part_material or DEFAULT_PART_MATERIAL)
+    except ValidationError as e:
+        raise UsageError(format_validation_error(e, f"--part {item}")) from None
+
+
 def _design_config_from_args(args: argparse.Namespace):
-    from gafd.design_config import DesignConfig, PartSpec, load_design_config
+    from gafd.design_config import DesignConfig, load_design_config
 
     if args.part:
         if args.config:
-            raise GafdError("give either a CONFIG or --part files, not both")
-        parts = []
-        for item in args.part:
-            path, _, units = item.rpartition(":") if item.rsplit(":", 1)[-1] in ("mm", "m", "cm", "inch") else (item, "", args.units)
-            parts.append(PartSpec(name=Path(path).stem, file=str(Path(path).resolve()), units=units, pose=args.pose, material=args.part_material or "aluminium"))
+            raise UsageError("give either a CONFIG or --part files, not both")
+        parts = [_part_spec(item, args) for item in args.part]
         names = [p.name for p in parts]
         if len(set(names)) != len(names):
             parts = [p.model_copy(update={"name": f"{p.name}_{i}"}) for i, p in enumerate(parts)]
@@ -103,13 +174,17 @@ def _design_config_from_args(args: argparse.Namespace):
 
 def _cmd_design(args: argparse.Namespace) -> int:
     from gafd.export import write_design
+    from gafd.io import check_output_dir
     from gafd.pipeline import run_design
     from gafd.report import design_markdown
 
+    check_range("--pose", args.pose, 0)
+    check_range("--robustness", args.robustness, 0, MAX_ROBUSTNESS)
     cfg = _design_config_from_args(args)
-    out = Path(args.out) if args.out else Path("gafd-out") / cfg.name
-    if out.exists() and any(out.iterdir()) and not args.force:
-        raise GafdError(f"{out} exists and is not empty; pass --force to replace it")
+    if args.out is None and (Path(cfg.name).name != cfg.name or cfg.name in (".", "..")):
+        raise UsageError(f"the design name {cfg.name!r} is not a plain folder name, so it cannot name the default output folder: give --out")
+    out = Path(args.out) if args.out is not None else Path("gafd-out") / cfg.name
+    check_output_dir(out, force=args.force, flag="--out", marker="report.json")
     bar = _Progress(total=len(cfg.parts) + 4, enabled=not args.quiet)
     try:
         design = run_design(cfg, progress=bar)
@@ -147,6 +222,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
 def _cmd_validate(args: argparse.Namespace) -> int:
     from gafd.validate import validate_folder
 
+    check_range("--robustness", args.robustness, 0, MAX_ROBUSTNESS)
     res = validate_folder(Path(args.dir), robustness_trials=args.robustness, render=not args.no_render)
     for name, r in res.items():
         print(f"  {name:<16} success {r['success']}  slip {r['slip_mm']:.2f} mm  rotation {r['rotation_deg']:.1f} deg  "
@@ -156,16 +232,17 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``gafd``."""
-    ap = argparse.ArgumentParser(prog="gafd", description="Automated multi-function finger design for parallel-jaw grippers")
+    ap = _Parser(prog="gafd", description="Automated multi-function finger design for parallel-jaw grippers")
     sub = ap.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser("rank", help="rank the grasp sets of one part")
     r.add_argument("part", type=Path, help="mesh file (STL, OBJ, PLY, OFF, GLB/GLTF, 3MF; STEP with the step extra)")
     _add_part_options(r)
-    r.add_argument("--points", type=int, default=300, help="points in the surface cloud (default 300)")
-    r.add_argument("--top", type=int, default=10, help="grasp sets to return (default 10)")
-    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--points", type=int, default=300, help="points in the surface cloud, 10 to 5000 (default 300)")
+    r.add_argument("--top", type=int, default=10, help="grasp sets to return, 1 to 100 (default 10)")
+    r.add_argument("--seed", type=int, default=0, help="seed of the point cloud and the sampling, 0 to 2**32-1 (default 0)")
     r.add_argument("--json", type=Path, default=None, help="write the ranking as JSON here")
+    r.add_argument("--force", action="store_true", help="overwrite an existing --json file")
     r.set_defaults(func=_cmd_rank)
 
     d = sub.add_parser("design", help="design multi-function fingers (default: the paper's case study 1)")
@@ -173,15 +250,15 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--part", action="append", default=[], metavar="FILE[:UNITS]", help="a part mesh, optionally with its units (rs_can.obj:m); repeat for several parts; instead of a CONFIG")
     _add_part_options(d)
     d.add_argument("--out", default=None, help="output folder (default ./gafd-out/<name>)")
-    d.add_argument("--force", action="store_true", help="replace an existing output folder")
+    d.add_argument("--force", action="store_true", help="replace an existing output folder (one gafd design wrote: it holds report.json)")
     d.add_argument("--validate", action="store_true", help="also run the MuJoCo pick test of every part")
-    d.add_argument("--robustness", type=int, default=8, help="displaced-start pick trials per part with --validate (default 8)")
+    d.add_argument("--robustness", type=int, default=8, help="displaced-start pick trials per part with --validate, 0 to 1000 (default 8)")
     d.add_argument("--quiet", action="store_true", help="no progress bar")
     d.set_defaults(func=_cmd_design)
 
     v = sub.add_parser("validate", help="MuJoCo pick test of a design folder; adds a sim block per part to its report.json")
     v.add_argument("dir", help="a folder written by gafd design")
-    v.add_argument("--robustness", type=int, default=8, help="displaced-start trials per part (default 8)")
+    v.add_argument("--robustness", type=int, default=8, help="displaced-start trials per part, 0 to 1000 (default 8)")
     v.add_argument("--no-render", action="store_true", help="no PNG frames")
     v.set_defaults(func=_cmd_validate)
 
@@ -195,24 +272,96 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _one_line(text: str) -> str:
+    """``text`` with every run of whitespace (newlines included) made one space."""
+    return " ".join(str(text).split())
+
+
+def _user_message(e: BaseException) -> str:
+    """What a user mistake says: a GafdError's message, a config's validation errors, or the
+    file and reason of an OSError."""
+    from pydantic import ValidationError
+
+    if isinstance(e, ValidationError):
+        from gafd.config import format_validation_error
+
+        return format_validation_error(e, e.title)
+    if isinstance(e, OSError) and e.filename is not None:
+        names = f"{e.filename}" + (f" -> {e.filename2}" if e.filename2 is not None else "")
+        return f"{names}: {e.strerror or e}"
+    return str(e) or type(e).__name__
+
+
+def _units_advice(args: argparse.Namespace, suggested: str) -> str:
+    """How the user of this command gives the units a part's size suggests."""
+    if args.command == "rank":
+        return f"pass --units {suggested}"
+    if getattr(args, "part", None):
+        return f"pass --units {suggested} (or --part FILE:{suggested})"
+    if getattr(args, "config", None):
+        return f"set units: {suggested} for this part in {args.config}"
+    return f"give the part's units as {suggested}"
+
+
+class _WarningLog:
+    """The warnings a command raises, each distinct text once, in order (a ``showwarning``)."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.args = args
+        self.texts: dict[str, bool] = {}  # text -> is a UserWarning (something the user can act on)
+
+    def __call__(self, message, category, filename, lineno, file=None, line=None) -> None:
+        self.texts.setdefault(self.text(message), issubclass(category, UserWarning))
+
+    def text(self, message: Warning | str) -> str:
+        """One line; a units warning names this command's option instead of the Python argument."""
+        from gafd.workpiece import UnitsWarning
+
+        if isinstance(message, UnitsWarning) and message.suggested:
+            return _one_line(f"{message.what}; {_units_advice(self.args, message.suggested)}")
+        return _one_line(str(message))
+
+    def user_warnings(self) -> list[str]:
+        return [t for t, user in self.texts.items() if user]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``gafd`` console script; returns the exit status."""
+    """Entry point of the ``gafd`` console script; returns the exit status.
+
+    A user mistake (a :class:`GafdError`, a config's pydantic ``ValidationError``, an ``OSError``
+    on a path the user gave, a bad option) prints ONE line on stderr, with the user warnings the
+    command raised before it folded in, and returns 2. The warnings of a command that succeeds
+    are printed after it, one line each. Any other exception is a bug and shows its traceback.
+    """
+    from pydantic import ValidationError
+
     parser = build_parser()
-    args = parser.parse_args(argv)
-    warnings.formatwarning = lambda msg, cat, *a, **k: f"gafd: warning: {msg}\n"
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("default")
-            return int(args.func(args) or 0)
-    except GafdError as e:
-        print(f"gafd {args.command}: error: {e}", file=sys.stderr)
+        args = parser.parse_args(argv)
+    except UsageError as e:
+        print(_one_line(str(e)), file=sys.stderr)
         return 2
-    except BrokenPipeError:  # output piped into `head` and the like
-        sys.stderr.close()
-        return 0
-    except KeyboardInterrupt:
-        print("gafd: interrupted", file=sys.stderr)
-        return 130
+    except SystemExit as e:  # --help
+        return e.code if isinstance(e.code, int) else 0
+    log = _WarningLog(args)
+    with warnings.catch_warnings():  # restores showwarning and the filters afterwards
+        warnings.simplefilter("default")
+        warnings.showwarning = log
+        try:
+            status = int(args.func(args) or 0)
+        except BrokenPipeError:  # output piped into `head` and the like
+            sys.stderr.close()
+            return 0
+        except (GafdError, ValidationError, OSError) as e:
+            after = "".join(f"; warning: {t}" for t in log.user_warnings())
+            print(_one_line(f"gafd {args.command}: error: {_user_message(e)}{after}"), file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print("gafd: interrupted", file=sys.stderr)
+            return 130
+    for t in log.texts:
+        print(f"gafd: warning: {t}", file=sys.stderr)
+    return status
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -44,16 +44,24 @@ class PartSpec(_Strict):
         return self
 
 
+#: Allowed range of the grasp stage's point-cloud size (config ``grasp.n_points``, ``gafd rank --points``).
+N_POINTS_RANGE = (10, 5000)
+#: Allowed range of the number of ranked grasp sets kept (``grasp.top``, ``gafd rank --top``).
+TOP_RANGE = (1, 100)
+#: Allowed range of seeds (``grasp.seed`` and every ``--seed``): what numpy's legacy seeding takes.
+SEED_RANGE = (0, 2**32 - 1)
+
+
 class GraspStage(_Strict):
     """Grasp-stage parameters (see :class:`gafd.grasp.GraspParams`)."""
 
-    n_points: int = Field(default=300, ge=10, le=5000)
-    top: int = Field(default=10, ge=1, le=100)
+    n_points: int = Field(default=300, ge=N_POINTS_RANGE[0], le=N_POINTS_RANGE[1])
+    top: int = Field(default=10, ge=TOP_RANGE[0], le=TOP_RANGE[1])
     max_facing_angle_deg: float = Field(default=40.0, gt=0, lt=90)
     clearance_mm: float = Field(default=2.0, ge=0)
     tolerance: float = Field(default=0.005, ge=0, lt=1)
     dedup_mm: float = Field(default=3.0, ge=0)
-    seed: int = 0
+    seed: int = Field(default=0, ge=SEED_RANGE[0], le=SEED_RANGE[1])
 
 
 class FingertipStage(_Strict):

@@ -29,7 +29,18 @@ STEP_FORMATS = (".step", ".stp")
 
 
 class UnitsWarning(UserWarning):
-    """The part's size suggests it was stored in other units than the ones given."""
+    """The part's size suggests it was stored in other units than the ones given.
+
+    Attributes:
+        what: what looks wrong (the file and its size), without advice.
+        suggested: the units the size points to (``"m"``), or None; the message then ends in
+            ``pass units='m'`` (the CLI names its own option instead).
+    """
+
+    def __init__(self, what: str, suggested: str | None = None) -> None:
+        super().__init__(f"{what}: pass units={suggested!r}" if suggested else what)
+        self.what = what
+        self.suggested = suggested
 
 
 def _check_units(units: str) -> float:
@@ -159,12 +170,11 @@ def load_mesh(path: str | Path, units: str = "mm") -> trimesh.Trimesh:
     ext = mesh.extents
     if ext.max() < 1.0:
         warnings.warn(
-            f"{p}: the part is only {ext.max():.3g} mm across; it looks like it was stored in metres: pass units='m'",
-            UnitsWarning,
+            UnitsWarning(f"{p}: the part is only {ext.max():.3g} mm across; it looks like it was stored in metres", "m"),
             stacklevel=2,
         )
     elif ext.max() > 3000.0:
-        warnings.warn(f"{p}: the part is {ext.max():.0f} mm across; check the units", UnitsWarning, stacklevel=2)
+        warnings.warn(UnitsWarning(f"{p}: the part is {ext.max():.0f} mm across; check the units"), stacklevel=2)
     return mesh
 
 
