@@ -114,12 +114,13 @@ def _cmd_rank(args: argparse.Namespace) -> int:
 
 
 class _Progress:
-    """One tqdm bar over the pipeline's stages (on stderr)."""
+    """One tqdm bar over the pipeline's stages (on stderr; only when stderr is a terminal, so a
+    log or a pipe gets no carriage-return redraws)."""
 
     def __init__(self, total: int, enabled: bool) -> None:
         from tqdm import tqdm
 
-        self.bar = tqdm(total=total, desc="gafd", unit="stage", disable=not enabled, file=sys.stderr, leave=False)
+        self.bar = tqdm(total=total, desc="gafd", unit="stage", disable=None if enabled else True, file=sys.stderr, leave=False)
 
     def __call__(self, stage: str) -> None:
         self.bar.set_description_str(stage)

@@ -98,7 +98,7 @@ def check_output_dir(path: str | Path, *, force: bool = False, flag: str = "--ou
     """
     if not str(path).strip():
         raise GafdError(f"{flag} is empty: give a folder")
-    p = Path(path).expanduser().resolve()
+    p = Path(path).resolve()
     if os.path.lexists(p) and not p.is_dir():
         raise GafdError(f"{flag} {path}: exists and is a file, not a folder: choose another path")
     _check_creatable(p, flag, path)
@@ -124,7 +124,7 @@ def check_output_file(path: str | Path, *, force: bool = False, flag: str = "--j
     """
     if not str(path).strip():
         raise GafdError(f"{flag} is empty: give a file name")
-    p = Path(path).expanduser().resolve()
+    p = Path(path).resolve()
     if p.is_dir():
         raise GafdError(f"{flag} {path}: is a folder: give a file name")
     if os.path.lexists(p) and not force:
