@@ -197,21 +197,13 @@ def _stable_poses_cached(key: str, vertices: bytes, faces: bytes, nv: int) -> tu
     return np.asarray(transforms)[order], np.asarray(probs)[order]
 
 
-def stable_poses(mesh: trimesh.Trimesh, name: str = "part") -> tuple[np.ndarray, np.ndarray]:
+def stable_poses(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
     """Stable resting poses, most likely first.
 
     Returns:
         transforms (P, 4, 4) from the mesh frame to the world (part on z = 0, centre of mass above
         the origin), and their probabilities (P,).
-
-    Raises:
-        WorkpieceError: the centre of mass is not inside the convex hull (a self-intersecting
-            mesh); trimesh's pose search would loop forever on it.
     """
-    hull = mesh.convex_hull
-    if not np.all(trimesh.util.diagonal_dot(mesh.center_mass - hull.triangles_center, hull.face_normals) < 0):
-        raise WorkpieceError(f"{name}: the centre of mass lies outside the part's convex hull: the mesh intersects "
-                             "itself (or holds overlapping bodies); repair it and try again")
     key = mesh_hash(mesh)
     T, p = _stable_poses_cached(
         key,
@@ -294,7 +286,7 @@ def make_part(
     """
     mat = materials.material(material)
     if isinstance(pose, (int, np.integer)):
-        transforms, _ = stable_poses(mesh, name)
+        transforms, _ = stable_poses(mesh)
         if not 0 <= int(pose) < len(transforms):
             raise WorkpieceError(f"{name}: pose {pose} out of range: the part has {len(transforms)} stable poses (0..{len(transforms) - 1})")
         T = transforms[int(pose)]
