@@ -38,7 +38,18 @@ LOAD_NOTES_KEY = "gafd_load_notes"
 
 
 class UnitsWarning(UserWarning):
-    """The part's size suggests it was stored in other units than the ones given."""
+    """The part's size suggests it was stored in other units than the ones given.
+
+    Attributes:
+        what: what looks wrong (the file and its size), without advice.
+        suggested: the units the size points to (``"m"``), or None; the message then ends in
+            ``pass units='m'`` (the CLI names its own option instead).
+    """
+
+    def __init__(self, what: str, suggested: str | None = None) -> None:
+        super().__init__(f"{what}: pass units={suggested!r}" if suggested else what)
+        self.what = what
+        self.suggested = suggested
 
 
 class RepairWarning(UserWarning):
@@ -444,12 +455,11 @@ def load_mesh(path: str | Path, units: str = "mm", *, allow_multiple_bodies: boo
     ext = mesh.extents
     if ext.max() < 1.0:
         warnings.warn(
-            f"{p}: the part is only {ext.max():.3g} mm across; it looks like it was stored in metres: pass units='m'",
-            UnitsWarning,
+            UnitsWarning(f"{p}: the part is only {ext.max():.3g} mm across; it looks like it was stored in metres", "m"),
             stacklevel=2,
         )
     elif ext.max() > 3000.0:
-        warnings.warn(f"{p}: the part is {ext.max():.0f} mm across; check the units", UnitsWarning, stacklevel=2)
+        warnings.warn(UnitsWarning(f"{p}: the part is {ext.max():.0f} mm across; check the units"), stacklevel=2)
     return mesh
 
 
