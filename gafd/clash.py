@@ -27,8 +27,9 @@ off ``open_clearance_mm`` along -u when open):
     contact_tol_mm on average"; a misplaced finger overlaps by its misplacement over the whole
     contact (a 2 mm shift of a 40 mm ball's finger overlaps ~50 mm^3 per 0.1 mm).
 
-Everything is vectorised: one ray batch per finger and motion (embree), one boolean per finger and
-position. The fingers' BVHs and manifolds are built once and cached on the meshes / fingers.
+Everything is vectorised: one ray batch per finger and motion (:mod:`gafd.raycast`), one boolean
+per finger and position. The fingers' BVHs and manifolds are built once and cached on the meshes /
+fingers.
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ import trimesh
 from gafd.body import Finger, trimesh_to_manifold
 from gafd.errors import ConfigError
 from gafd.fingertip import cast_part
+from gafd.raycast import mesh_scene
 
 __all__ = ["ClashResult", "OPEN_VOLUME_TOL_MM3", "clash_check", "surface_samples"]
 
@@ -262,7 +264,7 @@ def clash_check(
         o = pts[inb] - off_o
         fi["descent_rays"] = int(len(o))
         if len(o):
-            loc, iray, _ = v.mesh.ray.intersects_location(o, np.broadcast_to([0.0, 0.0, -1.0], o.shape), multiple_hits=False)
+            iray, _, loc = mesh_scene(v.mesh).first_hits(o, [0.0, 0.0, -1.0])
             if len(iray):
                 dist = o[iray, 2] - loc[:, 2]
                 bad = dist <= D + 1e-9
@@ -283,7 +285,7 @@ def clash_check(
         est_area = 0.0
         if len(o) and oc > 0:
             d = np.array([float(v.jaw), 0.0, 0.0])
-            loc, iray, itri = v.mesh.ray.intersects_location(o, np.broadcast_to(d, o.shape), multiple_hits=False)
+            iray, itri, loc = mesh_scene(v.mesh).first_hits(o, d)
             if len(iray):
                 dist = np.einsum("ij,j->i", loc - o[iray], d)
                 on_tip = np.ones(len(iray), bool) if v.tip_mask is None else np.asarray(v.tip_mask)[itri]

@@ -47,6 +47,7 @@ import trimesh
 
 from gafd.errors import ConfigError, InfeasibleDesign
 from gafd.grasp_set import GraspSet
+from gafd.raycast import mesh_scene
 
 __all__ = [
     "Fingertip",
@@ -165,7 +166,8 @@ def part_in_gripper_frame(part: trimesh.Trimesh, grasp: GraspSet) -> trimesh.Tri
 
     The copy remembers its world-frame source (``metadata["gafd_world"]``: the mesh and the
     gripper-to-world transform) so that :func:`cast_part` casts on the source's ray-tracing
-    scene, built once per part, instead of building one per placement.
+    scene (:func:`gafd.raycast.mesh_scene`), built once per part, instead of building one per
+    placement.
     """
     T = grasp.gripper_frame()
     mesh = part.copy()
@@ -249,7 +251,7 @@ def cast_part(mesh_g: trimesh.Trimesh, jaw: int | str, y: np.ndarray, z: np.ndar
 
     Returns:
         The :class:`PartSurface`. The hit depth is recomputed in float64 from the hit triangle's
-        plane (embree works in float32).
+        plane (the rays are cast by :mod:`gafd.raycast`, in float32).
     """
     j = jaw_sign(jaw)
     Y, Z = np.meshgrid(np.asarray(y, float), np.asarray(z, float), indexing="ij")
@@ -261,10 +263,9 @@ def cast_part(mesh_g: trimesh.Trimesh, jaw: int | str, y: np.ndarray, z: np.ndar
     if src is not None and len(src[0].faces) == len(mesh_g.faces):
         # same faces in the same order: cast the rigidly moved rays on the world mesh's scene
         world, T = src
-        tri = world.ray.intersects_first(origins @ T[:3, :3].T + T[:3, 3], np.broadcast_to(T[:3, :3] @ d, (n, 3)))
+        tri = mesh_scene(world).first(origins @ T[:3, :3].T + T[:3, 3], T[:3, :3] @ d)
     else:
-        tri = mesh_g.ray.intersects_first(origins, np.broadcast_to(d, (n, 3)))
-    tri = np.asarray(tri, dtype=np.int64)
+        tri = mesh_scene(mesh_g).first(origins, d)
     hit = tri >= 0
     u = np.full(n, np.inf)
     normals = np.zeros((n, 3))

@@ -42,6 +42,7 @@ from gafd.config import DEFAULT_FINGER_MATERIAL, Gripper, MaterialTable
 from gafd.contact import ContactSpec, contact_model
 from gafd.grasp_set import GraspSet
 from gafd.quality import contact_wrenches, fibonacci_directions, full_rank, hull_epsilon, support_bound
+from gafd.raycast import mesh_scene
 from gafd.workpiece import Part, PointCloud, point_cloud
 
 
@@ -169,8 +170,7 @@ def _visibility(mesh: trimesh.Trimesh, cloud: PointCloud, nbins: int) -> np.ndar
     test = cosang > 0.05
     vis = np.zeros((n, nbins), dtype=bool)
     if test.any():
-        hit = mesh.ray.intersects_any(origins[test], dirs[test])
-        vis[test] = ~np.asarray(hit, dtype=bool)
+        vis[test] = ~mesh_scene(mesh).any(origins[test], dirs[test])
     return vis
 
 
