@@ -273,27 +273,18 @@ def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 
         from concurrent.futures.process import BrokenProcessPool
 
         init = (list(policies), tasks, env_kw, seed, None if checkpoint is None else str(checkpoint), max_designs, n_samples)
-        tries: dict[int, int] = {}
-        todo = list(range(len(idx)))
-        while todo:
-            # a worker that dies (seen: a rare segfault inside embree) breaks the pool: the tasks it
-            # had not finished go to a fresh pool (a task is retried twice, then the run stops)
-            with ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=mp.get_context("forkserver"),
-                                     initializer=_init_worker, initargs=init) as ex:
-                futs = {ex.submit(_worker_task, idx[j]): j for j in todo}
-                try:
-                    for f in as_completed(futs):
-                        results[futs[f]] = f.result()
-                        bar.update(1)
-                except BrokenProcessPool:
-                    pass
-            todo = [j for j in todo if j not in results]
-            for j in todo:
-                tries[j] = tries.get(j, 0) + 1
-                if tries[j] > 2:
-                    raise GafdError(f"gafd compare: the worker running task {idx[j]} died three times")
-            if todo:
-                print(f"\ngafd compare: a worker died; running {len(todo)} unfinished task(s) again", file=sys.stderr)
+        # a worker that dies is a bug, reported, not retried (the embree segfault that killed
+        # workers in long runs is fixed at its cause: gafd.raycast)
+        with ProcessPoolExecutor(max_workers=min(jobs, len(idx)), mp_context=mp.get_context("forkserver"),
+                                 initializer=_init_worker, initargs=init) as ex:
+            futs = {ex.submit(_worker_task, i): j for j, i in enumerate(idx)}
+            try:
+                for f in as_completed(futs):
+                    results[futs[f]] = f.result()
+                    bar.update(1)
+            except BrokenProcessPool as e:
+                left = [idx[j] for j in range(len(idx)) if j not in results]
+                raise GafdError(f"gafd compare: a worker process died; tasks not finished: {left}") from e
     bar.close()
     for j in range(len(idx)):
         row, eps = results[j]

@@ -21,7 +21,7 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field
 
 from gafd.config import read_yaml, validate
-from gafd.errors import ConfigError
+from gafd.errors import ConfigError, GafdError
 
 __all__ = ["EnvSettings", "PPOSettings", "TrainConfig", "load_train_config", "make_env", "train", "versions"]
 
@@ -294,13 +294,9 @@ def train(config: str | Path | None = None, *, out_dir: str | Path | None = None
     # fail early (in this process) on a bad task set or env setting
     make_env(cfg.train_tasks, env_d).close()
     set_random_seed(cfg.seed)
-    def _venv(restart: int):
-        specs = [_shard(cfg.train_tasks, cfg.env.max_parts, i, cfg.n_envs) if cfg.shard_tasks else cfg.train_tasks for i in range(cfg.n_envs)]
-        fns = [_env_fn(specs[i], env_d, cfg.design_cache_size, str(run / "monitor" / f"{i}_r{restart}"), cfg.seed + 1000 * i + 100 * restart)
-               for i in range(cfg.n_envs)]
-        return SubprocVecEnv(fns) if cfg.n_envs > 1 else DummyVecEnv(fns)
-
-    venv = _venv(0)
+    specs = [_shard(cfg.train_tasks, cfg.env.max_parts, i, cfg.n_envs) if cfg.shard_tasks else cfg.train_tasks for i in range(cfg.n_envs)]
+    fns = [_env_fn(specs[i], env_d, cfg.design_cache_size, str(run / "monitor" / str(i)), cfg.seed + 1000 * i) for i in range(cfg.n_envs)]
+    venv = SubprocVecEnv(fns) if cfg.n_envs > 1 else DummyVecEnv(fns)
     if cfg.env.simulate and cfg.pick_after_minutes > 0:
         venv.env_method("set_simulate", False)
     eval_env = DummyVecEnv([_env_fn(cfg.val_tasks, env_d, cfg.design_cache_size, None, cfg.seed + 99)])
@@ -312,34 +308,20 @@ def train(config: str | Path | None = None, *, out_dir: str | Path | None = None
     )
     t_learn = time.perf_counter()
     cbs, prog = _callbacks(cfg, run, eval_env, cfg.total_timesteps, t_start, t_learn)
-    restarts: list[dict] = []
-    while True:
-        try:
-            model.learn(total_timesteps=cfg.total_timesteps - model.num_timesteps, callback=cbs, tb_log_name="ppo",
-                        reset_num_timesteps=not restarts)
-            break
-        except (EOFError, BrokenPipeError, ConnectionResetError) as e:
-            # a worker died (seen: a segfault inside embree during a design build); respawn the
-            # workers and go on from the current weights (the interrupted rollout is dropped)
-            restarts.append({"timesteps": int(model.num_timesteps), "error": type(e).__name__, "wall_s": time.perf_counter() - t_start})
-            print(f"\ngafd train: a worker died at step {model.num_timesteps} ({type(e).__name__}); respawning ({len(restarts)})", file=sys.stderr)
-            if len(restarts) > 20 or prog.stopped_by_time or time.perf_counter() - t_start > cfg.max_wall_minutes * 60:
-                break
-            _kill(venv)  # close() would wait forever on the surviving worker's pipe
-            venv = _venv(len(restarts))
-            if prog.pick_pending:
-                venv.env_method("set_simulate", False)
-            model.set_env(venv)
-            model._last_obs = None  # make learn() reset the new workers
+    try:
+        model.learn(total_timesteps=cfg.total_timesteps, callback=cbs, tb_log_name="ppo")
+    except (EOFError, BrokenPipeError, ConnectionResetError) as e:
+        # a worker that dies is a bug, reported, not respawned (the embree segfault that killed
+        # workers in long runs is fixed at its cause: gafd.raycast)
+        _kill(venv)  # close() would wait forever on the surviving workers' pipes
+        raise GafdError(f"gafd train: a training worker process died at step {model.num_timesteps} ({type(e).__name__}); "
+                        f"checkpoints so far are in {run / 'checkpoints'}") from e
     learn_s = time.perf_counter() - t_learn
     model.save(str(run / "ppo_gafd.zip"))
-    if restarts and restarts[-1]["timesteps"] == model.num_timesteps:
-        _kill(venv)
-    else:
-        venv.close()
+    venv.close()
     write_run_files(
         run, model, cfg, cfg_path, env=env_d, stopped_by_wall_clock=prog.stopped_by_time,
-        worker_restarts=restarts, learn_wall_s=learn_s, total_wall_s=time.perf_counter() - t_start,
+        learn_wall_s=learn_s, total_wall_s=time.perf_counter() - t_start,
         pick_in_reward_from_step=prog.pick_from_step,
     )
     print(f"trained {model.num_timesteps} steps in {learn_s / 60:.1f} min; wrote {run}", file=sys.stderr)

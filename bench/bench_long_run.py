@@ -4,15 +4,15 @@ Run: ``python bench/bench_long_run.py [--designs 2000] [--tasks 4] [--hold 8] [-
 
 Before :mod:`gafd.raycast`, every ray-traced mesh (a part, each finger) got an Embree device of its
 own, and each device holds one of the process's 1024 POSIX thread-local keys until the garbage
-collector frees the mesh; long oracle and training runs ran out of keys after about a thousand
-designs and died in a segfault inside Embree. This script builds ``--designs`` designs
-(fingertips, merge, finger bodies and the clash check: every ray cast of the pipeline) in one
-process, with random grasp choices and subtraction orders over the paper's two case studies and
-``--tasks - 2`` procedural training tasks, keeping the last ``--hold`` designs alive (as the
-environment keeps its last built designs), and prints every ``--every`` designs the wall time, the
-peak RSS and the number of thread-local keys still free (Linux). ``--reserve-keys K`` takes K keys
-before the run starts, so that a process short of keys is tried in minutes: with the old casts a
-few hundred reserved keys bring the segfault within a hundred or so designs.
+collector frees the mesh; long oracle and training runs ran out of keys and died in a segfault
+inside Embree. This script builds ``--designs`` designs (fingertips, merge, finger bodies and the
+clash check: every ray cast of the pipeline) in one process, with random grasp choices and
+subtraction orders over the paper's two case studies and ``--tasks - 2`` procedural training
+tasks, keeping the last ``--hold`` designs alive (as the environment keeps its last built
+designs), and prints every ``--every`` designs the wall time, the current and peak RSS and the
+number of thread-local keys still free (Linux). ``--reserve-keys K`` takes K keys before the run
+starts, so that a process short of keys is tried in minutes: with the old casts and 900 keys
+reserved, the run segfaulted after 220-240 designs.
 
 Exit status 0 when every design was built (feasible or not) and the free keys did not fall by more
 than ``--max-key-drop`` (default 16) over the run; 1 otherwise.
@@ -66,6 +66,15 @@ def rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+def rss_now_mb() -> float | None:
+    """Current resident set size of this process, MB (None off Linux)."""
+    try:
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except OSError:
+        return None
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--designs", type=int, default=2000, help="designs to build in this process")
@@ -105,9 +114,11 @@ def main(argv: list[str] | None = None) -> int:
         n_feasible += bool(d.feasible)
         held_designs = (held_designs + [d])[-a.hold:] if a.hold > 0 else []
         if n % a.every == 0 or n == a.designs:
-            row = {"designs": n, "wall_s": round(time.perf_counter() - t1, 1), "rss_mb": round(rss_mb(), 1), "free_keys": free_tls_keys()}
+            now = rss_now_mb()
+            row = {"designs": n, "wall_s": round(time.perf_counter() - t1, 1), "rss_mb": round(now, 1) if now is not None else None,
+                   "peak_rss_mb": round(rss_mb(), 1), "free_keys": free_tls_keys()}
             rows.append(row)
-            print(f"{n:6d} designs  {row['wall_s']:8.1f} s  RSS {row['rss_mb']:7.1f} MB  free keys {row['free_keys']}", flush=True)
+            print(f"{n:6d} designs  {row['wall_s']:8.1f} s  RSS {row['rss_mb']} MB (peak {row['peak_rss_mb']})  free keys {row['free_keys']}", flush=True)
     wall = time.perf_counter() - t1
     keys1 = free_tls_keys()
     drop = (keys0 - keys1) if keys0 is not None and keys1 is not None else 0
