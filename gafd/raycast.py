@@ -11,9 +11,10 @@ POSIX thread-local storage keys (``pthread_key_create``; glibc has 1024, ``PTHRE
 until it is released. trimesh keeps the scene in ``mesh.ray``, which is in a reference cycle with
 the mesh, so a scene and its key come back only when Python's cyclic garbage collector next sweeps
 the generation the mesh has reached; in a process whose caches hold many objects the oldest
-generation is swept rarely, and cached parts keep their scenes (and keys) alive anyway. Building
-designs one after another, the free keys fell by 0.4-0.75 per design (measured); when they ran
-out, ``rtcNewDevice`` failed ("pthread_key_create failed") and returned NULL, embreex does not
+generation is swept rarely, and cached parts keep their scenes (and keys) alive anyway (one key
+per part of every task in the environment's task cache of 256). Building designs one after
+another, the free keys fell by 0.4-0.75 per design until a full collection (measured); when they
+ran out, ``rtcNewDevice`` failed ("pthread_key_create failed") and returned NULL, embreex does not
 check it, and the next ``rtcNewGeometry`` dereferenced it: the segfault of long oracle, compare
 and training runs (``bench/bench_long_run.py --reserve-keys 900`` brings it within a few hundred
 designs). Here every scene is built on the one device of the process (Embree's intended use: a
@@ -24,8 +25,8 @@ Precision: Embree works in float32. As trimesh does, vertices and ray origins ar
 mesh's bounding-box corner and scaled to a box of diagonal 100 before the cast, and hit points are
 recomputed in float64 from the hit triangle's plane.
 
-Without embreex (platforms other than x86_64) the casts use trimesh's pure numpy/rtree ray
-tracer: slower, same results up to ties on shared edges.
+Without embreex (platforms other than x86_64) the same calls run trimesh's numpy/rtree ray
+tracer (slower; not exercised on the project's x86_64 machines).
 """
 
 from __future__ import annotations
