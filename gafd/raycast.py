@@ -26,7 +26,7 @@ mesh's bounding-box corner and scaled to a box of diagonal 100 before the cast, 
 recomputed in float64 from the hit triangle's plane.
 
 Without embreex (platforms other than x86_64) the same calls run trimesh's numpy/rtree ray
-tracer (slower; not exercised on the project's x86_64 machines).
+tracer (slower).
 """
 
 from __future__ import annotations
@@ -151,7 +151,7 @@ class RayScene:
                 _EmbreeTriangleMesh(scene=scene, vertices=scaled, indices=self.faces.astype(np.int32))
                 # commit now (embreex commits lazily on the first query, which is not thread-safe)
                 scene.run(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.float32))
-            else:  # pragma: no cover - exercised only where embreex is not installed
+            else:
                 from trimesh.ray.ray_triangle import RayMeshIntersector
 
                 scene = RayMeshIntersector(trimesh.Trimesh(self.vertices, self.faces, face_normals=self.face_normals, process=False))
@@ -186,7 +186,7 @@ class RayScene:
         scene = self._backend()
         if HAS_EMBREE:
             tri = scene.run(((o - self._origin) * self._scale).astype(np.float32), d.astype(np.float32))
-        else:  # pragma: no cover - exercised only where embreex is not installed
+        else:
             tri = scene.intersects_first(o, d)
         return np.asarray(tri, dtype=np.int64)
 

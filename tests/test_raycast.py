@@ -125,6 +125,31 @@ def test_first_hits_equal_trimesh_intersects_location(seed):
     np.testing.assert_allclose(loc, loc_t, rtol=1e-12, atol=1e-12)
 
 
+def test_without_embree_the_numpy_ray_tracer_gives_the_same_hits(monkeypatch):
+    """Where embreex is missing, the same calls run trimesh's numpy ray tracer: same first hits."""
+    import gafd.raycast as rc
+
+    mesh = random_mesh(5)
+    rng = np.random.default_rng(5)
+    t_aim = rng.integers(len(mesh.faces), size=40)
+    target = np.einsum("nj,njk->nk", rng.dirichlet([1.0, 1.0, 1.0], size=40) * 0.8 + 0.2 / 3, mesh.triangles[t_aim])
+    o = target + rng.normal(size=(40, 3)) * mesh.scale
+    d = target - o
+    want = RayScene.of(mesh).first_hits(o, d)
+    assert len(want[0]) == 40  # every aimed ray hits
+    from trimesh.ray import ray_triangle
+
+    calls = []
+    numpy_first = ray_triangle.RayMeshIntersector.intersects_first
+    monkeypatch.setattr(ray_triangle.RayMeshIntersector, "intersects_first", lambda self, *a, **kw: calls.append(1) or numpy_first(self, *a, **kw))
+    monkeypatch.setattr(rc, "HAS_EMBREE", False)
+    got = RayScene.of(mesh).first_hits(o, d)
+    assert calls  # the numpy ray tracer cast them
+    np.testing.assert_array_equal(got[0], want[0])
+    np.testing.assert_array_equal(got[1], want[1])
+    np.testing.assert_allclose(got[2], want[2], atol=1e-9)
+
+
 def test_bad_rays_and_meshes_are_refused():
     box = trimesh.creation.box(extents=(10, 10, 10))
     s = RayScene.of(box)
