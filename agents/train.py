@@ -128,10 +128,8 @@ def make_env(task_spec: str, env: EnvSettings | dict, *, design_cache_size: int 
     _single_thread()
     import envs.multifunction_finger as mf
 
-    if design_cache_size is not None:
-        mf._DESIGN_CACHE_SIZE = max(int(design_cache_size), mf._DESIGN_CACHE_SIZE)
     es = env if isinstance(env, EnvSettings) else EnvSettings(**env)
-    e = mf.MultiFunctionFingerEnv(task_spec, **es.model_dump(), **extra)
+    e = mf.MultiFunctionFingerEnv(task_spec, **es.model_dump(), design_cache_size=design_cache_size, **extra)
     if monitor is not None:
         from stable_baselines3.common.monitor import Monitor
 

@@ -87,7 +87,7 @@ def main(argv=None) -> int:
     import gymnasium as gym
 
     import envs  # noqa: F401
-    from envs.multifunction_finger import MultiFunctionFingerEnv, _DESIGNS
+    from envs.multifunction_finger import MultiFunctionFingerEnv
 
     out: dict[str, float] = {}
     raw = MultiFunctionFingerEnv("case_studies")
@@ -107,7 +107,7 @@ def main(argv=None) -> int:
 
     times = []
     for i in range(4):
-        _DESIGNS.clear()
+        raw.cache.designs.clear()
         t = time.perf_counter()
         _episode(raw, {"task_index": i % 2})
         times.append(time.perf_counter() - t)
@@ -125,7 +125,7 @@ def main(argv=None) -> int:
         sim = MultiFunctionFingerEnv("case_studies", simulate=True)
         times = []
         for i in range(2):
-            _DESIGNS.clear()
+            sim.cache.designs.clear()
             t = time.perf_counter()
             _, _, info = _episode(sim, {"task_index": i % 2})
             times.append(time.perf_counter() - t)
@@ -144,21 +144,23 @@ def main(argv=None) -> int:
 
     from gafd.errors import InfeasibleDesign
     from gafd.multifunction import merge
+    from gafd.candidates import pair_shares
     from gafd.pipeline import merge_params
 
     raw.reset(options={"task_index": 0})
-    t_ = raw._task
+    t_ = raw.features
+    prepared = raw.prepared
     t = time.perf_counter()
-    raw._pair_shares(t_.prepared, t_.names, t_.candidates)
+    pair_shares(prepared, t_.names, t_.candidates, max_parts=raw.max_parts, k=raw.k)
     n_pairs = 2 * len(t_.candidates[0]) * len(t_.candidates[1])
     out["pair_shares_ms_per_pair"] = 1000 * (time.perf_counter() - t) / n_pairs
     a, b = t_.names
-    base, per = merge_params(t_.prepared, t_.names)
-    meshes = {n: t_.prepared.parts[n].part.mesh for n in (a, b)}
+    base, per = merge_params(prepared, t_.names)
+    meshes = {n: prepared.parts[n].part.mesh for n in (a, b)}
     times = []
     for i in range(16):
         sa, sb = t_.candidates[0][i % len(t_.candidates[0])], t_.candidates[1][(i // 2) % len(t_.candidates[1])]
-        grasps = {a: t_.prepared.parts[a].ranking.grasps[sa.rank], b: t_.prepared.parts[b].ranking.grasps[sb.rank]}
+        grasps = {a: prepared.parts[a].ranking.grasps[sa.rank], b: prepared.parts[b].ranking.grasps[sb.rank]}
         t = time.perf_counter()
         try:
             merge(meshes, grasps, [a, b], [a, b], base, per)

@@ -1,21 +1,19 @@
 """``gafd/MultiFunctionFinger-v0``: the GAFD pipeline's design decisions as a Gymnasium episode.
 
-See :class:`MultiFunctionFingerEnv` (its docstring is the manual).
+See :class:`MultiFunctionFingerEnv` (its docstring is the manual). The candidate, part and action
+features come from :mod:`gafd.candidates`, the caches are an :class:`envs.cache.EnvCache`, the
+pictures :mod:`envs.render`.
 """
 
 from __future__ import annotations
 
 import copy
 import dataclasses
-import hashlib
-import inspect
 import math
 import os
 import time
 import warnings
-from collections import OrderedDict
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -24,81 +22,32 @@ import numpy as np
 from gymnasium import spaces
 from pydantic import BaseModel, ConfigDict, Field
 
+from gafd.candidates import (
+    ACTION_FEATURES, CANDIDATE_FEATURES, EPS_SCALE, EPS_SCALE_FINGERTIP, PART_FEATURES, TaskFeatures,
+    action_features, candidate_key, part_candidates, task_features,
+)
 from gafd.config import CONFIG_DIR, read_yaml, validate
 from gafd.design_config import DesignConfig, load_design_config
-from gafd.errors import ConfigError, GafdError, InvalidAction
-from gafd.fingertip import fingertip_pair
-from gafd.multifunction import contact_epsilon as _mf_epsilon  # the epsilon merge() reports (epsilon_initial)
-from gafd.multifunction import jaw_contacts_after, pair_retention, paper_order
-from gafd.fingertip import part_in_gripper_frame
+from gafd.errors import ConfigError, GafdError
+from gafd.export import write_design
+from gafd.grasp_set import JAWS
+from gafd.multifunction import paper_order
 from gafd.pipeline import Design, Prepared, build_design, prepare, simulate_design
-from gafd.pipeline import merge_params as _pipeline_merge_params  # the exact parameters build_design uses
+from gafd.report import design_markdown
 
+from envs.cache import EnvCache, LoadedTask, Outcome, default_env_cache
+from envs.errors import InvalidAction
+from envs.render import render_episode
 from envs.tasks import TaskSet, load_task_set, task_key
 
-__all__ = ["ACTION_FEATURES", "CANDIDATE_FEATURES", "PART_FEATURES", "MultiFunctionFingerEnv", "RewardWeights", "clear_caches"]
+__all__ = [
+    "ACTION_FEATURES", "CANDIDATE_FEATURES", "EPS_SCALE", "EPS_SCALE_FINGERTIP", "PART_FEATURES", "InvalidAction",
+    "MultiFunctionFingerEnv", "RewardWeights", "clean_info", "clear_caches", "load_reward_weights",
+]
 
 #: reward weights shipped with the environment
 REWARD_FILE = CONFIG_DIR / "env" / "reward.yaml"
-#: grasp-stage (point-contact) epsilon values are divided by this before clipping to [0, 1]
-EPS_SCALE = 0.1
-#: own-fingertip epsilon values (on the fingertip's contact patches) are divided by this
-EPS_SCALE_FINGERTIP = 0.5
 PHASES = ("grasp", "left", "right")
-JAWS = ("left", "right")
-
-#: (name, low, high) of each per-candidate feature, in order (observation["candidates"][..., j])
-CANDIDATE_FEATURES: tuple[tuple[str, float, float], ...] = (
-    ("valid", 0.0, 1.0),                   # 1 where the slot holds a grasp set
-    ("epsilon_rel", 0.0, 1.0),             # grasp-stage epsilon / the part's best among its slots
-    ("epsilon", 0.0, 1.0),                 # grasp-stage epsilon / EPS_SCALE, clipped
-    ("epsilon_initial_rel", 0.0, 1.0),     # epsilon on its own fingertips / the part's best
-    ("fingertip_ok", 0.0, 1.0),            # its own fingertips could be built
-    ("opening", 0.0, 1.0),                 # jaw opening / gripper's largest opening
-    ("center_x", -1.0, 1.0),               # grasp centre minus the centre of mass, x / r_max
-    ("center_y", -1.0, 1.0),               # ... y / r_max
-    ("center_z", 0.0, 1.0),                # grasp centre height / part height
-    ("axis_cos", -1.0, 1.0),               # closing axis direction (world xy)
-    ("axis_sin", -1.0, 1.0),
-    ("ap_left", 0.0, 1.0),                 # own-fingertip projected contact area / jaw face area
-    ("ap_right", 0.0, 1.0),
-    ("as_left", 0.0, 2.0),                 # own-fingertip true contact area / jaw face area, clipped
-    ("as_right", 0.0, 2.0),
-    ("n_contacts", 0.0, 1.0),              # contacts in the set / 7
-)
-#: (name, low, high) of each per-part feature (observation["parts"][..., j])
-PART_FEATURES: tuple[tuple[str, float, float], ...] = (
-    ("present", 0.0, 1.0),                 # 1 for the task's parts, 0 for padding
-    ("mass", 0.0, 1.0),                    # mass / gripper payload
-    ("height", 0.0, 2.0),                  # height / gripper's max finger length, clipped
-    ("extent_x", 0.0, 3.0),                # posed bounding box / largest opening, clipped
-    ("extent_y", 0.0, 3.0),
-    ("extent_z", 0.0, 3.0),
-    ("n_slots", 0.0, 1.0),                 # grasp sets offered / K
-    ("model_frictionless", 0.0, 1.0),      # contact model one-hot
-    ("model_hard", 0.0, 1.0),
-    ("model_soft", 0.0, 1.0),
-    ("mu", 0.0, 1.0),                      # friction coefficient / 2, clipped
-    ("epsilon_best", 0.0, 1.0),            # best own-fingertip epsilon / EPS_SCALE_FINGERTIP, clipped
-)
-#: (name, low, high) of each per-action feature of the decision at hand (observation
-#: ["action_features"][a, j]): what taking action ``a`` now does, from the pairwise merge figures
-#: (:func:`gafd.multifunction.pair_retention`: the share of a part's own-fingertip Ap that a
-#: two-part merge leaves). "keep(x -> y)" is the mean of both parts' shares when y's cavity is
-#: merged after x's; "best" the larger of the two orders; shares and keeps are per jaw.
-#: Features of the other phase, and of masked actions, are 0.
-ACTION_FEATURES: tuple[tuple[str, float, float], ...] = (
-    ("grasp_epsilon_rel", 0.0, 1.0),       # grasp phase: slot a's epsilon / the part's best
-    ("grasp_epsilon_initial_rel", 0.0, 1.0),  # ... its own-fingertip epsilon / the part's best
-    ("grasp_with_chosen", 0.0, 1.0),       # ... mean over jaws of min over parts already chosen of best keep
-    ("grasp_with_rest", 0.0, 1.0),         # ... the same over parts still to choose, each at its best slot
-    ("order_placed_keep", 0.0, 1.0),       # order phase: min share the placed parts keep if part a comes next
-    ("order_self_keep", 0.0, 1.0),         # ... min share part a keeps after the placed parts
-    ("order_self_before_rest", 0.0, 1.0),  # ... min share part a keeps with each unplaced part after it
-    ("order_rest_after_self", 0.0, 1.0),   # ... min share each unplaced part keeps after part a
-    ("order_ap", 0.0, 1.0),                # ... part a's own-fingertip Ap on this jaw / jaw face area
-    ("paper_choice", 0.0, 1.0),            # 1 for the paper's decision now (baseline_action)
-)
 _FC = len(CANDIDATE_FEATURES)
 _FP = len(PART_FEATURES)
 _FA = len(ACTION_FEATURES)
@@ -126,46 +75,26 @@ def load_reward_weights(spec: str | Path | Mapping | RewardWeights | None = None
     return validate(RewardWeights, read_yaml(path), str(path))
 
 
-# ----------------------------------------------------------------------------- caches
-
-_TASKS: OrderedDict[str, "_Task"] = OrderedDict()
-_CANDIDATES: OrderedDict[str, list["_Candidate"]] = OrderedDict()
-_DESIGNS: OrderedDict[tuple, "_Outcome"] = OrderedDict()  # reward figures only (a few kB each)
-_FULL_DESIGNS: OrderedDict[tuple, Design] = OrderedDict()  # the last built Design objects (MBs each)
-_TASK_CACHE_SIZE = 256
-_CAND_CACHE_SIZE = 1024
-_DESIGN_CACHE_SIZE = 1024
-_FULL_DESIGN_CACHE_SIZE = 8
-
 
 def clear_caches() -> None:
-    """Forget the environment's cached tasks, candidate features and built designs."""
-    _TASKS.clear()
-    _CANDIDATES.clear()
-    _DESIGNS.clear()
-    _FULL_DESIGNS.clear()
-
-
-def _put(cache: OrderedDict, key, value, size: int) -> None:
-    cache[key] = value
-    cache.move_to_end(key)
-    while len(cache) > size:
-        cache.popitem(last=False)
+    """Forget the cached tasks, candidate features and built designs of the process-wide
+    :func:`envs.cache.default_env_cache` (an environment with its own cache: ``env.clear_caches()``)."""
+    default_env_cache().clear()
 
 
 #: wall-clock figures dropped from infos (they differ run to run; infos must be deterministic)
 _TIMING_KEYS = frozenset({"timing_s", "time_s", "wall_time_s", "build_time_s", "wall_s"})
 
 
-def _clean(x: Any) -> Any:
+def clean_info(x: Any) -> Any:
     """JSON-ready copy: numpy to Python, non-finite floats to None, no wall-clock timings
     (so that the same decisions give equal infos in every run)."""
     if isinstance(x, Mapping):
-        return {str(k): _clean(v) for k, v in x.items() if k not in _TIMING_KEYS}
+        return {str(k): clean_info(v) for k, v in x.items() if k not in _TIMING_KEYS}
     if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
+        return [clean_info(v) for v in x]
     if isinstance(x, np.ndarray):
-        return _clean(x.tolist())
+        return clean_info(x.tolist())
     if isinstance(x, (bool, np.bool_)):
         return bool(x)
     if isinstance(x, (int, np.integer)):
@@ -176,108 +105,8 @@ def _clean(x: Any) -> Any:
     if x is None or isinstance(x, str):
         return x
     if hasattr(x, "to_dict"):
-        return _clean(x.to_dict())
+        return clean_info(x.to_dict())
     return str(x)
-
-
-@dataclass
-class _Candidate:
-    """One grasp slot of a part: a ranked grasp set and its own-fingertip figures."""
-
-    rank: int
-    epsilon: float
-    epsilon_initial: float
-    ap: tuple[float, float]
-    as_: tuple[float, float]
-    fingertip_ok: bool
-    features: np.ndarray
-
-
-@dataclass
-class _Task:
-    """A prepared task with everything the episode reads: slots, features, normalisers."""
-
-    key: str
-    cfg: DesignConfig
-    prepared: Prepared
-    names: list[str]
-    candidates: list[list[_Candidate]]
-    eps_best: list[float]
-    cand_obs: np.ndarray
-    part_obs: np.ndarray
-    prepare_s: float
-    features_s: float
-    #: (2, N, K, N, K, 2) pair shares r[jaw, i, s, j, t, who] of :func:`pair_retention` for part i
-    #: at slot s merged first and part j at slot t after it (who 0: i's share, 1: j's share)
-    pairs: np.ndarray
-    #: (2, N, K, N, K) the better of the two orders of each slot pair, of the mean of both shares
-    pair_best: np.ndarray
-
-
-@dataclass
-class _Outcome:
-    """A built design's reward figures (cached per decision tuple) and, while it is among the last
-    few built, the :class:`Design` itself (a cached outcome keeps only the figures: a Design with
-    its meshes, fingertips and clash samples takes several MB)."""
-
-    design: Design | None
-    built: bool
-    feasible: bool
-    reasons: list[str]
-    epsilon_score: float
-    collision_free_rate: float
-    success_rate: float
-    simulated: bool
-    per_part: dict[str, dict]
-    report: dict
-    sim: dict | None
-    build_s: float
-    sim_s: float = 0.0
-    extra: dict = field(default_factory=dict)
-
-
-def own_fingertip_figures(mesh, grasp, mp) -> tuple[tuple[float, float], tuple[float, float], float]:
-    """((Ap left, right), (As left, right), epsilon_initial) of one grasp on its own fingertips.
-
-    The same computation as :func:`gafd.multifunction.merge` does for ``ap_before``, ``as_before``
-    and ``epsilon_initial`` (its fingertips do not depend on the other parts), without the merge.
-    """
-    tol, npts = mp.fingertip.contact_tol_mm, int(mp.n_contacts_per_jaw)
-    left, right = fingertip_pair(mesh, grasp, mp.fingertip)
-    bl = jaw_contacts_after(left, left.part, grasp, tol=tol, n_points=npts)  # type: ignore[arg-type]
-    br = jaw_contacts_after(right, right.part, grasp, tol=tol, n_points=npts)  # type: ignore[arg-type]
-    e0 = float(_mf_epsilon(mesh, bl, br, mp))
-    return (
-        (float(left.projected_area_mm2()), float(right.projected_area_mm2())),
-        (float(left.true_area_mm2()), float(right.true_area_mm2())),
-        e0 if math.isfinite(e0) else 0.0,
-    )
-
-
-def _distinct(grasps: list, dist_mm: float, k: int) -> list[int]:
-    """Rank indices of up to k grasp sets, best first, none a near-copy of a better one.
-
-    A candidate is dropped when every one of its contacts lies within ``dist_mm`` of a contact of
-    an already kept (better) set on the same jaw (the grasp stage's own rule, with a larger
-    distance: the stage's default 3 mm is below the point spacing of its cloud on most parts).
-    """
-    kept: list[int] = []
-    for i, g in enumerate(grasps):
-        if dist_mm > 0:
-            dup = False
-            for j in kept:
-                o = grasps[j]
-                dd = np.linalg.norm(g.contacts[:, None, :] - o.contacts[None, :, :], axis=-1)
-                same = g.jaw[:, None] == o.jaw[None, :]
-                if (np.where(same, dd, np.inf).min(axis=1) <= dist_mm).all():
-                    dup = True
-                    break
-            if dup:
-                continue
-        kept.append(i)
-        if len(kept) >= k:
-            break
-    return kept
 
 
 class MultiFunctionFingerEnv(gym.Env):
@@ -317,10 +146,10 @@ class MultiFunctionFingerEnv(gym.Env):
     reward ``-invalid_action_penalty`` (see Rewards and Episode End), so that
     ``gymnasium.utils.env_checker.check_env`` and other callers of ``action_space.sample()``
     never fail; ``invalid_action="raise"`` (for debugging a policy) raises
-    :class:`gafd.errors.InvalidAction` instead and leaves the state unchanged. An action outside
+    :class:`envs.errors.InvalidAction` instead and leaves the state unchanged. An action outside
     the space (a float, even ``2.0``; a string; an array of shape other than ``()``; an integer
     outside ``0..max(K, N) - 1``; and a bool, which Python counts as an int) is a programming
-    error and always raises :class:`gafd.errors.InvalidAction` naming what it got and the
+    error and always raises :class:`envs.errors.InvalidAction` naming what it got and the
     allowed range. Python ints, numpy integer scalars and 0-d integer arrays are accepted.
 
     ## Observation Space
@@ -397,8 +226,11 @@ class MultiFunctionFingerEnv(gym.Env):
     | ``simulate`` | bool | False | run the MuJoCo pick on the final step (``gafd.pipeline.simulate_design``); switch it later with ``set_simulate`` |
     | ``clash`` | bool | True | run the clash check on the final step |
     | ``reward`` | path or mapping | ``configs/env/reward.yaml`` | reward weights (:class:`RewardWeights`) |
-    | ``invalid_action`` | ``"penalize"`` or ``"raise"`` | ``"penalize"`` | what a masked action does: end the episode with ``-invalid_action_penalty``, or raise :class:`gafd.errors.InvalidAction` (debugging) |
+    | ``invalid_action`` | ``"penalize"`` or ``"raise"`` | ``"penalize"`` | what a masked action does: end the episode with ``-invalid_action_penalty``, or raise :class:`envs.errors.InvalidAction` (debugging) |
     | ``render_mode`` | ``None`` or ``"rgb_array"`` | None | ``"rgb_array"``: side views of every part with its chosen grasp, and the fingers once built |
+    | ``cache`` | :class:`envs.cache.EnvCache` or None | None | the tasks, candidates and designs cache; None: the process-wide :func:`envs.cache.default_env_cache` |
+    | ``design_cache_size`` | int or None | None | keep at least this many designs' reward figures in ``cache`` (it never shrinks: it may be shared) |
+    | ``preparer`` | ``gafd.pipeline.Preparer`` or None | None | the stage 1-2 cache handed to ``gafd.pipeline.prepare`` (None: the pipeline's default) |
 
     ## Version History
 
@@ -413,7 +245,7 @@ class MultiFunctionFingerEnv(gym.Env):
       Actions outside the space (floats such as ``2.0``, shape-``(1,)`` arrays, lists) and bad
       reset options (a ``task_index`` that is not an integer in range, a non-path
       ``save_design``, an unknown key, ``task`` with ``task_index``) raise a clear
-      :class:`gafd.errors.InvalidAction` / :class:`gafd.errors.ConfigError` before any state
+      :class:`envs.errors.InvalidAction` / :class:`gafd.errors.ConfigError` before any state
       changes. Observation, action space and reward of valid episodes are unchanged.
     """
 
@@ -431,6 +263,9 @@ class MultiFunctionFingerEnv(gym.Env):
         reward: str | Path | Mapping | RewardWeights | None = None,
         invalid_action: str = "penalize",
         render_mode: str | None = None,
+        cache: EnvCache | None = None,
+        design_cache_size: int | None = None,
+        preparer: Any = None,
     ) -> None:
         if not (isinstance(max_parts, (int, np.integer)) and 1 <= int(max_parts) <= 8):
             raise ConfigError(f"max_parts must be an integer in 1..8 (a design has at most 8 parts), got {max_parts!r}")
@@ -451,13 +286,18 @@ class MultiFunctionFingerEnv(gym.Env):
         self.render_mode = render_mode
         self.weights = load_reward_weights(reward)
         self.task_set = load_task_set(task_set, max_parts=self.max_parts)
+        if design_cache_size is not None and not (isinstance(design_cache_size, (int, np.integer)) and int(design_cache_size) >= 0):
+            raise ConfigError(f"design_cache_size must be an integer >= 0 or None, got {design_cache_size!r}")
+        self.cache = cache if cache is not None else default_env_cache()
+        if design_cache_size is not None:
+            self.cache.ensure_design_size(int(design_cache_size))
+        self.preparer = preparer
         self.n_actions = max(self.k, self.max_parts)
         N, K = self.max_parts, self.k
         lo_c = np.array([f[1] for f in CANDIDATE_FEATURES], np.float32)
         hi_c = np.array([f[2] for f in CANDIDATE_FEATURES], np.float32)
         lo_p = np.array([f[1] for f in PART_FEATURES], np.float32)
         hi_p = np.array([f[2] for f in PART_FEATURES], np.float32)
-        self._lo_c, self._hi_c, self._lo_p, self._hi_p = lo_c, hi_c, lo_p, hi_p
         #: structured shape of each observation entry (the entries themselves are flat 1-D vectors,
         #: row-major, as stable-baselines3 expects: ``obs["candidates"].reshape(N, K, 16)``)
         self.observation_shapes: dict[str, tuple[int, ...]] = {
@@ -476,7 +316,7 @@ class MultiFunctionFingerEnv(gym.Env):
             for key, shape in self.observation_shapes.items()
         })
         self.action_space = spaces.Discrete(self.n_actions)
-        self._task: _Task | None = None
+        self._task: LoadedTask | None = None
         self._reset_state()
 
     # ------------------------------------------------------------------ state
@@ -487,7 +327,7 @@ class MultiFunctionFingerEnv(gym.Env):
         self._choice: list[int] = []
         self._orders: dict[str, list[int]] = {"left": [], "right": []}
         self._done = True
-        self._outcome: _Outcome | None = None
+        self._outcome: Outcome | None = None
         self._task_index = -1
         self._save_dir: Path | None = None
         self._saved: str | None = None
@@ -526,193 +366,94 @@ class MultiFunctionFingerEnv(gym.Env):
 
     @property
     def n_parts(self) -> int:
-        return 0 if self._task is None else len(self._task.names)
+        return 0 if self._task is None else len(self._task.features.names)
 
     @property
     def phase(self) -> str:
         """``"grasp"``, ``"left"``, ``"right"`` or ``"done"``."""
         return PHASES[self._phase] if self._phase < 3 else "done"
 
+    @property
+    def task_index(self) -> int:
+        """The current task's index in the task set (-1 for a task given in the reset options)."""
+        return self._task_index
+
+    @property
+    def features(self) -> TaskFeatures | None:
+        """The current task's candidates and feature tables (:class:`gafd.candidates.TaskFeatures`)."""
+        return None if self._task is None else self._task.features
+
+    @property
+    def position(self) -> int:
+        """The part being decided (grasp phase) or the order position being filled."""
+        return self._pos
+
+    @property
+    def grasp_slots(self) -> list[int]:
+        """The slot chosen for each part so far (-1: not chosen yet)."""
+        return list(self._choice)
+
+    @property
+    def design_in_memory(self) -> bool:
+        """Whether the final step's Design object is held (a design from the reward cache is not:
+        :attr:`design` rebuilds it on first access)."""
+        return self._outcome is not None and self._outcome.design is not None
+
+    def clear_caches(self) -> None:
+        """Forget the cached tasks, candidate features and built designs of this environment's
+        cache (shared with every environment using the same :class:`envs.cache.EnvCache`)."""
+        self.cache.clear()
+
     def slot_ranks(self, part: int | str) -> list[int]:
         """Rank indices (into ``prepared.parts[name].ranking.grasps``) behind a part's slots."""
         t = self._require_task()
-        i = t.names.index(part) if isinstance(part, str) else int(part)
-        return [c.rank for c in t.candidates[i]]
+        i = t.features.names.index(part) if isinstance(part, str) else int(part)
+        return [c.rank for c in t.features.candidates[i]]
 
-    def _require_task(self) -> _Task:
+    def _require_task(self) -> LoadedTask:
         if self._task is None:
             raise InvalidAction("the environment has no task yet: call reset() first")
         return self._task
 
     # ------------------------------------------------------------------ task preparation
 
-    def _candidate_key(self, cfg: DesignConfig, name: str) -> str:
-        spec = next(p for p in cfg.parts if p.name == name)
-        h = hashlib.sha256()
-        h.update(spec.model_dump_json().encode())
-        for part in (cfg.gripper, cfg.finger_material, cfg.grasp.model_dump_json(), cfg.fingertip.model_dump_json()):
-            h.update(b"|" + str(part).encode())
-        if spec.file is not None:
-            p = Path(spec.file)
-            st = p.stat() if p.exists() else None
-            h.update(f"|{p.resolve()}:{st.st_mtime_ns if st else 0}:{st.st_size if st else 0}".encode())
-        h.update(f"|k={self.k}|d={self.distinct_mm}".encode())
-        return h.hexdigest()
+    def _prepare(self, cfg: DesignConfig) -> Prepared:
+        # The one call of the pipeline's stages 1-2. TODO(issue 12, lead): once engineer A's
+        # gafd.pipeline.Preparer is merged, pass it on: prepare(cfg, preparer=self.preparer).
+        return prepare(cfg)
 
-    def _candidates(self, prepared: Prepared, name: str, key: str) -> list[_Candidate]:
-        hit = _CANDIDATES.get(key)
-        if hit is not None:
-            _CANDIDATES.move_to_end(key)
-            return hit
-        pp = prepared.parts[name]
-        grasps = pp.ranking.grasps
-        ranks = _distinct(grasps, self.distinct_mm, self.k)
-        _, per = _pipeline_merge_params(prepared, [name])
-        mp = per[name]
-        part = pp.part
-        com = part.center_mass
-        rmax = max(part.r_max, 1e-9)
-        height = max(part.height_mm, 1e-9)
-        face = float(prepared.config.fingertip.face_width_mm * prepared.config.fingertip.face_height_mm)
-        max_open = float(prepared.gripper.max_opening_mm)
-        eps_top = max((grasps[r].epsilon for r in ranks), default=0.0)
-        out: list[_Candidate] = []
-        for r in ranks:
-            g = grasps[r]
-            try:
-                ap, as_, e0 = own_fingertip_figures(part.mesh, g, mp)
-                ok = True
-            except GafdError:
-                ap, as_, e0, ok = (0.0, 0.0), (0.0, 0.0), 0.0, False
-            ax = np.asarray(g.axis, float)
-            nh = math.hypot(ax[0], ax[1]) or 1.0
-            c = np.asarray(g.center, float) - com
-            f = np.array([
-                1.0, g.epsilon / eps_top if eps_top > 0 else 0.0, g.epsilon / EPS_SCALE, 0.0, float(ok),
-                g.opening_mm / max_open, c[0] / rmax, c[1] / rmax, float(g.center[2]) / height,
-                ax[0] / nh, ax[1] / nh, ap[0] / face, ap[1] / face, as_[0] / face, as_[1] / face, g.k / 7.0,
-            ])
-            out.append(_Candidate(r, float(g.epsilon), e0 if math.isfinite(e0) else 0.0, ap, as_, ok, f))
-        best0 = max((c.epsilon_initial for c in out), default=0.0)
-        for c in out:
-            c.features[3] = c.epsilon_initial / best0 if best0 > 0 else 0.0
-            c.features[:] = np.clip(c.features, self._lo_c, self._hi_c)
-        _put(_CANDIDATES, key, out, _CAND_CACHE_SIZE)
-        return out
-
-    def _load_task(self, cfg: DesignConfig) -> _Task:
+    def _load_task(self, cfg: DesignConfig) -> LoadedTask:
         if len(cfg.parts) > self.max_parts:
             raise ConfigError(f"task {cfg.name!r} has {len(cfg.parts)} parts, more than this environment's max_parts={self.max_parts}")
         key = task_key(cfg) + f"|k={self.k}|d={self.distinct_mm}"
-        hit = _TASKS.get(key)
+        hit = self.cache.tasks.get(key)
         if hit is not None:
-            _TASKS.move_to_end(key)
             return hit
         t0 = time.perf_counter()
-        prepared = prepare(cfg)
+        prepared = self._prepare(cfg)
         t1 = time.perf_counter()
-        names = prepared.names
-        cands = [self._candidates(prepared, n, self._candidate_key(cfg, n)) for n in names]
-        N, K = self.max_parts, self.k
-        cand_obs = np.zeros((N, K, _FC), np.float32)
-        part_obs = np.zeros((N, _FP), np.float32)
-        g = prepared.gripper
-        eps_best = []
-        for i, n in enumerate(names):
-            for s, c in enumerate(cands[i]):
-                cand_obs[i, s] = c.features
-            pp = prepared.parts[n]
-            ext = np.ptp(np.asarray(pp.part.mesh.bounds), axis=0)
-            model = pp.ranking.contact.model
-            best0 = max((c.epsilon_initial for c in cands[i]), default=0.0)
-            eps_best.append(best0)
-            f = np.array([
-                1.0, pp.part.mass_kg / g.payload_kg, pp.part.height_mm / g.max_finger_length_mm,
-                ext[0] / g.max_opening_mm, ext[1] / g.max_opening_mm, ext[2] / g.max_opening_mm,
-                len(cands[i]) / K, float(model == "frictionless"), float(model == "hard"), float(model == "soft"),
-                pp.ranking.contact.mu / 2.0, best0 / EPS_SCALE_FINGERTIP,
-            ])
-            part_obs[i] = np.clip(f, self._lo_p, self._hi_p)
-        pairs = self._pair_shares(prepared, names, cands)
-        keep = 0.5 * (pairs[..., 0] + pairs[..., 1])  # (2, N, K, N, K)
-        pair_best = np.maximum(keep, keep.transpose(0, 3, 4, 1, 2))  # either order
-        t2 = time.perf_counter()
-        task = _Task(key, cfg, prepared, names, cands, eps_best, cand_obs, part_obs, t1 - t0, t2 - t1, pairs, pair_best)
-        _put(_TASKS, key, task, _TASK_CACHE_SIZE)
-        return task
-
-    def _pair_shares(self, prepared: Prepared, names: list[str], cands: list[list[_Candidate]]) -> np.ndarray:
-        """(2, N, K, N, K, 2) pairwise merge shares of every two candidates of two parts (0 padding)."""
-        N, K = self.max_parts, self.k
-        out = np.zeros((2, N, K, N, K, 2), np.float32)
-        base, _ = _pipeline_merge_params(prepared, names)
-        placed = []
-        for i, n in enumerate(names):
-            pp = prepared.parts[n]
-            row = []
-            for c in cands[i]:
-                g = pp.ranking.grasps[c.rank]
-                row.append((part_in_gripper_frame(pp.part.mesh, g), g) if c.fingertip_ok else None)
-            placed.append(row)
-        for i in range(len(names)):
-            for j in range(len(names)):
-                if i == j:
-                    continue
-                later = [(t, x) for t, x in enumerate(placed[j]) if x is not None]
-                if not later:
-                    continue
-                for s, first in enumerate(placed[i]):
-                    if first is None:
-                        continue
-                    r = pair_retention(first, [x for _, x in later], base, [cands[j][t].ap for t, _ in later], cands[i][s].ap)
-                    out[:, i, s, j, [t for t, _ in later]] = r
-        return out
+        cands = [
+            self.cache.candidates.get_or_create(
+                candidate_key(cfg, n, k=self.k, distinct_mm=self.distinct_mm),
+                lambda n=n: part_candidates(prepared, n, k=self.k, distinct_mm=self.distinct_mm),
+            )[0]
+            for n in prepared.names
+        ]
+        features = task_features(prepared, cands, max_parts=self.max_parts, k=self.k)
+        task = LoadedTask(key, cfg, prepared, features, t1 - t0, time.perf_counter() - t1)
+        return self.cache.tasks.put(key, task)
 
     def _action_features(self) -> np.ndarray:
         """(n_actions, len(ACTION_FEATURES)) features of each action of the decision at hand."""
-        f = np.zeros((self.n_actions, _FA), np.float32)
         t = self._task
         if t is None or self._done or self._phase >= 3:
-            return f
-        R = t.pairs
-        n = len(t.names)
-        mask = self._mask()
-        if self._phase == 0:
-            p = self._pos
-            ns = len(t.candidates[p])
-            if ns == 0:
-                return f
-            best = t.pair_best
-            f[:ns, 0] = t.cand_obs[p, :ns, 1]
-            f[:ns, 1] = t.cand_obs[p, :ns, 3]
-            chosen = [q for q in range(p) if t.candidates[q]]
-            rest = [q for q in range(p + 1, n) if t.candidates[q]]
-            if chosen:
-                v = np.stack([best[:, p, :ns, q, self._choice[q]] for q in chosen], -1)  # (2, ns, q)
-                f[:ns, 2] = v.min(-1).mean(0)
-            else:
-                f[:ns, 2] = 1.0
-            if rest:
-                v = np.stack([best[:, p, :ns, q, : len(t.candidates[q])].max(-1) for q in rest], -1)
-                f[:ns, 3] = v.min(-1).mean(0)
-            else:
-                f[:ns, 3] = 1.0
-        else:
-            k = self._phase - 1
-            placed = self._orders[PHASES[self._phase]]
-            c = [max(x, 0) for x in self._choice]
-            for a in range(n):
-                if not mask[a]:
-                    continue
-                rest = [r for r in range(n) if r != a and r not in placed]
-                f[a, 4] = min((R[k, q, c[q], a, c[a], 0] for q in placed), default=1.0)
-                f[a, 5] = min((R[k, q, c[q], a, c[a], 1] for q in placed), default=1.0)
-                f[a, 6] = min((R[k, a, c[a], r, c[r], 0] for r in rest), default=1.0)
-                f[a, 7] = min((R[k, a, c[a], r, c[r], 1] for r in rest), default=1.0)
-                if t.candidates[a]:
-                    f[a, 8] = t.cand_obs[a, c[a], 11 + k]
-        f[self.baseline_action(), 9] = 1.0
-        return f * mask[:, None]
+            return np.zeros((self.n_actions, _FA), np.float32)
+        jaw = None if self._phase == 0 else PHASES[self._phase]
+        return action_features(
+            t.features, n_actions=self.n_actions, jaw=jaw, position=self._pos, choice=self._choice,
+            placed=self._orders[jaw] if jaw is not None else [], mask=self._mask(),
+            paper_choice=self.baseline_action(),
+        )
 
     # ------------------------------------------------------------------ gymnasium API
 
@@ -750,13 +491,13 @@ class MultiFunctionFingerEnv(gym.Env):
                         raise
                     last = e
                     continue
-                if tries == 1 or all(task.candidates):
+                if tries == 1 or all(task.features.candidates):
                     break
             if task is None:
                 raise ConfigError(f"task set {self.task_set.name!r}: no usable task in {tries} draws ({last})")
         self._task = task
         self._task_index = index
-        self._choice = [-1] * len(task.names)
+        self._choice = [-1] * len(task.features.names)
         self._done = False
         if "save_design" in options:
             self._save_dir = Path(options["save_design"])
@@ -809,7 +550,7 @@ class MultiFunctionFingerEnv(gym.Env):
             info.update({"reward_penalty": pen, "invalid_action": msg, "built": False, "feasible": False, "reasons": [msg]})
             return self._obs(), pen, True, False, info
         self._steps += 1
-        n = len(task.names)
+        n = len(task.features.names)
         if self._phase == 0:
             self._choice[self._pos] = a
             self._g_choice[self._pos, a] = 1.0
@@ -830,7 +571,7 @@ class MultiFunctionFingerEnv(gym.Env):
         order.append(a)
 
     def _force_last(self) -> None:
-        n = len(self._task.names) if self._task is not None else 0
+        n = len(self._task.features.names) if self._task is not None else 0
         while 1 <= self._phase <= 2:
             order = self._orders[PHASES[self._phase]]
             left = [i for i in range(n) if i not in order]
@@ -867,13 +608,13 @@ class MultiFunctionFingerEnv(gym.Env):
         t = self._task
         valid = [int(i) for i in np.flatnonzero(mask)]
         if self._phase == 0:
-            name = t.names[self._pos]
-            ns = len(t.candidates[self._pos])
+            name = t.features.names[self._pos]
+            ns = len(t.features.candidates[self._pos])
             return (f"action {a} is masked: grasp phase, part {self._pos} ({name!r}) offers {ns} grasp slot(s); "
                     f"valid actions are {valid}")
         jaw = PHASES[self._phase]
-        placed = [t.names[i] for i in self._orders[jaw]]
-        what = f"part {a} ({t.names[a]!r}) is already placed" if a < len(t.names) else f"there is no part {a} (the task has {len(t.names)})"
+        placed = [t.features.names[i] for i in self._orders[jaw]]
+        what = f"part {a} ({t.features.names[a]!r}) is already placed" if a < len(t.features.names) else f"there is no part {a} (the task has {len(t.features.names)})"
         return f"action {a} is masked: {jaw} finger order, position {len(placed)}: {what}; placed so far {placed}; valid actions are {valid}"
 
     def _mask(self) -> np.ndarray:
@@ -883,10 +624,10 @@ class MultiFunctionFingerEnv(gym.Env):
             m[0] = True  # never all-masked (a vector env's auto-reset step ignores the action)
             return m
         if self._phase == 0:
-            ns = len(t.candidates[self._pos])
+            ns = len(t.features.candidates[self._pos])
             m[: max(ns, 1)] = True
         else:
-            n = len(t.names)
+            n = len(t.features.names)
             m[:n] = True
             m[self._orders[PHASES[self._phase]]] = False
         return m
@@ -904,8 +645,8 @@ class MultiFunctionFingerEnv(gym.Env):
             phase[self._phase] = 1.0
             cur[self._pos] = 1.0
         return {
-            "candidates": t.cand_obs.flatten(),  # flatten() copies: no two observations share memory
-            "parts": t.part_obs.flatten(),
+            "candidates": t.features.candidate_obs.flatten(),  # flatten() copies: no two observations share memory
+            "parts": t.features.part_obs.flatten(),
             "grasp_choice": self._g_choice.flatten(),
             "order": self._g_order.flatten(),
             "phase": phase,
@@ -921,7 +662,7 @@ class MultiFunctionFingerEnv(gym.Env):
             "phase": self.phase,
             "task": t.cfg.name,
             "task_index": int(self._task_index),
-            "n_parts": len(t.names),
+            "n_parts": len(t.features.names),
             "reward_epsilon": 0.0,
             "reward_success": 0.0,
             "reward_collision_free": 0.0,
@@ -934,25 +675,25 @@ class MultiFunctionFingerEnv(gym.Env):
         """(grasp choice as rank indices, left order, right order) of the decisions so far."""
         t = self._require_task()
         choice = {}
-        for i, n in enumerate(t.names):
+        for i, n in enumerate(t.features.names):
             s = self._choice[i] if i < len(self._choice) else -1
-            choice[n] = t.candidates[i][s].rank if s >= 0 and t.candidates[i] else 0
-        return choice, [t.names[i] for i in self._orders["left"]], [t.names[i] for i in self._orders["right"]]
+            choice[n] = t.features.candidates[i][s].rank if s >= 0 and t.features.candidates[i] else 0
+        return choice, [t.features.names[i] for i in self._orders["left"]], [t.features.names[i] for i in self._orders["right"]]
 
     def _finish(self):
         t = self._task
         t0 = time.perf_counter()
         choice, left, right = self.decisions()
-        key = (t.key, tuple(choice[n] for n in t.names), tuple(left), tuple(right), self.clash, self.simulate)
-        out = _DESIGNS.get(key)
+        key = (t.key, tuple(choice[n] for n in t.features.names), tuple(left), tuple(right), self.clash, self.simulate)
+        out = self.cache.designs.get(key)
         cached = out is not None
         if out is None:
             out = self._build(t, choice, left, right)
-            _put(_DESIGNS, key, dataclasses.replace(out, design=None), _DESIGN_CACHE_SIZE)
-            _put(_FULL_DESIGNS, key, out.design, _FULL_DESIGN_CACHE_SIZE)
+            self.cache.designs.put(key, dataclasses.replace(out, design=None))
+            if out.design is not None:
+                self.cache.full_designs.put(key, out.design)
         else:
-            _DESIGNS.move_to_end(key)
-            out = dataclasses.replace(out, design=_FULL_DESIGNS.get(key))
+            out = dataclasses.replace(out, design=self.cache.full_designs.get(key))
         self._outcome = out
         self._done = True
         self._phase = 3
@@ -983,19 +724,19 @@ class MultiFunctionFingerEnv(gym.Env):
         self.last_timing.update({"final_s": time.perf_counter() - t0, "build_s": out.build_s, "sim_s": out.sim_s, "cached": float(cached)})
         return self._obs(), reward, True, False, info
 
-    def _build(self, t: _Task, choice: dict[str, int], left: list[str], right: list[str]) -> _Outcome:
+    def _build(self, t: LoadedTask, choice: dict[str, int], left: list[str], right: list[str]) -> Outcome:
         t0 = time.perf_counter()
         design = build_design(t.prepared, choice, left, right, clash=self.clash)
         build_s = time.perf_counter() - t0
         built = design.merged is not None and all(j in design.fingers for j in JAWS)
         per_part: dict[str, dict] = {}
         eps_scores, cf = [], []
-        for i, n in enumerate(t.names):
+        for i, n in enumerate(t.features.names):
             d: dict[str, Any] = {"grasp_rank": int(choice[n])}
             if design.merged is not None:
                 pr = design.merged.parts[n]
                 ef = float(pr.epsilon_final) if math.isfinite(pr.epsilon_final) else 0.0
-                best = max(t.eps_best[i], float(pr.epsilon_initial) if math.isfinite(pr.epsilon_initial) else 0.0)
+                best = max(t.features.epsilon_best[i], float(pr.epsilon_initial) if math.isfinite(pr.epsilon_initial) else 0.0)
                 score = min(max(ef / best, 0.0), 1.0) if best > 0 else 0.0
                 d.update({"epsilon_final": ef, "epsilon_best": best, "epsilon_score": score})
                 eps_scores.append(score)
@@ -1004,13 +745,13 @@ class MultiFunctionFingerEnv(gym.Env):
                 d["collision_free"] = bool(pd.clash.collision_free)
                 cf.append(float(pd.clash.collision_free))
             per_part[n] = d
-        n = max(len(t.names), 1)
+        n = max(len(t.features.names), 1)
         sim_out, sim_s, success = None, 0.0, 0.0
         simulated = False
         if self.simulate and built:
             ts = time.perf_counter()
             sims = {}
-            for name in t.names:  # one part at a time: a scene MuJoCo rejects fails that part's pick only
+            for name in t.features.names:  # one part at a time: a scene MuJoCo rejects fails that part's pick only
                 try:
                     sims.update(simulate_design(design, [name]))
                 except GafdError as e:
@@ -1021,7 +762,7 @@ class MultiFunctionFingerEnv(gym.Env):
             sim_out = {}
             for name, res in dict(sims).items():
                 ok = bool(res["success"] if isinstance(res, Mapping) else res.success)
-                sim_out[name] = _clean(res.to_dict() if hasattr(res, "to_dict") else res) if not isinstance(res, bool) else {"success": ok}
+                sim_out[name] = clean_info(res.to_dict() if hasattr(res, "to_dict") else res) if not isinstance(res, bool) else {"success": ok}
                 if isinstance(sim_out[name], dict):
                     sim_out[name]["success"] = ok
                 per_part.setdefault(name, {})["pick_success"] = ok
@@ -1030,36 +771,18 @@ class MultiFunctionFingerEnv(gym.Env):
             simulated = True
         report = design.report()
         report.pop("timing_s", None)
-        return _Outcome(
+        return Outcome(
             design=design, built=built, feasible=bool(design.feasible), reasons=list(design.reasons),
             epsilon_score=float(sum(eps_scores) / n) if built else 0.0,
             collision_free_rate=float(sum(cf) / n) if built else 0.0,
-            success_rate=float(success), simulated=simulated, per_part=_clean(per_part),
-            report=_clean(report), sim=sim_out, build_s=build_s, sim_s=sim_s,
+            success_rate=float(success), simulated=simulated, per_part=clean_info(per_part),
+            report=clean_info(report), sim=sim_out, build_s=build_s, sim_s=sim_s,
         )
 
     def _export(self, design: Design, out_dir: Path) -> Path:
         """Write the design as ``gafd design`` does (fingers, 3MF, GLB, report.json, report.md)."""
-        from gafd.export import write_design
-
         report = design.report()
-        try:
-            from gafd.report import design_markdown  # type: ignore[import-not-found]
-
-            md = design_markdown(report)
-        except ImportError:
-            md = f"# {report.get('name', 'design')}\n\nfeasible: {report.get('feasible')}\n"
-        params = inspect.signature(write_design).parameters
-        if "design" in params:
-            return Path(write_design(out_dir, design=design, report=report, report_md=md, force=True))
-        if not all(j in design.fingers for j in JAWS):
-            raise GafdError(f"save_design: no finger was built ({'; '.join(design.reasons)}); nothing to write to {out_dir}")
-        fingers = {j: design.fingers[j].mesh for j in JAWS}
-        scenes = {}
-        for n in design.prepared.names:
-            pl = design.placed(n)
-            scenes[n] = {"part": pl["part"], "left": pl["finger_left"], "right": pl["finger_right"]}
-        return Path(write_design(out_dir, fingers=fingers, scenes=scenes, report=report, report_md=md, force=True))
+        return Path(write_design(out_dir, design=design, report=report, report_md=design_markdown(report), force=True))
 
     # ------------------------------------------------------------------ baseline
 
@@ -1073,13 +796,13 @@ class MultiFunctionFingerEnv(gym.Env):
         jaw = PHASES[self._phase]
         j = 0 if jaw == "left" else 1
         ap_as = {}
-        for i, n in enumerate(t.names):
-            c = t.candidates[i][self._choice[i]] if t.candidates[i] else None
+        for i, n in enumerate(t.features.names):
+            c = t.features.candidates[i][self._choice[i]] if t.features.candidates[i] else None
             ap_as[n] = (c.ap[j], c.as_[j]) if c is not None else (0.0, 0.0)
         order = paper_order(ap_as)
         placed = set(self._orders[jaw])
         for n in order:
-            i = t.names.index(n)
+            i = t.features.names.index(n)
             if i not in placed:
                 return i
         return 0  # pragma: no cover
@@ -1089,69 +812,9 @@ class MultiFunctionFingerEnv(gym.Env):
     def render(self):
         """``rgb_array``: an HxWx3 uint8 picture; one side view per part (gripper frame of its
         chosen grasp, or of its best one before the choice) with the contacts, and both fingers once
-        the design is built. ``None`` render mode: returns None."""
+        the design is built (:func:`envs.render.render_episode`). ``None`` render mode: returns None."""
         if self.render_mode is None:
             return None
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.collections import PolyCollection
-        from matplotlib.figure import Figure
+        return render_episode(self._task, self._choice, self.design)
 
-        from gafd.fingertip import part_in_gripper_frame
-        from gafd.render import decimate
-
-        t = self._task
-        n = 1 if t is None else len(t.names)
-        fig = Figure(figsize=(2.6 * n, 2.8), dpi=80)
-        canvas = FigureCanvasAgg(fig)
-        right, up, toward = np.array([1.0, 0, 0]), np.array([0, 0, 1.0]), np.array([0, -1.0, 0])
-        colors = {"part": (0.62, 0.64, 0.68), "left": (0.20, 0.45, 0.80), "right": (0.90, 0.50, 0.15)}
-        for i in range(n):
-            ax = fig.add_subplot(1, n, i + 1)
-            ax.set_aspect("equal")
-            ax.tick_params(labelsize=6)
-            if t is None:
-                ax.set_title("no task (call reset)", fontsize=8)
-                continue
-            name = t.names[i]
-            pp = t.prepared.parts[name]
-            items = []
-            title = name
-            design = self.design
-            if design is not None and design.merged is not None and all(j in design.fingers for j in JAWS) and name in design.parts:
-                pl = design.placed(name)
-                items = [(pl["part"], colors["part"]), (pl["finger_left"], colors["left"]), (pl["finger_right"], colors["right"])]
-                eps = design.merged.parts[name].epsilon_final
-                title += f"\neps_final {eps:.3f}"
-                grasp = design.parts[name].grasp
-            else:
-                s = self._choice[i] if i < len(self._choice) and self._choice[i] >= 0 else 0
-                grasp = pp.ranking.grasps[t.candidates[i][s].rank] if t.candidates[i] else None
-                mesh = part_in_gripper_frame(pp.part.mesh, grasp) if grasp is not None else pp.part.mesh
-                items = [(mesh, colors["part"])]
-                title += f"\nslot {s}" + ("" if self._choice[i] >= 0 else " (not chosen)") if grasp is not None else "\nno grasp set"
-            P, D, C = [], [], []
-            for mesh, col in items:
-                m = decimate(mesh, 1500)
-                tri = np.asarray(m.triangles)
-                P.append(np.stack([tri @ right, tri @ up], axis=-1))
-                D.append((tri @ toward).mean(1))
-                light = np.abs(np.asarray(m.face_normals) @ np.array([0.2, -0.8, 0.35]) / np.linalg.norm([0.2, -0.8, 0.35]))
-                C.append(np.clip(np.asarray(col)[None, :] * (0.35 + 0.65 * light)[:, None], 0, 1))
-            P, D, C = np.concatenate(P), np.concatenate(D), np.concatenate(C)
-            o = np.argsort(D)
-            ax.add_collection(PolyCollection(P[o], facecolors=C[o], edgecolors=C[o] * 0.7, linewidths=0.1))
-            if grasp is not None and (design is None or design.merged is None):
-                T = np.linalg.inv(grasp.gripper_frame())
-                cg = np.asarray(grasp.contacts) @ T[:3, :3].T + T[:3, 3]
-                ax.scatter(cg[:, 0], cg[:, 2], s=12, c=["tab:blue" if j < 0 else "tab:orange" for j in grasp.jaw], zorder=5)
-            lo, hi = P.reshape(-1, 2).min(0), P.reshape(-1, 2).max(0)
-            pad = 0.05 * float(np.max(hi - lo) or 1.0)
-            ax.set_xlim(lo[0] - pad, hi[0] + pad)
-            ax.set_ylim(lo[1] - pad, hi[1] + pad)
-            ax.set_title(title, fontsize=7)
-        fig.tight_layout()
-        canvas.draw()
-        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
-
-    def close(self) -> None:
-        pass
+    def close(self) -> None:        pass

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-__all__ = ["VIEWS", "decimate", "render_finger_png", "render_grasp_png"]
+__all__ = ["COLORS", "VIEWS", "decimate", "render_finger_png", "render_grasp_png", "shaded_polygons"]
 
 #: view name -> (right, up, toward the viewer) unit vectors
 VIEWS: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
@@ -70,7 +70,7 @@ def decimate(mesh: trimesh.Trimesh, max_faces: int = 4000) -> trimesh.Trimesh:
     return trimesh.Trimesh(vertices=sums / np.maximum(cnt, 1), faces=faces, process=False)
 
 
-def _polys(mesh: trimesh.Trimesh, view: str, color) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def shaded_polygons(mesh: trimesh.Trimesh, view: str, color) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(polygons (n, 3, 2), depth (n,), rgb (n, 3)) of a mesh in a view, flat shaded."""
     right, up, toward = VIEWS[view]
     tri = np.asarray(mesh.triangles)
@@ -90,7 +90,7 @@ def _draw(ax, items: Sequence[tuple[trimesh.Trimesh, tuple]], view: str, title: 
     for mesh, color in items:
         if mesh is None or len(mesh.faces) == 0:
             continue
-        p, d, c = _polys(mesh, view, color)
+        p, d, c = shaded_polygons(mesh, view, color)
         P.append(p)
         depth.append(d)
         rgb.append(c)

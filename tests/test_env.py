@@ -8,6 +8,7 @@ this module.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import warnings
 
@@ -20,11 +21,13 @@ import gymnasium as gym  # noqa: E402
 from gymnasium.utils.env_checker import check_env, data_equivalence  # noqa: E402
 
 import envs  # noqa: E402
+from envs.cache import default_env_cache  # noqa: E402
+from envs.errors import InvalidAction  # noqa: E402
 from envs.multifunction_finger import ACTION_FEATURES, CANDIDATE_FEATURES, PART_FEATURES, MultiFunctionFingerEnv, load_reward_weights  # noqa: E402
 from envs.tasks import ConfigTaskSet, FolderTaskSet, ProceduralSpec, ProceduralTaskSet, load_task_set, task_key  # noqa: E402
 from gafd import shapes  # noqa: E402
 from gafd.design_config import load_design_config  # noqa: E402
-from gafd.errors import ConfigError, InvalidAction  # noqa: E402
+from gafd.errors import ConfigError  # noqa: E402
 
 ID = envs.ENV_ID
 
@@ -147,7 +150,7 @@ def test_procedural_reset_seeds():
     for seed in (0, 1):
         obs, info = env.reset(seed=seed)
         keys.append(task_key(env.task))
-        assert 2 <= env.n_parts <= 3 and all(env._task.candidates)
+        assert 2 <= env.n_parts <= 3 and all(env.features.candidates)
         O, R, I, A = run_episode(env, np.random.default_rng(seed), seed=seed)
         assert I[-1]["phase"] == "done"
     assert keys[0] != keys[1]
@@ -263,18 +266,18 @@ def test_reward_weights(tmp_path):
 
 @pytest.mark.parametrize("name", ["case_study_1", "case_study_2"])
 def test_baseline_reproduces_run_design(cs_env, name):
-    from envs.multifunction_finger import _clean
+    from envs.multifunction_finger import clean_info
     from gafd.pipeline import run_design
 
     O, R, I, A = run_episode(cs_env, policy="baseline", options={"task": load_design_config(name)})
     ref = run_design(load_design_config(name))
-    rep = _clean(ref.report())
+    rep = clean_info(ref.report())
     assert I[-1]["design"] == rep
     assert I[-1]["feasible"] == ref.feasible and I[-1]["reasons"] == ref.reasons
     if ref.merged is not None:
         assert cs_env.design.order == ref.order
         # the observation's own-fingertip figures are the merge's "before" figures
-        t = cs_env._task
+        t = cs_env.features
         for i, n in enumerate(t.names):
             c = t.candidates[i][0]
             pr = cs_env.design.merged.parts[n]
@@ -285,9 +288,8 @@ def test_baseline_reproduces_run_design(cs_env, name):
 
 def test_slots_are_distinct(cs_env):
     cs_env.reset(options={"task_index": 0})
-    t = cs_env._task
-    for i, n in enumerate(t.names):
-        grasps = t.prepared.parts[n].ranking.grasps
+    for i, n in enumerate(cs_env.features.names):
+        grasps = cs_env.prepared.parts[n].ranking.grasps
         ranks = cs_env.slot_ranks(i)
         assert ranks[0] == 0 and ranks == sorted(ranks) and 1 <= len(ranks) <= cs_env.k
         for a in range(len(ranks)):
@@ -371,7 +373,7 @@ def test_simulate_reward_term(monkeypatch):
 
     monkeypatch.setattr(mf, "simulate_design", fake)
 
-    mf._DESIGNS.clear()
+    default_env_cache().designs.clear()
     env = MultiFunctionFingerEnv("case_studies", simulate=True)
     O, R, I, A = run_episode(env, policy="baseline", options={"task_index": 1})
     last = I[-1]
@@ -379,7 +381,7 @@ def test_simulate_reward_term(monkeypatch):
     assert calls and last["simulated"] and last["success_rate"] == 0.5
     assert last["reward_success"] == pytest.approx(env.weights.success * 0.5)
     assert last["sim"]["ball"]["success"] is True
-    mf._DESIGNS.clear()
+    default_env_cache().designs.clear()
 
 
 def test_a_pick_scene_that_cannot_be_simulated_fails_that_part_only(monkeypatch):
@@ -392,7 +394,7 @@ def test_a_pick_scene_that_cannot_be_simulated_fails_that_part_only(monkeypatch)
         return {n: {"success": True} for n in names}
 
     monkeypatch.setattr(mf, "simulate_design", fake)
-    mf._DESIGNS.clear()
+    default_env_cache().designs.clear()
     env = MultiFunctionFingerEnv("case_studies", simulate=True)
     with pytest.warns(UserWarning, match="could not be simulated"):
         O, R, I, A = run_episode(env, policy="baseline", options={"task_index": 1})
@@ -400,7 +402,7 @@ def test_a_pick_scene_that_cannot_be_simulated_fails_that_part_only(monkeypatch)
     assert last["simulated"] and last["success_rate"] == 0.5
     assert last["sim"]["ball"]["success"] is False and "too small" in last["sim"]["ball"]["error"]
     assert last["parts"]["ball"]["pick_success"] is False
-    mf._DESIGNS.clear()
+    default_env_cache().designs.clear()
 
 
 @pytest.mark.slow
@@ -521,7 +523,8 @@ def test_action_features_follow_the_decision(cs_env):
 
     obs, info = cs_env.reset(options={"task_index": 0})
     A, F = cs_env.n_actions, len(ACTION_FEATURES)
-    t = cs_env._task
+    t = cs_env.features
+    prepared = cs_env.prepared
     while True:
         f = obs["action_features"].reshape(A, F)
         mask = info["action_mask"]
@@ -529,16 +532,16 @@ def test_action_features_follow_the_decision(cs_env):
         assert f[cs_env.baseline_action(), -1] == 1.0 and f[:, -1].sum() == 1.0
         if cs_env.phase == "left":  # two parts: one step, the main part; the other one comes after it
             names = t.names
-            base, _ = merge_params(t.prepared, names)
-            placed = [(part_in_gripper_frame(t.prepared.parts[n].part.mesh, g), g) for n, g in (
-                (n, t.prepared.parts[n].ranking.grasps[t.candidates[i][cs_env._choice[i]].rank]) for i, n in enumerate(names))]
+            base, _ = merge_params(prepared, names)
+            placed = [(part_in_gripper_frame(prepared.parts[n].part.mesh, g), g) for n, g in (
+                (n, prepared.parts[n].ranking.grasps[t.candidates[i][cs_env.grasp_slots[i]].rank]) for i, n in enumerate(names))]
             for a in (0, 1):
                 r = pair_retention(placed[a], [placed[1 - a]], base)
                 assert f[a, 4] == f[a, 5] == 1.0  # nothing placed yet
                 assert f[a, 6] == pytest.approx(r[0, 0, 0], abs=1e-6)  # a's share with the other after it
                 assert f[a, 7] == pytest.approx(r[0, 0, 1], abs=1e-6)  # the other's share after a
             assert len({round(float(x), 6) for x in f[:2, 6]}) == 2  # the order matters here
-        elif cs_env.phase == "grasp" and cs_env._pos == 0:
+        elif cs_env.phase == "grasp" and cs_env.position == 0:
             assert (f[mask, 2] == 1.0).all()  # nothing chosen yet
             assert f[0, 0] == 1.0  # slot 0 has the best epsilon
         if cs_env.phase == "done":
@@ -551,8 +554,6 @@ def test_action_features_follow_the_decision(cs_env):
 
 def test_design_cache_keeps_reward_figures_only(cs_env):
     """A cached outcome holds no Design (several MB each); env.design rebuilds the same one."""
-    import envs.multifunction_finger as mf
-
     def play():
         cs_env.reset(options={"task_index": 0})
         while True:
@@ -562,12 +563,59 @@ def test_design_cache_keeps_reward_figures_only(cs_env):
 
     r1, info1 = play()
     d1 = cs_env.design
-    assert all(o.design is None for o in mf._DESIGNS.values())
-    mf._FULL_DESIGNS.clear()
+    designs = cs_env.cache.designs
+    assert all(designs.get(key).design is None for key in designs.keys())
+    cs_env.cache.full_designs.clear()
     r2, info2 = play()
     assert cs_env.last_timing["cached"] == 1.0 and r2 == r1 and info2["design"] == info1["design"]
-    assert cs_env._outcome.design is None  # not kept: rebuilt on first access
+    assert not cs_env.design_in_memory  # not kept: rebuilt on first access
     d2 = cs_env.design
     assert d2 is not None and d2 is not d1 and d2.feasible
     for jaw in ("left", "right"):
         assert d2.fingers[jaw].mesh.volume == pytest.approx(d1.fingers[jaw].mesh.volume, rel=1e-9)
+
+
+# ----------------------------------------------------------------------------- caches and feature tables
+
+
+def test_env_cache_is_an_object_the_env_is_handed():
+    """An env with its own EnvCache fills that one, not the process-wide default; stats, sizes and
+    clear_caches go through it."""
+    from envs.cache import EnvCache
+
+    own = EnvCache(design_size=4)
+    env = MultiFunctionFingerEnv("case_studies", k=2, clash=False, cache=own, design_cache_size=16)
+    shared = MultiFunctionFingerEnv("case_studies", k=2, clash=False)
+    assert env.cache is own and shared.cache is default_env_cache()
+    assert own.stats()["designs"]["maxsize"] == 16
+    MultiFunctionFingerEnv("case_studies", k=2, cache=own, design_cache_size=8)
+    assert own.stats()["designs"]["maxsize"] == 16  # it never shrinks (the cache may be shared)
+    before = default_env_cache().stats()["tasks"]
+    run_episode(env, policy="baseline", options={"task_index": 0})
+    st = own.stats()
+    assert st["tasks"]["size"] == 1 and st["candidates"]["size"] == env.n_parts and st["designs"]["size"] == 1
+    assert default_env_cache().stats()["tasks"]["size"] == before["size"]
+    run_episode(env, policy="baseline", options={"task_index": 0})
+    assert own.stats()["designs"]["hits"] == 1 and env.last_timing["cached"] == 1.0
+    env.clear_caches()
+    assert all(s["size"] == 0 for s in own.stats().values())
+    with pytest.raises(ConfigError, match="design_cache_size"):
+        MultiFunctionFingerEnv("case_studies", design_cache_size=-1)
+
+
+def test_feature_tables_are_named_fields():
+    from gafd.candidates import (ACTION_INDEX, CANDIDATE_INDEX, PART_INDEX, ActionFeatures, CandidateFeatures,
+                                 PartFeatures)
+
+    for table, index, cls in ((CANDIDATE_FEATURES, CANDIDATE_INDEX, CandidateFeatures), (PART_FEATURES, PART_INDEX, PartFeatures),
+                              (ACTION_FEATURES, ACTION_INDEX, ActionFeatures)):
+        names = [f.name for f in dataclasses.fields(cls)]
+        assert [t[0] for t in table] == names and [index[n] for n in names] == list(range(len(names)))
+        assert all(lo < hi for _, lo, hi in table)
+    assert len(CANDIDATE_FEATURES) == 16 and len(PART_FEATURES) == 12 and len(ACTION_FEATURES) == 10
+
+
+def test_invalid_action_is_a_gafd_error():
+    from gafd.errors import GafdError
+
+    assert issubclass(InvalidAction, GafdError)

@@ -27,7 +27,8 @@ from gymnasium.utils.env_checker import check_env, data_equivalence  # noqa: E40
 
 import envs  # noqa: E402
 from envs.multifunction_finger import MultiFunctionFingerEnv  # noqa: E402
-from gafd.errors import ConfigError, GafdError, InvalidAction  # noqa: E402
+from envs.errors import InvalidAction  # noqa: E402
+from gafd.errors import ConfigError, GafdError  # noqa: E402
 
 ID = envs.ENV_ID
 FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
@@ -48,7 +49,7 @@ def _advance(env, seed: int, n_steps: int) -> None:
 
 def _state(env):
     """What a refused call must leave unchanged."""
-    return (env.phase, env._task_index, env.action_masks().tolist(), env.decisions(), env.np_random.bit_generator.state)
+    return (env.phase, env.task_index, env.action_masks().tolist(), env.decisions(), env.np_random.bit_generator.state)
 
 
 # ----------------------------------------------------------------------------- check_env
