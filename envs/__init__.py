@@ -7,7 +7,12 @@ Importing this package registers ``gafd/MultiFunctionFinger-v0`` (entry point
     import envs  # noqa: F401  (or rely on the ``gymnasium.envs`` entry point of the package)
     env = gym.make("gafd/MultiFunctionFinger-v0", task_set="case_studies")
 
-Task sets live in :mod:`envs.tasks`. The package never imports ``agents``; ``gafd`` never imports it.
+Modules: :mod:`envs.multifunction_finger` (the environment: reset, step, masks, observation,
+reward), :mod:`envs.tasks` (task sets), :mod:`envs.cache` (its caches, one :class:`EnvCache`
+object), :mod:`envs.checks` (reset options and actions), :mod:`envs.outcome` (the final step's
+design and figures), :mod:`envs.render` (pictures), :mod:`envs.errors` (``InvalidAction``); the
+candidate and pair features are the library's (:mod:`gafd.candidates`). The package never imports
+``agents``; ``gafd`` never imports it.
 """
 
 from __future__ import annotations

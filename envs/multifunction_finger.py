@@ -10,9 +10,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
-import os
 import time
-import warnings
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -27,22 +25,23 @@ from gafd.candidates import (
     action_features, candidate_key, part_candidates, task_features,
 )
 from gafd.config import CONFIG_DIR, read_yaml, validate
-from gafd.design_config import DesignConfig, load_design_config
+from gafd.design_config import DesignConfig
 from gafd.errors import ConfigError, GafdError
 from gafd.export import write_design
-from gafd.grasp_set import JAWS
 from gafd.multifunction import paper_order
 from gafd.pipeline import Design, Prepared, build_design, prepare, simulate_design
 from gafd.report import design_markdown
 
 from envs.cache import EnvCache, LoadedTask, Outcome, default_env_cache
+from envs.checks import action_index, check_reset_options
 from envs.errors import InvalidAction
+from envs.outcome import build_outcome
 from envs.render import render_episode
 from envs.tasks import TaskSet, load_task_set, task_key
 
 __all__ = [
     "ACTION_FEATURES", "CANDIDATE_FEATURES", "EPS_SCALE", "EPS_SCALE_FINGERTIP", "PART_FEATURES", "InvalidAction",
-    "MultiFunctionFingerEnv", "RewardWeights", "clean_info", "clear_caches", "load_reward_weights",
+    "MultiFunctionFingerEnv", "RewardWeights", "clear_caches", "load_reward_weights",
 ]
 
 #: reward weights shipped with the environment
@@ -80,33 +79,6 @@ def clear_caches() -> None:
     """Forget the cached tasks, candidate features and built designs of the process-wide
     :func:`envs.cache.default_env_cache` (an environment with its own cache: ``env.clear_caches()``)."""
     default_env_cache().clear()
-
-
-#: wall-clock figures dropped from infos (they differ run to run; infos must be deterministic)
-_TIMING_KEYS = frozenset({"timing_s", "time_s", "wall_time_s", "build_time_s", "wall_s"})
-
-
-def clean_info(x: Any) -> Any:
-    """JSON-ready copy: numpy to Python, non-finite floats to None, no wall-clock timings
-    (so that the same decisions give equal infos in every run)."""
-    if isinstance(x, Mapping):
-        return {str(k): clean_info(v) for k, v in x.items() if k not in _TIMING_KEYS}
-    if isinstance(x, (list, tuple)):
-        return [clean_info(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return clean_info(x.tolist())
-    if isinstance(x, (bool, np.bool_)):
-        return bool(x)
-    if isinstance(x, (int, np.integer)):
-        return int(x)
-    if isinstance(x, (float, np.floating)):
-        v = float(x)
-        return v if math.isfinite(v) else None
-    if x is None or isinstance(x, str):
-        return x
-    if hasattr(x, "to_dict"):
-        return clean_info(x.to_dict())
-    return str(x)
 
 
 class MultiFunctionFingerEnv(gym.Env):
@@ -473,7 +445,7 @@ class MultiFunctionFingerEnv(gym.Env):
         state changes.
         """
         t0 = time.perf_counter()
-        options, cfg, index = self._check_options(options)
+        options, cfg, index = check_reset_options(options, self.task_set)
         super().reset(seed=seed)
         self._reset_state()
         if cfg is not None:
@@ -504,40 +476,11 @@ class MultiFunctionFingerEnv(gym.Env):
         self.last_timing = {"reset_s": time.perf_counter() - t0}
         return self._obs(), self._info()
 
-    def _check_options(self, options: Any) -> tuple[dict[str, Any], DesignConfig | None, int]:
-        """(the reset options without their None values, the task they name or None, its index in
-        the task set or -1), or a ConfigError naming the option and what it accepts; called before
-        anything of the environment's state changes."""
-        if options is None:
-            return {}, None, -1
-        if not isinstance(options, Mapping):
-            raise ConfigError(f"reset options must be a dict (keys: task, task_index, save_design) or None, got {type(options).__name__} {options!r:.60}")
-        unknown = [k for k in options if k not in ("task", "task_index", "save_design")]
-        if unknown:
-            raise ConfigError(f"reset options {', '.join(sorted(map(repr, unknown)))} unknown; allowed: task, task_index, save_design")
-        out = {k: v for k, v in options.items() if v is not None}
-        if "task" in out and "task_index" in out:
-            raise ConfigError("reset options task and task_index both given: give one of them")
-        if "save_design" in out and not isinstance(out["save_design"], (str, os.PathLike)):
-            v = out["save_design"]
-            raise ConfigError(f"reset option save_design must be a folder path (str or os.PathLike), got {type(v).__name__} {v!r:.60}")
-        cfg, index = None, -1
-        if "task" in out:
-            cfg = out["task"]
-            if not isinstance(cfg, (DesignConfig, str, os.PathLike)):
-                raise ConfigError(f"reset option task must be a DesignConfig or the name / path of a design config, got {type(cfg).__name__} {cfg!r:.60}")
-            if not isinstance(cfg, DesignConfig):
-                cfg = load_design_config(cfg)
-        elif "task_index" in out:
-            cfg = self.task_set.task(out["task_index"])  # checks the type and range (ConfigError)
-            index = int(out["task_index"])
-        return out, cfg, index
-
     def step(self, action):
         task = self._require_task()
         if self._done:
             raise InvalidAction("the episode has ended: call reset() before step()")
-        a = self._action_int(action)
+        a = action_index(action, self.n_actions)
         mask = self._mask()
         if not mask[a]:
             msg = self._masked_message(a, mask)
@@ -582,27 +525,6 @@ class MultiFunctionFingerEnv(gym.Env):
                 self._place(left[0])
             self._phase += 1
             self._pos = 0
-
-    def _action_int(self, action) -> int:
-        """``action`` as an int in 0..n_actions-1, or InvalidAction saying what it was.
-
-        Accepted: a Python int, a numpy integer scalar of any width (signed or not) or a 0-d
-        integer array, in range; that is every member of ``Discrete(n_actions)`` but ``True`` /
-        ``False`` (a bool is an int to Python, never a meant action). Floats (even 2.0), strings,
-        arrays of another shape and out-of-range integers raise.
-        """
-        n = self.n_actions
-        space = f"the action space Discrete({n}) (an integer in 0..{n - 1})"
-        if isinstance(action, np.ndarray) and action.shape == () and np.issubdtype(action.dtype, np.integer):
-            action = action[()]
-        if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)):
-            what = (f"an array of shape {action.shape} and dtype {action.dtype}" if isinstance(action, np.ndarray)
-                    else f"{type(action).__name__} {action!r:.60}")
-            raise InvalidAction(f"action must be one integer of {space}, got {what}")
-        a = int(action)
-        if not 0 <= a < n:
-            raise InvalidAction(f"action {a!r:.60} is outside {space}")
-        return a
 
     def _masked_message(self, a: int, mask: np.ndarray) -> str:
         t = self._task
@@ -688,7 +610,7 @@ class MultiFunctionFingerEnv(gym.Env):
         out = self.cache.designs.get(key)
         cached = out is not None
         if out is None:
-            out = self._build(t, choice, left, right)
+            out = build_outcome(t, choice, left, right, clash=self.clash, simulate=simulate_design if self.simulate else None)
             self.cache.designs.put(key, dataclasses.replace(out, design=None))
             if out.design is not None:
                 self.cache.full_designs.put(key, out.design)
@@ -723,61 +645,6 @@ class MultiFunctionFingerEnv(gym.Env):
             info["saved_design"] = self._saved
         self.last_timing.update({"final_s": time.perf_counter() - t0, "build_s": out.build_s, "sim_s": out.sim_s, "cached": float(cached)})
         return self._obs(), reward, True, False, info
-
-    def _build(self, t: LoadedTask, choice: dict[str, int], left: list[str], right: list[str]) -> Outcome:
-        t0 = time.perf_counter()
-        design = build_design(t.prepared, choice, left, right, clash=self.clash)
-        build_s = time.perf_counter() - t0
-        built = design.merged is not None and all(j in design.fingers for j in JAWS)
-        per_part: dict[str, dict] = {}
-        eps_scores, cf = [], []
-        for i, n in enumerate(t.features.names):
-            d: dict[str, Any] = {"grasp_rank": int(choice[n])}
-            if design.merged is not None:
-                pr = design.merged.parts[n]
-                ef = float(pr.epsilon_final) if math.isfinite(pr.epsilon_final) else 0.0
-                best = max(t.features.epsilon_best[i], float(pr.epsilon_initial) if math.isfinite(pr.epsilon_initial) else 0.0)
-                score = min(max(ef / best, 0.0), 1.0) if best > 0 else 0.0
-                d.update({"epsilon_final": ef, "epsilon_best": best, "epsilon_score": score})
-                eps_scores.append(score)
-            pd = design.parts.get(n)
-            if pd is not None and pd.clash is not None:
-                d["collision_free"] = bool(pd.clash.collision_free)
-                cf.append(float(pd.clash.collision_free))
-            per_part[n] = d
-        n = max(len(t.features.names), 1)
-        sim_out, sim_s, success = None, 0.0, 0.0
-        simulated = False
-        if self.simulate and built:
-            ts = time.perf_counter()
-            sims = {}
-            for name in t.features.names:  # one part at a time: a scene MuJoCo rejects fails that part's pick only
-                try:
-                    sims.update(simulate_design(design, [name]))
-                except GafdError as e:
-                    warnings.warn(f"{t.cfg.name}: the MuJoCo pick of {name!r} could not be simulated ({e}); counted as not picked", stacklevel=2)
-                    sims[name] = {"success": False, "error": str(e)}
-            sim_s = time.perf_counter() - ts
-            design.sim = sims
-            sim_out = {}
-            for name, res in dict(sims).items():
-                ok = bool(res["success"] if isinstance(res, Mapping) else res.success)
-                sim_out[name] = clean_info(res.to_dict() if hasattr(res, "to_dict") else res) if not isinstance(res, bool) else {"success": ok}
-                if isinstance(sim_out[name], dict):
-                    sim_out[name]["success"] = ok
-                per_part.setdefault(name, {})["pick_success"] = ok
-                success += float(ok)
-            success /= n
-            simulated = True
-        report = design.report()
-        report.pop("timing_s", None)
-        return Outcome(
-            design=design, built=built, feasible=bool(design.feasible), reasons=list(design.reasons),
-            epsilon_score=float(sum(eps_scores) / n) if built else 0.0,
-            collision_free_rate=float(sum(cf) / n) if built else 0.0,
-            success_rate=float(success), simulated=simulated, per_part=clean_info(per_part),
-            report=clean_info(report), sim=sim_out, build_s=build_s, sim_s=sim_s,
-        )
 
     def _export(self, design: Design, out_dir: Path) -> Path:
         """Write the design as ``gafd design`` does (fingers, 3MF, GLB, report.json, report.md)."""
@@ -817,4 +684,5 @@ class MultiFunctionFingerEnv(gym.Env):
             return None
         return render_episode(self._task, self._choice, self.design)
 
-    def close(self) -> None:        pass
+    def close(self) -> None:
+        pass

@@ -266,7 +266,7 @@ def test_reward_weights(tmp_path):
 
 @pytest.mark.parametrize("name", ["case_study_1", "case_study_2"])
 def test_baseline_reproduces_run_design(cs_env, name):
-    from envs.multifunction_finger import clean_info
+    from envs.outcome import clean_info
     from gafd.pipeline import run_design
 
     O, R, I, A = run_episode(cs_env, policy="baseline", options={"task": load_design_config(name)})

@@ -1,0 +1,113 @@
+"""The final step's figures: build the design from the decisions, check and pick it, score it."""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+
+from gafd.errors import GafdError
+from gafd.grasp_set import JAWS
+from gafd.pipeline import Design, build_design
+
+from envs.cache import LoadedTask, Outcome
+
+__all__ = ["build_outcome", "clean_info"]
+
+#: wall-clock figures dropped from infos (they differ run to run; infos must be deterministic)
+_TIMING_KEYS = frozenset({"timing_s", "time_s", "wall_time_s", "build_time_s", "wall_s"})
+
+
+def clean_info(x: Any) -> Any:
+    """JSON-ready copy: numpy to Python, non-finite floats to None, no wall-clock timings
+    (so that the same decisions give equal infos in every run)."""
+    if isinstance(x, Mapping):
+        return {str(k): clean_info(v) for k, v in x.items() if k not in _TIMING_KEYS}
+    if isinstance(x, (list, tuple)):
+        return [clean_info(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return clean_info(x.tolist())
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        v = float(x)
+        return v if math.isfinite(v) else None
+    if x is None or isinstance(x, str):
+        return x
+    if hasattr(x, "to_dict"):
+        return clean_info(x.to_dict())
+    return str(x)
+
+
+def build_outcome(
+    t: LoadedTask,
+    choice: dict[str, int],
+    left: list[str],
+    right: list[str],
+    *,
+    clash: bool,
+    simulate: Callable[[Design, list[str]], Mapping[str, Any]] | None,
+) -> Outcome:
+    """Build the design of the decisions (grasp rank per part, left and right orders), with the
+    clash check when ``clash``, and run ``simulate`` (``gafd.pipeline.simulate_design``) on each
+    part when given: the reward's figures (epsilon score: mean over parts of clip(epsilon_final /
+    best own-fingertip epsilon, 0, 1); collision-free and pick success rates, per part)."""
+    t0 = time.perf_counter()
+    design = build_design(t.prepared, choice, left, right, clash=clash)
+    build_s = time.perf_counter() - t0
+    built = design.merged is not None and all(j in design.fingers for j in JAWS)
+    per_part: dict[str, dict] = {}
+    eps_scores, cf = [], []
+    for i, n in enumerate(t.features.names):
+        d: dict[str, Any] = {"grasp_rank": int(choice[n])}
+        if design.merged is not None:
+            pr = design.merged.parts[n]
+            ef = float(pr.epsilon_final) if math.isfinite(pr.epsilon_final) else 0.0
+            best = max(t.features.epsilon_best[i], float(pr.epsilon_initial) if math.isfinite(pr.epsilon_initial) else 0.0)
+            score = min(max(ef / best, 0.0), 1.0) if best > 0 else 0.0
+            d.update({"epsilon_final": ef, "epsilon_best": best, "epsilon_score": score})
+            eps_scores.append(score)
+        pd = design.parts.get(n)
+        if pd is not None and pd.clash is not None:
+            d["collision_free"] = bool(pd.clash.collision_free)
+            cf.append(float(pd.clash.collision_free))
+        per_part[n] = d
+    n = max(len(t.features.names), 1)
+    sim_out, sim_s, success = None, 0.0, 0.0
+    simulated = False
+    if simulate is not None and built:
+        ts = time.perf_counter()
+        sims = {}
+        for name in t.features.names:  # one part at a time: a scene MuJoCo rejects fails that part's pick only
+            try:
+                sims.update(simulate(design, [name]))
+            except GafdError as e:
+                warnings.warn(f"{t.cfg.name}: the MuJoCo pick of {name!r} could not be simulated ({e}); counted as not picked", stacklevel=2)
+                sims[name] = {"success": False, "error": str(e)}
+        sim_s = time.perf_counter() - ts
+        design.sim = sims
+        sim_out = {}
+        for name, res in dict(sims).items():
+            ok = bool(res["success"] if isinstance(res, Mapping) else res.success)
+            sim_out[name] = clean_info(res.to_dict() if hasattr(res, "to_dict") else res) if not isinstance(res, bool) else {"success": ok}
+            if isinstance(sim_out[name], dict):
+                sim_out[name]["success"] = ok
+            per_part.setdefault(name, {})["pick_success"] = ok
+            success += float(ok)
+        success /= n
+        simulated = True
+    report = design.report()
+    report.pop("timing_s", None)
+    return Outcome(
+        design=design, built=built, feasible=bool(design.feasible), reasons=list(design.reasons),
+        epsilon_score=float(sum(eps_scores) / n) if built else 0.0,
+        collision_free_rate=float(sum(cf) / n) if built else 0.0,
+        success_rate=float(success), simulated=simulated, per_part=clean_info(per_part),
+        report=clean_info(report), sim=sim_out, build_s=build_s, sim_s=sim_s,
+    )
