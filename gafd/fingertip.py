@@ -440,7 +440,20 @@ class Fingertip:
         )
 
 
-def _floor(surface: np.ndarray, u_base: float, params: FingertipParams) -> tuple[np.ndarray, int]:
+def floor_surface(surface: np.ndarray, u_base: float, params: FingertipParams) -> tuple[np.ndarray, int]:
+    """The floor rule: no node of a fingertip surface below ``u_base + params.min_floor_mm``.
+
+    The one home of the rule (single and merged fingertips). Nodes raised to the floor are
+    counted, never hidden (:attr:`Fingertip.n_floor`).
+
+    Args:
+        surface: (ny, nz) surface heights ``u``, mm, jaw frame.
+        u_base: the fingertip's base plane ``u``, mm.
+        params: fingertip parameters (``min_floor_mm``).
+
+    Returns:
+        the floored surface (ny, nz), mm, and the number of nodes raised.
+    """
     lo = u_base + params.min_floor_mm
     low = surface < lo
     return np.where(low, lo, surface), int(low.sum())
@@ -511,7 +524,7 @@ def build_fingertip(
     ps = cast_part(mesh_g, j, y, z)
     u_front = u_c + params.imprint_mm
     u_base = u_front - params.tip_thickness_mm
-    surface, n_floor = _floor(carve_surface(ps.u_hit, u_front, params.res_mm), u_base, params)
+    surface, n_floor = floor_surface(carve_surface(ps.u_hit, u_front, params.res_mm), u_base, params)
     return Fingertip(
         jaw=j, y=y, z=z, surface=surface, u_front=u_front, u_base=u_base, res_mm=params.res_mm,
         center_index=ci, u_contact=u_c, frame=grasp.gripper_frame(), part=ps, n_floor=n_floor,

@@ -43,7 +43,7 @@ from threadpoolctl import threadpool_limits
 from gafd.config import DEFAULT_FINGER_MATERIAL, Gripper, MaterialTable
 from gafd.contact import ContactSpec, contact_model
 from gafd.grasp_set import GraspSet
-from gafd.quality import contact_wrenches, fibonacci_directions, full_rank, hull_epsilon, support_bound
+from gafd.quality import contact_wrenches, gaussian_directions, full_rank, hull_epsilon, support_bound
 from gafd.raycast import mesh_scene
 from gafd.workpiece import Part, PointCloud, point_cloud
 
@@ -427,7 +427,7 @@ def rank_candidates(
     exact = np.full(B, np.nan)
     rank_ok = full_rank(wrenches)
     stats["rank_deficient"] = float((~rank_ok).sum())
-    U = np.concatenate([np.eye(6), -np.eye(6), fibonacci_directions(n_random_dirs)])
+    U = np.concatenate([np.eye(6), -np.eye(6), gaussian_directions(n_random_dirs)])
     bound = np.full(B, -np.inf)
     best_u = np.zeros((B, 6))
     act = np.flatnonzero(rank_ok)

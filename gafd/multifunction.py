@@ -50,6 +50,7 @@ from gafd.fingertip import (
     cast_part,
     face_grid,
     fingertip_pair,
+    floor_surface,
     jaw_contact,
     node_weights,
     part_in_gripper_frame,
@@ -459,9 +460,7 @@ def merge(
         )
         for n, v in sh.items():
             shifts[n][jname] = v
-        lo = u_base + fp.min_floor_mm
-        n_floor = int((s < lo).sum())
-        s = np.maximum(s, lo)
+        s, n_floor = floor_surface(s, u_base, fp)
         merged[jname] = Fingertip(
             jaw=j, y=y, z=z, surface=s, u_front=u_front, u_base=u_base, res_mm=fp.res_mm,
             center_index=ci, u_contact=u_c, frame=grasps[main].gripper_frame(), part=ps[main],
@@ -539,7 +538,7 @@ def pair_retention(
         except InfeasibleDesign:
             continue
         u_front = u_c + fp.imprint_mm
-        lo = u_front - fp.tip_thickness_mm + fp.min_floor_mm
+        u_base = u_front - fp.tip_thickness_mm
         a0 = float(ap_first[k]) if ap_first is not None else _own_ap(mesh_a, grasp_a, j, fp)
         cast_a: dict[int, np.ndarray] = {}  # rows kept by the table clip -> first's cast
         for b, (mesh_b, grasp_b) in enumerate(later):
@@ -556,7 +555,7 @@ def pair_retention(
             ha = cast_a[len(z)]
             hb = cast_part(mesh_b, j, y, z).u_hit
             s, _ = merged_surface({"a": ha, "b": hb}, {"a": u_c, "b": u_cb}, ["a", "b"], ci, u_front, fp.res_mm, params.delta_mm)
-            s = np.maximum(s, lo)
+            s, _ = floor_surface(s, u_base, fp)
             ta, tb = touch_mask(s, ha, tol), touch_mask(s, hb, tol)
             a1 = float(w[ta[0]].sum()) if ta is not None else 0.0
             b1 = float(w[tb[0]].sum()) if tb is not None else 0.0

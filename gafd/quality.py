@@ -312,8 +312,12 @@ def ferrari_canny(
     return float(eps[0]) if single else eps
 
 
-def fibonacci_directions(n: int, dim: int = 6, seed: int = 0) -> np.ndarray:
-    """n roughly uniform unit directions in R^dim (seeded Gaussian, then normalised), (n, dim)."""
+def gaussian_directions(n: int, dim: int = 6, seed: int = 0) -> np.ndarray:
+    """n random unit directions in R^dim, uniform on the sphere in distribution, (n, dim).
+
+    Seeded standard-normal samples, each normalised to unit length (not a lattice: the name says
+    what it draws).
+    """
     rng = np.random.default_rng(seed)
     u = rng.standard_normal((n, dim))
     return u / np.linalg.norm(u, axis=1, keepdims=True)

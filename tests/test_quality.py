@@ -15,8 +15,8 @@ from gafd.quality import (
     contact_wrenches,
     epsilon_from_wrenches,
     ferrari_canny,
-    fibonacci_directions,
     full_rank,
+    gaussian_directions,
     hull_epsilon,
     support_bound,
 )
@@ -116,7 +116,7 @@ def test_epsilon_matches_plain_qhull_and_is_below_support_bound() -> None:
     np.testing.assert_allclose(eps, ref, rtol=1e-9, atol=1e-12)
     # an independent upper bound: the support function over many directions
     closure = np.flatnonzero(eps > 0)[:30]
-    U = fibonacci_directions(100_000, seed=7)
+    U = gaussian_directions(100_000, seed=7)
     ub, _ = support_bound(w[closure], U)
     assert np.all(eps[closure] <= ub + 1e-12)
     # ... and close to it: an LP says the ball of radius epsilon just fits. The point at
@@ -126,7 +126,7 @@ def test_epsilon_matches_plain_qhull_and_is_below_support_bound() -> None:
         u = nrm[0] / np.linalg.norm(nrm[0])
         assert _in_hull(w[b], (1 - 1e-4) * e * u)
         assert not _in_hull(w[b], (1 + 1e-3) * e * u)
-        ub_near, _ = support_bound(w[b : b + 1], u[None] + 1e-4 * fibonacci_directions(50, seed=int(b)))
+        ub_near, _ = support_bound(w[b : b + 1], u[None] + 1e-4 * gaussian_directions(50, seed=int(b)))
         assert e <= ub_near[0] <= e + 3e-4 * np.linalg.norm(w[b], axis=1).max()
 
 
