@@ -34,6 +34,7 @@ exact value by more than ``tolerance`` (relative). Near-duplicates (every contac
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -42,7 +43,7 @@ from threadpoolctl import threadpool_limits
 
 from gafd.config import DEFAULT_FINGER_MATERIAL, Gripper, MaterialTable
 from gafd.contact import ContactSpec, contact_model
-from gafd.grasp_set import GraspSet
+from gafd.grasp_set import JAWS, GraspSet
 from gafd.quality import contact_wrenches, gaussian_directions, full_rank, hull_epsilon, support_bound
 from gafd.raycast import mesh_scene
 from gafd.workpiece import Part, PointCloud, point_cloud
@@ -195,24 +196,63 @@ class _Candidates:
     opening: np.ndarray  # (B,)
 
 
+@dataclass
+class _Pairs:
+    """The base pairs (left contact i, right contact j) that pass the pair filters."""
+
+    i: np.ndarray  # (B0,) left contact indices
+    j: np.ndarray  # (B0,) right contact indices
+    axis: np.ndarray  # (B0, 3) unit horizontal closing axes
+    opening: np.ndarray  # (B0,) jaw openings, mm
+    b_left: np.ndarray  # (B0,) visibility bin of the left jaw's direction
+    b_right: np.ndarray  # (B0,) visibility bin of the right jaw's direction
+    vis: np.ndarray  # (n, nbins) visibility of every cloud point (see _visibility)
+    n_pairs: int  # pairs with a horizontal closing axis
+
+
+def _pair_jaws(n: int) -> np.ndarray:
+    """(n, 2) jaw signs of n base pairs: the left contact, then the right."""
+    return np.tile(np.array([JAWS["left"], JAWS["right"]]), (n, 1))
+
+
+def _count(removed: dict[str, int], reasons: dict[str, str], name: str, ok: np.ndarray, why: Callable[[int], str]) -> None:
+    """Record how many candidates filter ``name`` removes (``~ok``) and, if any, why."""
+    removed[name] = int((~ok).sum())
+    if removed[name]:
+        reasons[name] = why(removed[name])
+
+
 def _generate(
     part: Part, cloud: PointCloud, spec: ContactSpec, gripper: Gripper, params: GraspParams, rng: np.random.Generator
 ) -> tuple[_Candidates, int, dict[str, int], dict[str, str]]:
-    P, N = cloud.points, cloud.normals
-    n = len(P)
+    """Every feasible candidate (module docstring: filters 1-5), the candidate count, the removals."""
     removed: dict[str, int] = {}
     reasons: dict[str, str] = {}
+    pairs = _filter_pairs(part, cloud, gripper, params, removed, reasons)
+    k = spec.k
+    if k == 2:
+        idx = np.stack([pairs.i, pairs.j], axis=1)
+        return _Candidates(idx, _pair_jaws(len(pairs.i)), pairs.axis, pairs.opening), pairs.n_pairs, removed, reasons
+    if len(pairs.i) == 0:
+        return _Candidates(np.zeros((0, k), np.int64), np.zeros((0, k), np.int64), np.zeros((0, 3)), np.zeros(0)), 0, removed, reasons
+    cand, n_cand = _add_contacts(pairs, cloud, k, gripper, params, rng, removed, reasons)
+    return cand, max(n_cand, pairs.n_pairs), removed, reasons
+
+
+def _filter_pairs(
+    part: Part, cloud: PointCloud, gripper: Gripper, params: GraspParams, removed: dict[str, int], reasons: dict[str, str]
+) -> _Pairs:
+    """Base pairs of cloud points through the filters vertical, facing, level, stroke, reach, visibility."""
+    P, N = cloud.points, cloud.normals
     cos_max = np.cos(np.radians(params.max_facing_angle_deg))
     nb = params.visibility_bins
 
-    i, j = np.triu_indices(n, 1)
+    i, j = np.triu_indices(len(P), 1)
     d = P[j] - P[i]
     d[:, 2] = 0.0
     L = np.linalg.norm(d, axis=1)
     ok = L > 1e-6
-    removed["vertical"] = int((~ok).sum())
-    if removed["vertical"]:
-        reasons["vertical"] = f"contacts straight above each other (no horizontal closing axis): {removed['vertical']}"
+    _count(removed, reasons, "vertical", ok, lambda r: f"contacts straight above each other (no horizontal closing axis): {r}")
     i, j, d, L = i[ok], j[ok], d[ok], L[ok]
     axis = d / L[:, None]
     n_pairs = len(i)
@@ -221,12 +261,10 @@ def _generate(
     fl = -np.einsum("bi,bi->b", N[i], axis)
     fr = np.einsum("bi,bi->b", N[j], axis)
     ok = (fl >= cos_max) & (fr >= cos_max)
-    removed["facing"] = int((~ok).sum())
-    if removed["facing"]:
-        reasons["facing"] = (
-            f"a contact's normal is more than {params.max_facing_angle_deg:g} deg from its jaw's closing direction: "
-            f"{removed['facing']} candidates"
-        )
+    _count(removed, reasons, "facing", ok, lambda r: (
+        f"a contact's normal is more than {params.max_facing_angle_deg:g} deg from its jaw's closing direction: "
+        f"{r} candidates"
+    ))
     i, j, axis = i[ok], j[ok], axis[ok]
 
     # 1b. level: the jaws squeeze along the horizontal axis; contacts at different heights make a
@@ -234,35 +272,29 @@ def _generate(
     dz = np.abs(P[j, 2] - P[i, 2])
     dh = np.einsum("bi,bi->b", P[j] - P[i], axis)
     ok = dz <= np.tan(np.radians(params.max_tilt_deg)) * np.maximum(dh, 1e-9)
-    removed["level"] = int((~ok).sum())
-    if removed["level"]:
-        reasons["level"] = f"the line between the jaws' contacts tilts more than {params.max_tilt_deg:g} deg from horizontal: {removed['level']} candidates"
+    _count(removed, reasons, "level", ok, lambda r: (
+        f"the line between the jaws' contacts tilts more than {params.max_tilt_deg:g} deg from horizontal: {r} candidates"
+    ))
     i, j, axis = i[ok], j[ok], axis[ok]
 
     # 2. stroke
     widths = _widths(part.mesh, 720)
     opening = widths[_angle_bins(axis, 720)] + 2 * params.clearance_mm
     ok = opening <= gripper.max_opening_mm + 1e-9
-    removed["stroke"] = int((~ok).sum())
-    if removed["stroke"]:
-        w = opening[~ok].min()
-        reasons["stroke"] = (
-            f"wider than the stroke: {w:.1f} mm > {gripper.max_opening_mm:.1f} mm "
-            f"(narrowest rejected opening, part width plus {params.clearance_mm:g} mm clearance per side) "
-            f"for {removed['stroke']} candidates"
-        )
+    _count(removed, reasons, "stroke", ok, lambda r: (
+        f"wider than the stroke: {opening[~ok].min():.1f} mm > {gripper.max_opening_mm:.1f} mm "
+        f"(narrowest rejected opening, part width plus {params.clearance_mm:g} mm clearance per side) "
+        f"for {r} candidates"
+    ))
     i, j, axis, opening = i[ok], j[ok], axis[ok], opening[ok]
 
     # 3. reach: the finger must reach from above the part's top down to the lowest contact
-    top = part.height_mm
     low = np.minimum(P[i, 2], P[j, 2])
-    ok = (top - low) + params.clearance_mm <= gripper.max_finger_length_mm
-    removed["reach"] = int((~ok).sum())
-    if removed["reach"]:
-        reasons["reach"] = (
-            f"contact too far below the part's top for the {gripper.max_finger_length_mm:g} mm finger length: "
-            f"{removed['reach']} candidates"
-        )
+    ok = (part.height_mm - low) + params.clearance_mm <= gripper.max_finger_length_mm
+    _count(removed, reasons, "reach", ok, lambda r: (
+        f"contact too far below the part's top for the {gripper.max_finger_length_mm:g} mm finger length: "
+        f"{r} candidates"
+    ))
     i, j, axis, opening = i[ok], j[ok], axis[ok], opening[ok]
 
     # 4. visibility of each contact from its jaw
@@ -270,30 +302,33 @@ def _generate(
     b_right = _angle_bins(axis, nb)
     b_left = (b_right + nb // 2) % nb
     ok = vis[i, b_left] & vis[j, b_right]
-    b_left, b_right = b_left[ok], b_right[ok]
-    removed["visibility"] = int((~ok).sum())
-    if removed["visibility"]:
-        reasons["visibility"] = f"part material between a contact and its jaw (the finger could not release): {removed['visibility']} candidates"
-    i, j, axis, opening = i[ok], j[ok], axis[ok], opening[ok]
+    _count(removed, reasons, "visibility", ok, lambda r: (
+        f"part material between a contact and its jaw (the finger could not release): {r} candidates"
+    ))
+    return _Pairs(i[ok], j[ok], axis[ok], opening[ok], b_left[ok], b_right[ok], vis, n_pairs)
 
-    k = spec.k
-    if k == 2:
-        idx = np.stack([i, j], axis=1)
-        jaw = np.tile(np.array([-1, 1]), (len(i), 1))
-        return _Candidates(idx, jaw, axis, opening), n_pairs, removed, reasons
 
-    # k > 2: add k - 2 contacts facing either jaw, visible from it, fitting the face with the pair
+def _add_contacts(
+    pairs: _Pairs, cloud: PointCloud, k: int, gripper: Gripper, params: GraspParams, rng: np.random.Generator,
+    removed: dict[str, int], reasons: dict[str, str],
+) -> tuple[_Candidates, int]:
+    """k > 2: add k - 2 contacts to each pair, facing either jaw, visible from it, fitting its face.
+
+    Draws (seeded) up to ``per_pair`` sets of extra contacts per pair, then applies filter 5
+    (fit). Returns the candidates and the number of candidate sets drawn (before the fit).
+    """
+    P, N = cloud.points, cloud.normals
+    i, j, axis = pairs.i, pairs.j, pairs.axis
+    cos_max = np.cos(np.radians(params.max_facing_angle_deg))
     B0 = len(i)
-    if B0 == 0:
-        return _Candidates(np.zeros((0, k), np.int64), np.zeros((0, k), np.int64), np.zeros((0, 3)), np.zeros(0)), 0, removed, reasons
     R = _local_frames(axis)  # (B0, 3, 3)
     c0 = 0.5 * (P[i] + P[j])
     loc = np.einsum("bji,bnj->bni", R, P[None, :, :] - c0[:, None, :])  # (B0, n, 3) gripper-frame coords
     nx = np.einsum("bi,ni->bn", axis, N)
     face_w = gripper.jaw.face_width_mm - 2 * params.fit_margin_mm
     face_h = gripper.jaw.face_height_mm - 2 * params.fit_margin_mm
-    valid_l = (-nx >= cos_max) & vis[:, b_left].T
-    valid_r = (nx >= cos_max) & vis[:, b_right].T
+    valid_l = (-nx >= cos_max) & pairs.vis[:, pairs.b_left].T
+    valid_r = (nx >= cos_max) & pairs.vis[:, pairs.b_right].T
     li = loc[np.arange(B0), i]
     rj = loc[np.arange(B0), j]
     valid_l &= (np.abs(loc[:, :, 1] - li[:, 1:2]) <= face_w) & (np.abs(loc[:, :, 2] - li[:, 2:3]) <= face_h)
@@ -316,46 +351,86 @@ def _generate(
     idx, first = np.unique(idx, axis=0, return_index=True)
     rows_a = rows_a[first]
     n_cand = len(idx) + int((~np.isin(np.arange(B0), rows_a)).sum())
-    ex_jaw = np.where(np.take_along_axis(valid_l[rows_a], idx[:, 2:], axis=1), -1, 1)
-    jaw = np.concatenate([np.tile(np.array([-1, 1]), (len(idx), 1)), ex_jaw], axis=1)
+    ex_jaw = np.where(np.take_along_axis(valid_l[rows_a], idx[:, 2:], axis=1), JAWS["left"], JAWS["right"])
+    jaw = np.concatenate([_pair_jaws(len(idx)), ex_jaw], axis=1)
     # 5. fit: every jaw's contacts within the face
-    L_ = loc[rows_a[:, None], idx]  # (B, k, 3)
-    fit = np.ones(len(idx), dtype=bool)
-    for s in (-1, 1):
-        m = jaw == s
-        for coord, lim in ((1, face_w), (2, face_h)):
-            v = L_[:, :, coord]
-            hi = np.where(m, v, -np.inf).max(axis=1)
-            lo = np.where(m, v, np.inf).min(axis=1)
-            fit &= (hi - lo) <= lim
+    fit = _fits_face(loc[rows_a[:, None], idx], jaw, face_w, face_h)  # loc: (B, k, 3)
     removed["fit"] = int((~fit).sum()) + (B0 - len(np.unique(rows_a)))
     if removed["fit"]:
         reasons["fit"] = f"a jaw's contacts do not fit on its {gripper.jaw.face_width_mm:g} x {gripper.jaw.face_height_mm:g} mm fingertip face: {removed['fit']} candidates"
     idx, jaw, rows_a = idx[fit], jaw[fit], rows_a[fit]
-    return _Candidates(idx, jaw, axis[rows_a], opening[rows_a]), max(n_cand, n_pairs), removed, reasons
+    return _Candidates(idx, jaw, axis[rows_a], pairs.opening[rows_a]), n_cand
+
+
+def _fits_face(loc: np.ndarray, jaw: np.ndarray, face_w: float, face_h: float) -> np.ndarray:
+    """(B,) each jaw's contacts span at most face_w (y) x face_h (z); loc (B, k, 3) gripper frame, mm."""
+    fit = np.ones(len(loc), dtype=bool)
+    for s in JAWS.values():
+        m = jaw == s
+        for coord, lim in ((1, face_w), (2, face_h)):
+            v = loc[:, :, coord]
+            hi = np.where(m, v, -np.inf).max(axis=1)
+            lo = np.where(m, v, np.inf).min(axis=1)
+            fit &= (hi - lo) <= lim
+    return fit
 
 
 # ----------------------------------------------------------------------------- ranking
 
 
-def _distinct(order_idx: np.ndarray, pts: np.ndarray, jaw: np.ndarray, dedup_mm: float, top: int) -> list[int]:
-    """Greedy near-duplicate suppression over candidates sorted best first; returns positions.
+def distinct_positions(order: np.ndarray, contacts: np.ndarray, jaw: np.ndarray, dist_mm: float, k: int) -> list[int]:
+    """Greedy near-duplicate suppression over candidates listed best first; the one home of the rule.
 
-    A candidate is a near-duplicate of an already chosen one when every one of its contacts lies
-    within ``dedup_mm`` of a contact of the chosen grasp on the same jaw.
+    Walking ``order``, a candidate is dropped when every one of its contacts lies within
+    ``dist_mm`` of a contact on the same jaw of one already kept (better) candidate; the walk stops
+    once ``k`` are kept (the first is always kept). ``dist_mm <= 0`` keeps every candidate.
+
+    Args:
+        order: (N,) positions into ``contacts`` / ``jaw``, best first.
+        contacts: (B, m, 3) contact points of every candidate, mm.
+        jaw: (B, m) jaw sign of each contact (-1 left, +1 right, see :data:`gafd.grasp_set.JAWS`);
+            0 marks a padding slot (no contact: it is neither compared nor matched).
+        dist_mm: near-duplicate distance, mm.
+        k: how many to keep at most.
+
+    Returns:
+        the kept positions (values of ``order``), best first.
     """
-    chosen: list[int] = []
-    for b in order_idx:
-        if dedup_mm > 0 and chosen:
-            c = np.asarray(chosen)
-            d = np.linalg.norm(pts[b][None, :, None, :] - pts[c][:, None, :, :], axis=-1)  # (C, k, k)
+    kept: list[int] = []
+    for b in order:
+        if dist_mm > 0 and kept:
+            c = np.asarray(kept)
+            d = np.linalg.norm(contacts[b][None, :, None, :] - contacts[c][:, None, :, :], axis=-1)  # (C, m, m)
             same = jaw[b][None, :, None] == jaw[c][:, None, :]
-            if (np.where(same, d, np.inf).min(axis=2) <= dedup_mm).all(axis=1).any():
+            covered = (np.where(same, d, np.inf).min(axis=2) <= dist_mm) | (jaw[b] == 0)[None, :]
+            if covered.all(axis=1).any():
                 continue
-        chosen.append(int(b))
-        if len(chosen) >= top:
+        kept.append(int(b))
+        if len(kept) >= k:
             break
-    return chosen
+    return kept
+
+
+def distinct_grasps(grasps: Sequence[GraspSet], dist_mm: float, k: int) -> list[int]:
+    """Indices of up to ``k`` grasp sets, best first, none a near-copy of a better kept one.
+
+    ``grasps`` is ranked best first. A grasp set is dropped when every one of its contacts lies
+    within ``dist_mm`` (mm) of a contact of an already kept set on the same jaw
+    (:func:`distinct_positions`, the grasp stage's own rule); sets may differ in their number of
+    contacts. ``dist_mm <= 0`` keeps the first ``k``.
+
+    Returns:
+        indices into ``grasps``, increasing.
+    """
+    if not grasps:
+        return []
+    m = max(len(g.contacts) for g in grasps)
+    contacts = np.zeros((len(grasps), m, 3))
+    jaw = np.zeros((len(grasps), m), dtype=np.int64)
+    for i, g in enumerate(grasps):
+        contacts[i, : len(g.contacts)] = g.contacts
+        jaw[i, : len(g.jaw)] = g.jaw
+    return distinct_positions(np.arange(len(grasps)), contacts, jaw, dist_mm, k)
 
 
 def _descend(w: np.ndarray, u: np.ndarray, bound: np.ndarray, iters: int) -> tuple[np.ndarray, np.ndarray]:
@@ -485,13 +560,13 @@ def rank_candidates(
         if len(chosen) < top or best_new > kth:  # else the greedy distinct set cannot change
             evaluated = np.flatnonzero(np.nan_to_num(exact, nan=0.0) > 0)
             order = evaluated[np.argsort(-exact[evaluated], kind="stable")]
-            chosen = _distinct(order, contact_points, jaw, dedup_mm, top)
+            chosen = distinct_positions(order, contact_points, jaw, dedup_mm, top)
             kth = exact[chosen[-1]] if len(chosen) >= top else 0.0
         thr = kth * (1.0 + tolerance) if len(chosen) >= top else 0.0
         pending = np.flatnonzero(np.isnan(exact) & (bound > thr))
     evaluated = np.flatnonzero(np.nan_to_num(exact, nan=0.0) > 0)
     order = evaluated[np.argsort(-exact[evaluated], kind="stable")]
-    chosen = _distinct(order, contact_points, jaw, dedup_mm, top)
+    chosen = distinct_positions(order, contact_points, jaw, dedup_mm, top)
     stats["hulls"] = float(hulls)
     stats["hull_fraction"] = hulls / B
     stats["learned_directions"] = float(len(learned))
