@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import manifold3d
@@ -45,6 +46,7 @@ import trimesh
 from gafd.body import Finger, trimesh_to_manifold
 from gafd.errors import ConfigError
 from gafd.fingertip import cast_part
+from gafd.grasp_set import JAWS
 from gafd.raycast import mesh_scene
 
 __all__ = ["ClashResult", "OPEN_VOLUME_TOL_MM3", "clash_check", "surface_samples"]
@@ -220,14 +222,12 @@ def clash_check(
         The :class:`ClashResult`.
     """
     t_start = time.perf_counter()
-    for key, v in (("open_clearance_mm", open_clearance_mm), ("approach_height_mm", approach_height_mm),
-                   ("contact_tol_mm", contact_tol_mm)):
-        if not (math.isfinite(v) and v >= 0):
-            raise ConfigError(f"clash_check: {key} must be a finite number >= 0, got {v!r}")
-    if not (math.isfinite(sample_spacing_mm) and sample_spacing_mm > 0):
-        raise ConfigError(f"clash_check: sample_spacing_mm must be > 0, got {sample_spacing_mm!r}")
+    _check_args(open_clearance_mm, approach_height_mm, contact_tol_mm, sample_spacing_mm)
     oc, D, tol = float(open_clearance_mm), float(approach_height_mm), float(contact_tol_mm)
-    views = [(_view(finger_left, "left", -1), float(advance_left)), (_view(finger_right, "right", 1), float(advance_right))]
+    views = [
+        (_view(f, name, sign), float(adv))
+        for (name, sign), f, adv in zip(JAWS.items(), (finger_left, finger_right), (advance_left, advance_right))
+    ]
     rng = np.random.default_rng(seed)
     details: list[str] = []
     info: dict = {"open_clearance_mm": oc, "approach_height_mm": D, "contact_tol_mm": tol,
@@ -235,113 +235,174 @@ def clash_check(
     descent = closing = table = False
     penetration = 0.0
 
-    # where each finger can reach: open box raised by D (descent), open..closed (closing)
-    boxes, regions = [], []
-    for v, adv in views:
-        lo, hi = v.mesh.bounds
-        off_c = np.array([-v.jaw * adv, 0.0, 0.0])
-        off_o = np.array([-v.jaw * (adv - oc), 0.0, 0.0])
-        desc = (lo + off_o, hi + off_o + [0.0, 0.0, D])
-        clo = (np.minimum(lo + off_o, lo + off_c), np.maximum(hi + off_o, hi + off_c))
-        boxes += [desc, clo]
-        regions.append((off_c, off_o, desc, clo))
-    pts, ptri = surface_samples(part_g, boxes, sample_spacing_mm, rng)
-    n_samples = len(pts)
-    part_m = None
-    part_lo, part_hi = part_g.bounds
+    regions = [_Region.of(v, adv, oc, D) for v, adv in views]
+    pts, ptri = surface_samples(part_g, [b for r in regions for b in (r.descent, r.closing)], sample_spacing_mm, rng)
+    part_m: list[manifold3d.Manifold] = []  # the part's manifold, built on first need
 
-    for (v, adv), (off_c, off_o, desc, clo) in zip(views, regions):
+    def part_manifold() -> manifold3d.Manifold:
+        if not part_m:
+            part_m.append(trimesh_to_manifold(part_g))
+        return part_m[0]
+
+    for (v, adv), r in zip(views, regions):
         fi: dict = {}
-        jn = v.name
-        # ---------------- table
-        zmin = float(v.mesh.bounds[0, 2])
-        fi["table_clearance_mm"] = zmin - table_z
-        if zmin < table_z - 1e-9:
-            table = True
-            details.append(f"table: the {jn} finger reaches {table_z - zmin:.3f} mm below the table (min z {zmin:.3f}, table z {table_z:.3f})")
-        # ---------------- descent rays (finger frame, open position)
-        inb = np.all((pts >= desc[0]) & (pts <= desc[1]), axis=1)
-        o = pts[inb] - off_o
-        fi["descent_rays"] = int(len(o))
-        if len(o):
-            iray, _, loc = mesh_scene(v.mesh).first_hits(o, [0.0, 0.0, -1.0])
-            if len(iray):
-                dist = o[iray, 2] - loc[:, 2]
-                bad = dist <= D + 1e-9
-                if bad.any():
-                    descent = True
-                    k = int(np.argmax(np.where(bad, dist, -np.inf)))
-                    p = o[iray[k]] + off_o
-                    details.append(
-                        f"descent: the open {jn} finger sweeps through the part: {int(bad.sum())} of {len(o)} sampled "
-                        f"surface points lie above finger material within the {D:g} mm descent; the first touch is "
-                        f"{dist[k]:.3f} mm above the grasp height, at part point {_fmt(p)}"
-                    )
-        # ---------------- closing rays (finger frame, open position, part moves along -u)
-        inb = np.all((pts >= clo[0]) & (pts <= clo[1]), axis=1)
-        o = pts[inb] - off_o
-        fi["closing_rays"] = int(len(o))
-        tip_hits = 0
-        est_area = 0.0
-        if len(o) and oc > 0:
-            d = np.array([float(v.jaw), 0.0, 0.0])
-            iray, itri, loc = mesh_scene(v.mesh).first_hits(o, d)
-            if len(iray):
-                dist = np.einsum("ij,j->i", loc - o[iray], d)
-                on_tip = np.ones(len(iray), bool) if v.tip_mask is None else np.asarray(v.tip_mask)[itri]
-                reach = dist <= oc + tol
-                bad = reach & ~on_tip
-                touch_tip = reach & on_tip & (dist >= oc - tol)
-                tip_hits = int(touch_tip.sum())
-                fi["tip_face_deepest_mm"] = float(max(0.0, (oc - dist[reach & on_tip]).max())) if (reach & on_tip).any() else 0.0
-                if v.tip_mask is None:
-                    nx = np.abs(np.asarray(part_g.face_normals)[ptri[inb][iray[touch_tip]], 0])
-                    est_area = float(nx.sum() * sample_spacing_mm**2)
-                if bad.any():
-                    closing = True
-                    depth = oc - dist[bad]
-                    k = int(np.argmax(depth))
-                    p = o[iray[bad][k]] + off_o
-                    what = "touches" if depth[k] <= tol else f"penetrates {depth[k]:.3f} mm into"
-                    details.append(
-                        f"closing: the {jn} finger outside its fingertip face {what} the part during the stroke: "
-                        f"{int(bad.sum())} sampled surface points, deepest at part point {_fmt(p)}"
-                    )
-        fi["tip_face_contacts"] = tip_hits
-        # ---------------- exact volumes
-        fm = v.manifold()
-        lo, hi = v.mesh.bounds
-        for label, off in (("closed", off_c), ("open", off_o)):
-            if np.all(hi + off >= part_lo) and np.all(lo + off <= part_hi):
-                if part_m is None:
-                    part_m = trimesh_to_manifold(part_g)
-                vol = float((fm.translate(tuple(off)) ^ part_m).volume())
-            else:
-                vol = 0.0
-            fi[f"{label}_volume_mm3"] = vol
-        area = _designed_area(v, part_g, adv, tol)
-        if area is None:
-            area = est_area
-        vtol = tol * area + OPEN_VOLUME_TOL_MM3
-        fi["designed_area_mm2"] = area
-        fi["closed_volume_tol_mm3"] = vtol
+        table |= _table_phase(v, table_z, fi, details)
+        descent |= _descent_phase(v, r, pts, D, fi, details)
+        hit, est_area = _closing_phase(v, r, part_g, pts, ptri, oc, tol, sample_spacing_mm, fi, details)
+        closing |= hit
+        hit_c, hit_d = _volume_phase(v, r, part_g, part_manifold, adv, oc, tol, est_area, fi, details)
+        closing |= hit_c
+        descent |= hit_d
         penetration += fi["closed_volume_mm3"]
-        if fi["closed_volume_mm3"] > vtol:
-            closing = True
-            mean = fi["closed_volume_mm3"] / max(area, 1e-9)
-            details.append(
-                f"closing: at the closed position the {jn} finger overlaps the part by {fi['closed_volume_mm3']:.3f} mm^3 "
-                f"(allowed {vtol:.3f} mm^3 = {tol:g} mm x designed contact {area:.1f} mm^2; mean depth {mean:.3f} mm)"
-            )
-        if oc > 0 and fi["open_volume_mm3"] > OPEN_VOLUME_TOL_MM3:
-            descent = True
-            details.append(
-                f"descent: at the grasp height the open {jn} finger already overlaps the part by {fi['open_volume_mm3']:.3f} mm^3"
-            )
-        info[jn] = fi
-    info["n_samples"] = int(n_samples)
+        info[v.name] = fi
+    info["n_samples"] = int(len(pts))
     info["time_s"] = time.perf_counter() - t_start
     return ClashResult(
         collision_free=not (descent or closing or table), descent_collision=descent, closing_collision=closing,
         table_collision=table, penetration_mm3=penetration, details=details, info=info,
     )
+
+
+def _check_args(open_clearance_mm: float, approach_height_mm: float, contact_tol_mm: float, sample_spacing_mm: float) -> None:
+    for key, v in (("open_clearance_mm", open_clearance_mm), ("approach_height_mm", approach_height_mm),
+                   ("contact_tol_mm", contact_tol_mm)):
+        if not (math.isfinite(v) and v >= 0):
+            raise ConfigError(f"clash_check: {key} must be a finite number >= 0, got {v!r}")
+    if not (math.isfinite(sample_spacing_mm) and sample_spacing_mm > 0):
+        raise ConfigError(f"clash_check: sample_spacing_mm must be > 0, got {sample_spacing_mm!r}")
+
+
+@dataclass(frozen=True)
+class _Region:
+    """Where one finger can reach: its offsets (closed, open) and boxes (descent, closing), mm."""
+
+    off_c: np.ndarray  # (3,) closed position offset
+    off_o: np.ndarray  # (3,) open position offset
+    descent: tuple[np.ndarray, np.ndarray]  # the open box raised by the approach height
+    closing: tuple[np.ndarray, np.ndarray]  # open .. closed
+
+    @staticmethod
+    def of(v: _View, adv: float, oc: float, D: float) -> "_Region":
+        lo, hi = v.mesh.bounds
+        off_c = np.array([-v.jaw * adv, 0.0, 0.0])
+        off_o = np.array([-v.jaw * (adv - oc), 0.0, 0.0])
+        desc = (lo + off_o, hi + off_o + [0.0, 0.0, D])
+        clo = (np.minimum(lo + off_o, lo + off_c), np.maximum(hi + off_o, hi + off_c))
+        return _Region(off_c, off_o, desc, clo)
+
+
+def _table_phase(v: _View, table_z: float, fi: dict, details: list[str]) -> bool:
+    """Table: does the finger reach below the table? Records the clearance in ``fi``."""
+    zmin = float(v.mesh.bounds[0, 2])
+    fi["table_clearance_mm"] = zmin - table_z
+    if zmin < table_z - 1e-9:
+        details.append(f"table: the {v.name} finger reaches {table_z - zmin:.3f} mm below the table (min z {zmin:.3f}, table z {table_z:.3f})")
+        return True
+    return False
+
+
+def _descent_phase(v: _View, r: _Region, pts: np.ndarray, D: float, fi: dict, details: list[str]) -> bool:
+    """Descent rays (finger frame, open position): part points with finger material below them."""
+    inb = np.all((pts >= r.descent[0]) & (pts <= r.descent[1]), axis=1)
+    o = pts[inb] - r.off_o
+    fi["descent_rays"] = int(len(o))
+    if not len(o):
+        return False
+    iray, _, loc = mesh_scene(v.mesh).first_hits(o, [0.0, 0.0, -1.0])
+    if not len(iray):
+        return False
+    dist = o[iray, 2] - loc[:, 2]
+    bad = dist <= D + 1e-9
+    if not bad.any():
+        return False
+    k = int(np.argmax(np.where(bad, dist, -np.inf)))
+    p = o[iray[k]] + r.off_o
+    details.append(
+        f"descent: the open {v.name} finger sweeps through the part: {int(bad.sum())} of {len(o)} sampled "
+        f"surface points lie above finger material within the {D:g} mm descent; the first touch is "
+        f"{dist[k]:.3f} mm above the grasp height, at part point {_fmt(p)}"
+    )
+    return True
+
+
+def _closing_phase(
+    v: _View, r: _Region, part_g: trimesh.Trimesh, pts: np.ndarray, ptri: np.ndarray,
+    oc: float, tol: float, spacing_mm: float, fi: dict, details: list[str],
+) -> tuple[bool, float]:
+    """Closing rays (finger frame, open position, the part moving along -u).
+
+    Returns whether a face outside the fingertip face touches the part during the stroke, and the
+    contact area estimated from the rays (for a bare mesh, mm^2; else 0).
+    """
+    inb = np.all((pts >= r.closing[0]) & (pts <= r.closing[1]), axis=1)
+    o = pts[inb] - r.off_o
+    fi["closing_rays"] = int(len(o))
+    tip_hits = 0
+    est_area = 0.0
+    hit = False
+    if len(o) and oc > 0:
+        d = np.array([float(v.jaw), 0.0, 0.0])
+        iray, itri, loc = mesh_scene(v.mesh).first_hits(o, d)
+        if len(iray):
+            dist = np.einsum("ij,j->i", loc - o[iray], d)
+            on_tip = np.ones(len(iray), bool) if v.tip_mask is None else np.asarray(v.tip_mask)[itri]
+            reach = dist <= oc + tol
+            bad = reach & ~on_tip
+            touch_tip = reach & on_tip & (dist >= oc - tol)
+            tip_hits = int(touch_tip.sum())
+            fi["tip_face_deepest_mm"] = float(max(0.0, (oc - dist[reach & on_tip]).max())) if (reach & on_tip).any() else 0.0
+            if v.tip_mask is None:
+                nx = np.abs(np.asarray(part_g.face_normals)[ptri[inb][iray[touch_tip]], 0])
+                est_area = float(nx.sum() * spacing_mm**2)
+            if bad.any():
+                hit = True
+                depth = oc - dist[bad]
+                k = int(np.argmax(depth))
+                p = o[iray[bad][k]] + r.off_o
+                what = "touches" if depth[k] <= tol else f"penetrates {depth[k]:.3f} mm into"
+                details.append(
+                    f"closing: the {v.name} finger outside its fingertip face {what} the part during the stroke: "
+                    f"{int(bad.sum())} sampled surface points, deepest at part point {_fmt(p)}"
+                )
+    fi["tip_face_contacts"] = tip_hits
+    return hit, est_area
+
+
+def _volume_phase(
+    v: _View, r: _Region, part_g: trimesh.Trimesh, part_manifold: Callable[[], manifold3d.Manifold],
+    adv: float, oc: float, tol: float, est_area: float, fi: dict, details: list[str],
+) -> tuple[bool, bool]:
+    """Exact finger/part intersection volumes at the closed and the open position.
+
+    Returns (closing collision: the closed overlap exceeds the designed contact's tolerance,
+    descent collision: the open finger already overlaps the part).
+    """
+    fm = v.manifold()
+    lo, hi = v.mesh.bounds
+    part_lo, part_hi = part_g.bounds
+    for label, off in (("closed", r.off_c), ("open", r.off_o)):
+        if np.all(hi + off >= part_lo) and np.all(lo + off <= part_hi):
+            vol = float((fm.translate(tuple(off)) ^ part_manifold()).volume())
+        else:
+            vol = 0.0
+        fi[f"{label}_volume_mm3"] = vol
+    area = _designed_area(v, part_g, adv, tol)
+    if area is None:
+        area = est_area
+    vtol = tol * area + OPEN_VOLUME_TOL_MM3
+    fi["designed_area_mm2"] = area
+    fi["closed_volume_tol_mm3"] = vtol
+    closing = descent = False
+    if fi["closed_volume_mm3"] > vtol:
+        closing = True
+        mean = fi["closed_volume_mm3"] / max(area, 1e-9)
+        details.append(
+            f"closing: at the closed position the {v.name} finger overlaps the part by {fi['closed_volume_mm3']:.3f} mm^3 "
+            f"(allowed {vtol:.3f} mm^3 = {tol:g} mm x designed contact {area:.1f} mm^2; mean depth {mean:.3f} mm)"
+        )
+    if oc > 0 and fi["open_volume_mm3"] > OPEN_VOLUME_TOL_MM3:
+        descent = True
+        details.append(
+            f"descent: at the grasp height the open {v.name} finger already overlaps the part by {fi['open_volume_mm3']:.3f} mm^3"
+        )
+    return closing, descent
