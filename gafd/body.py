@@ -566,21 +566,7 @@ def choose_guideline(
             (jaw opening, finger length or body clearance) and by how much it is missed.
     """
     params = params or BodyParams()
-    j = jaw_sign(jaw)
-    if j != fingertip.jaw:
-        raise ConfigError(f"jaw {jaw!r} does not match the fingertip's jaw ({fingertip.jaw})")
-    if sorted(parts_g) != sorted(advances):
-        raise ConfigError(f"parts {sorted(parts_g)} and advances {sorted(advances)} must have the same names")
-    if not parts_g:
-        raise ConfigError("choose_guideline needs at least one part")
-    jname = "left" if j < 0 else "right"
-    adv = {n: float(advances[n]) for n in parts_g}
-    bad = [n for n, a in adv.items() if not math.isfinite(a)]
-    if bad:
-        raise InfeasibleDesign(
-            f"{jname} finger: the fingertip never touches part(s) {bad} (advance is not finite): "
-            "the finger cannot grip them"
-        )
+    j, jname, adv = _guideline_inputs(fingertip, jaw, parts_g, advances)
     t, c, oc = params.thickness_mm, params.clearance_mm, params.open_clearance_mm
     r, D, jd = params.grid_mm, params.approach_height_mm, params.jaw_depth_mm
     jawi = gripper.jaw
@@ -594,30 +580,7 @@ def choose_guideline(
         y0, y1 = yc - 0.5 * params.width_mm, yc + 0.5 * params.width_mm
     yb0, yb1 = min(y0, -0.5 * W), max(y1, 0.5 * W)
 
-    # --- jaw opening: the mount face u_mount must lie in [m_lo, m_hi]
-    a_min, a_max = min(adv.values()), max(adv.values())
-    m_lo = -(0.5 * gripper.max_opening_mm - oc) - a_min
-    m_hi = -0.5 * gripper.min_opening_mm - a_max + 0.0  # + 0.0: no "-0.00" in messages
-    if m_lo > m_hi + 1e-9:
-        raise InfeasibleDesign(
-            f"{jname} finger: jaw opening: the advances of the parts spread over {a_max - a_min:.2f} mm "
-            f"but one jaw's travel is only (max_opening - min_opening) / 2 - open_clearance = "
-            f"{0.5 * gripper.stroke_mm - oc:.2f} mm (stroke {gripper.stroke_mm} mm, open clearance {oc} mm): "
-            f"short by {m_lo - m_hi:.2f} mm"
-        )
-    offs = np.arange(0.0, params.max_back_offset_mm + 1e-9, params.back_offset_step_mm)
-    ub_arr = u_base - offs
-    um_grid = np.arange(m_lo, m_hi + 1e-9, r) if m_hi > m_lo else np.array([m_lo])
-    straight = ub_arr - t
-    um_arr = np.unique(np.concatenate([um_grid, straight[(straight >= m_lo - 1e-9) & (straight <= m_hi + 1e-9)]]))
-    steps = (ub_arr[:, None] - t) - um_arr[None, :]
-    if np.abs(steps).min() > params.max_step_mm + 1e-9:
-        need = float(np.abs(steps).min())
-        raise InfeasibleDesign(
-            f"{jname} finger: jaw opening: the mount face must lie at u in [{m_lo:.2f}, {m_hi:.2f}] mm "
-            f"(gripper opening {gripper.min_opening_mm}-{gripper.max_opening_mm} mm), which needs a guideline "
-            f"step of {need:.2f} mm, more than max_step_mm = {params.max_step_mm} mm by {need - params.max_step_mm:.2f} mm"
-        )
+    m_lo, m_hi, offs, ub_arr, um_arr = _mount_faces(adv, gripper, params, u_base, jname)
     if z1 - z0 > Lmax + 1e-9:
         raise InfeasibleDesign(
             f"{jname} finger: finger length: the fingertip alone is {z1 - z0:.2f} mm tall, longer than the "
@@ -641,21 +604,10 @@ def choose_guideline(
               Lmax=Lmax, Lsearch=Lsearch, max_step=params.max_step_mm)
     res = _search(_Profiles(B, ug0, zg0, r, c, oc, D), **kw)
     if not res.feasible:
-        if res.best_any_length is not None:
-            b = res.best_any_length
-            L = b["zm"] - z0
-            raise InfeasibleDesign(
-                f"{jname} finger: finger length: the shortest body that clears every part (clearance {c} mm, "
-                f"open and closed, descent from {D} mm) needs z_mount = {b['zm']:.2f} mm, a finger length of "
-                f"{L:.2f} mm > max_finger_length_mm = {Lmax} mm (by {L - Lmax:.2f} mm)"
-            )
-        alone = [n for n in parts_g if not _search(_Profiles(rasters[n], ug0, zg0, r, c, oc, D), **kw).best_any_length]
-        who = f"part(s) {alone}" if alone else f"the parts {sorted(parts_g)} together"
-        raise InfeasibleDesign(
-            f"{jname} finger: body clearance: no guideline keeps clearance_mm = {c} mm from {who} (open and closed, "
-            f"descent from {D} mm): tried u_back from {u_base:.2f} to {u_base - offs[-1]:.2f} mm, the mount face at "
-            f"u in [{m_lo:.2f}, {m_hi:.2f}] mm (the jaw opening allows no more), finger lengths up to {Lsearch:.0f} mm; "
-            "move the grasp, reduce the clearance or the fingertip size"
+        raise _no_guideline(
+            res, {n: _search(_Profiles(rasters[n], ug0, zg0, r, c, oc, D), **kw) for n in parts_g}
+            if res.best_any_length is None else {},
+            jname=jname, z0=z0, Lmax=Lmax, c=c, D=D, u_base=u_base, offs=offs, m_lo=m_lo, m_hi=m_hi, Lsearch=Lsearch,
         )
     b = res.best
     straight_body = abs(b["step"]) < 1e-9
@@ -665,6 +617,98 @@ def choose_guideline(
         z_mount_mm=float(b["zm"]), thickness_mm=t, y_min_mm=yb0, y_max_mm=yb1,
         plate_thickness_mm=p, plate_width_mm=W, plate_height_mm=H,
     )
+
+
+def _no_guideline(
+    res: _Search, alone: Mapping[str, _Search], *, jname: str, z0: float, Lmax: float, c: float, D: float,
+    u_base: float, offs: np.ndarray, m_lo: float, m_hi: float, Lsearch: float,
+) -> InfeasibleDesign:
+    """Why the guideline search found nothing: the finger length, else the body clearance.
+
+    ``res`` is the search with every part, ``alone`` the search with each part alone (needed only
+    when no body of any length clears the parts); lengths in mm.
+    """
+    if res.best_any_length is not None:
+        b = res.best_any_length
+        L = b["zm"] - z0
+        return InfeasibleDesign(
+            f"{jname} finger: finger length: the shortest body that clears every part (clearance {c} mm, "
+            f"open and closed, descent from {D} mm) needs z_mount = {b['zm']:.2f} mm, a finger length of "
+            f"{L:.2f} mm > max_finger_length_mm = {Lmax} mm (by {L - Lmax:.2f} mm)"
+        )
+    blocked = [n for n, r in alone.items() if not r.best_any_length]
+    who = f"part(s) {blocked}" if blocked else f"the parts {sorted(alone)} together"
+    return InfeasibleDesign(
+        f"{jname} finger: body clearance: no guideline keeps clearance_mm = {c} mm from {who} (open and closed, "
+        f"descent from {D} mm): tried u_back from {u_base:.2f} to {u_base - offs[-1]:.2f} mm, the mount face at "
+        f"u in [{m_lo:.2f}, {m_hi:.2f}] mm (the jaw opening allows no more), finger lengths up to {Lsearch:.0f} mm; "
+        "move the grasp, reduce the clearance or the fingertip size"
+    )
+
+
+def _guideline_inputs(
+    fingertip: Fingertip, jaw: int | str, parts_g: Mapping[str, trimesh.Trimesh], advances: Mapping[str, float]
+) -> tuple[int, str, dict[str, float]]:
+    """Checked inputs of :func:`choose_guideline`: the jaw sign, its name, the advances (mm) per part."""
+    j = jaw_sign(jaw)
+    if j != fingertip.jaw:
+        raise ConfigError(f"jaw {jaw!r} does not match the fingertip's jaw ({fingertip.jaw})")
+    if sorted(parts_g) != sorted(advances):
+        raise ConfigError(f"parts {sorted(parts_g)} and advances {sorted(advances)} must have the same names")
+    if not parts_g:
+        raise ConfigError("choose_guideline needs at least one part")
+    jname = "left" if j < 0 else "right"
+    adv = {n: float(advances[n]) for n in parts_g}
+    bad = [n for n, a in adv.items() if not math.isfinite(a)]
+    if bad:
+        raise InfeasibleDesign(
+            f"{jname} finger: the fingertip never touches part(s) {bad} (advance is not finite): "
+            "the finger cannot grip them"
+        )
+    return j, jname, adv
+
+
+def _mount_faces(
+    adv: Mapping[str, float], gripper: Gripper, params: BodyParams, u_base: float, jname: str
+) -> tuple[float, float, np.ndarray, np.ndarray, np.ndarray]:
+    """The jaw-opening phase: where the mount face may lie, and the guideline values to search.
+
+    The mount face ``u_mount`` must lie in ``[m_lo, m_hi]`` (mm) for every part's advance to fit
+    the gripper's opening range, with a guideline step of at most ``params.max_step_mm``.
+
+    Returns:
+        m_lo, m_hi (mm), the back offsets tried (mm), the back faces ``u_back`` and the mount faces
+        ``u_mount`` to search (mm, 1-D arrays).
+
+    Raises:
+        InfeasibleDesign: the advances spread over more than a jaw's travel, or the mount range
+            needs a larger step.
+    """
+    t, oc, r = params.thickness_mm, params.open_clearance_mm, params.grid_mm
+    a_min, a_max = min(adv.values()), max(adv.values())
+    m_lo = -(0.5 * gripper.max_opening_mm - oc) - a_min
+    m_hi = -0.5 * gripper.min_opening_mm - a_max + 0.0  # + 0.0: no "-0.00" in messages
+    if m_lo > m_hi + 1e-9:
+        raise InfeasibleDesign(
+            f"{jname} finger: jaw opening: the advances of the parts spread over {a_max - a_min:.2f} mm "
+            f"but one jaw's travel is only (max_opening - min_opening) / 2 - open_clearance = "
+            f"{0.5 * gripper.stroke_mm - oc:.2f} mm (stroke {gripper.stroke_mm} mm, open clearance {oc} mm): "
+            f"short by {m_lo - m_hi:.2f} mm"
+        )
+    offs = np.arange(0.0, params.max_back_offset_mm + 1e-9, params.back_offset_step_mm)
+    ub_arr = u_base - offs
+    um_grid = np.arange(m_lo, m_hi + 1e-9, r) if m_hi > m_lo else np.array([m_lo])
+    straight = ub_arr - t
+    um_arr = np.unique(np.concatenate([um_grid, straight[(straight >= m_lo - 1e-9) & (straight <= m_hi + 1e-9)]]))
+    steps = (ub_arr[:, None] - t) - um_arr[None, :]
+    if np.abs(steps).min() > params.max_step_mm + 1e-9:
+        need = float(np.abs(steps).min())
+        raise InfeasibleDesign(
+            f"{jname} finger: jaw opening: the mount face must lie at u in [{m_lo:.2f}, {m_hi:.2f}] mm "
+            f"(gripper opening {gripper.min_opening_mm}-{gripper.max_opening_mm} mm), which needs a guideline "
+            f"step of {need:.2f} mm, more than max_step_mm = {params.max_step_mm} mm by {need - params.max_step_mm:.2f} mm"
+        )
+    return m_lo, m_hi, offs, ub_arr, um_arr
 
 
 # ----------------------------------------------------------------------------- solid
