@@ -499,81 +499,120 @@ def rank_candidates(
     stats: dict[str, float] = {"candidates": B}
     if B == 0:
         return np.zeros(0, np.int64), np.zeros(0), stats
-    exact = np.full(B, np.nan)
-    rank_ok = full_rank(wrenches)
-    stats["rank_deficient"] = float((~rank_ok).sum())
-    U = np.concatenate([np.eye(6), -np.eye(6), gaussian_directions(n_random_dirs)])
-    bound = np.full(B, -np.inf)
-    best_u = np.zeros((B, 6))
-    act = np.flatnonzero(rank_ok)
-    bound[act], arg = support_bound(wrenches[act], U)
-    best_u[act] = U[arg]
-    stats["closure_possible"] = float((bound > 0).sum())
-    exact[bound <= 0] = 0.0
-    first_bound = bound.copy()
-    learned = np.zeros((0, 6))
-    seen = np.zeros(B, dtype=np.int64)  # learned directions already applied to each candidate
-    descended = np.zeros(B, dtype=bool)
-    hulls = 0
+    st = _BoundSearch.start(wrenches, n_random_dirs, stats)
+    first_bound = st.bound.copy()
     kth = 0.0
     chosen: list[int] = []
-    pending = np.flatnonzero(np.isnan(exact))
+    pending = np.flatnonzero(np.isnan(st.exact))
     while len(pending):
         thr = kth * (1.0 + tolerance) if len(chosen) >= top else 0.0
-        if hulls >= max_hulls:
+        if st.hulls >= max_hulls:
             stats["hull_budget_hit"] = 1.0
             break
-        look = pending[np.argpartition(-bound[pending], min(lookahead, len(pending)) - 1)[:lookahead]]
-        look = look[bound[look] > thr]
+        look = pending[np.argpartition(-st.bound[pending], min(lookahead, len(pending)) - 1)[:lookahead]]
+        look = look[st.bound[look] > thr]
         if len(look) == 0:
             break
-        # tighten with the learned directions each has not seen yet
-        stale = look[seen[look] < len(learned)]
+        st.tighten(look, max_learned, descent_iters)
+        look = look[st.bound[look] > thr]
+        if len(look) == 0:
+            pending = np.flatnonzero(np.isnan(st.exact) & (st.bound > thr))
+            continue
+        best_new = st.evaluate(look[np.argsort(-st.bound[look], kind="stable")[:batch]], facets_per_hull)
+        if len(chosen) < top or best_new > kth:  # else the greedy distinct set cannot change
+            chosen = _best_distinct(st.exact, contact_points, jaw, dedup_mm, top)
+            kth = st.exact[chosen[-1]] if len(chosen) >= top else 0.0
+        thr = kth * (1.0 + tolerance) if len(chosen) >= top else 0.0
+        pending = np.flatnonzero(np.isnan(st.exact) & (st.bound > thr))
+    chosen = _best_distinct(st.exact, contact_points, jaw, dedup_mm, top)
+    stats["hulls"] = float(st.hulls)
+    stats["hull_fraction"] = st.hulls / B
+    stats["learned_directions"] = float(len(st.learned))
+    if chosen:
+        c = np.array(chosen)
+        stats["initial_bound_ratio_top"] = float(np.mean(first_bound[c] / st.exact[c]))
+    return np.array(chosen, dtype=np.int64), st.exact[chosen], stats
+
+
+def _best_distinct(exact: np.ndarray, contact_points: np.ndarray, jaw: np.ndarray, dedup_mm: float, top: int) -> list[int]:
+    """The greedy distinct top of the candidates evaluated so far (exact epsilon > 0), best first."""
+    evaluated = np.flatnonzero(np.nan_to_num(exact, nan=0.0) > 0)
+    order = evaluated[np.argsort(-exact[evaluated], kind="stable")]
+    return distinct_positions(order, contact_points, jaw, dedup_mm, top)
+
+
+@dataclass
+class _BoundSearch:
+    """State of the bound-and-prune search of :func:`rank_candidates` over B candidates.
+
+    Attributes:
+        wrenches: (B, M, 6) wrench sets.
+        exact: (B,) exact epsilon, NaN where no hull was built yet (0 where closure is impossible).
+        bound: (B,) upper bound on epsilon (support value), -inf for rank-deficient sets.
+        best_u: (B, 6) direction of each bound.
+        seen: (B,) learned directions already applied to each candidate.
+        descended: (B,) the subgradient descent has run on the candidate.
+        learned: (L, 6) nearest-facet normals of the exact hulls so far.
+        hulls: exact hulls built.
+    """
+
+    wrenches: np.ndarray
+    exact: np.ndarray
+    bound: np.ndarray
+    best_u: np.ndarray
+    seen: np.ndarray
+    descended: np.ndarray
+    learned: np.ndarray
+    hulls: int = 0
+
+    @classmethod
+    def start(cls, wrenches: np.ndarray, n_random_dirs: int, stats: dict[str, float]) -> "_BoundSearch":
+        """Initial bounds: the support bound over the axes and ``n_random_dirs`` random directions."""
+        B = len(wrenches)
+        exact = np.full(B, np.nan)
+        rank_ok = full_rank(wrenches)
+        stats["rank_deficient"] = float((~rank_ok).sum())
+        U = np.concatenate([np.eye(6), -np.eye(6), gaussian_directions(n_random_dirs)])
+        bound = np.full(B, -np.inf)
+        best_u = np.zeros((B, 6))
+        act = np.flatnonzero(rank_ok)
+        bound[act], arg = support_bound(wrenches[act], U)
+        best_u[act] = U[arg]
+        stats["closure_possible"] = float((bound > 0).sum())
+        exact[bound <= 0] = 0.0
+        return cls(wrenches, exact, bound, best_u, np.zeros(B, dtype=np.int64), np.zeros(B, dtype=bool), np.zeros((0, 6)))
+
+    def tighten(self, look: np.ndarray, max_learned: int, descent_iters: int) -> None:
+        """Tighten the bounds of ``look``: learned directions not seen yet, then the descent once."""
+        learned = self.learned
+        stale = look[self.seen[look] < len(learned)]
         if len(stale):
             # only the most recent `max_learned` directions: any subset gives a valid bound
-            lo = max(int(seen[stale].min()), len(learned) - max_learned)
-            nb, na = support_bound(wrenches[stale], learned[lo:])
-            better = nb < bound[stale]
-            bound[stale[better]] = nb[better]
-            best_u[stale[better]] = learned[lo:][na[better]]
-            seen[stale] = len(learned)
-        fresh = look[~descended[look]]
+            lo = max(int(self.seen[stale].min()), len(learned) - max_learned)
+            nb, na = support_bound(self.wrenches[stale], learned[lo:])
+            better = nb < self.bound[stale]
+            self.bound[stale[better]] = nb[better]
+            self.best_u[stale[better]] = learned[lo:][na[better]]
+            self.seen[stale] = len(learned)
+        fresh = look[~self.descended[look]]
         if len(fresh) and descent_iters:
-            bound[fresh], best_u[fresh] = _descend(wrenches[fresh], best_u[fresh], bound[fresh], descent_iters)
-            descended[fresh] = True
-        look = look[bound[look] > thr]
-        if len(look) == 0:
-            pending = np.flatnonzero(np.isnan(exact) & (bound > thr))
-            continue
-        take = look[np.argsort(-bound[look], kind="stable")[:batch]]
+            self.bound[fresh], self.best_u[fresh] = _descend(self.wrenches[fresh], self.best_u[fresh], self.bound[fresh], descent_iters)
+            self.descended[fresh] = True
+
+    def evaluate(self, take: np.ndarray, facets_per_hull: int) -> float:
+        """Exact hulls of ``take``; their nearest facets become learned directions. Returns the best new epsilon."""
         new_dirs = []
         best_new = 0.0
         for b in take:
-            e, nrm = hull_epsilon(wrenches[b], n_facets=facets_per_hull)
-            exact[b] = e
+            e, nrm = hull_epsilon(self.wrenches[b], n_facets=facets_per_hull)
+            self.exact[b] = e
             best_new = max(best_new, e)
-            hulls += 1
+            self.hulls += 1
             if nrm is not None:
                 new_dirs.append(nrm)
         if new_dirs:
-            learned = np.concatenate([learned, *new_dirs])
-        if len(chosen) < top or best_new > kth:  # else the greedy distinct set cannot change
-            evaluated = np.flatnonzero(np.nan_to_num(exact, nan=0.0) > 0)
-            order = evaluated[np.argsort(-exact[evaluated], kind="stable")]
-            chosen = distinct_positions(order, contact_points, jaw, dedup_mm, top)
-            kth = exact[chosen[-1]] if len(chosen) >= top else 0.0
-        thr = kth * (1.0 + tolerance) if len(chosen) >= top else 0.0
-        pending = np.flatnonzero(np.isnan(exact) & (bound > thr))
-    evaluated = np.flatnonzero(np.nan_to_num(exact, nan=0.0) > 0)
-    order = evaluated[np.argsort(-exact[evaluated], kind="stable")]
-    chosen = distinct_positions(order, contact_points, jaw, dedup_mm, top)
-    stats["hulls"] = float(hulls)
-    stats["hull_fraction"] = hulls / B
-    stats["learned_directions"] = float(len(learned))
-    if chosen:
-        c = np.array(chosen)
-        stats["initial_bound_ratio_top"] = float(np.mean(first_bound[c] / exact[c]))
-    return np.array(chosen, dtype=np.int64), exact[chosen], stats
+            self.learned = np.concatenate([self.learned, *new_dirs])
+        return best_new
 
 
 def payload_reason(part: Part, gripper: Gripper) -> str:
