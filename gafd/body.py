@@ -64,7 +64,7 @@ import trimesh
 
 from gafd.config import Gripper, Material
 from gafd.errors import ConfigError, InfeasibleDesign
-from gafd.fingertip import Fingertip, jaw_sign
+from gafd.fingertip import Fingertip, jaw_name, jaw_sign
 
 __all__ = [
     "BodyParams",
@@ -227,7 +227,7 @@ class Guideline:
     def to_dict(self) -> dict:
         """JSON-ready dict."""
         d = asdict(self)
-        d["jaw"] = "left" if self.jaw < 0 else "right"
+        d["jaw"] = jaw_name(self.jaw)
         d["finger_length_mm"] = self.finger_length_mm
         d["mount_x_mm"] = self.mount_x_mm
         return {k: (float(v) if isinstance(v, (float, np.floating)) else v) for k, v in d.items()}
@@ -285,7 +285,7 @@ class Finger:
     def to_dict(self) -> dict:
         """JSON-ready summary (no mesh)."""
         return {
-            "jaw": "left" if self.jaw < 0 else "right",
+            "jaw": jaw_name(self.jaw),
             "guideline": self.params.to_dict(),
             "volume_mm3": float(self.volume_mm3),
             "mass_g": float(self.mass_g),
@@ -657,7 +657,7 @@ def _guideline_inputs(
         raise ConfigError(f"parts {sorted(parts_g)} and advances {sorted(advances)} must have the same names")
     if not parts_g:
         raise ConfigError("choose_guideline needs at least one part")
-    jname = "left" if j < 0 else "right"
+    jname = jaw_name(j)
     adv = {n: float(advances[n]) for n in parts_g}
     bad = [n for n, a in adv.items() if not math.isfinite(a)]
     if bad:

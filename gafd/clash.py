@@ -45,7 +45,7 @@ import trimesh
 
 from gafd.body import Finger, trimesh_to_manifold
 from gafd.errors import ConfigError
-from gafd.fingertip import cast_part
+from gafd.fingertip import cast_part, jaw_name
 from gafd.grasp_set import JAWS
 from gafd.raycast import mesh_scene
 
@@ -167,7 +167,7 @@ class _View:
 def _view(f, name: str, jaw: int) -> _View:
     if isinstance(f, Finger):
         if f.jaw != jaw:
-            raise ConfigError(f"finger_{name} is a {'left' if f.jaw < 0 else 'right'} finger")
+            raise ConfigError(f"finger_{name} is a {jaw_name(f.jaw)} finger")
         return _View(name, f.mesh, jaw, f.tip_face_mask, f)
     if isinstance(f, trimesh.Trimesh):
         return _View(name, f, jaw, None, None)

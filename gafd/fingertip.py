@@ -46,7 +46,7 @@ import numpy as np
 import trimesh
 
 from gafd.errors import ConfigError, InfeasibleDesign
-from gafd.grasp_set import GraspSet
+from gafd.grasp_set import JAWS, GraspSet
 from gafd.raycast import mesh_scene
 
 __all__ = [
@@ -57,7 +57,9 @@ __all__ = [
     "cast_part",
     "face_grid",
     "fingertip_pair",
+    "floor_surface",
     "jaw_contact",
+    "jaw_name",
     "jaw_sign",
     "node_weights",
     "part_in_gripper_frame",
@@ -143,16 +145,16 @@ def jaw_sign(jaw: int | str) -> int:
     """-1 for the left jaw, +1 for the right; accepts -1/+1 or ``"left"``/``"right"``."""
     if isinstance(jaw, str):
         key = jaw.strip().lower()
-        if key in ("left", "l"):
-            return -1
-        if key in ("right", "r"):
-            return 1
-    elif jaw in (-1, 1):
+        for name, sign in JAWS.items():
+            if key in (name, name[0]):
+                return sign
+    elif jaw in JAWS.values():
         return int(jaw)
     raise ConfigError(f"jaw must be -1/'left' or +1/'right', got {jaw!r}")
 
 
-def _jaw_name(jaw: int) -> str:
+def jaw_name(jaw: int) -> str:
+    """The name (a key of :data:`gafd.grasp_set.JAWS`) of a jaw sign: ``"left"`` if negative, else ``"right"``."""
     return "left" if jaw < 0 else "right"
 
 
@@ -190,7 +192,7 @@ def jaw_contact(grasp: GraspSet, jaw: int | str) -> tuple[np.ndarray, float]:
     sel = np.asarray(grasp.jaw) == j
     if not np.any(sel):
         raise InfeasibleDesign(
-            f"the grasp has no contact on the {_jaw_name(j)} jaw: a fingertip needs at least one; "
+            f"the grasp has no contact on the {jaw_name(j)} jaw: a fingertip needs at least one; "
             "choose a grasp set with contacts on both jaws"
         )
     T = np.linalg.inv(grasp.gripper_frame())
