@@ -10,26 +10,22 @@ from gafd.grasp import distinct_grasps, distinct_positions
 from gafd.grasp_set import GraspSet
 
 
+def _is_copy(g: GraspSet, o: GraspSet, dist_mm: float) -> bool:
+    """Every contact of g lies within dist_mm of some contact of o on the same jaw."""
+    return all(
+        any(jq == jp and float(np.linalg.norm(p - q)) <= dist_mm for q, jq in zip(o.contacts, o.jaw))
+        for p, jp in zip(g.contacts, g.jaw)
+    )
+
+
 def _reference(grasps: list[GraspSet], dist_mm: float, k: int) -> list[int]:
-    """The rule written out one pair of grasp sets at a time."""
+    """The rule written out one pair of grasp sets at a time (k >= 1)."""
     kept: list[int] = []
     for i, g in enumerate(grasps):
-        dup = False
-        if dist_mm > 0:
-            for j in kept:
-                o = grasps[j]
-                covered = []
-                for p, jp in zip(g.contacts, g.jaw):
-                    near = [float(np.linalg.norm(p - q)) for q, jq in zip(o.contacts, o.jaw) if jq == jp]
-                    covered.append(bool(near) and min(near) <= dist_mm)
-                if all(covered):
-                    dup = True
-                    break
-        if dup:
-            continue
-        kept.append(i)
-        if len(kept) >= k:
+        if len(kept) == k:
             break
+        if not (dist_mm > 0 and any(_is_copy(g, grasps[j], dist_mm) for j in kept)):
+            kept.append(i)
     return kept
 
 
