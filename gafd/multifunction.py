@@ -447,48 +447,73 @@ def merge(
         default = paper_order({n: (initial[n][k].projected_area_mm2(), initial[n][k].true_area_mm2()) for n in names})
         order = _check_order(order_left if j < 0 else order_right, names, jname, default)
         orders[jname] = order
-        main = order[0]
-        c_yz, u_c = jaw_contact(grasps[main], j)
-        y, z, ci = face_grid(c_yz, fp, z_min)
-        ps = {n: cast_part(meshes_g[n], j, y, z) for n in names}
-        surfaces[jname] = ps
-        u_front = u_c + fp.imprint_mm
-        u_base = u_front - fp.tip_thickness_mm
-        s, sh = merged_surface(
-            {n: ps[n].u_hit for n in names}, {n: jaw_contact(grasps[n], j)[1] for n in order}, order,
-            ci, u_front, fp.res_mm, params.delta_mm,
-        )
+        merged[jname], surfaces[jname], sh = _merged_fingertip(j, order, meshes_g, grasps, params, z_min)
         for n, v in sh.items():
             shifts[n][jname] = v
-        s, n_floor = floor_surface(s, u_base, fp)
-        merged[jname] = Fingertip(
-            jaw=j, y=y, z=z, surface=s, u_front=u_front, u_base=u_base, res_mm=fp.res_mm,
-            center_index=ci, u_contact=u_c, frame=grasps[main].gripper_frame(), part=ps[main],
-            n_floor=n_floor, contact_tol_mm=fp.contact_tol_mm, name="+".join(order),
-        )
 
-    results: dict[str, PartResult] = {}
-    tol, npts = fp.contact_tol_mm, int(params.n_contacts_per_jaw)
-    for n in names:
-        before = {
-            jn: jaw_contacts_after(initial[n][k], initial[n][k].part, grasps[n], tol=tol, n_points=npts)  # type: ignore[arg-type]
-            for k, jn in enumerate(JAWS)
-        }
-        after = {
-            jn: jaw_contacts_after(merged[jn], surfaces[jn][n], grasps[n], tol=tol, n_points=npts)
-            for jn in JAWS
-        }
-        results[n] = PartResult(
-            name=n,
-            ap_before={jn: initial[n][k].projected_area_mm2() for k, jn in enumerate(JAWS)},
-            as_before={jn: initial[n][k].true_area_mm2() for k, jn in enumerate(JAWS)},
-            before=before, after=after, shift_mm=shifts[n],
-            epsilon_initial=contact_epsilon(parts[n], before["left"], before["right"], (part_params or {}).get(n, params)),
-            epsilon_final=contact_epsilon(parts[n], after["left"], after["right"], (part_params or {}).get(n, params)),
-        )
+    results = {
+        n: _part_result(n, parts[n], grasps[n], initial[n], merged, {jn: surfaces[jn][n] for jn in JAWS}, shifts[n],
+                        (part_params or {}).get(n, params), params)
+        for n in names
+    }
     return MergeResult(
         left=merged["left"], right=merged["right"], parts=results,
         order_left=orders["left"], order_right=orders["right"], initial=initial,
+    )
+
+
+def _merged_fingertip(
+    j: int, order: Sequence[str], meshes_g: Mapping[str, trimesh.Trimesh], grasps: Mapping[str, GraspSet],
+    params: MergeParams, z_min: float,
+) -> tuple[Fingertip, dict[str, PartSurface], dict[str, float | None]]:
+    """The merged fingertip of jaw ``j`` (subtraction ``order``, main part first).
+
+    Returns the fingertip, every part's cast on its grid (name -> surface) and each later
+    part's shift (name -> mm, None where it was not shifted; see :func:`merged_surface`).
+    """
+    fp = params.fingertip
+    names = list(meshes_g)
+    main = order[0]
+    c_yz, u_c = jaw_contact(grasps[main], j)
+    y, z, ci = face_grid(c_yz, fp, z_min)
+    ps = {n: cast_part(meshes_g[n], j, y, z) for n in names}
+    u_front = u_c + fp.imprint_mm
+    u_base = u_front - fp.tip_thickness_mm
+    s, sh = merged_surface(
+        {n: ps[n].u_hit for n in names}, {n: jaw_contact(grasps[n], j)[1] for n in order}, order,
+        ci, u_front, fp.res_mm, params.delta_mm,
+    )
+    s, n_floor = floor_surface(s, u_base, fp)
+    tip = Fingertip(
+        jaw=j, y=y, z=z, surface=s, u_front=u_front, u_base=u_base, res_mm=fp.res_mm,
+        center_index=ci, u_contact=u_c, frame=grasps[main].gripper_frame(), part=ps[main],
+        n_floor=n_floor, contact_tol_mm=fp.contact_tol_mm, name="+".join(order),
+    )
+    return tip, ps, sh
+
+
+def _part_result(
+    n: str, part: trimesh.Trimesh, grasp: GraspSet, initial: tuple[Fingertip, Fingertip], merged: Mapping[str, Fingertip],
+    surfaces: Mapping[str, PartSurface], shifts: dict[str, float | None], own: MergeParams, params: MergeParams,
+) -> PartResult:
+    """One part's contacts and epsilon on its own fingertips (before) and on the merged ones (after).
+
+    ``surfaces``: jaw name -> the part's cast on that merged fingertip's grid; ``own``: the part's
+    own parameters for its epsilon (friction, contact model).
+    """
+    tol, npts = params.fingertip.contact_tol_mm, int(params.n_contacts_per_jaw)
+    before = {
+        jn: jaw_contacts_after(initial[k], initial[k].part, grasp, tol=tol, n_points=npts)  # type: ignore[arg-type]
+        for k, jn in enumerate(JAWS)
+    }
+    after = {jn: jaw_contacts_after(merged[jn], surfaces[jn], grasp, tol=tol, n_points=npts) for jn in JAWS}
+    return PartResult(
+        name=n,
+        ap_before={jn: initial[k].projected_area_mm2() for k, jn in enumerate(JAWS)},
+        as_before={jn: initial[k].true_area_mm2() for k, jn in enumerate(JAWS)},
+        before=before, after=after, shift_mm=shifts,
+        epsilon_initial=contact_epsilon(part, before["left"], before["right"], own),
+        epsilon_final=contact_epsilon(part, after["left"], after["right"], own),
     )
 
 
