@@ -615,6 +615,27 @@ class _BoundSearch:
         return best_new
 
 
+def _candidate_wrenches(
+    part: Part, cand: _Candidates, pts: np.ndarray, nrm: np.ndarray, spec: ContactSpec, p: GraspParams
+) -> np.ndarray:
+    """(B, M, 6) contact wrenches of every candidate in its own grasp frame (x = axis, z = up,
+    origin = centre of mass); pts, nrm: (B, k, 3) contacts (mm) and normals, world frame."""
+    R = _local_frames(cand.axis)
+    lp = np.einsum("bji,bkj->bki", R, pts - part.center_mass)
+    ln = np.einsum("bji,bkj->bki", R, nrm)
+    return contact_wrenches(lp, ln, spec.mu, model=spec.model, cone_edges=p.cone_edges, torque_scale=1.0 / part.r_max, torsion_mm=spec.torsion_mm)
+
+
+def _grasp_set(cand: _Candidates, pts: np.ndarray, nrm: np.ndarray, b: int, epsilon: float) -> GraspSet:
+    """Candidate b as a :class:`GraspSet` (centre: midpoint of the two jaws' contact centroids)."""
+    jw = cand.jaw[b]
+    c = 0.5 * (pts[b][jw < 0].mean(axis=0) + pts[b][jw > 0].mean(axis=0))
+    return GraspSet(
+        contacts=pts[b].copy(), normals=nrm[b].copy(), jaw=jw.copy(), axis=cand.axis[b].copy(),
+        center=c, opening_mm=float(cand.opening[b]), epsilon=epsilon, indices=cand.idx[b].copy(),
+    )
+
+
 def payload_reason(part: Part, gripper: Gripper) -> str:
     """Why a part is too heavy for a gripper (its mass, material and the payload), one line."""
     return f"heavier than the payload: {part.mass_kg:.3f} kg ({part.material}) > {gripper.payload_kg:g} kg of the {gripper.name}"
@@ -673,13 +694,9 @@ def rank_grasps(
     grasps: list[GraspSet] = []
     stats: dict[str, float] = {}
     if B:
-        com = part.center_mass
-        R = _local_frames(cand.axis)
         pts = cloud.points[cand.idx]  # (B, k, 3) world
         nrm = cloud.normals[cand.idx]
-        lp = np.einsum("bji,bkj->bki", R, pts - com)
-        ln = np.einsum("bji,bkj->bki", R, nrm)
-        w = contact_wrenches(lp, ln, spec.mu, model=spec.model, cone_edges=p.cone_edges, torque_scale=1.0 / part.r_max, torsion_mm=spec.torsion_mm)
+        w = _candidate_wrenches(part, cand, pts, nrm, spec, p)
         timing["wrenches"] = time.perf_counter() - t
         t = time.perf_counter()
         # many small matrix products: one BLAS thread is ~5x faster than a pool fighting for 2 cores
@@ -687,15 +704,7 @@ def rank_grasps(
             chosen, eps, stats = rank_candidates(
                 w, top=p.top, tolerance=p.tolerance, contact_points=pts, jaw=cand.jaw, dedup_mm=p.dedup_mm, max_hulls=p.max_hulls
             )
-        for b, e in zip(chosen, eps):
-            jw = cand.jaw[b]
-            c = 0.5 * (pts[b][jw < 0].mean(axis=0) + pts[b][jw > 0].mean(axis=0))
-            grasps.append(
-                GraspSet(
-                    contacts=pts[b].copy(), normals=nrm[b].copy(), jaw=jw.copy(), axis=cand.axis[b].copy(),
-                    center=c, opening_mm=float(cand.opening[b]), epsilon=float(e), indices=cand.idx[b].copy(),
-                )
-            )
+        grasps = [_grasp_set(cand, pts, nrm, int(b), float(e)) for b, e in zip(chosen, eps)]
         if not grasps:
             reasons["closure"] = f"none of the {B} feasible candidates is {spec.closure} closure with {spec.model} contacts"
     timing["ranking"] = time.perf_counter() - t
