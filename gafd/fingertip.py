@@ -46,7 +46,7 @@ import numpy as np
 import trimesh
 
 from gafd.errors import ConfigError, InfeasibleDesign
-from gafd.grasp_set import GraspSet
+from gafd.grasp_set import JAWS, GraspSet
 from gafd.raycast import mesh_scene
 
 __all__ = [
@@ -57,7 +57,9 @@ __all__ = [
     "cast_part",
     "face_grid",
     "fingertip_pair",
+    "floor_surface",
     "jaw_contact",
+    "jaw_name",
     "jaw_sign",
     "node_weights",
     "part_in_gripper_frame",
@@ -143,16 +145,16 @@ def jaw_sign(jaw: int | str) -> int:
     """-1 for the left jaw, +1 for the right; accepts -1/+1 or ``"left"``/``"right"``."""
     if isinstance(jaw, str):
         key = jaw.strip().lower()
-        if key in ("left", "l"):
-            return -1
-        if key in ("right", "r"):
-            return 1
-    elif jaw in (-1, 1):
+        for name, sign in JAWS.items():
+            if key in (name, name[0]):
+                return sign
+    elif jaw in JAWS.values():
         return int(jaw)
     raise ConfigError(f"jaw must be -1/'left' or +1/'right', got {jaw!r}")
 
 
-def _jaw_name(jaw: int) -> str:
+def jaw_name(jaw: int) -> str:
+    """The name (a key of :data:`gafd.grasp_set.JAWS`) of a jaw sign: ``"left"`` if negative, else ``"right"``."""
     return "left" if jaw < 0 else "right"
 
 
@@ -190,7 +192,7 @@ def jaw_contact(grasp: GraspSet, jaw: int | str) -> tuple[np.ndarray, float]:
     sel = np.asarray(grasp.jaw) == j
     if not np.any(sel):
         raise InfeasibleDesign(
-            f"the grasp has no contact on the {_jaw_name(j)} jaw: a fingertip needs at least one; "
+            f"the grasp has no contact on the {jaw_name(j)} jaw: a fingertip needs at least one; "
             "choose a grasp set with contacts on both jaws"
         )
     T = np.linalg.inv(grasp.gripper_frame())
@@ -440,7 +442,20 @@ class Fingertip:
         )
 
 
-def _floor(surface: np.ndarray, u_base: float, params: FingertipParams) -> tuple[np.ndarray, int]:
+def floor_surface(surface: np.ndarray, u_base: float, params: FingertipParams) -> tuple[np.ndarray, int]:
+    """The floor rule: no node of a fingertip surface below ``u_base + params.min_floor_mm``.
+
+    The one home of the rule (single and merged fingertips). Nodes raised to the floor are
+    counted, never hidden (:attr:`Fingertip.n_floor`).
+
+    Args:
+        surface: (ny, nz) surface heights ``u``, mm, jaw frame.
+        u_base: the fingertip's base plane ``u``, mm.
+        params: fingertip parameters (``min_floor_mm``).
+
+    Returns:
+        the floored surface (ny, nz), mm, and the number of nodes raised.
+    """
     lo = u_base + params.min_floor_mm
     low = surface < lo
     return np.where(low, lo, surface), int(low.sum())
@@ -511,7 +526,7 @@ def build_fingertip(
     ps = cast_part(mesh_g, j, y, z)
     u_front = u_c + params.imprint_mm
     u_base = u_front - params.tip_thickness_mm
-    surface, n_floor = _floor(carve_surface(ps.u_hit, u_front, params.res_mm), u_base, params)
+    surface, n_floor = floor_surface(carve_surface(ps.u_hit, u_front, params.res_mm), u_base, params)
     return Fingertip(
         jaw=j, y=y, z=z, surface=surface, u_front=u_front, u_base=u_base, res_mm=params.res_mm,
         center_index=ci, u_contact=u_c, frame=grasp.gripper_frame(), part=ps, n_floor=n_floor,

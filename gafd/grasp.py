@@ -34,6 +34,7 @@ exact value by more than ``tolerance`` (relative). Near-duplicates (every contac
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -42,8 +43,8 @@ from threadpoolctl import threadpool_limits
 
 from gafd.config import DEFAULT_FINGER_MATERIAL, Gripper, MaterialTable
 from gafd.contact import ContactSpec, contact_model
-from gafd.grasp_set import GraspSet
-from gafd.quality import contact_wrenches, fibonacci_directions, full_rank, hull_epsilon, support_bound
+from gafd.grasp_set import JAWS, GraspSet
+from gafd.quality import contact_wrenches, gaussian_directions, full_rank, hull_epsilon, support_bound
 from gafd.raycast import mesh_scene
 from gafd.workpiece import Part, PointCloud, point_cloud
 
@@ -195,24 +196,63 @@ class _Candidates:
     opening: np.ndarray  # (B,)
 
 
+@dataclass
+class _Pairs:
+    """The base pairs (left contact i, right contact j) that pass the pair filters."""
+
+    i: np.ndarray  # (B0,) left contact indices
+    j: np.ndarray  # (B0,) right contact indices
+    axis: np.ndarray  # (B0, 3) unit horizontal closing axes
+    opening: np.ndarray  # (B0,) jaw openings, mm
+    b_left: np.ndarray  # (B0,) visibility bin of the left jaw's direction
+    b_right: np.ndarray  # (B0,) visibility bin of the right jaw's direction
+    vis: np.ndarray  # (n, nbins) visibility of every cloud point (see _visibility)
+    n_pairs: int  # pairs with a horizontal closing axis
+
+
+def _pair_jaws(n: int) -> np.ndarray:
+    """(n, 2) jaw signs of n base pairs: the left contact, then the right."""
+    return np.tile(np.array([JAWS["left"], JAWS["right"]]), (n, 1))
+
+
+def _count(removed: dict[str, int], reasons: dict[str, str], name: str, ok: np.ndarray, why: Callable[[int], str]) -> None:
+    """Record how many candidates filter ``name`` removes (``~ok``) and, if any, why."""
+    removed[name] = int((~ok).sum())
+    if removed[name]:
+        reasons[name] = why(removed[name])
+
+
 def _generate(
     part: Part, cloud: PointCloud, spec: ContactSpec, gripper: Gripper, params: GraspParams, rng: np.random.Generator
 ) -> tuple[_Candidates, int, dict[str, int], dict[str, str]]:
-    P, N = cloud.points, cloud.normals
-    n = len(P)
+    """Every feasible candidate (module docstring: filters 1-5), the candidate count, the removals."""
     removed: dict[str, int] = {}
     reasons: dict[str, str] = {}
+    pairs = _filter_pairs(part, cloud, gripper, params, removed, reasons)
+    k = spec.k
+    if k == 2:
+        idx = np.stack([pairs.i, pairs.j], axis=1)
+        return _Candidates(idx, _pair_jaws(len(pairs.i)), pairs.axis, pairs.opening), pairs.n_pairs, removed, reasons
+    if len(pairs.i) == 0:
+        return _Candidates(np.zeros((0, k), np.int64), np.zeros((0, k), np.int64), np.zeros((0, 3)), np.zeros(0)), 0, removed, reasons
+    cand, n_cand = _add_contacts(pairs, cloud, k, gripper, params, rng, removed, reasons)
+    return cand, max(n_cand, pairs.n_pairs), removed, reasons
+
+
+def _filter_pairs(
+    part: Part, cloud: PointCloud, gripper: Gripper, params: GraspParams, removed: dict[str, int], reasons: dict[str, str]
+) -> _Pairs:
+    """Base pairs of cloud points through the filters vertical, facing, level, stroke, reach, visibility."""
+    P, N = cloud.points, cloud.normals
     cos_max = np.cos(np.radians(params.max_facing_angle_deg))
     nb = params.visibility_bins
 
-    i, j = np.triu_indices(n, 1)
+    i, j = np.triu_indices(len(P), 1)
     d = P[j] - P[i]
     d[:, 2] = 0.0
     L = np.linalg.norm(d, axis=1)
     ok = L > 1e-6
-    removed["vertical"] = int((~ok).sum())
-    if removed["vertical"]:
-        reasons["vertical"] = f"contacts straight above each other (no horizontal closing axis): {removed['vertical']}"
+    _count(removed, reasons, "vertical", ok, lambda r: f"contacts straight above each other (no horizontal closing axis): {r}")
     i, j, d, L = i[ok], j[ok], d[ok], L[ok]
     axis = d / L[:, None]
     n_pairs = len(i)
@@ -221,12 +261,10 @@ def _generate(
     fl = -np.einsum("bi,bi->b", N[i], axis)
     fr = np.einsum("bi,bi->b", N[j], axis)
     ok = (fl >= cos_max) & (fr >= cos_max)
-    removed["facing"] = int((~ok).sum())
-    if removed["facing"]:
-        reasons["facing"] = (
-            f"a contact's normal is more than {params.max_facing_angle_deg:g} deg from its jaw's closing direction: "
-            f"{removed['facing']} candidates"
-        )
+    _count(removed, reasons, "facing", ok, lambda r: (
+        f"a contact's normal is more than {params.max_facing_angle_deg:g} deg from its jaw's closing direction: "
+        f"{r} candidates"
+    ))
     i, j, axis = i[ok], j[ok], axis[ok]
 
     # 1b. level: the jaws squeeze along the horizontal axis; contacts at different heights make a
@@ -234,35 +272,29 @@ def _generate(
     dz = np.abs(P[j, 2] - P[i, 2])
     dh = np.einsum("bi,bi->b", P[j] - P[i], axis)
     ok = dz <= np.tan(np.radians(params.max_tilt_deg)) * np.maximum(dh, 1e-9)
-    removed["level"] = int((~ok).sum())
-    if removed["level"]:
-        reasons["level"] = f"the line between the jaws' contacts tilts more than {params.max_tilt_deg:g} deg from horizontal: {removed['level']} candidates"
+    _count(removed, reasons, "level", ok, lambda r: (
+        f"the line between the jaws' contacts tilts more than {params.max_tilt_deg:g} deg from horizontal: {r} candidates"
+    ))
     i, j, axis = i[ok], j[ok], axis[ok]
 
     # 2. stroke
     widths = _widths(part.mesh, 720)
     opening = widths[_angle_bins(axis, 720)] + 2 * params.clearance_mm
     ok = opening <= gripper.max_opening_mm + 1e-9
-    removed["stroke"] = int((~ok).sum())
-    if removed["stroke"]:
-        w = opening[~ok].min()
-        reasons["stroke"] = (
-            f"wider than the stroke: {w:.1f} mm > {gripper.max_opening_mm:.1f} mm "
-            f"(narrowest rejected opening, part width plus {params.clearance_mm:g} mm clearance per side) "
-            f"for {removed['stroke']} candidates"
-        )
+    _count(removed, reasons, "stroke", ok, lambda r: (
+        f"wider than the stroke: {opening[~ok].min():.1f} mm > {gripper.max_opening_mm:.1f} mm "
+        f"(narrowest rejected opening, part width plus {params.clearance_mm:g} mm clearance per side) "
+        f"for {r} candidates"
+    ))
     i, j, axis, opening = i[ok], j[ok], axis[ok], opening[ok]
 
     # 3. reach: the finger must reach from above the part's top down to the lowest contact
-    top = part.height_mm
     low = np.minimum(P[i, 2], P[j, 2])
-    ok = (top - low) + params.clearance_mm <= gripper.max_finger_length_mm
-    removed["reach"] = int((~ok).sum())
-    if removed["reach"]:
-        reasons["reach"] = (
-            f"contact too far below the part's top for the {gripper.max_finger_length_mm:g} mm finger length: "
-            f"{removed['reach']} candidates"
-        )
+    ok = (part.height_mm - low) + params.clearance_mm <= gripper.max_finger_length_mm
+    _count(removed, reasons, "reach", ok, lambda r: (
+        f"contact too far below the part's top for the {gripper.max_finger_length_mm:g} mm finger length: "
+        f"{r} candidates"
+    ))
     i, j, axis, opening = i[ok], j[ok], axis[ok], opening[ok]
 
     # 4. visibility of each contact from its jaw
@@ -270,30 +302,33 @@ def _generate(
     b_right = _angle_bins(axis, nb)
     b_left = (b_right + nb // 2) % nb
     ok = vis[i, b_left] & vis[j, b_right]
-    b_left, b_right = b_left[ok], b_right[ok]
-    removed["visibility"] = int((~ok).sum())
-    if removed["visibility"]:
-        reasons["visibility"] = f"part material between a contact and its jaw (the finger could not release): {removed['visibility']} candidates"
-    i, j, axis, opening = i[ok], j[ok], axis[ok], opening[ok]
+    _count(removed, reasons, "visibility", ok, lambda r: (
+        f"part material between a contact and its jaw (the finger could not release): {r} candidates"
+    ))
+    return _Pairs(i[ok], j[ok], axis[ok], opening[ok], b_left[ok], b_right[ok], vis, n_pairs)
 
-    k = spec.k
-    if k == 2:
-        idx = np.stack([i, j], axis=1)
-        jaw = np.tile(np.array([-1, 1]), (len(i), 1))
-        return _Candidates(idx, jaw, axis, opening), n_pairs, removed, reasons
 
-    # k > 2: add k - 2 contacts facing either jaw, visible from it, fitting the face with the pair
+def _add_contacts(
+    pairs: _Pairs, cloud: PointCloud, k: int, gripper: Gripper, params: GraspParams, rng: np.random.Generator,
+    removed: dict[str, int], reasons: dict[str, str],
+) -> tuple[_Candidates, int]:
+    """k > 2: add k - 2 contacts to each pair, facing either jaw, visible from it, fitting its face.
+
+    Draws (seeded) up to ``per_pair`` sets of extra contacts per pair, then applies filter 5
+    (fit). Returns the candidates and the number of candidate sets drawn (before the fit).
+    """
+    P, N = cloud.points, cloud.normals
+    i, j, axis = pairs.i, pairs.j, pairs.axis
+    cos_max = np.cos(np.radians(params.max_facing_angle_deg))
     B0 = len(i)
-    if B0 == 0:
-        return _Candidates(np.zeros((0, k), np.int64), np.zeros((0, k), np.int64), np.zeros((0, 3)), np.zeros(0)), 0, removed, reasons
     R = _local_frames(axis)  # (B0, 3, 3)
     c0 = 0.5 * (P[i] + P[j])
     loc = np.einsum("bji,bnj->bni", R, P[None, :, :] - c0[:, None, :])  # (B0, n, 3) gripper-frame coords
     nx = np.einsum("bi,ni->bn", axis, N)
     face_w = gripper.jaw.face_width_mm - 2 * params.fit_margin_mm
     face_h = gripper.jaw.face_height_mm - 2 * params.fit_margin_mm
-    valid_l = (-nx >= cos_max) & vis[:, b_left].T
-    valid_r = (nx >= cos_max) & vis[:, b_right].T
+    valid_l = (-nx >= cos_max) & pairs.vis[:, pairs.b_left].T
+    valid_r = (nx >= cos_max) & pairs.vis[:, pairs.b_right].T
     li = loc[np.arange(B0), i]
     rj = loc[np.arange(B0), j]
     valid_l &= (np.abs(loc[:, :, 1] - li[:, 1:2]) <= face_w) & (np.abs(loc[:, :, 2] - li[:, 2:3]) <= face_h)
@@ -316,46 +351,86 @@ def _generate(
     idx, first = np.unique(idx, axis=0, return_index=True)
     rows_a = rows_a[first]
     n_cand = len(idx) + int((~np.isin(np.arange(B0), rows_a)).sum())
-    ex_jaw = np.where(np.take_along_axis(valid_l[rows_a], idx[:, 2:], axis=1), -1, 1)
-    jaw = np.concatenate([np.tile(np.array([-1, 1]), (len(idx), 1)), ex_jaw], axis=1)
+    ex_jaw = np.where(np.take_along_axis(valid_l[rows_a], idx[:, 2:], axis=1), JAWS["left"], JAWS["right"])
+    jaw = np.concatenate([_pair_jaws(len(idx)), ex_jaw], axis=1)
     # 5. fit: every jaw's contacts within the face
-    L_ = loc[rows_a[:, None], idx]  # (B, k, 3)
-    fit = np.ones(len(idx), dtype=bool)
-    for s in (-1, 1):
-        m = jaw == s
-        for coord, lim in ((1, face_w), (2, face_h)):
-            v = L_[:, :, coord]
-            hi = np.where(m, v, -np.inf).max(axis=1)
-            lo = np.where(m, v, np.inf).min(axis=1)
-            fit &= (hi - lo) <= lim
+    fit = _fits_face(loc[rows_a[:, None], idx], jaw, face_w, face_h)  # loc: (B, k, 3)
     removed["fit"] = int((~fit).sum()) + (B0 - len(np.unique(rows_a)))
     if removed["fit"]:
         reasons["fit"] = f"a jaw's contacts do not fit on its {gripper.jaw.face_width_mm:g} x {gripper.jaw.face_height_mm:g} mm fingertip face: {removed['fit']} candidates"
     idx, jaw, rows_a = idx[fit], jaw[fit], rows_a[fit]
-    return _Candidates(idx, jaw, axis[rows_a], opening[rows_a]), max(n_cand, n_pairs), removed, reasons
+    return _Candidates(idx, jaw, axis[rows_a], pairs.opening[rows_a]), n_cand
+
+
+def _fits_face(loc: np.ndarray, jaw: np.ndarray, face_w: float, face_h: float) -> np.ndarray:
+    """(B,) each jaw's contacts span at most face_w (y) x face_h (z); loc (B, k, 3) gripper frame, mm."""
+    fit = np.ones(len(loc), dtype=bool)
+    for s in JAWS.values():
+        m = jaw == s
+        for coord, lim in ((1, face_w), (2, face_h)):
+            v = loc[:, :, coord]
+            hi = np.where(m, v, -np.inf).max(axis=1)
+            lo = np.where(m, v, np.inf).min(axis=1)
+            fit &= (hi - lo) <= lim
+    return fit
 
 
 # ----------------------------------------------------------------------------- ranking
 
 
-def _distinct(order_idx: np.ndarray, pts: np.ndarray, jaw: np.ndarray, dedup_mm: float, top: int) -> list[int]:
-    """Greedy near-duplicate suppression over candidates sorted best first; returns positions.
+def distinct_positions(order: np.ndarray, contacts: np.ndarray, jaw: np.ndarray, dist_mm: float, k: int) -> list[int]:
+    """Greedy near-duplicate suppression over candidates listed best first; the one home of the rule.
 
-    A candidate is a near-duplicate of an already chosen one when every one of its contacts lies
-    within ``dedup_mm`` of a contact of the chosen grasp on the same jaw.
+    Walking ``order``, a candidate is dropped when every one of its contacts lies within
+    ``dist_mm`` of a contact on the same jaw of one already kept (better) candidate; the walk stops
+    once ``k`` are kept (the first is always kept). ``dist_mm <= 0`` keeps every candidate.
+
+    Args:
+        order: (N,) positions into ``contacts`` / ``jaw``, best first.
+        contacts: (B, m, 3) contact points of every candidate, mm.
+        jaw: (B, m) jaw sign of each contact (-1 left, +1 right, see :data:`gafd.grasp_set.JAWS`);
+            0 marks a padding slot (no contact: it is neither compared nor matched).
+        dist_mm: near-duplicate distance, mm.
+        k: how many to keep at most.
+
+    Returns:
+        the kept positions (values of ``order``), best first.
     """
-    chosen: list[int] = []
-    for b in order_idx:
-        if dedup_mm > 0 and chosen:
-            c = np.asarray(chosen)
-            d = np.linalg.norm(pts[b][None, :, None, :] - pts[c][:, None, :, :], axis=-1)  # (C, k, k)
+    kept: list[int] = []
+    for b in order:
+        if dist_mm > 0 and kept:
+            c = np.asarray(kept)
+            d = np.linalg.norm(contacts[b][None, :, None, :] - contacts[c][:, None, :, :], axis=-1)  # (C, m, m)
             same = jaw[b][None, :, None] == jaw[c][:, None, :]
-            if (np.where(same, d, np.inf).min(axis=2) <= dedup_mm).all(axis=1).any():
+            covered = (np.where(same, d, np.inf).min(axis=2) <= dist_mm) | (jaw[b] == 0)[None, :]
+            if covered.all(axis=1).any():
                 continue
-        chosen.append(int(b))
-        if len(chosen) >= top:
+        kept.append(int(b))
+        if len(kept) >= k:
             break
-    return chosen
+    return kept
+
+
+def distinct_grasps(grasps: Sequence[GraspSet], dist_mm: float, k: int) -> list[int]:
+    """Indices of up to ``k`` grasp sets, best first, none a near-copy of a better kept one.
+
+    ``grasps`` is ranked best first. A grasp set is dropped when every one of its contacts lies
+    within ``dist_mm`` (mm) of a contact of an already kept set on the same jaw
+    (:func:`distinct_positions`, the grasp stage's own rule); sets may differ in their number of
+    contacts. ``dist_mm <= 0`` keeps the first ``k``.
+
+    Returns:
+        indices into ``grasps``, increasing.
+    """
+    if not grasps:
+        return []
+    m = max(len(g.contacts) for g in grasps)
+    contacts = np.zeros((len(grasps), m, 3))
+    jaw = np.zeros((len(grasps), m), dtype=np.int64)
+    for i, g in enumerate(grasps):
+        contacts[i, : len(g.contacts)] = g.contacts
+        jaw[i, : len(g.jaw)] = g.jaw
+    return distinct_positions(np.arange(len(grasps)), contacts, jaw, dist_mm, k)
 
 
 def _descend(w: np.ndarray, u: np.ndarray, bound: np.ndarray, iters: int) -> tuple[np.ndarray, np.ndarray]:
@@ -424,81 +499,141 @@ def rank_candidates(
     stats: dict[str, float] = {"candidates": B}
     if B == 0:
         return np.zeros(0, np.int64), np.zeros(0), stats
-    exact = np.full(B, np.nan)
-    rank_ok = full_rank(wrenches)
-    stats["rank_deficient"] = float((~rank_ok).sum())
-    U = np.concatenate([np.eye(6), -np.eye(6), fibonacci_directions(n_random_dirs)])
-    bound = np.full(B, -np.inf)
-    best_u = np.zeros((B, 6))
-    act = np.flatnonzero(rank_ok)
-    bound[act], arg = support_bound(wrenches[act], U)
-    best_u[act] = U[arg]
-    stats["closure_possible"] = float((bound > 0).sum())
-    exact[bound <= 0] = 0.0
-    first_bound = bound.copy()
-    learned = np.zeros((0, 6))
-    seen = np.zeros(B, dtype=np.int64)  # learned directions already applied to each candidate
-    descended = np.zeros(B, dtype=bool)
-    hulls = 0
+    st = _BoundSearch.start(wrenches, n_random_dirs, stats)
+    first_bound = st.bound.copy()
     kth = 0.0
     chosen: list[int] = []
-    pending = np.flatnonzero(np.isnan(exact))
+    pending = np.flatnonzero(np.isnan(st.exact))
     while len(pending):
         thr = kth * (1.0 + tolerance) if len(chosen) >= top else 0.0
-        if hulls >= max_hulls:
+        if st.hulls >= max_hulls:
             stats["hull_budget_hit"] = 1.0
             break
-        look = pending[np.argpartition(-bound[pending], min(lookahead, len(pending)) - 1)[:lookahead]]
-        look = look[bound[look] > thr]
+        look = pending[np.argpartition(-st.bound[pending], min(lookahead, len(pending)) - 1)[:lookahead]]
+        look = look[st.bound[look] > thr]
         if len(look) == 0:
             break
-        # tighten with the learned directions each has not seen yet
-        stale = look[seen[look] < len(learned)]
+        st.tighten(look, max_learned, descent_iters)
+        look = look[st.bound[look] > thr]
+        if len(look) == 0:
+            pending = np.flatnonzero(np.isnan(st.exact) & (st.bound > thr))
+            continue
+        best_new = st.evaluate(look[np.argsort(-st.bound[look], kind="stable")[:batch]], facets_per_hull)
+        if len(chosen) < top or best_new > kth:  # else the greedy distinct set cannot change
+            chosen = _best_distinct(st.exact, contact_points, jaw, dedup_mm, top)
+            kth = st.exact[chosen[-1]] if len(chosen) >= top else 0.0
+        thr = kth * (1.0 + tolerance) if len(chosen) >= top else 0.0
+        pending = np.flatnonzero(np.isnan(st.exact) & (st.bound > thr))
+    chosen = _best_distinct(st.exact, contact_points, jaw, dedup_mm, top)
+    stats["hulls"] = float(st.hulls)
+    stats["hull_fraction"] = st.hulls / B
+    stats["learned_directions"] = float(len(st.learned))
+    if chosen:
+        c = np.array(chosen)
+        stats["initial_bound_ratio_top"] = float(np.mean(first_bound[c] / st.exact[c]))
+    return np.array(chosen, dtype=np.int64), st.exact[chosen], stats
+
+
+def _best_distinct(exact: np.ndarray, contact_points: np.ndarray, jaw: np.ndarray, dedup_mm: float, top: int) -> list[int]:
+    """The greedy distinct top of the candidates evaluated so far (exact epsilon > 0), best first."""
+    evaluated = np.flatnonzero(np.nan_to_num(exact, nan=0.0) > 0)
+    order = evaluated[np.argsort(-exact[evaluated], kind="stable")]
+    return distinct_positions(order, contact_points, jaw, dedup_mm, top)
+
+
+@dataclass
+class _BoundSearch:
+    """State of the bound-and-prune search of :func:`rank_candidates` over B candidates.
+
+    Attributes:
+        wrenches: (B, M, 6) wrench sets.
+        exact: (B,) exact epsilon, NaN where no hull was built yet (0 where closure is impossible).
+        bound: (B,) upper bound on epsilon (support value), -inf for rank-deficient sets.
+        best_u: (B, 6) direction of each bound.
+        seen: (B,) learned directions already applied to each candidate.
+        descended: (B,) the subgradient descent has run on the candidate.
+        learned: (L, 6) nearest-facet normals of the exact hulls so far.
+        hulls: exact hulls built.
+    """
+
+    wrenches: np.ndarray
+    exact: np.ndarray
+    bound: np.ndarray
+    best_u: np.ndarray
+    seen: np.ndarray
+    descended: np.ndarray
+    learned: np.ndarray
+    hulls: int = 0
+
+    @classmethod
+    def start(cls, wrenches: np.ndarray, n_random_dirs: int, stats: dict[str, float]) -> "_BoundSearch":
+        """Initial bounds: the support bound over the axes and ``n_random_dirs`` random directions."""
+        B = len(wrenches)
+        exact = np.full(B, np.nan)
+        rank_ok = full_rank(wrenches)
+        stats["rank_deficient"] = float((~rank_ok).sum())
+        U = np.concatenate([np.eye(6), -np.eye(6), gaussian_directions(n_random_dirs)])
+        bound = np.full(B, -np.inf)
+        best_u = np.zeros((B, 6))
+        act = np.flatnonzero(rank_ok)
+        bound[act], arg = support_bound(wrenches[act], U)
+        best_u[act] = U[arg]
+        stats["closure_possible"] = float((bound > 0).sum())
+        exact[bound <= 0] = 0.0
+        return cls(wrenches, exact, bound, best_u, np.zeros(B, dtype=np.int64), np.zeros(B, dtype=bool), np.zeros((0, 6)))
+
+    def tighten(self, look: np.ndarray, max_learned: int, descent_iters: int) -> None:
+        """Tighten the bounds of ``look``: learned directions not seen yet, then the descent once."""
+        learned = self.learned
+        stale = look[self.seen[look] < len(learned)]
         if len(stale):
             # only the most recent `max_learned` directions: any subset gives a valid bound
-            lo = max(int(seen[stale].min()), len(learned) - max_learned)
-            nb, na = support_bound(wrenches[stale], learned[lo:])
-            better = nb < bound[stale]
-            bound[stale[better]] = nb[better]
-            best_u[stale[better]] = learned[lo:][na[better]]
-            seen[stale] = len(learned)
-        fresh = look[~descended[look]]
+            lo = max(int(self.seen[stale].min()), len(learned) - max_learned)
+            nb, na = support_bound(self.wrenches[stale], learned[lo:])
+            better = nb < self.bound[stale]
+            self.bound[stale[better]] = nb[better]
+            self.best_u[stale[better]] = learned[lo:][na[better]]
+            self.seen[stale] = len(learned)
+        fresh = look[~self.descended[look]]
         if len(fresh) and descent_iters:
-            bound[fresh], best_u[fresh] = _descend(wrenches[fresh], best_u[fresh], bound[fresh], descent_iters)
-            descended[fresh] = True
-        look = look[bound[look] > thr]
-        if len(look) == 0:
-            pending = np.flatnonzero(np.isnan(exact) & (bound > thr))
-            continue
-        take = look[np.argsort(-bound[look], kind="stable")[:batch]]
+            self.bound[fresh], self.best_u[fresh] = _descend(self.wrenches[fresh], self.best_u[fresh], self.bound[fresh], descent_iters)
+            self.descended[fresh] = True
+
+    def evaluate(self, take: np.ndarray, facets_per_hull: int) -> float:
+        """Exact hulls of ``take``; their nearest facets become learned directions. Returns the best new epsilon."""
         new_dirs = []
         best_new = 0.0
         for b in take:
-            e, nrm = hull_epsilon(wrenches[b], n_facets=facets_per_hull)
-            exact[b] = e
+            e, nrm = hull_epsilon(self.wrenches[b], n_facets=facets_per_hull)
+            self.exact[b] = e
             best_new = max(best_new, e)
-            hulls += 1
+            self.hulls += 1
             if nrm is not None:
                 new_dirs.append(nrm)
         if new_dirs:
-            learned = np.concatenate([learned, *new_dirs])
-        if len(chosen) < top or best_new > kth:  # else the greedy distinct set cannot change
-            evaluated = np.flatnonzero(np.nan_to_num(exact, nan=0.0) > 0)
-            order = evaluated[np.argsort(-exact[evaluated], kind="stable")]
-            chosen = _distinct(order, contact_points, jaw, dedup_mm, top)
-            kth = exact[chosen[-1]] if len(chosen) >= top else 0.0
-        thr = kth * (1.0 + tolerance) if len(chosen) >= top else 0.0
-        pending = np.flatnonzero(np.isnan(exact) & (bound > thr))
-    evaluated = np.flatnonzero(np.nan_to_num(exact, nan=0.0) > 0)
-    order = evaluated[np.argsort(-exact[evaluated], kind="stable")]
-    chosen = _distinct(order, contact_points, jaw, dedup_mm, top)
-    stats["hulls"] = float(hulls)
-    stats["hull_fraction"] = hulls / B
-    stats["learned_directions"] = float(len(learned))
-    if chosen:
-        c = np.array(chosen)
-        stats["initial_bound_ratio_top"] = float(np.mean(first_bound[c] / exact[c]))
-    return np.array(chosen, dtype=np.int64), exact[chosen], stats
+            self.learned = np.concatenate([self.learned, *new_dirs])
+        return best_new
+
+
+def _candidate_wrenches(
+    part: Part, cand: _Candidates, pts: np.ndarray, nrm: np.ndarray, spec: ContactSpec, p: GraspParams
+) -> np.ndarray:
+    """(B, M, 6) contact wrenches of every candidate in its own grasp frame (x = axis, z = up,
+    origin = centre of mass); pts, nrm: (B, k, 3) contacts (mm) and normals, world frame."""
+    R = _local_frames(cand.axis)
+    lp = np.einsum("bji,bkj->bki", R, pts - part.center_mass)
+    ln = np.einsum("bji,bkj->bki", R, nrm)
+    return contact_wrenches(lp, ln, spec.mu, model=spec.model, cone_edges=p.cone_edges, torque_scale=1.0 / part.r_max, torsion_mm=spec.torsion_mm)
+
+
+def _grasp_set(cand: _Candidates, pts: np.ndarray, nrm: np.ndarray, b: int, epsilon: float) -> GraspSet:
+    """Candidate b as a :class:`GraspSet` (centre: midpoint of the two jaws' contact centroids)."""
+    jw = cand.jaw[b]
+    c = 0.5 * (pts[b][jw < 0].mean(axis=0) + pts[b][jw > 0].mean(axis=0))
+    return GraspSet(
+        contacts=pts[b].copy(), normals=nrm[b].copy(), jaw=jw.copy(), axis=cand.axis[b].copy(),
+        center=c, opening_mm=float(cand.opening[b]), epsilon=epsilon, indices=cand.idx[b].copy(),
+    )
 
 
 def payload_reason(part: Part, gripper: Gripper) -> str:
@@ -559,13 +694,9 @@ def rank_grasps(
     grasps: list[GraspSet] = []
     stats: dict[str, float] = {}
     if B:
-        com = part.center_mass
-        R = _local_frames(cand.axis)
         pts = cloud.points[cand.idx]  # (B, k, 3) world
         nrm = cloud.normals[cand.idx]
-        lp = np.einsum("bji,bkj->bki", R, pts - com)
-        ln = np.einsum("bji,bkj->bki", R, nrm)
-        w = contact_wrenches(lp, ln, spec.mu, model=spec.model, cone_edges=p.cone_edges, torque_scale=1.0 / part.r_max, torsion_mm=spec.torsion_mm)
+        w = _candidate_wrenches(part, cand, pts, nrm, spec, p)
         timing["wrenches"] = time.perf_counter() - t
         t = time.perf_counter()
         # many small matrix products: one BLAS thread is ~5x faster than a pool fighting for 2 cores
@@ -573,15 +704,7 @@ def rank_grasps(
             chosen, eps, stats = rank_candidates(
                 w, top=p.top, tolerance=p.tolerance, contact_points=pts, jaw=cand.jaw, dedup_mm=p.dedup_mm, max_hulls=p.max_hulls
             )
-        for b, e in zip(chosen, eps):
-            jw = cand.jaw[b]
-            c = 0.5 * (pts[b][jw < 0].mean(axis=0) + pts[b][jw > 0].mean(axis=0))
-            grasps.append(
-                GraspSet(
-                    contacts=pts[b].copy(), normals=nrm[b].copy(), jaw=jw.copy(), axis=cand.axis[b].copy(),
-                    center=c, opening_mm=float(cand.opening[b]), epsilon=float(e), indices=cand.idx[b].copy(),
-                )
-            )
+        grasps = [_grasp_set(cand, pts, nrm, int(b), float(e)) for b, e in zip(chosen, eps)]
         if not grasps:
             reasons["closure"] = f"none of the {B} feasible candidates is {spec.closure} closure with {spec.model} contacts"
     timing["ranking"] = time.perf_counter() - t
