@@ -12,7 +12,7 @@ Conventions (see DESIGN.md):
 
 from __future__ import annotations
 
-from gafd.errors import ConfigError, GafdError, InfeasibleDesign, InvalidAction, WorkpieceError
+from gafd.errors import ConfigError, GafdError, InfeasibleDesign, WorkpieceError
 
 __version__ = "0.1.0"
 
@@ -20,7 +20,6 @@ __all__ = [
     "ConfigError",
     "GafdError",
     "InfeasibleDesign",
-    "InvalidAction",
     "WorkpieceError",
     "__version__",
     "rank_grasps",

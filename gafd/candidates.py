@@ -32,6 +32,7 @@ from gafd.cache import file_fingerprint
 from gafd.design_config import DesignConfig
 from gafd.errors import GafdError
 from gafd.fingertip import fingertip_pair, part_in_gripper_frame
+from gafd.grasp import distinct_grasps
 from gafd.grasp_set import JAWS, GraspSet
 from gafd.multifunction import MergeParams, contact_epsilon, jaw_contacts_after, pair_retention
 from gafd.pipeline import Prepared, merge_params
@@ -40,7 +41,7 @@ __all__ = [
     "ACTION_FEATURES", "ACTION_INDEX", "CANDIDATE_FEATURES", "CANDIDATE_INDEX", "EPS_SCALE",
     "EPS_SCALE_FINGERTIP", "PART_FEATURES", "PART_INDEX", "ActionFeatures", "Candidate",
     "CandidateFeatures", "PartFeatures", "TaskFeatures", "action_features", "candidate_key",
-    "distinct", "own_fingertip_figures", "pair_shares", "part_candidates", "task_features",
+    "own_fingertip_figures", "pair_shares", "part_candidates", "task_features",
 ]
 
 #: grasp-stage (point-contact) epsilon values are divided by this before clipping to [0, 1]
@@ -212,35 +213,6 @@ def own_fingertip_figures(mesh, grasp: GraspSet, mp: MergeParams) -> tuple[tuple
     )
 
 
-def distinct(grasps: Sequence[GraspSet], dist_mm: float, k: int) -> list[int]:
-    """Rank indices of up to k grasp sets, best first, none a near-copy of a better one.
-
-    A candidate is dropped when every one of its contacts lies within ``dist_mm`` of a contact of
-    an already kept (better) set on the same jaw (the grasp stage's own rule, with a larger
-    distance: the stage's default 3 mm is below the point spacing of its cloud on most parts).
-
-    Moved here as is from the environment (issue 12); the grasp stage's filter in
-    :mod:`gafd.grasp` is the same rule and the two are to become one function.
-    """
-    kept: list[int] = []
-    for i, g in enumerate(grasps):
-        if dist_mm > 0:
-            dup = False
-            for j in kept:
-                o = grasps[j]
-                dd = np.linalg.norm(g.contacts[:, None, :] - o.contacts[None, :, :], axis=-1)
-                same = g.jaw[:, None] == o.jaw[None, :]
-                if (np.where(same, dd, np.inf).min(axis=1) <= dist_mm).all():
-                    dup = True
-                    break
-            if dup:
-                continue
-        kept.append(i)
-        if len(kept) >= k:
-            break
-    return kept
-
-
 def candidate_key(cfg: DesignConfig, name: str, *, k: int, distinct_mm: float) -> str:
     """A content key of one part's candidates: its spec, the gripper, material, grasp and
     fingertip parameters, the mesh file's fingerprint, ``k`` and ``distinct_mm``."""
@@ -263,7 +235,7 @@ def part_candidates(prepared: Prepared, name: str, *, k: int, distinct_mm: float
     """
     pp = prepared.parts[name]
     grasps = pp.ranking.grasps
-    ranks = distinct(grasps, distinct_mm, k)
+    ranks = distinct_grasps(grasps, distinct_mm, k)
     _, per = merge_params(prepared, [name])
     mp = per[name]
     part = pp.part

@@ -23,10 +23,6 @@ class InfeasibleDesign(GafdError):
     """No finger design satisfies the constraints (raised only where the caller asked for one)."""
 
 
-class InvalidAction(GafdError):
-    """An environment action that is masked or out of range."""
-
-
 class CheckpointError(GafdError):
     """A policy checkpoint cannot be used: not GAFD's safe format (tensors and JSON), a pickle-based
     file refused without --trust-pickle, or weights that do not fit the architecture it describes."""
