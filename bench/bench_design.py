@@ -16,7 +16,7 @@ from pathlib import Path
 
 from gafd.design_config import load_design_config
 from gafd.export import write_design
-from gafd.pipeline import clear_cache, run_design
+from gafd.pipeline import Preparer, run_design
 from gafd.report import design_markdown
 
 PAPER_S = {"case_study_1": 1670.0, "case_study_2": 1840.0}
@@ -28,9 +28,9 @@ def main(repeat: int) -> None:
     for case in PAPER_S:
         rows = []
         for _ in range(repeat):
-            clear_cache()
+            cold = Preparer()  # fresh caches: the grasp stage runs
             t0 = time.perf_counter()
-            d = run_design(load_design_config(case))
+            d = run_design(load_design_config(case), preparer=cold)
             t_design = time.perf_counter() - t0
             with tempfile.TemporaryDirectory() as tmp:
                 t = time.perf_counter()

@@ -3,7 +3,8 @@
 Two steps, so that a caller (the CLI, the Gymnasium environment) can make the design decisions:
 
 * :func:`prepare` runs data arrangement and the grasp stage for every part (cached by a content
-  hash of mesh, pose, gripper, materials and every grasp-stage parameter);
+  hash of mesh, pose, gripper, materials and every grasp-stage parameter, in a :class:`Preparer`:
+  the one handed over, else the process-wide :func:`default_preparer`);
 * :func:`build_design` takes the decisions (which ranked grasp set per part, the subtraction order
   per finger) and runs the finger design stage, the body and the clash check.
 
@@ -13,9 +14,9 @@ exports the result.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import time
-from collections import OrderedDict
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +26,7 @@ import trimesh
 
 from gafd import shapes
 from gafd.body import BodyParams, Finger, build_finger
+from gafd.cache import CacheStats, LRUCache, file_fingerprint
 from gafd.clash import ClashResult, clash_check
 from gafd.config import Gripper, MaterialTable, load_gripper, load_materials
 from gafd.contact import ContactSpec
@@ -35,6 +37,12 @@ from gafd.grasp import GraspParams, RankResult, rank_grasps
 from gafd.grasp_set import GraspSet
 from gafd.multifunction import MergeParams, MergeResult, merge, paper_order
 from gafd.workpiece import Part, load_mesh, make_part, mesh_hash
+
+__all__ = [
+    "Design", "PartDesign", "Prepared", "PreparedPart", "Preparer", "Progress", "baseline_choices", "build_design",
+    "default_preparer", "grasp_params", "merge_params", "paper_order", "pick_setup", "prepare", "prepare_part",
+    "run_design", "simulate_design",
+]
 
 Progress = Callable[[str], None]
 
@@ -74,39 +82,77 @@ class Prepared:
         return list(self.parts)
 
 
-_CACHE: OrderedDict[str, tuple[Part, RankResult]] = OrderedDict()
-_CACHE_SIZE = 256
-_MESH_CACHE: OrderedDict[str, trimesh.Trimesh] = OrderedDict()
+class Preparer:
+    """Owner of the stage 1-2 caches: loaded part meshes and (posed part, ranking) pairs.
 
+    Two :class:`gafd.cache.LRUCache` s: ``meshes`` (keyed by a shape's kind and parameters, or
+    by a file's :func:`gafd.cache.file_fingerprint` with its units and body option, so a file
+    changed on disk is read again) and ``rankings`` (keyed by a content hash of the mesh, the
+    pose, the materials and friction, the gripper record and every grasp-stage parameter).
+    Hand one to :func:`prepare`, :func:`prepare_part` or :func:`run_design`; without one they use
+    the process-wide :func:`default_preparer`.
 
-def clear_cache() -> None:
-    """Forget every cached part and ranking."""
-    _CACHE.clear()
-    _MESH_CACHE.clear()
+    Args:
+        mesh_cache_size: most meshes kept (>= 0).
+        ranking_cache_size: most (part, ranking) pairs kept (>= 0).
+    """
 
+    def __init__(self, *, mesh_cache_size: int = 256, ranking_cache_size: int = 256) -> None:
+        self.meshes: LRUCache[str, trimesh.Trimesh] = LRUCache(mesh_cache_size, name="meshes")
+        self.rankings: LRUCache[str, tuple[Part, RankResult]] = LRUCache(ranking_cache_size, name="rankings")
 
-def cache_info() -> dict[str, int]:
-    """Sizes of the in-memory caches."""
-    return {"rankings": len(_CACHE), "meshes": len(_MESH_CACHE)}
+    def resize(self, *, meshes: int | None = None, rankings: int | None = None) -> None:
+        """Change the bound of either cache (entries beyond it are evicted at once)."""
+        if meshes is not None:
+            self.meshes.resize(meshes)
+        if rankings is not None:
+            self.rankings.resize(rankings)
 
+    def stats(self) -> dict[str, CacheStats]:
+        """``{"meshes": ..., "rankings": ...}``: each cache's counters now."""
+        return {"meshes": self.meshes.stats(), "rankings": self.rankings.stats()}
 
-def _spec_mesh(spec: PartSpec) -> trimesh.Trimesh:
-    if spec.shape is not None:
-        key = "shape:" + spec.shape.kind + repr(sorted(spec.shape.params.items()))
-    else:
-        p = Path(spec.file or "")
-        st = p.stat() if p.exists() else None
-        key = f"file:{p.resolve()}:{spec.units}:{st.st_mtime_ns if st else 0}:{st.st_size if st else 0}:{spec.allow_multiple_bodies}"
-    hit = _MESH_CACHE.get(key)
-    if hit is None:
-        hit = (
+    def clear(self) -> None:
+        """Forget every cached mesh and ranking (and reset the counters)."""
+        self.meshes.clear()
+        self.rankings.clear()
+
+    def mesh(self, spec: PartSpec) -> trimesh.Trimesh:
+        """The mesh of a part spec (a shape made, or a file loaded), cached; mm, unposed."""
+        if spec.shape is not None:
+            key = "shape:" + spec.shape.kind + repr(sorted(spec.shape.params.items()))
+        else:
+            key = f"file:{file_fingerprint(spec.file or '')}:{spec.units}:{spec.allow_multiple_bodies}"
+        mesh, _ = self.meshes.get_or_create(key, lambda: (
             shapes.make_shape(spec.shape.kind, **spec.shape.params) if spec.shape is not None
             else load_mesh(spec.file, units=spec.units, allow_multiple_bodies=spec.allow_multiple_bodies)  # type: ignore[arg-type]
-        )
-        _MESH_CACHE[key] = hit
-        while len(_MESH_CACHE) > _CACHE_SIZE:
-            _MESH_CACHE.popitem(last=False)
-    return hit
+        ))
+        return mesh
+
+    def prepare_part(self, spec: PartSpec, gripper: Gripper, materials: MaterialTable, finger_material: str,
+                     params: GraspParams) -> tuple[Part, RankResult, bool]:
+        """Stage 1-2 for one part, cached. Returns (part, ranking, cache_hit); see :func:`prepare_part`."""
+        mesh = self.mesh(spec)
+        mu = materials.mu(finger_material, spec.material)
+        key = hashlib.sha256(
+            "|".join([
+                mesh_hash(mesh), str(spec.pose), spec.name, spec.material, finger_material, repr(mu),
+                repr(materials.material(spec.material)), gripper.model_dump_json(), params.key(),
+            ]).encode()
+        ).hexdigest()
+
+        def make() -> tuple[Part, RankResult]:
+            part = make_part(mesh, name=spec.name, material=spec.material, materials=materials, pose=spec.pose, source=spec.file)
+            return part, rank_grasps(part, gripper, materials, finger_material=finger_material, params=params)
+
+        (part, ranking), hit = self.rankings.get_or_create(key, make)
+        return part, ranking, hit
+
+
+@functools.cache
+def default_preparer() -> Preparer:
+    """The process-wide :class:`Preparer` (used wherever none is handed over)."""
+    return Preparer()
 
 
 def grasp_params(cfg: DesignConfig, gripper: Gripper) -> GraspParams:
@@ -118,35 +164,22 @@ def grasp_params(cfg: DesignConfig, gripper: Gripper) -> GraspParams:
     )
 
 
-def prepare_part(spec: PartSpec, gripper: Gripper, materials: MaterialTable, finger_material: str, params: GraspParams) -> tuple[Part, RankResult, bool]:
-    """Stage 1-2 for one part, cached. Returns (part, ranking, cache_hit).
+def prepare_part(spec: PartSpec, gripper: Gripper, materials: MaterialTable, finger_material: str, params: GraspParams,
+                 *, preparer: Preparer | None = None) -> tuple[Part, RankResult, bool]:
+    """Stage 1-2 for one part, cached in ``preparer`` (default :func:`default_preparer`).
 
-    The cache key covers the mesh content, the pose, the part material and its friction with
-    the finger material, the whole gripper record and every grasp-stage parameter.
+    Returns (part, ranking, cache_hit). The cache key covers the mesh content, the pose, the part
+    material and its friction with the finger material, the whole gripper record and every
+    grasp-stage parameter.
     """
-    mesh = _spec_mesh(spec)
-    mu = materials.mu(finger_material, spec.material)
-    key = hashlib.sha256(
-        "|".join([
-            mesh_hash(mesh), str(spec.pose), spec.name, spec.material, finger_material, repr(mu),
-            repr(materials.material(spec.material)), gripper.model_dump_json(), params.key(),
-        ]).encode()
-    ).hexdigest()
-    hit = _CACHE.get(key)
-    if hit is not None:
-        _CACHE.move_to_end(key)
-        return hit[0], hit[1], True
-    part = make_part(mesh, name=spec.name, material=spec.material, materials=materials, pose=spec.pose, source=spec.file)
-    ranking = rank_grasps(part, gripper, materials, finger_material=finger_material, params=params)
-    _CACHE[key] = (part, ranking)
-    while len(_CACHE) > _CACHE_SIZE:
-        _CACHE.popitem(last=False)
-    return part, ranking, False
+    return (preparer or default_preparer()).prepare_part(spec, gripper, materials, finger_material, params)
 
 
-def prepare(cfg: DesignConfig, *, progress: Progress = _quiet) -> Prepared:
-    """Data arrangement and the grasp stage for every part of a job."""
+def prepare(cfg: DesignConfig, *, progress: Progress = _quiet, preparer: Preparer | None = None) -> Prepared:
+    """Data arrangement and the grasp stage for every part of a job (cached in ``preparer``,
+    default :func:`default_preparer`)."""
     t0 = time.perf_counter()
+    preparer = preparer or default_preparer()
     gripper = load_gripper(cfg.gripper)
     materials = load_materials()
     materials.material(cfg.finger_material)
@@ -154,7 +187,7 @@ def prepare(cfg: DesignConfig, *, progress: Progress = _quiet) -> Prepared:
     parts: dict[str, PreparedPart] = {}
     for spec in cfg.parts:
         progress(f"grasp stage: {spec.name}")
-        part, ranking, _ = prepare_part(spec, gripper, materials, cfg.finger_material, params)
+        part, ranking, _ = preparer.prepare_part(spec, gripper, materials, cfg.finger_material, params)
         parts[spec.name] = PreparedPart(spec, part, ranking)
     return Prepared(cfg, gripper, materials, parts, {"grasp_stage": time.perf_counter() - t0})
 
@@ -412,20 +445,18 @@ def baseline_choices(prepared: Prepared) -> tuple[dict[str, int], None, None]:
     return {n: 0 for n in prepared.names}, None, None
 
 
-def run_design(cfg: DesignConfig, *, progress: Progress = _quiet, clash: bool = True) -> Design:
-    """Prepare and build a job with its configured (or the paper's) decisions."""
+def run_design(cfg: DesignConfig, *, progress: Progress = _quiet, clash: bool = True,
+               preparer: Preparer | None = None) -> Design:
+    """Prepare (cached in ``preparer``, default :func:`default_preparer`) and build a job with its
+    configured (or the paper's) decisions."""
     t0 = time.perf_counter()
-    prepared = prepare(cfg, progress=progress)
+    prepared = prepare(cfg, progress=progress, preparer=preparer)
     choice = {n: cfg.grasp_choice.get(n, 0) for n in prepared.names}
     design = build_design(prepared, choice, cfg.order.left, cfg.order.right, clash=clash, progress=progress)
     design.timing_s["total"] = time.perf_counter() - t0
     return design
 
 
-__all__ = [
-    "Design", "PartDesign", "Prepared", "PreparedPart", "baseline_choices", "build_design", "cache_info",
-    "clear_cache", "grasp_params", "merge_params", "paper_order", "prepare", "prepare_part", "run_design",
-]
 
 
 # ----------------------------------------------------------------------------- simulated pick
