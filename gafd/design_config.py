@@ -14,6 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from gafd.config import CONFIG_DIR, DEFAULT_FINGER_MATERIAL, DEFAULT_GRIPPER, DEFAULT_PART_MATERIAL, read_yaml, validate
 from gafd.errors import ConfigError
+from gafd.grasp_set import JAWS
 
 
 class _Strict(BaseModel):
@@ -116,7 +117,7 @@ class DesignConfig(_Strict):
         for key in self.grasp_choice:
             if key not in names:
                 raise ValueError(f"grasp_choice names unknown part {key!r}; parts: {names}")
-        for side in ("left", "right"):
+        for side in JAWS:
             order = getattr(self.order, side)
             if order is not None and sorted(order) != sorted(names):
                 raise ValueError(f"order.{side} must list every part exactly once: {names}, got {order}")

@@ -43,11 +43,12 @@ import numpy as np
 import trimesh
 
 from gafd.errors import GafdError
+from gafd.grasp_set import JAWS
 from gafd.io import json_safe
 
 __all__ = ["remove_stale_temps", "write_design"]
 
-FINGER_NAMES = ("left", "right")
+FINGER_NAMES: tuple[str, ...] = tuple(JAWS)
 _COLORS = {"part": [160, 163, 170, 255], "left": [51, 115, 204, 255], "right": [230, 128, 38, 255]}
 SCENE_GAP_MM = 20.0
 

@@ -20,6 +20,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import trimesh
@@ -34,8 +35,9 @@ from gafd.design_config import DesignConfig, PartSpec
 from gafd.errors import ConfigError, InfeasibleDesign
 from gafd.fingertip import FingertipParams, part_in_gripper_frame, table_z
 from gafd.grasp import GraspParams, RankResult, rank_grasps
-from gafd.grasp_set import GraspSet
+from gafd.grasp_set import JAWS, GraspSet
 from gafd.multifunction import MergeParams, MergeResult, merge, paper_order
+from gafd.pick_setup import PickPart, pick_setups
 from gafd.workpiece import Part, load_mesh, make_part, mesh_hash
 
 __all__ = [
@@ -43,6 +45,9 @@ __all__ = [
     "default_preparer", "grasp_params", "merge_params", "paper_order", "pick_setup", "prepare", "prepare_part",
     "run_design", "simulate_design",
 ]
+
+if TYPE_CHECKING:
+    from gafd.sim import PickSetup
 
 Progress = Callable[[str], None]
 
@@ -226,7 +231,7 @@ class PartDesign:
                     "Ap_own_mm2": float(pr.ap_before[jaw]), "As_own_mm2": float(pr.as_before[jaw]),
                     "advance_mm": float(pr.after[jaw].advance_mm), "n_nodes": int(pr.after[jaw].n_nodes),
                 }
-                for jaw in ("left", "right")
+                for jaw in JAWS
             }
             out["epsilon_initial"] = float(pr.epsilon_initial)
             out["epsilon_final"] = float(pr.epsilon_final)
@@ -259,7 +264,7 @@ class Design:
         """
         before = "; ".join(self.reasons) or "the design was not built"
         return {jaw: self.finger_errors.get(jaw, f"not designed: {before}")
-                for jaw in ("left", "right") if jaw not in self.fingers}
+                for jaw in JAWS if jaw not in self.fingers}
 
     def placed(self, name: str) -> dict[str, trimesh.Trimesh]:
         """Part ``name`` and the built fingers placed for its grasp, gripper frame of its own grasp, mm.
@@ -270,7 +275,7 @@ class Design:
         part_g = part_in_gripper_frame(self.prepared.parts[name].part.mesh, pd.grasp)
         out = {"part": part_g}
         if self.merged is not None:
-            for jaw, sgn in (("left", -1), ("right", 1)):
+            for jaw, sgn in JAWS.items():
                 if jaw not in self.fingers:
                     continue
                 f = self.fingers[jaw].mesh.copy()
@@ -407,7 +412,7 @@ def build_design(
     bp = BodyParams(thickness_mm=cfg.body.thickness_mm, clearance_mm=cfg.body.clearance_mm, open_clearance_mm=cfg.body.open_clearance_mm)
     parts_g = {n: part_in_gripper_frame(meshes[n], grasps[n]) for n in names}
     mat = prepared.materials.material(cfg.finger_material)
-    for jaw in ("left", "right"):  # each jaw on its own: one that cannot be built does not stop the other
+    for jaw in JAWS:  # each jaw on its own: one that cannot be built does not stop the other
         advances = {n: float(merged.parts[n].after[jaw].advance_mm) for n in names}
         try:
             design.fingers[jaw] = build_finger(merged.fingertip(jaw), jaw, parts_g, advances, prepared.gripper, mat, bp)
@@ -462,40 +467,30 @@ def run_design(cfg: DesignConfig, *, progress: Progress = _quiet, clash: bool = 
 # ----------------------------------------------------------------------------- simulated pick
 
 
-def pick_setup(design: Design, name: str, *, contact_margin_mm: float = 4.0):
+def pick_setup(design: Design, name: str, *, contact_margin_mm: float = 4.0) -> PickSetup:
     """The :class:`gafd.sim.PickSetup` of part ``name`` in a built design.
 
-    The fingers carry :class:`gafd.sim.FingerCollision` recipes: each finger is decomposed once
-    at its design position (shared by every part), finely only where a part can reach (the boxes
-    of all the design's parts at their grasps, plus ``contact_margin_mm``), and shifted by the
-    part's advance.
+    Built by :func:`gafd.pick_setup.pick_setups`: each finger is decomposed once at its design
+    position (shared by every part), finely only where a part can reach (the boxes of all the
+    design's parts at their grasps, plus ``contact_margin_mm``), and shifted by the part's advance.
     """
-    from gafd.sim import FingerCollision, PickSetup, contact_zone
-
     if design.merged is None or not design.fingers:
         raise InfeasibleDesign(f"{name}: the design has no fingers to simulate ({'; '.join(design.reasons)})")
-    placed = design.placed(name)
-    pp = design.prepared.parts[name]
+    parts = [
+        PickPart(
+            name=n, mesh=design.prepared.parts[n].part.mesh, mass_kg=design.prepared.parts[n].part.mass_kg,
+            grasp_frame=pd.grasp.gripper_frame(), mesh_gripper=part_in_gripper_frame(design.prepared.parts[n].part.mesh, pd.grasp),
+            advance_mm={jaw: float(design.merged.parts[n].after[jaw].advance_mm) for jaw in JAWS},
+            friction=design.prepared.parts[n].ranking.contact.mu,
+        )
+        for n, pd in design.parts.items()
+    ]
     g = design.prepared.gripper
-    coll = {}
-    for jaw, sgn in (("left", -1), ("right", 1)):
-        bounds = []
-        for n in design.parts:
-            b = part_in_gripper_frame(design.prepared.parts[n].part.mesh, design.parts[n].grasp).bounds.copy()
-            b[:, 0] += sgn * float(design.merged.parts[n].after[jaw].advance_mm)  # into the design frame
-            bounds.append(b)
-        cx, tz = contact_zone(sgn, bounds, contact_margin_mm)
-        shift = -sgn * float(design.merged.parts[name].after[jaw].advance_mm)
-        coll[jaw] = FingerCollision(design.fingers[jaw].mesh, sgn, shift, cx, tz)
-    return PickSetup(
-        part_mesh=pp.part.mesh, part_mass_kg=pp.part.mass_kg,
-        finger_left=placed["finger_left"], finger_right=placed["finger_right"],
-        grasp_frame=design.parts[name].grasp.gripper_frame(),
-        open_clearance_mm=design.prepared.config.body.open_clearance_mm,
-        grip_force_N=g.grip_force.default_N, stroke_mm=g.stroke_mm,
-        friction=pp.ranking.contact.mu, part_name=name,
-        collision_left=coll["left"], collision_right=coll["right"],
-    )
+    return pick_setups(
+        {jaw: f.mesh for jaw, f in design.fingers.items()}, parts,
+        open_clearance_mm=design.prepared.config.body.open_clearance_mm, grip_force_N=g.grip_force.default_N,
+        stroke_mm=g.stroke_mm, contact_margin_mm=contact_margin_mm, names=(name,),
+    )[name]
 
 
 def simulate_design(

@@ -28,12 +28,12 @@ from typing import Any
 import numpy as np
 import trimesh
 
-from gafd.io import json_safe, write_json_atomic
 from gafd.errors import GafdError
+from gafd.grasp_set import JAWS
+from gafd.io import json_safe, write_json_atomic
+from gafd.pick_setup import PickPart, pick_setups
 
 __all__ = ["folder_setups", "read_report", "validate_folder"]
-
-_JAWS = (("left", -1), ("right", 1))
 
 
 def _slug(name: str) -> str:
@@ -209,7 +209,6 @@ def folder_setups(folder: Path | str, *, contact_margin_mm: float = 4.0) -> dict
             than 0.5 mm from its surface).
     """
     from gafd.config import load_gripper, load_materials
-    from gafd.sim import FingerCollision, PickSetup, contact_zone
 
     folder = Path(folder)
     rpath = folder / "report.json"
@@ -228,9 +227,9 @@ def folder_setups(folder: Path | str, *, contact_margin_mm: float = 4.0) -> dict
     left_info = _field(finger_info, "left", "fingers", rpath, "object", {})
     body = _field(left_info, "body_params", "fingers.left", rpath, "object", {})
     open_clearance = float(_field(body, "open_clearance_mm", "fingers.left.body_params", rpath, "number", 3.0))
-    fingers = {jaw: _load_finger(folder / f"finger_{jaw}.stl") for jaw, _ in _JAWS}
+    fingers = {jaw: _load_finger(folder / f"finger_{jaw}.stl") for jaw in JAWS}
 
-    parts: list[dict] = []
+    parts: list[PickPart] = []
     seen: set[str] = set()
     for i, entry in enumerate(entries):
         if not isinstance(entry, dict):
@@ -247,7 +246,7 @@ def folder_setups(folder: Path | str, *, contact_margin_mm: float = 4.0) -> dict
         _field(grasp, "axis", f"{where}.grasp", rpath, "vec3")
         contact = _field(entry, "contact", where, rpath, "object")
         adv = {}
-        for jaw, _ in _JAWS:
+        for jaw in JAWS:
             c = _field(contact, jaw, f"{where}.contact", rpath, "object")
             a = _field(c, "advance_mm", f"{where}.contact.{jaw}", rpath, "number_or_null")
             adv[jaw] = float("nan") if a is None else float(a)
@@ -273,37 +272,15 @@ def folder_setups(folder: Path | str, *, contact_margin_mm: float = 4.0) -> dict
         part_g.apply_transform(np.linalg.inv(T))
         if not all(math.isfinite(a) for a in adv.values()):
             raise GafdError(f"{name}: a fingertip does not reach the part (advance is not finite)")
-        parts.append({"name": name, "mesh": mesh, "mass": mass, "T": T, "part_g": part_g,
-                      "adv": adv, "mu": mu})
+        parts.append(PickPart(name=name, mesh=mesh, mass_kg=mass, grasp_frame=T, mesh_gripper=part_g,
+                              advance_mm=adv, friction=mu))
     if not parts:
         raise GafdError(f"{rpath}: no parts")
 
-    zones = {}
-    for jaw, sgn in _JAWS:
-        bounds = []
-        for p in parts:
-            b = p["part_g"].bounds.copy()
-            b[:, 0] += sgn * p["adv"][jaw]  # into the finger's design frame
-            bounds.append(b)
-        zones[jaw] = contact_zone(sgn, bounds, contact_margin_mm)
-
-    out = {}
-    for p in parts:
-        coll, placed = {}, {}
-        for jaw, sgn in _JAWS:
-            shift = -sgn * p["adv"][jaw]
-            f = fingers[jaw].copy()
-            f.apply_translation([shift, 0.0, 0.0])
-            placed[jaw] = f
-            coll[jaw] = FingerCollision(fingers[jaw], sgn, shift, *zones[jaw])
-        out[p["name"]] = PickSetup(
-            part_mesh=p["mesh"], part_mass_kg=p["mass"],
-            finger_left=placed["left"], finger_right=placed["right"], grasp_frame=p["T"],
-            open_clearance_mm=open_clearance, grip_force_N=float(gripper.grip_force.default_N),
-            stroke_mm=float(gripper.stroke_mm), friction=p["mu"], part_name=p["name"],
-            collision_left=coll["left"], collision_right=coll["right"],
-        )
-    return out
+    return pick_setups(
+        fingers, parts, open_clearance_mm=open_clearance, grip_force_N=float(gripper.grip_force.default_N),
+        stroke_mm=float(gripper.stroke_mm), contact_margin_mm=contact_margin_mm,
+    )
 
 
 def validate_folder(

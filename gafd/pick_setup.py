@@ -1,0 +1,105 @@
+"""Building the MuJoCo pick test's :class:`gafd.sim.PickSetup` of every part of a design: the one
+home of that rule, used by :func:`gafd.pipeline.pick_setup` (a design in memory) and
+:func:`gafd.validate.folder_setups` (a design folder read back).
+
+Each finger is decomposed once at its design position (shared by every part), finely only where
+a part can reach (the boxes of all the design's parts at their grasps, moved into the finger's
+design frame, plus a margin), and shifted by each part's advance to that part's grasp.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Collection, Mapping, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+import trimesh
+
+from gafd.grasp_set import JAWS
+
+if TYPE_CHECKING:
+    from gafd.sim import PickSetup
+
+__all__ = ["PickPart", "pick_setups"]
+
+
+@dataclass(frozen=True)
+class PickPart:
+    """One part of a design, as the pick test needs it.
+
+    Attributes:
+        name: the part's name.
+        mesh: the part in its stable pose, world frame (resting on z = 0), mm.
+        mass_kg: its mass, kg.
+        grasp_frame: (4, 4) gripper -> world transform of its grasp.
+        mesh_gripper: the part in the gripper frame of its own grasp, mm.
+        advance_mm: jaw name -> the jaw's advance from the design position to this grasp along
+            ``u = -jaw x``, mm (finite).
+        friction: the finger-part friction coefficient.
+    """
+
+    name: str
+    mesh: trimesh.Trimesh
+    mass_kg: float
+    grasp_frame: np.ndarray
+    mesh_gripper: trimesh.Trimesh
+    advance_mm: Mapping[str, float]
+    friction: float
+
+
+def pick_setups(
+    fingers: Mapping[str, trimesh.Trimesh],
+    parts: Sequence[PickPart],
+    *,
+    open_clearance_mm: float,
+    grip_force_N: float,
+    stroke_mm: float,
+    contact_margin_mm: float = 4.0,
+    names: Collection[str] | None = None,
+) -> dict[str, PickSetup]:
+    """The :class:`gafd.sim.PickSetup` of each part (or of ``names`` only).
+
+    Args:
+        fingers: jaw name -> the finger at its design position (gripper frame of the design's
+            main grasp), mm; both jaws.
+        parts: every part of the design (the fine collision region covers them all).
+        open_clearance_mm: how far each jaw backs off when open, mm.
+        grip_force_N: the gripper's grip force, N.
+        stroke_mm: the gripper's stroke, mm.
+        contact_margin_mm: how far beyond the parts the fine region reaches, mm.
+        names: the parts to build setups for (default all), in ``parts`` order.
+
+    Returns:
+        part name -> PickSetup, in ``parts`` order.
+    """
+    from gafd.sim import FingerCollision, PickSetup, contact_zone
+
+    zones = {}
+    for jaw, sgn in JAWS.items():
+        bounds = []
+        for p in parts:
+            b = p.mesh_gripper.bounds.copy()
+            b[:, 0] += sgn * float(p.advance_mm[jaw])  # into the finger's design frame
+            bounds.append(b)
+        zones[jaw] = contact_zone(sgn, bounds, contact_margin_mm)
+
+    out: dict[str, PickSetup] = {}
+    for p in parts:
+        if names is not None and p.name not in names:
+            continue
+        coll, placed = {}, {}
+        for jaw, sgn in JAWS.items():
+            shift = -sgn * float(p.advance_mm[jaw])
+            f = fingers[jaw].copy()
+            f.apply_translation([shift, 0.0, 0.0])
+            placed[jaw] = f
+            coll[jaw] = FingerCollision(fingers[jaw], sgn, shift, *zones[jaw])
+        out[p.name] = PickSetup(
+            part_mesh=p.mesh, part_mass_kg=p.mass_kg,
+            finger_left=placed["left"], finger_right=placed["right"], grasp_frame=p.grasp_frame,
+            open_clearance_mm=open_clearance_mm, grip_force_N=float(grip_force_N),
+            stroke_mm=float(stroke_mm), friction=p.friction, part_name=p.name,
+            collision_left=coll["left"], collision_right=coll["right"],
+        )
+    return out
