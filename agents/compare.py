@@ -13,10 +13,12 @@ the design cache for the others' timings) it records the reward and its terms. `
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +27,7 @@ import numpy as np
 from agents import repo_relative
 from gafd.errors import ConfigError, GafdError
 
-__all__ = ["bootstrap_ci", "compare"]
+__all__ = ["CompareSetup", "ReplayPolicy", "TaskRunner", "WorkerSpec", "bootstrap_ci", "compare", "failure_kinds", "worker_runner"]
 
 from agents.policies import POLICY_NAMES as ORDER  # noqa: E402  (table order)
 
@@ -94,9 +96,6 @@ def _run_task(env, pols: dict, names: list[str], i: int) -> tuple[dict[str, Any]
     return row, eps
 
 
-_WORKER: dict[str, Any] = {}
-
-
 def _make_policies(policies, seed, checkpoint, max_designs, n_samples, trust_pickle=False) -> dict:
     from agents.policies import make_policy
 
@@ -104,16 +103,72 @@ def _make_policies(policies, seed, checkpoint, max_designs, n_samples, trust_pic
             for n in policies}
 
 
-def _init_worker(policies, tasks, env_kw, seed, checkpoint, max_designs, n_samples, trust_pickle=False) -> None:
-    from agents.train import _single_thread, make_env
+@dataclass(frozen=True)
+class WorkerSpec:
+    """What a worker process needs to build its own environment and policies (picklable, hashable).
 
-    _single_thread()
-    pols = _make_policies(policies, seed, checkpoint, max_designs, n_samples, trust_pickle)
-    _WORKER.update(env=make_env(tasks, env_kw), pols=pols, names=[n for n in ORDER if n in pols])
+    Attributes:
+        policies: policy names, as given to :func:`compare`.
+        tasks: the task-set spec.
+        env_json: the environment settings, as JSON (``env_kw`` gives them back as a dict).
+        seed, checkpoint, max_designs, n_samples, trust_pickle: as :func:`compare`'s arguments.
+    """
+
+    policies: tuple[str, ...]
+    tasks: str
+    env_json: str
+    seed: int
+    checkpoint: str | None
+    max_designs: int
+    n_samples: int
+    trust_pickle: bool = False
+
+    @property
+    def env_kw(self) -> dict[str, Any]:
+        """The environment settings."""
+        return json.loads(self.env_json)
 
 
-def _worker_task(i: int):
-    return _run_task(_WORKER["env"], _WORKER["pols"], _WORKER["names"], i)
+class TaskRunner:
+    """Runs every policy on a task, with one environment and one set of policies it owns.
+
+    :func:`compare` uses one in its own process (``jobs`` 1) or one per worker process, made once
+    per process by :func:`worker_runner`.
+    """
+
+    def __init__(self, env, pols: dict, names: list[str]) -> None:
+        self.env = env
+        self.pols = pols
+        self.names = names
+
+    @classmethod
+    def from_spec(cls, spec: WorkerSpec) -> "TaskRunner":
+        """A runner with its own environment and policies, as ``spec`` describes them."""
+        from agents.train import make_env
+
+        pols = _make_policies(list(spec.policies), spec.seed, spec.checkpoint, spec.max_designs, spec.n_samples, spec.trust_pickle)
+        return cls(make_env(spec.tasks, spec.env_kw), pols, [n for n in ORDER if n in pols])
+
+    def run(self, i: int) -> tuple[dict[str, Any], dict[str, dict]]:
+        """Every policy on task ``i`` (the oracle last): the task's row and each policy's episode."""
+        return _run_task(self.env, self.pols, self.names, i)
+
+
+@functools.cache
+def worker_runner(spec: WorkerSpec) -> TaskRunner:
+    """The :class:`TaskRunner` of this worker process for ``spec`` (made on first use, then kept)."""
+    from agents.train import single_thread
+
+    single_thread()
+    return TaskRunner.from_spec(spec)
+
+
+def _init_worker(spec: WorkerSpec) -> None:
+    worker_runner(spec)  # build the environment and policies when the pool starts
+
+
+def _worker_task(spec: WorkerSpec, i: int) -> tuple[dict[str, Any], dict[str, dict]]:
+    return worker_runner(spec).run(i)
 
 
 def failure_kinds(base: dict[str, Any], best: dict[str, Any]) -> list[str]:
@@ -207,30 +262,31 @@ def _fmt(x: float) -> str:
     return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.3f}"
 
 
-def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 0, out: str | Path = "compare-out",
-            checkpoint: str | Path | None = None, max_designs: int = 256, k: int | None = None, max_parts: int | None = None,
-            save_designs: int = 0, progress: bool = True, n_samples: int = 8, simulate: bool | None = None,
-            jobs: int = 1, trust_pickle: bool = False) -> dict[str, Any]:
-    """Run the policies on the same ``episodes`` tasks of ``tasks``; write results.json/.md and plots.
+@dataclass
+class CompareSetup:
+    """What :func:`compare`'s setup phase decides: the policies, the environment and the tasks.
 
-    ``trust_pickle``: accept a stable-baselines3 zip as ``checkpoint`` (unpickled on load: it can
-    run code; by default only GAFD's safe policy files are read, see :mod:`agents.checkpoint`).
-
-    ``jobs`` > 1 runs tasks in that many worker processes (each with its own environment and
-    policies); every policy's result on a task does not depend on which process ran it (the
-    random policies are seeded per task), so the files are the same for any ``jobs``.
+    Attributes:
+        pols: policy name -> policy (this process's).
+        names: the policy names in table order (the oracle last).
+        env: the environment of this process.
+        env_kw: its settings (the PPO checkpoint's, with ``k``, ``max_parts``, ``simulate`` overrides).
+        task_indices: the tasks, in the order they are reported.
+        ppo_name: the first PPO policy compared (``ppo`` or ``ppo_search``), else None.
+        learning_curve: the PPO run's ``learning_curve.csv`` (None without a PPO policy).
     """
-    from tqdm import tqdm
 
-    from agents.train import _single_thread, make_env
+    pols: dict
+    names: list[str]
+    env: Any
+    env_kw: dict[str, Any]
+    task_indices: list[int]
+    ppo_name: str | None
+    learning_curve: Path | None
 
-    _single_thread()
-    bad = [p for p in policies if p not in ORDER]
-    if bad:
-        raise ConfigError(f"unknown policies {bad}: use {', '.join(ORDER)}")
-    if len(set(policies)) != len(policies):
-        raise ConfigError(f"--policies lists a policy twice: {policies}")
-    pols = _make_policies(policies, seed, checkpoint, max_designs, n_samples, trust_pickle)
+
+def _env_settings(pols: dict, k: int | None, max_parts: int | None, simulate: bool | None) -> tuple[dict[str, Any], str | None, Path | None]:
+    """``(env_kw, ppo_name, learning_curve)``: the checkpoint's environment settings with the overrides."""
     env_kw: dict[str, Any] = {"k": 4, "max_parts": 3}
     lc = None
     ppo_name = next((n for n in ("ppo", "ppo_search") if n in pols), None)
@@ -246,8 +302,12 @@ def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 
             if ppo_name is not None and env_kw.get(kk) != v:
                 raise ConfigError(f"--{kk.replace('_', '-')} {v} differs from the PPO checkpoint's {env_kw.get(kk)}")
             env_kw[kk] = v
-    env = make_env(tasks, env_kw)
-    ts = env.task_set
+    return env_kw, ppo_name, lc
+
+
+def _task_indices(ts, episodes: int, seed: int) -> list[int]:
+    """The ``episodes`` task indices compared: distinct draws from an endless set, else a seeded
+    sorted choice (every task, cycled, when there are fewer than ``episodes``)."""
     size = len(ts)
     if size >= 2**31 - 1:
         rng = np.random.default_rng(seed)
@@ -256,63 +316,86 @@ def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 
             i = ts.sample_index(rng)
             if i not in idx:
                 idx.append(i)
-    else:
-        idx = [i % size for i in range(episodes)] if episodes > size else [int(i) for i in np.sort(np.random.default_rng(seed).choice(size, episodes, replace=False))]
-    names = [n for n in ORDER if n in pols]
-    per: dict[str, list[dict]] = {n: [] for n in names}
-    rows = []
-    if jobs < 1:
-        raise ConfigError(f"--jobs must be >= 1, got {jobs}")
-    bar = tqdm(total=len(idx), desc="gafd compare", unit="task", file=sys.stderr, disable=not progress)
+        return idx
+    if episodes > size:
+        return [i % size for i in range(episodes)]
+    return [int(i) for i in np.sort(np.random.default_rng(seed).choice(size, episodes, replace=False))]
+
+
+def _setup(policies: list[str], tasks: str, *, episodes: int, seed: int, checkpoint, max_designs: int, k: int | None,
+           max_parts: int | None, n_samples: int, simulate: bool | None, trust_pickle: bool) -> CompareSetup:
+    """Setup phase: check the policy names, make the policies and the environment, choose the tasks."""
+    from agents.train import make_env
+
+    bad = [p for p in policies if p not in ORDER]
+    if bad:
+        raise ConfigError(f"unknown policies {bad}: use {', '.join(ORDER)}")
+    if len(set(policies)) != len(policies):
+        raise ConfigError(f"--policies lists a policy twice: {policies}")
+    pols = _make_policies(policies, seed, checkpoint, max_designs, n_samples, trust_pickle)
+    env_kw, ppo_name, lc = _env_settings(pols, k, max_parts, simulate)
+    env = make_env(tasks, env_kw)
+    idx = _task_indices(env.task_set, episodes, seed)
+    return CompareSetup(pols, [n for n in ORDER if n in pols], env, env_kw, idx, ppo_name, lc)
+
+
+def _run_pool(setup: CompareSetup, spec: WorkerSpec, jobs: int, bar) -> dict[int, tuple[dict, dict]]:
+    """Pool phase: every task, here (``jobs`` 1 or one task) or in ``jobs`` worker processes.
+
+    Returns:
+        position in ``setup.task_indices`` -> (the task's row, each policy's episode).
+    """
+    idx = setup.task_indices
     results: dict[int, tuple[dict, dict]] = {}
     if jobs == 1 or len(idx) == 1:
+        runner = TaskRunner(setup.env, setup.pols, setup.names)
         for j, i in enumerate(idx):
             bar.set_postfix_str(f"task {i}")
-            results[j] = _run_task(env, pols, names, i)
+            results[j] = runner.run(i)
             bar.update(1)
-    else:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+        return results
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        from concurrent.futures.process import BrokenProcessPool
+    from concurrent.futures.process import BrokenProcessPool
 
-        init = (list(policies), tasks, env_kw, seed, None if checkpoint is None else str(checkpoint), max_designs, n_samples, trust_pickle)
-        # a worker that dies is a bug, reported, not retried (the embree segfault that killed
-        # workers in long runs is fixed at its cause: gafd.raycast)
-        with ProcessPoolExecutor(max_workers=min(jobs, len(idx)), mp_context=mp.get_context("forkserver"),
-                                 initializer=_init_worker, initargs=init) as ex:
-            futs = {ex.submit(_worker_task, i): j for j, i in enumerate(idx)}
-            try:
-                for f in as_completed(futs):
-                    results[futs[f]] = f.result()
-                    bar.update(1)
-            except BrokenProcessPool as e:
-                left = [idx[j] for j in range(len(idx)) if j not in results]
-                raise GafdError(f"gafd compare: a worker process died; tasks not finished: {left}") from e
-    bar.close()
-    for j in range(len(idx)):
-        row, eps = results[j]
-        for n in names:
-            per[n].append(eps[n])
-        rows.append(row)
+    # a worker that dies is a bug, reported, not retried (the embree segfault that killed
+    # workers in long runs is fixed at its cause: gafd.raycast)
+    with ProcessPoolExecutor(max_workers=min(jobs, len(idx)), mp_context=mp.get_context("forkserver"),
+                             initializer=_init_worker, initargs=(spec,)) as ex:
+        futs = {ex.submit(_worker_task, spec, i): j for j, i in enumerate(idx)}
+        try:
+            for f in as_completed(futs):
+                results[futs[f]] = f.result()
+                bar.update(1)
+        except BrokenProcessPool as e:
+            left = [idx[j] for j in range(len(idx)) if j not in results]
+            raise GafdError(f"gafd compare: a worker process died; tasks not finished: {left}") from e
+    return results
 
-    summary: dict[str, dict] = {}
-    for n in names:
-        es = per[n]
-        r = [e["reward"] for e in es]
-        summary[n] = {
-            "mean_reward": float(np.mean(r)), "ci95": bootstrap_ci(r, seed),
-            "success_rate": float(np.mean([e["success_rate"] for e in es])),
-            "collision_free_rate": float(np.mean([e["collision_free_rate"] for e in es])),
-            "mean_epsilon_final": float(np.mean([e["epsilon_final"] for e in es])),
-            "built_rate": float(np.mean([e["built"] for e in es])),
-            "designs_evaluated": float(np.mean([e["designs_evaluated"] for e in es])),
-            "designs_evaluated_total": int(sum(e["designs_evaluated"] for e in es)),
-            "seconds_per_task": float(np.mean([e["seconds"] for e in es])),
-            "n_tasks": len(es),
-        }
-        if n == "oracle":
-            summary[n]["tasks_too_large"] = int(sum(e["too_large"] for e in es))
+
+def _policy_summary(n: str, es: list[dict], seed: int) -> dict[str, Any]:
+    """One policy's figures over its episodes (``results.json`` ``policies[n]``)."""
+    r = [e["reward"] for e in es]
+    out: dict[str, Any] = {
+        "mean_reward": float(np.mean(r)), "ci95": bootstrap_ci(r, seed),
+        "success_rate": float(np.mean([e["success_rate"] for e in es])),
+        "collision_free_rate": float(np.mean([e["collision_free_rate"] for e in es])),
+        "mean_epsilon_final": float(np.mean([e["epsilon_final"] for e in es])),
+        "built_rate": float(np.mean([e["built"] for e in es])),
+        "designs_evaluated": float(np.mean([e["designs_evaluated"] for e in es])),
+        "designs_evaluated_total": int(sum(e["designs_evaluated"] for e in es)),
+        "seconds_per_task": float(np.mean([e["seconds"] for e in es])),
+        "n_tasks": len(es),
+    }
+    if n == "oracle":
+        out["tasks_too_large"] = int(sum(e["too_large"] for e in es))
+    return out
+
+
+def _gap(per: dict[str, list[dict]], seed: int) -> dict[str, Any]:
+    """The baseline-to-oracle gap (on the tasks the oracle searched exhaustively) and every learned
+    policy's difference from the baseline (``results.json`` ``gap``)."""
     gap: dict[str, Any] = {}
     if "oracle" in per and "baseline" in per:
         ex = [j for j, e in enumerate(per["oracle"]) if not e["too_large"]]
@@ -350,31 +433,87 @@ def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 
             if name == "ppo":
                 gap["all_tasks_ppo_minus_baseline"] = float(dpb.mean())
                 gap["all_tasks_ppo_minus_baseline_ci95"] = bootstrap_ci(dpb, seed)
+    return gap
+
+
+_TERMS = ("reward_epsilon", "reward_collision_free", "reward_success", "reward_penalty")
+
+
+def _baseline_losses(per: dict[str, list[dict]], rows: list[dict]) -> list[dict]:
+    """The tasks where the paper's rules lose against the oracle, largest loss first."""
+    losers: list[dict] = []
+    if not ("oracle" in per and "baseline" in per):
+        return losers
+    order = sorted(range(len(rows)), key=lambda j: per["baseline"][j]["reward"] - per["oracle"][j]["reward"])
+    for j in order:
+        dlt = per["oracle"][j]["reward"] - per["baseline"][j]["reward"]
+        if dlt <= 1e-9:
+            break
+        base, orc = per["baseline"][j], per["oracle"][j]
+        losers.append({"index": rows[j]["index"], "name": rows[j]["name"], "description": rows[j]["description"],
+                       "baseline": base["reward"], "oracle": orc["reward"], "delta": dlt,
+                       "baseline_terms": {kk: base[kk] for kk in _TERMS},
+                       "oracle_terms": {kk: orc[kk] for kk in _TERMS},
+                       "baseline_decisions": base["decisions"], "oracle_decisions": orc["decisions"],
+                       "kinds": failure_kinds(base, orc),
+                       "baseline_parts": base["parts"], "oracle_parts": orc["parts"]})
+    return losers
+
+
+def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 0, out: str | Path = "compare-out",
+            checkpoint: str | Path | None = None, max_designs: int = 256, k: int | None = None, max_parts: int | None = None,
+            save_designs: int = 0, progress: bool = True, n_samples: int = 8, simulate: bool | None = None,
+            jobs: int = 1, trust_pickle: bool = False) -> dict[str, Any]:
+    """Run the policies on the same ``episodes`` tasks of ``tasks``; write results.json/.md and plots.
+
+    ``trust_pickle``: accept a stable-baselines3 zip as ``checkpoint`` (unpickled on load: it can
+    run code; by default only GAFD's safe policy files are read, see :mod:`agents.checkpoint`).
+
+    ``jobs`` > 1 runs tasks in that many worker processes (each with its own environment and
+    policies); every policy's result on a task does not depend on which process ran it (the
+    random policies are seeded per task), so the files are the same for any ``jobs``.
+
+    Phases: setup (:func:`_setup`), the tasks (:func:`_run_pool`), the summary
+    (:func:`_policy_summary`, :func:`_gap`, :func:`_baseline_losses`) and the files.
+    """
+    from tqdm import tqdm
+
+    from agents.train import single_thread
+
+    single_thread()
+    setup = _setup(policies, tasks, episodes=episodes, seed=seed, checkpoint=checkpoint, max_designs=max_designs, k=k,
+                   max_parts=max_parts, n_samples=n_samples, simulate=simulate, trust_pickle=trust_pickle)
+    if jobs < 1:
+        raise ConfigError(f"--jobs must be >= 1, got {jobs}")
+    idx, names = setup.task_indices, setup.names
+    spec = WorkerSpec(tuple(policies), tasks, json.dumps(setup.env_kw), seed, None if checkpoint is None else str(checkpoint),
+                      max_designs, n_samples, trust_pickle)
+    bar = tqdm(total=len(idx), desc="gafd compare", unit="task", file=sys.stderr, disable=not progress)
+    results = _run_pool(setup, spec, jobs, bar)
+    bar.close()
+
+    per: dict[str, list[dict]] = {n: [] for n in names}
+    rows = []
+    for j in range(len(idx)):
+        row, eps = results[j]
+        for n in names:
+            per[n].append(eps[n])
+        rows.append(row)
+    summary = {n: _policy_summary(n, per[n], seed) for n in names}
+    gap = _gap(per, seed)
 
     outd = Path(out)
     outd.mkdir(parents=True, exist_ok=True)
     # the tasks where the paper's rules lose most against the oracle, with both designs exported
-    losers = []
-    if "oracle" in per and "baseline" in per:
-        order = sorted(range(len(rows)), key=lambda j: per["baseline"][j]["reward"] - per["oracle"][j]["reward"])
-        for j in order:
-            dlt = per["oracle"][j]["reward"] - per["baseline"][j]["reward"]
-            if dlt <= 1e-9:
-                break
-            losers.append({"index": rows[j]["index"], "name": rows[j]["name"], "description": rows[j]["description"],
-                           "baseline": per["baseline"][j]["reward"], "oracle": per["oracle"][j]["reward"], "delta": dlt,
-                           "baseline_terms": {kk: per["baseline"][j][kk] for kk in ("reward_epsilon", "reward_collision_free", "reward_success", "reward_penalty")},
-                           "oracle_terms": {kk: per["oracle"][j][kk] for kk in ("reward_epsilon", "reward_collision_free", "reward_success", "reward_penalty")},
-                           "baseline_decisions": per["baseline"][j]["decisions"], "oracle_decisions": per["oracle"][j]["decisions"],
-                           "kinds": failure_kinds(per["baseline"][j], per["oracle"][j]),
-                           "baseline_parts": per["baseline"][j]["parts"], "oracle_parts": per["oracle"][j]["parts"]})
-        for L in losers[: max(int(save_designs), 0)]:
-            _save_pair(env_kw, tasks, L, outd / "designs", pols)
-    files = _plots(outd, names, per, lc)
+    losers = _baseline_losses(per, rows)
+    for L in losers[: max(int(save_designs), 0)]:
+        _save_pair(setup.env_kw, tasks, L, outd / "designs", setup.pols)
+    files = _plots(outd, names, per, setup.learning_curve)
+    ppo_name = setup.ppo_name
     res = {
-        "tasks_spec": str(tasks), "task_set": ts.name, "episodes": len(idx), "seed": seed, "env": env_kw,
+        "tasks_spec": str(tasks), "task_set": setup.env.task_set.name, "episodes": len(idx), "seed": seed, "env": setup.env_kw,
         "policies": summary, "gap": gap, "tasks": rows, "baseline_losses": losers, "plots": files,
-        "checkpoint": repo_relative(pols[ppo_name].path) if ppo_name is not None else None, "n_samples": n_samples, "max_designs": max_designs,
+        "checkpoint": repo_relative(setup.pols[ppo_name].path) if ppo_name is not None else None, "n_samples": n_samples, "max_designs": max_designs,
     }
     md = _markdown(res, names)
     res["markdown"] = md

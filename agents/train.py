@@ -27,7 +27,10 @@ from pydantic import BaseModel, ConfigDict, Field
 from gafd.config import read_yaml, validate
 from gafd.errors import ConfigError, GafdError
 
-__all__ = ["EnvSettings", "PPOSettings", "TrainConfig", "load_train_config", "make_env", "train", "versions"]
+__all__ = [
+    "EnvSettings", "PPOSettings", "TrainConfig", "load_train_config", "make_env", "shard_task_set", "single_thread", "train",
+    "versions", "write_run_files",
+]
 
 
 class EnvSettings(BaseModel):
@@ -112,7 +115,8 @@ def versions() -> dict[str, str]:
     return out
 
 
-def _single_thread() -> None:
+def single_thread() -> None:
+    """One BLAS / torch thread in this process (the workers of a run share the cores)."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     os.environ.setdefault("MKL_NUM_THREADS", "1")
     try:
@@ -125,7 +129,7 @@ def _single_thread() -> None:
 
 def make_env(task_spec: str, env: EnvSettings | dict, *, design_cache_size: int | None = None, monitor: str | None = None, **extra):
     """A ``MultiFunctionFingerEnv`` on ``task_spec`` with the given settings (optionally in a Monitor)."""
-    _single_thread()
+    single_thread()
     import envs.multifunction_finger as mf
 
     if design_cache_size is not None:
@@ -139,7 +143,7 @@ def make_env(task_spec: str, env: EnvSettings | dict, *, design_cache_size: int 
     return e
 
 
-def _shard(task_spec: str, max_parts: int, worker: int, n_workers: int):
+def shard_task_set(task_spec: str, max_parts: int, worker: int, n_workers: int):
     """Tasks ``worker, worker + n_workers, ...`` of a finite task set (the set itself when infinite or too small)."""
     from envs.tasks import ConfigTaskSet, load_task_set
 
@@ -282,7 +286,7 @@ def _learning_curve(run: Path) -> list[dict]:
 def train(config: str | Path | None = None, *, out_dir: str | Path | None = None, total_timesteps: int | None = None,
           max_wall_minutes: float | None = None, seed: int | None = None) -> Path:
     """Run one training; returns the run folder (holding ``ppo_gafd.pt``)."""
-    _single_thread()
+    single_thread()
     cfg, cfg_path = load_train_config(config)
     upd = {k: v for k, v in {"total_timesteps": total_timesteps, "max_wall_minutes": max_wall_minutes, "seed": seed}.items() if v is not None}
     if upd:
@@ -298,7 +302,7 @@ def train(config: str | Path | None = None, *, out_dir: str | Path | None = None
     # fail early (in this process) on a bad task set or env setting
     make_env(cfg.train_tasks, env_d).close()
     set_random_seed(cfg.seed)
-    specs = [_shard(cfg.train_tasks, cfg.env.max_parts, i, cfg.n_envs) if cfg.shard_tasks else cfg.train_tasks for i in range(cfg.n_envs)]
+    specs = [shard_task_set(cfg.train_tasks, cfg.env.max_parts, i, cfg.n_envs) if cfg.shard_tasks else cfg.train_tasks for i in range(cfg.n_envs)]
     fns = [_env_fn(specs[i], env_d, cfg.design_cache_size, str(run / "monitor" / str(i)), cfg.seed + 1000 * i) for i in range(cfg.n_envs)]
     venv = SubprocVecEnv(fns) if cfg.n_envs > 1 else DummyVecEnv(fns)
     if cfg.env.simulate and cfg.pick_after_minutes > 0:

@@ -225,16 +225,16 @@ def test_compare_in_two_processes_gives_the_same_files_as_in_one(tmp_path):
 
 
 def test_training_workers_get_disjoint_slices_of_the_pool():
-    from agents.train import _shard, load_train_config
+    from agents.train import load_train_config, shard_task_set
 
     cfg, _ = load_train_config()
     assert cfg.env.simulate, "the shipped training config trains with the MuJoCo pick in the reward"
-    shards = [_shard(cfg.train_tasks, cfg.env.max_parts, i, 3) for i in range(3)]
+    shards = [shard_task_set(cfg.train_tasks, cfg.env.max_parts, i, 3) for i in range(3)]
     names = [[s.task(j).name for j in range(len(s))] for s in shards]
     flat = [n for ns in names for n in ns]
     assert len(flat) == len(set(flat)) == 100  # every pool task in exactly one worker
     assert all(s.resample_infeasible for s in shards)
-    assert _shard("procedural:train", 3, 0, 3) == "procedural:train"  # an endless set is not sliced
+    assert shard_task_set("procedural:train", 3, 0, 3) == "procedural:train"  # an endless set is not sliced
 
 
 def test_model_card_matches_the_shipped_checkpoint_and_evaluations():
