@@ -348,6 +348,103 @@ def merge_params(prepared: Prepared, names: Sequence[str]) -> tuple[MergeParams,
     return first, per
 
 
+def _choose_grasps(prepared: Prepared, grasp_choice: Mapping[str, int] | None, reasons: list[str]) -> dict[str, PartDesign]:
+    """Grasp phase of :func:`build_design`: each part's chosen ranked grasp set (a reason appended
+    for a part without any). Raises ConfigError for an index out of range."""
+    choice = dict(grasp_choice or {})
+    parts: dict[str, PartDesign] = {}
+    for n in prepared.names:
+        pp = prepared.parts[n]
+        idx = int(choice.get(n, 0))
+        if not pp.ranking.grasps:
+            why = "; ".join(pp.ranking.reasons.values()) or "no feasible grasp set"
+            reasons.append(f"{n}: no feasible grasp set ({why})")
+            continue
+        if not 0 <= idx < len(pp.ranking.grasps):
+            raise ConfigError(f"grasp choice for {n!r} is {idx}, but it has {len(pp.ranking.grasps)} ranked grasp sets (0..{len(pp.ranking.grasps) - 1})")
+        parts[n] = PartDesign(n, pp.ranking.grasps[idx], idx, pp.ranking.contact, None, pp.part.mass_kg, _source(pp.spec), pp.part.notes)
+    return parts
+
+
+def _merge_phase(design: Design, order_left: Sequence[str] | None, order_right: Sequence[str] | None, progress: Progress) -> bool:
+    """Fingertips and merge phase: sets ``design.merged`` and ``design.order``; False (with a reason)
+    when the merge cannot be made."""
+    prepared, names = design.prepared, design.prepared.names
+    t = time.perf_counter()
+    progress("fingertips and merge")
+    base, per = merge_params(prepared, names)
+    meshes = {n: prepared.parts[n].part.mesh for n in names}
+    grasps = {n: design.parts[n].grasp for n in names}
+    try:
+        merged = merge(meshes, grasps, order_left, order_right, base, part_params=per)
+    except InfeasibleDesign as e:
+        design.reasons.append(f"merge: {e}")
+        design.timing_s["fingertips"] = time.perf_counter() - t
+        return False
+    design.merged = merged
+    design.order = {"left": list(merged.order_left), "right": list(merged.order_right)}
+    design.timing_s["fingertips"] = time.perf_counter() - t
+    return True
+
+
+def _bodies_phase(design: Design, progress: Progress) -> tuple[dict[str, trimesh.Trimesh], BodyParams]:
+    """Finger body phase: each jaw's finger, on its own (one that cannot be built does not stop the
+    other; its reason goes to ``design.finger_errors`` and ``design.reasons``).
+
+    Returns:
+        ``(parts_g, body_params)``: each part in the gripper frame of its own grasp (mm) and the
+        body parameters, for the clash phase.
+    """
+    assert design.merged is not None
+    merged, prepared = design.merged, design.prepared
+    t = time.perf_counter()
+    progress("finger bodies")
+    cfg = prepared.config
+    bp = BodyParams(thickness_mm=cfg.body.thickness_mm, clearance_mm=cfg.body.clearance_mm, open_clearance_mm=cfg.body.open_clearance_mm)
+    parts_g = {n: part_in_gripper_frame(prepared.parts[n].part.mesh, design.parts[n].grasp) for n in prepared.names}
+    mat = prepared.materials.material(cfg.finger_material)
+    for jaw in JAWS:
+        advances = {n: float(merged.parts[n].after[jaw].advance_mm) for n in prepared.names}
+        try:
+            design.fingers[jaw] = build_finger(merged.fingertip(jaw), jaw, parts_g, advances, prepared.gripper, mat, bp)
+        except InfeasibleDesign as e:
+            design.finger_errors[jaw] = str(e)
+            design.reasons.append(f"finger body: {e}")
+    design.timing_s["bodies"] = time.perf_counter() - t
+    return parts_g, bp
+
+
+def _clash_phase(design: Design, parts_g: Mapping[str, trimesh.Trimesh], bp: BodyParams, progress: Progress) -> None:
+    """Clash phase: each part's clash check with the built fingers (a reason for each collision)."""
+    assert design.merged is not None
+    t = time.perf_counter()
+    progress("clash check")
+    for n in design.prepared.names:
+        pr = design.merged.parts[n]
+        pd = design.parts[n]
+        pd.clash = clash_check(
+            design.fingers["left"], design.fingers["right"], parts_g[n],
+            float(pr.after["left"].advance_mm), float(pr.after["right"].advance_mm), table_z(pd.grasp),
+            open_clearance_mm=bp.open_clearance_mm,
+        )
+        if not pd.clash.collision_free:
+            design.reasons.append(f"{n}: collision ({'; '.join(pd.clash.details) or 'see clash'})")
+    design.timing_s["clash"] = time.perf_counter() - t
+
+
+def _contact_reasons(design: Design) -> list[str]:
+    """Parts the merged fingertips no longer hold: a fingertip that misses the part, or no force closure left."""
+    assert design.merged is not None
+    out: list[str] = []
+    for n in design.prepared.names:
+        after = design.merged.parts[n].after
+        if not np.isfinite(after["left"].advance_mm) or not np.isfinite(after["right"].advance_mm):
+            out.append(f"{n}: a fingertip does not touch the part after the merge")
+        elif design.merged.parts[n].epsilon_final <= 0:
+            out.append(f"{n}: no force closure left on the merged fingertips (epsilon_final 0)")
+    return out
+
+
 def build_design(
     prepared: Prepared,
     grasp_choice: Mapping[str, int] | None = None,
@@ -358,6 +455,8 @@ def build_design(
     progress: Progress = _quiet,
 ) -> Design:
     """Finger design stage for chosen grasp sets and subtraction orders.
+
+    Phases: the chosen grasps, fingertips and merge, finger bodies, clash check, contact checks.
 
     Args:
         prepared: output of :func:`prepare`.
@@ -372,75 +471,17 @@ def build_design(
     Raises:
         ConfigError: a grasp index out of range or an order that is not a permutation.
     """
-    timing: dict[str, float] = dict(prepared.timing_s)
-    names = prepared.names
-    choice = dict(grasp_choice or {})
     reasons: list[str] = []
-    parts: dict[str, PartDesign] = {}
-    for n in names:
-        pp = prepared.parts[n]
-        idx = int(choice.get(n, 0))
-        if not pp.ranking.grasps:
-            why = "; ".join(pp.ranking.reasons.values()) or "no feasible grasp set"
-            reasons.append(f"{n}: no feasible grasp set ({why})")
-            continue
-        if not 0 <= idx < len(pp.ranking.grasps):
-            raise ConfigError(f"grasp choice for {n!r} is {idx}, but it has {len(pp.ranking.grasps)} ranked grasp sets (0..{len(pp.ranking.grasps) - 1})")
-        parts[n] = PartDesign(n, pp.ranking.grasps[idx], idx, pp.ranking.contact, None, pp.part.mass_kg, _source(pp.spec), pp.part.notes)
-    design = Design(prepared, False, reasons, parts, timing_s=timing)
-    if reasons:
+    parts = _choose_grasps(prepared, grasp_choice, reasons)
+    design = Design(prepared, False, reasons, parts, timing_s=dict(prepared.timing_s))
+    if reasons or not _merge_phase(design, order_left, order_right, progress):
         return design
-
-    t = time.perf_counter()
-    progress("fingertips and merge")
-    base, per = merge_params(prepared, names)
-    meshes = {n: prepared.parts[n].part.mesh for n in names}
-    grasps = {n: parts[n].grasp for n in names}
-    try:
-        merged = merge(meshes, grasps, order_left, order_right, base, part_params=per)
-    except InfeasibleDesign as e:
-        reasons.append(f"merge: {e}")
-        timing["fingertips"] = time.perf_counter() - t
-        return design
-    design.merged = merged
-    design.order = {"left": list(merged.order_left), "right": list(merged.order_right)}
-    timing["fingertips"] = time.perf_counter() - t
-
-    t = time.perf_counter()
-    progress("finger bodies")
-    cfg = prepared.config
-    bp = BodyParams(thickness_mm=cfg.body.thickness_mm, clearance_mm=cfg.body.clearance_mm, open_clearance_mm=cfg.body.open_clearance_mm)
-    parts_g = {n: part_in_gripper_frame(meshes[n], grasps[n]) for n in names}
-    mat = prepared.materials.material(cfg.finger_material)
-    for jaw in JAWS:  # each jaw on its own: one that cannot be built does not stop the other
-        advances = {n: float(merged.parts[n].after[jaw].advance_mm) for n in names}
-        try:
-            design.fingers[jaw] = build_finger(merged.fingertip(jaw), jaw, parts_g, advances, prepared.gripper, mat, bp)
-        except InfeasibleDesign as e:
-            design.finger_errors[jaw] = str(e)
-            reasons.append(f"finger body: {e}")
-    timing["bodies"] = time.perf_counter() - t
+    parts_g, bp = _bodies_phase(design, progress)
     if design.finger_errors:
         return design
-
     if clash:
-        t = time.perf_counter()
-        progress("clash check")
-        for n in names:
-            pr = merged.parts[n]
-            parts[n].clash = clash_check(
-                design.fingers["left"], design.fingers["right"], parts_g[n],
-                float(pr.after["left"].advance_mm), float(pr.after["right"].advance_mm), table_z(grasps[n]),
-                open_clearance_mm=bp.open_clearance_mm,
-            )
-            if not parts[n].clash.collision_free:
-                reasons.append(f"{n}: collision ({'; '.join(parts[n].clash.details) or 'see clash'})")
-        timing["clash"] = time.perf_counter() - t
-    for n in names:
-        if not np.isfinite(merged.parts[n].after["left"].advance_mm) or not np.isfinite(merged.parts[n].after["right"].advance_mm):
-            reasons.append(f"{n}: a fingertip does not touch the part after the merge")
-        elif merged.parts[n].epsilon_final <= 0:
-            reasons.append(f"{n}: no force closure left on the merged fingertips (epsilon_final 0)")
+        _clash_phase(design, parts_g, bp, progress)
+    reasons.extend(_contact_reasons(design))
     design.feasible = not reasons
     return design
 
