@@ -197,6 +197,59 @@ def _rebuild_part(entry: dict, folder: Path, materials) -> tuple[trimesh.Trimesh
     return part.mesh, float(part.mass_kg)
 
 
+def _report_part(entry: Any, i: int, folder: Path, materials, seen: set[str]) -> PickPart:
+    """Part ``i`` of a report rebuilt from its source and checked against the report (its name
+    added to ``seen``, the names of the parts before it).
+
+    Raises:
+        GafdError: a name used twice, a missing or mistyped field, a part that cannot be rebuilt,
+            a mass off by more than 0.5 %, a grasp contact farther than 0.5 mm from the surface,
+            or an advance that is not finite.
+    """
+    rpath = folder / "report.json"
+    if not isinstance(entry, dict):
+        raise GafdError(f"{rpath}: 'parts[{i}]' must be a JSON object, got {_short(entry)}")
+    name = _field(entry, "name", f"parts[{i}]", rpath, "str")
+    if name in seen:
+        raise GafdError(f"{rpath}: two parts are named {name!r}; part names must be unique")
+    seen.add(name)
+    where = f"parts[{name!r}]"
+    if "grasp" not in entry or "contact" not in entry:
+        raise GafdError(f"report.json part {name!r} has no grasp/contact: nothing to simulate")
+    grasp = _field(entry, "grasp", where, rpath, "object")
+    _field(grasp, "center", f"{where}.grasp", rpath, "vec3")
+    _field(grasp, "axis", f"{where}.grasp", rpath, "vec3")
+    contact = _field(entry, "contact", where, rpath, "object")
+    adv = {}
+    for jaw in JAWS:
+        c = _field(contact, jaw, f"{where}.contact", rpath, "object")
+        a = _field(c, "advance_mm", f"{where}.contact.{jaw}", rpath, "number_or_null")
+        adv[jaw] = float("nan") if a is None else float(a)
+    rep_mass = _field(entry, "mass_kg", where, rpath, "number", None)
+    mu = float(_field(entry, "mu", where, rpath, "number", 0.5))
+    contacts = np.asarray(_field(grasp, "contacts", f"{where}.grasp", rpath, "points", []), dtype=float).reshape(-1, 3)
+    mesh, mass = _rebuild_part(entry, folder, materials)
+    rep_mass = mass if rep_mass is None else float(rep_mass)
+    if abs(mass - rep_mass) > 5e-3 * rep_mass:
+        raise GafdError(
+            f"{name}: the part rebuilt from its source weighs {mass:.5f} kg, the report says "
+            f"{rep_mass:.5f} kg: the source does not match the design"
+        )
+    T = _gripper_frame(grasp)
+    if len(contacts):
+        _, dist, _ = trimesh.proximity.closest_point(mesh, contacts)
+        if float(np.max(dist)) > 0.5:
+            raise GafdError(
+                f"{name}: the report's grasp contacts lie up to {float(np.max(dist)):.2f} mm from "
+                "the rebuilt part's surface: the source (shape, units or pose) does not match"
+            )
+    part_g = mesh.copy()
+    part_g.apply_transform(np.linalg.inv(T))
+    if not all(math.isfinite(a) for a in adv.values()):
+        raise GafdError(f"{name}: a fingertip does not reach the part (advance is not finite)")
+    return PickPart(name=name, mesh=mesh, mass_kg=mass, grasp_frame=T, mesh_gripper=part_g, advance_mm=adv, friction=mu)
+
+
 def folder_setups(folder: Path | str, *, contact_margin_mm: float = 4.0) -> dict[str, Any]:
     """The :class:`gafd.sim.PickSetup` of every part of a design folder.
 
@@ -229,51 +282,8 @@ def folder_setups(folder: Path | str, *, contact_margin_mm: float = 4.0) -> dict
     open_clearance = float(_field(body, "open_clearance_mm", "fingers.left.body_params", rpath, "number", 3.0))
     fingers = {jaw: _load_finger(folder / f"finger_{jaw}.stl") for jaw in JAWS}
 
-    parts: list[PickPart] = []
     seen: set[str] = set()
-    for i, entry in enumerate(entries):
-        if not isinstance(entry, dict):
-            raise GafdError(f"{rpath}: 'parts[{i}]' must be a JSON object, got {_short(entry)}")
-        name = _field(entry, "name", f"parts[{i}]", rpath, "str")
-        if name in seen:
-            raise GafdError(f"{rpath}: two parts are named {name!r}; part names must be unique")
-        seen.add(name)
-        where = f"parts[{name!r}]"
-        if "grasp" not in entry or "contact" not in entry:
-            raise GafdError(f"report.json part {name!r} has no grasp/contact: nothing to simulate")
-        grasp = _field(entry, "grasp", where, rpath, "object")
-        _field(grasp, "center", f"{where}.grasp", rpath, "vec3")
-        _field(grasp, "axis", f"{where}.grasp", rpath, "vec3")
-        contact = _field(entry, "contact", where, rpath, "object")
-        adv = {}
-        for jaw in JAWS:
-            c = _field(contact, jaw, f"{where}.contact", rpath, "object")
-            a = _field(c, "advance_mm", f"{where}.contact.{jaw}", rpath, "number_or_null")
-            adv[jaw] = float("nan") if a is None else float(a)
-        rep_mass = _field(entry, "mass_kg", where, rpath, "number", None)
-        mu = float(_field(entry, "mu", where, rpath, "number", 0.5))
-        contacts = np.asarray(_field(grasp, "contacts", f"{where}.grasp", rpath, "points", []), dtype=float).reshape(-1, 3)
-        mesh, mass = _rebuild_part(entry, folder, materials)
-        rep_mass = mass if rep_mass is None else float(rep_mass)
-        if abs(mass - rep_mass) > 5e-3 * rep_mass:
-            raise GafdError(
-                f"{name}: the part rebuilt from its source weighs {mass:.5f} kg, the report says "
-                f"{rep_mass:.5f} kg: the source does not match the design"
-            )
-        T = _gripper_frame(grasp)
-        if len(contacts):
-            _, dist, _ = trimesh.proximity.closest_point(mesh, contacts)
-            if float(np.max(dist)) > 0.5:
-                raise GafdError(
-                    f"{name}: the report's grasp contacts lie up to {float(np.max(dist)):.2f} mm from "
-                    "the rebuilt part's surface: the source (shape, units or pose) does not match"
-                )
-        part_g = mesh.copy()
-        part_g.apply_transform(np.linalg.inv(T))
-        if not all(math.isfinite(a) for a in adv.values()):
-            raise GafdError(f"{name}: a fingertip does not reach the part (advance is not finite)")
-        parts.append(PickPart(name=name, mesh=mesh, mass_kg=mass, grasp_frame=T, mesh_gripper=part_g,
-                              advance_mm=adv, friction=mu))
+    parts = [_report_part(entry, i, folder, materials, seen) for i, entry in enumerate(entries)]
     if not parts:
         raise GafdError(f"{rpath}: no parts")
 
