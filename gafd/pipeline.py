@@ -3,7 +3,8 @@
 Two steps, so that a caller (the CLI, the Gymnasium environment) can make the design decisions:
 
 * :func:`prepare` runs data arrangement and the grasp stage for every part (cached by a content
-  hash of mesh, pose, gripper, materials and every grasp-stage parameter);
+  hash of mesh, pose, gripper, materials and every grasp-stage parameter, in a :class:`Preparer`:
+  the one handed over, else the process-wide :func:`default_preparer`);
 * :func:`build_design` takes the decisions (which ranked grasp set per part, the subtraction order
   per finger) and runs the finger design stage, the body and the clash check.
 
@@ -13,18 +14,20 @@ exports the result.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import time
-from collections import OrderedDict
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import trimesh
 
 from gafd import shapes
 from gafd.body import BodyParams, Finger, build_finger
+from gafd.cache import CacheStats, LRUCache, file_fingerprint
 from gafd.clash import ClashResult, clash_check
 from gafd.config import Gripper, MaterialTable, load_gripper, load_materials
 from gafd.contact import ContactSpec
@@ -32,9 +35,19 @@ from gafd.design_config import DesignConfig, PartSpec
 from gafd.errors import ConfigError, InfeasibleDesign
 from gafd.fingertip import FingertipParams, part_in_gripper_frame, table_z
 from gafd.grasp import GraspParams, RankResult, rank_grasps
-from gafd.grasp_set import GraspSet
+from gafd.grasp_set import JAWS, GraspSet
 from gafd.multifunction import MergeParams, MergeResult, merge, paper_order
+from gafd.pick_setup import PickPart, pick_setups
 from gafd.workpiece import Part, load_mesh, make_part, mesh_hash
+
+__all__ = [
+    "Design", "PartDesign", "Prepared", "PreparedPart", "Preparer", "Progress", "baseline_choices", "build_design",
+    "default_preparer", "grasp_params", "merge_params", "paper_order", "pick_setup", "prepare", "prepare_part",
+    "run_design", "simulate_design",
+]
+
+if TYPE_CHECKING:
+    from gafd.sim import PickSetup
 
 Progress = Callable[[str], None]
 
@@ -74,39 +87,77 @@ class Prepared:
         return list(self.parts)
 
 
-_CACHE: OrderedDict[str, tuple[Part, RankResult]] = OrderedDict()
-_CACHE_SIZE = 256
-_MESH_CACHE: OrderedDict[str, trimesh.Trimesh] = OrderedDict()
+class Preparer:
+    """Owner of the stage 1-2 caches: loaded part meshes and (posed part, ranking) pairs.
 
+    Two :class:`gafd.cache.LRUCache` s: ``meshes`` (keyed by a shape's kind and parameters, or
+    by a file's :func:`gafd.cache.file_fingerprint` with its units and body option, so a file
+    changed on disk is read again) and ``rankings`` (keyed by a content hash of the mesh, the
+    pose, the materials and friction, the gripper record and every grasp-stage parameter).
+    Hand one to :func:`prepare`, :func:`prepare_part` or :func:`run_design`; without one they use
+    the process-wide :func:`default_preparer`.
 
-def clear_cache() -> None:
-    """Forget every cached part and ranking."""
-    _CACHE.clear()
-    _MESH_CACHE.clear()
+    Args:
+        mesh_cache_size: most meshes kept (>= 0).
+        ranking_cache_size: most (part, ranking) pairs kept (>= 0).
+    """
 
+    def __init__(self, *, mesh_cache_size: int = 256, ranking_cache_size: int = 256) -> None:
+        self.meshes: LRUCache[str, trimesh.Trimesh] = LRUCache(mesh_cache_size, name="meshes")
+        self.rankings: LRUCache[str, tuple[Part, RankResult]] = LRUCache(ranking_cache_size, name="rankings")
 
-def cache_info() -> dict[str, int]:
-    """Sizes of the in-memory caches."""
-    return {"rankings": len(_CACHE), "meshes": len(_MESH_CACHE)}
+    def resize(self, *, meshes: int | None = None, rankings: int | None = None) -> None:
+        """Change the bound of either cache (entries beyond it are evicted at once)."""
+        if meshes is not None:
+            self.meshes.resize(meshes)
+        if rankings is not None:
+            self.rankings.resize(rankings)
 
+    def stats(self) -> dict[str, CacheStats]:
+        """``{"meshes": ..., "rankings": ...}``: each cache's counters now."""
+        return {"meshes": self.meshes.stats(), "rankings": self.rankings.stats()}
 
-def _spec_mesh(spec: PartSpec) -> trimesh.Trimesh:
-    if spec.shape is not None:
-        key = "shape:" + spec.shape.kind + repr(sorted(spec.shape.params.items()))
-    else:
-        p = Path(spec.file or "")
-        st = p.stat() if p.exists() else None
-        key = f"file:{p.resolve()}:{spec.units}:{st.st_mtime_ns if st else 0}:{st.st_size if st else 0}:{spec.allow_multiple_bodies}"
-    hit = _MESH_CACHE.get(key)
-    if hit is None:
-        hit = (
+    def clear(self) -> None:
+        """Forget every cached mesh and ranking (and reset the counters)."""
+        self.meshes.clear()
+        self.rankings.clear()
+
+    def mesh(self, spec: PartSpec) -> trimesh.Trimesh:
+        """The mesh of a part spec (a shape made, or a file loaded), cached; mm, unposed."""
+        if spec.shape is not None:
+            key = "shape:" + spec.shape.kind + repr(sorted(spec.shape.params.items()))
+        else:
+            key = f"file:{file_fingerprint(spec.file or '')}:{spec.units}:{spec.allow_multiple_bodies}"
+        mesh, _ = self.meshes.get_or_create(key, lambda: (
             shapes.make_shape(spec.shape.kind, **spec.shape.params) if spec.shape is not None
             else load_mesh(spec.file, units=spec.units, allow_multiple_bodies=spec.allow_multiple_bodies)  # type: ignore[arg-type]
-        )
-        _MESH_CACHE[key] = hit
-        while len(_MESH_CACHE) > _CACHE_SIZE:
-            _MESH_CACHE.popitem(last=False)
-    return hit
+        ))
+        return mesh
+
+    def prepare_part(self, spec: PartSpec, gripper: Gripper, materials: MaterialTable, finger_material: str,
+                     params: GraspParams) -> tuple[Part, RankResult, bool]:
+        """Stage 1-2 for one part, cached. Returns (part, ranking, cache_hit); see :func:`prepare_part`."""
+        mesh = self.mesh(spec)
+        mu = materials.mu(finger_material, spec.material)
+        key = hashlib.sha256(
+            "|".join([
+                mesh_hash(mesh), str(spec.pose), spec.name, spec.material, finger_material, repr(mu),
+                repr(materials.material(spec.material)), gripper.model_dump_json(), params.key(),
+            ]).encode()
+        ).hexdigest()
+
+        def make() -> tuple[Part, RankResult]:
+            part = make_part(mesh, name=spec.name, material=spec.material, materials=materials, pose=spec.pose, source=spec.file)
+            return part, rank_grasps(part, gripper, materials, finger_material=finger_material, params=params)
+
+        (part, ranking), hit = self.rankings.get_or_create(key, make)
+        return part, ranking, hit
+
+
+@functools.cache
+def default_preparer() -> Preparer:
+    """The process-wide :class:`Preparer` (used wherever none is handed over)."""
+    return Preparer()
 
 
 def grasp_params(cfg: DesignConfig, gripper: Gripper) -> GraspParams:
@@ -118,35 +169,22 @@ def grasp_params(cfg: DesignConfig, gripper: Gripper) -> GraspParams:
     )
 
 
-def prepare_part(spec: PartSpec, gripper: Gripper, materials: MaterialTable, finger_material: str, params: GraspParams) -> tuple[Part, RankResult, bool]:
-    """Stage 1-2 for one part, cached. Returns (part, ranking, cache_hit).
+def prepare_part(spec: PartSpec, gripper: Gripper, materials: MaterialTable, finger_material: str, params: GraspParams,
+                 *, preparer: Preparer | None = None) -> tuple[Part, RankResult, bool]:
+    """Stage 1-2 for one part, cached in ``preparer`` (default :func:`default_preparer`).
 
-    The cache key covers the mesh content, the pose, the part material and its friction with
-    the finger material, the whole gripper record and every grasp-stage parameter.
+    Returns (part, ranking, cache_hit). The cache key covers the mesh content, the pose, the part
+    material and its friction with the finger material, the whole gripper record and every
+    grasp-stage parameter.
     """
-    mesh = _spec_mesh(spec)
-    mu = materials.mu(finger_material, spec.material)
-    key = hashlib.sha256(
-        "|".join([
-            mesh_hash(mesh), str(spec.pose), spec.name, spec.material, finger_material, repr(mu),
-            repr(materials.material(spec.material)), gripper.model_dump_json(), params.key(),
-        ]).encode()
-    ).hexdigest()
-    hit = _CACHE.get(key)
-    if hit is not None:
-        _CACHE.move_to_end(key)
-        return hit[0], hit[1], True
-    part = make_part(mesh, name=spec.name, material=spec.material, materials=materials, pose=spec.pose, source=spec.file)
-    ranking = rank_grasps(part, gripper, materials, finger_material=finger_material, params=params)
-    _CACHE[key] = (part, ranking)
-    while len(_CACHE) > _CACHE_SIZE:
-        _CACHE.popitem(last=False)
-    return part, ranking, False
+    return (preparer or default_preparer()).prepare_part(spec, gripper, materials, finger_material, params)
 
 
-def prepare(cfg: DesignConfig, *, progress: Progress = _quiet) -> Prepared:
-    """Data arrangement and the grasp stage for every part of a job."""
+def prepare(cfg: DesignConfig, *, progress: Progress = _quiet, preparer: Preparer | None = None) -> Prepared:
+    """Data arrangement and the grasp stage for every part of a job (cached in ``preparer``,
+    default :func:`default_preparer`)."""
     t0 = time.perf_counter()
+    preparer = preparer or default_preparer()
     gripper = load_gripper(cfg.gripper)
     materials = load_materials()
     materials.material(cfg.finger_material)
@@ -154,7 +192,7 @@ def prepare(cfg: DesignConfig, *, progress: Progress = _quiet) -> Prepared:
     parts: dict[str, PreparedPart] = {}
     for spec in cfg.parts:
         progress(f"grasp stage: {spec.name}")
-        part, ranking, _ = prepare_part(spec, gripper, materials, cfg.finger_material, params)
+        part, ranking, _ = preparer.prepare_part(spec, gripper, materials, cfg.finger_material, params)
         parts[spec.name] = PreparedPart(spec, part, ranking)
     return Prepared(cfg, gripper, materials, parts, {"grasp_stage": time.perf_counter() - t0})
 
@@ -193,7 +231,7 @@ class PartDesign:
                     "Ap_own_mm2": float(pr.ap_before[jaw]), "As_own_mm2": float(pr.as_before[jaw]),
                     "advance_mm": float(pr.after[jaw].advance_mm), "n_nodes": int(pr.after[jaw].n_nodes),
                 }
-                for jaw in ("left", "right")
+                for jaw in JAWS
             }
             out["epsilon_initial"] = float(pr.epsilon_initial)
             out["epsilon_final"] = float(pr.epsilon_final)
@@ -226,7 +264,7 @@ class Design:
         """
         before = "; ".join(self.reasons) or "the design was not built"
         return {jaw: self.finger_errors.get(jaw, f"not designed: {before}")
-                for jaw in ("left", "right") if jaw not in self.fingers}
+                for jaw in JAWS if jaw not in self.fingers}
 
     def placed(self, name: str) -> dict[str, trimesh.Trimesh]:
         """Part ``name`` and the built fingers placed for its grasp, gripper frame of its own grasp, mm.
@@ -237,7 +275,7 @@ class Design:
         part_g = part_in_gripper_frame(self.prepared.parts[name].part.mesh, pd.grasp)
         out = {"part": part_g}
         if self.merged is not None:
-            for jaw, sgn in (("left", -1), ("right", 1)):
+            for jaw, sgn in JAWS.items():
                 if jaw not in self.fingers:
                     continue
                 f = self.fingers[jaw].mesh.copy()
@@ -310,6 +348,103 @@ def merge_params(prepared: Prepared, names: Sequence[str]) -> tuple[MergeParams,
     return first, per
 
 
+def _choose_grasps(prepared: Prepared, grasp_choice: Mapping[str, int] | None, reasons: list[str]) -> dict[str, PartDesign]:
+    """Grasp phase of :func:`build_design`: each part's chosen ranked grasp set (a reason appended
+    for a part without any). Raises ConfigError for an index out of range."""
+    choice = dict(grasp_choice or {})
+    parts: dict[str, PartDesign] = {}
+    for n in prepared.names:
+        pp = prepared.parts[n]
+        idx = int(choice.get(n, 0))
+        if not pp.ranking.grasps:
+            why = "; ".join(pp.ranking.reasons.values()) or "no feasible grasp set"
+            reasons.append(f"{n}: no feasible grasp set ({why})")
+            continue
+        if not 0 <= idx < len(pp.ranking.grasps):
+            raise ConfigError(f"grasp choice for {n!r} is {idx}, but it has {len(pp.ranking.grasps)} ranked grasp sets (0..{len(pp.ranking.grasps) - 1})")
+        parts[n] = PartDesign(n, pp.ranking.grasps[idx], idx, pp.ranking.contact, None, pp.part.mass_kg, _source(pp.spec), pp.part.notes)
+    return parts
+
+
+def _merge_phase(design: Design, order_left: Sequence[str] | None, order_right: Sequence[str] | None, progress: Progress) -> bool:
+    """Fingertips and merge phase: sets ``design.merged`` and ``design.order``; False (with a reason)
+    when the merge cannot be made."""
+    prepared, names = design.prepared, design.prepared.names
+    t = time.perf_counter()
+    progress("fingertips and merge")
+    base, per = merge_params(prepared, names)
+    meshes = {n: prepared.parts[n].part.mesh for n in names}
+    grasps = {n: design.parts[n].grasp for n in names}
+    try:
+        merged = merge(meshes, grasps, order_left, order_right, base, part_params=per)
+    except InfeasibleDesign as e:
+        design.reasons.append(f"merge: {e}")
+        design.timing_s["fingertips"] = time.perf_counter() - t
+        return False
+    design.merged = merged
+    design.order = {"left": list(merged.order_left), "right": list(merged.order_right)}
+    design.timing_s["fingertips"] = time.perf_counter() - t
+    return True
+
+
+def _bodies_phase(design: Design, progress: Progress) -> tuple[dict[str, trimesh.Trimesh], BodyParams]:
+    """Finger body phase: each jaw's finger, on its own (one that cannot be built does not stop the
+    other; its reason goes to ``design.finger_errors`` and ``design.reasons``).
+
+    Returns:
+        ``(parts_g, body_params)``: each part in the gripper frame of its own grasp (mm) and the
+        body parameters, for the clash phase.
+    """
+    assert design.merged is not None
+    merged, prepared = design.merged, design.prepared
+    t = time.perf_counter()
+    progress("finger bodies")
+    cfg = prepared.config
+    bp = BodyParams(thickness_mm=cfg.body.thickness_mm, clearance_mm=cfg.body.clearance_mm, open_clearance_mm=cfg.body.open_clearance_mm)
+    parts_g = {n: part_in_gripper_frame(prepared.parts[n].part.mesh, design.parts[n].grasp) for n in prepared.names}
+    mat = prepared.materials.material(cfg.finger_material)
+    for jaw in JAWS:
+        advances = {n: float(merged.parts[n].after[jaw].advance_mm) for n in prepared.names}
+        try:
+            design.fingers[jaw] = build_finger(merged.fingertip(jaw), jaw, parts_g, advances, prepared.gripper, mat, bp)
+        except InfeasibleDesign as e:
+            design.finger_errors[jaw] = str(e)
+            design.reasons.append(f"finger body: {e}")
+    design.timing_s["bodies"] = time.perf_counter() - t
+    return parts_g, bp
+
+
+def _clash_phase(design: Design, parts_g: Mapping[str, trimesh.Trimesh], bp: BodyParams, progress: Progress) -> None:
+    """Clash phase: each part's clash check with the built fingers (a reason for each collision)."""
+    assert design.merged is not None
+    t = time.perf_counter()
+    progress("clash check")
+    for n in design.prepared.names:
+        pr = design.merged.parts[n]
+        pd = design.parts[n]
+        pd.clash = clash_check(
+            design.fingers["left"], design.fingers["right"], parts_g[n],
+            float(pr.after["left"].advance_mm), float(pr.after["right"].advance_mm), table_z(pd.grasp),
+            open_clearance_mm=bp.open_clearance_mm,
+        )
+        if not pd.clash.collision_free:
+            design.reasons.append(f"{n}: collision ({'; '.join(pd.clash.details) or 'see clash'})")
+    design.timing_s["clash"] = time.perf_counter() - t
+
+
+def _contact_reasons(design: Design) -> list[str]:
+    """Parts the merged fingertips no longer hold: a fingertip that misses the part, or no force closure left."""
+    assert design.merged is not None
+    out: list[str] = []
+    for n in design.prepared.names:
+        after = design.merged.parts[n].after
+        if not np.isfinite(after["left"].advance_mm) or not np.isfinite(after["right"].advance_mm):
+            out.append(f"{n}: a fingertip does not touch the part after the merge")
+        elif design.merged.parts[n].epsilon_final <= 0:
+            out.append(f"{n}: no force closure left on the merged fingertips (epsilon_final 0)")
+    return out
+
+
 def build_design(
     prepared: Prepared,
     grasp_choice: Mapping[str, int] | None = None,
@@ -320,6 +455,8 @@ def build_design(
     progress: Progress = _quiet,
 ) -> Design:
     """Finger design stage for chosen grasp sets and subtraction orders.
+
+    Phases: the chosen grasps, fingertips and merge, finger bodies, clash check, contact checks.
 
     Args:
         prepared: output of :func:`prepare`.
@@ -334,75 +471,17 @@ def build_design(
     Raises:
         ConfigError: a grasp index out of range or an order that is not a permutation.
     """
-    timing: dict[str, float] = dict(prepared.timing_s)
-    names = prepared.names
-    choice = dict(grasp_choice or {})
     reasons: list[str] = []
-    parts: dict[str, PartDesign] = {}
-    for n in names:
-        pp = prepared.parts[n]
-        idx = int(choice.get(n, 0))
-        if not pp.ranking.grasps:
-            why = "; ".join(pp.ranking.reasons.values()) or "no feasible grasp set"
-            reasons.append(f"{n}: no feasible grasp set ({why})")
-            continue
-        if not 0 <= idx < len(pp.ranking.grasps):
-            raise ConfigError(f"grasp choice for {n!r} is {idx}, but it has {len(pp.ranking.grasps)} ranked grasp sets (0..{len(pp.ranking.grasps) - 1})")
-        parts[n] = PartDesign(n, pp.ranking.grasps[idx], idx, pp.ranking.contact, None, pp.part.mass_kg, _source(pp.spec), pp.part.notes)
-    design = Design(prepared, False, reasons, parts, timing_s=timing)
-    if reasons:
+    parts = _choose_grasps(prepared, grasp_choice, reasons)
+    design = Design(prepared, False, reasons, parts, timing_s=dict(prepared.timing_s))
+    if reasons or not _merge_phase(design, order_left, order_right, progress):
         return design
-
-    t = time.perf_counter()
-    progress("fingertips and merge")
-    base, per = merge_params(prepared, names)
-    meshes = {n: prepared.parts[n].part.mesh for n in names}
-    grasps = {n: parts[n].grasp for n in names}
-    try:
-        merged = merge(meshes, grasps, order_left, order_right, base, part_params=per)
-    except InfeasibleDesign as e:
-        reasons.append(f"merge: {e}")
-        timing["fingertips"] = time.perf_counter() - t
-        return design
-    design.merged = merged
-    design.order = {"left": list(merged.order_left), "right": list(merged.order_right)}
-    timing["fingertips"] = time.perf_counter() - t
-
-    t = time.perf_counter()
-    progress("finger bodies")
-    cfg = prepared.config
-    bp = BodyParams(thickness_mm=cfg.body.thickness_mm, clearance_mm=cfg.body.clearance_mm, open_clearance_mm=cfg.body.open_clearance_mm)
-    parts_g = {n: part_in_gripper_frame(meshes[n], grasps[n]) for n in names}
-    mat = prepared.materials.material(cfg.finger_material)
-    for jaw in ("left", "right"):  # each jaw on its own: one that cannot be built does not stop the other
-        advances = {n: float(merged.parts[n].after[jaw].advance_mm) for n in names}
-        try:
-            design.fingers[jaw] = build_finger(merged.fingertip(jaw), jaw, parts_g, advances, prepared.gripper, mat, bp)
-        except InfeasibleDesign as e:
-            design.finger_errors[jaw] = str(e)
-            reasons.append(f"finger body: {e}")
-    timing["bodies"] = time.perf_counter() - t
+    parts_g, bp = _bodies_phase(design, progress)
     if design.finger_errors:
         return design
-
     if clash:
-        t = time.perf_counter()
-        progress("clash check")
-        for n in names:
-            pr = merged.parts[n]
-            parts[n].clash = clash_check(
-                design.fingers["left"], design.fingers["right"], parts_g[n],
-                float(pr.after["left"].advance_mm), float(pr.after["right"].advance_mm), table_z(grasps[n]),
-                open_clearance_mm=bp.open_clearance_mm,
-            )
-            if not parts[n].clash.collision_free:
-                reasons.append(f"{n}: collision ({'; '.join(parts[n].clash.details) or 'see clash'})")
-        timing["clash"] = time.perf_counter() - t
-    for n in names:
-        if not np.isfinite(merged.parts[n].after["left"].advance_mm) or not np.isfinite(merged.parts[n].after["right"].advance_mm):
-            reasons.append(f"{n}: a fingertip does not touch the part after the merge")
-        elif merged.parts[n].epsilon_final <= 0:
-            reasons.append(f"{n}: no force closure left on the merged fingertips (epsilon_final 0)")
+        _clash_phase(design, parts_g, bp, progress)
+    reasons.extend(_contact_reasons(design))
     design.feasible = not reasons
     return design
 
@@ -412,59 +491,47 @@ def baseline_choices(prepared: Prepared) -> tuple[dict[str, int], None, None]:
     return {n: 0 for n in prepared.names}, None, None
 
 
-def run_design(cfg: DesignConfig, *, progress: Progress = _quiet, clash: bool = True) -> Design:
-    """Prepare and build a job with its configured (or the paper's) decisions."""
+def run_design(cfg: DesignConfig, *, progress: Progress = _quiet, clash: bool = True,
+               preparer: Preparer | None = None) -> Design:
+    """Prepare (cached in ``preparer``, default :func:`default_preparer`) and build a job with its
+    configured (or the paper's) decisions."""
     t0 = time.perf_counter()
-    prepared = prepare(cfg, progress=progress)
+    prepared = prepare(cfg, progress=progress, preparer=preparer)
     choice = {n: cfg.grasp_choice.get(n, 0) for n in prepared.names}
     design = build_design(prepared, choice, cfg.order.left, cfg.order.right, clash=clash, progress=progress)
     design.timing_s["total"] = time.perf_counter() - t0
     return design
 
 
-__all__ = [
-    "Design", "PartDesign", "Prepared", "PreparedPart", "baseline_choices", "build_design", "cache_info",
-    "clear_cache", "grasp_params", "merge_params", "paper_order", "prepare", "prepare_part", "run_design",
-]
 
 
 # ----------------------------------------------------------------------------- simulated pick
 
 
-def pick_setup(design: Design, name: str, *, contact_margin_mm: float = 4.0):
+def pick_setup(design: Design, name: str, *, contact_margin_mm: float = 4.0) -> PickSetup:
     """The :class:`gafd.sim.PickSetup` of part ``name`` in a built design.
 
-    The fingers carry :class:`gafd.sim.FingerCollision` recipes: each finger is decomposed once
-    at its design position (shared by every part), finely only where a part can reach (the boxes
-    of all the design's parts at their grasps, plus ``contact_margin_mm``), and shifted by the
-    part's advance.
+    Built by :func:`gafd.pick_setup.pick_setups`: each finger is decomposed once at its design
+    position (shared by every part), finely only where a part can reach (the boxes of all the
+    design's parts at their grasps, plus ``contact_margin_mm``), and shifted by the part's advance.
     """
-    from gafd.sim import FingerCollision, PickSetup, contact_zone
-
     if design.merged is None or not design.fingers:
         raise InfeasibleDesign(f"{name}: the design has no fingers to simulate ({'; '.join(design.reasons)})")
-    placed = design.placed(name)
-    pp = design.prepared.parts[name]
+    parts = [
+        PickPart(
+            name=n, mesh=design.prepared.parts[n].part.mesh, mass_kg=design.prepared.parts[n].part.mass_kg,
+            grasp_frame=pd.grasp.gripper_frame(), mesh_gripper=part_in_gripper_frame(design.prepared.parts[n].part.mesh, pd.grasp),
+            advance_mm={jaw: float(design.merged.parts[n].after[jaw].advance_mm) for jaw in JAWS},
+            friction=design.prepared.parts[n].ranking.contact.mu,
+        )
+        for n, pd in design.parts.items()
+    ]
     g = design.prepared.gripper
-    coll = {}
-    for jaw, sgn in (("left", -1), ("right", 1)):
-        bounds = []
-        for n in design.parts:
-            b = part_in_gripper_frame(design.prepared.parts[n].part.mesh, design.parts[n].grasp).bounds.copy()
-            b[:, 0] += sgn * float(design.merged.parts[n].after[jaw].advance_mm)  # into the design frame
-            bounds.append(b)
-        cx, tz = contact_zone(sgn, bounds, contact_margin_mm)
-        shift = -sgn * float(design.merged.parts[name].after[jaw].advance_mm)
-        coll[jaw] = FingerCollision(design.fingers[jaw].mesh, sgn, shift, cx, tz)
-    return PickSetup(
-        part_mesh=pp.part.mesh, part_mass_kg=pp.part.mass_kg,
-        finger_left=placed["finger_left"], finger_right=placed["finger_right"],
-        grasp_frame=design.parts[name].grasp.gripper_frame(),
-        open_clearance_mm=design.prepared.config.body.open_clearance_mm,
-        grip_force_N=g.grip_force.default_N, stroke_mm=g.stroke_mm,
-        friction=pp.ranking.contact.mu, part_name=name,
-        collision_left=coll["left"], collision_right=coll["right"],
-    )
+    return pick_setups(
+        {jaw: f.mesh for jaw, f in design.fingers.items()}, parts,
+        open_clearance_mm=design.prepared.config.body.open_clearance_mm, grip_force_N=g.grip_force.default_N,
+        stroke_mm=g.stroke_mm, contact_margin_mm=contact_margin_mm, names=(name,),
+    )[name]
 
 
 def simulate_design(
