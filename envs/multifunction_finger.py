@@ -29,7 +29,7 @@ from gafd.design_config import DesignConfig
 from gafd.errors import ConfigError, GafdError
 from gafd.export import write_design
 from gafd.multifunction import paper_order
-from gafd.pipeline import Design, Prepared, build_design, prepare, simulate_design
+from gafd.pipeline import Design, Prepared, Preparer, build_design, prepare, simulate_design
 from gafd.report import design_markdown
 
 from envs.cache import EnvCache, LoadedTask, Outcome, default_env_cache
@@ -237,7 +237,7 @@ class MultiFunctionFingerEnv(gym.Env):
         render_mode: str | None = None,
         cache: EnvCache | None = None,
         design_cache_size: int | None = None,
-        preparer: Any = None,
+        preparer: Preparer | None = None,
     ) -> None:
         if not (isinstance(max_parts, (int, np.integer)) and 1 <= int(max_parts) <= 8):
             raise ConfigError(f"max_parts must be an integer in 1..8 (a design has at most 8 parts), got {max_parts!r}")
@@ -390,9 +390,8 @@ class MultiFunctionFingerEnv(gym.Env):
     # ------------------------------------------------------------------ task preparation
 
     def _prepare(self, cfg: DesignConfig) -> Prepared:
-        # The one call of the pipeline's stages 1-2. TODO(issue 12, lead): once engineer A's
-        # gafd.pipeline.Preparer is merged, pass it on: prepare(cfg, preparer=self.preparer).
-        return prepare(cfg)
+        # the one call of the pipeline's stages 1-2 (cached in the preparer this env was handed)
+        return prepare(cfg, preparer=self.preparer)
 
     def _load_task(self, cfg: DesignConfig) -> LoadedTask:
         if len(cfg.parts) > self.max_parts:
