@@ -21,6 +21,7 @@ import dataclasses
 import json
 import math
 import os
+import tempfile
 import time
 import warnings
 
@@ -48,7 +49,8 @@ from gafd.sim import (
     simulate_pick,
 )
 from gafd.sim import geometry as geometry_mod
-from gafd.sim.geometry import merge_pieces
+from gafd.sim.coacd_runner import CoacdRunner, coacd_timeout_s
+from gafd.sim.geometry import GeometryBuilder, merge_pieces
 from gafd.sim.scene import mesh_geoms_xml
 
 R_BALL = 20.0
@@ -219,7 +221,7 @@ def test_geometry_cache_hit_and_atomic_write(tmp_path, monkeypatch):
         replaced.append((str(src), str(dst)))
         return real_replace(src, dst)
 
-    monkeypatch.setattr(geometry_mod.os, "replace", spy)
+    monkeypatch.setattr(os, "replace", spy)
     t0 = time.perf_counter()
     cold = collision_geometry(left)
     t_cold = time.perf_counter() - t0
@@ -372,7 +374,7 @@ def test_read_only_cache_folder_warns_once(cavity_entry, tmp_path, monkeypatch):
     def refused(*a, **k):
         raise PermissionError(errno.EACCES, "Permission denied", str(folder))
 
-    monkeypatch.setattr(geometry_mod.tempfile, "mkstemp", refused)
+    monkeypatch.setattr(tempfile, "mkstemp", refused)
     other, _ = _cavity_fingers(depth=2.5)
     third, _ = _cavity_fingers(depth=1.0)
     with warnings.catch_warnings(record=True) as rec:
@@ -529,12 +531,15 @@ def test_coacd_in_the_helper_process_gives_the_in_process_pieces(monkeypatch):
     m = _cavity_block()
     s = geometry_mod.DecompositionSettings()
     thr = s.threshold_for(m)
-    monkeypatch.setenv("GAFD_COACD_TIMEOUT_S", "0")
-    inproc = geometry_mod._run_coacd(m, s, thr)
-    monkeypatch.setenv("GAFD_COACD_TIMEOUT_S", "60")
-    n0 = len(geometry_mod.COACD_FALLBACKS)
-    helper = geometry_mod._run_coacd(m, s, thr)
-    assert len(geometry_mod.COACD_FALLBACKS) == n0 and len(helper) == len(inproc) > 1
+    runner = CoacdRunner()
+    try:
+        monkeypatch.setenv("GAFD_COACD_TIMEOUT_S", "0")
+        inproc = runner.decompose(m, s, thr)
+        monkeypatch.setenv("GAFD_COACD_TIMEOUT_S", "60")
+        helper = runner.decompose(m, s, thr)
+    finally:
+        runner.close()
+    assert len(runner.fallbacks()) == 0 and len(helper) == len(inproc) > 1
     for a, b in zip(inproc, helper):
         np.testing.assert_allclose(a, b)
 
@@ -542,16 +547,47 @@ def test_coacd_in_the_helper_process_gives_the_in_process_pieces(monkeypatch):
 def test_coacd_past_its_time_limit_falls_back_with_a_warning(monkeypatch):
     m = _cavity_block()
     s = geometry_mod.DecompositionSettings()
-    monkeypatch.setenv("GAFD_COACD_TIMEOUT_S", "0.000001")
-    n0 = len(geometry_mod.COACD_FALLBACKS)
-    with pytest.warns(UserWarning, match="GAFD_COACD_TIMEOUT_S"):
-        pieces = geometry_mod._run_coacd(m, s, s.threshold_for(m))
-    assert len(geometry_mod.COACD_FALLBACKS) == n0 + 1
-    assert geometry_mod.COACD_FALLBACKS[-1]["used"] == "the component's convex hull"
-    assert len(pieces) == 1 and len(pieces[0]) >= 4  # the hull, not a hang
-    # the helper is killed on a timeout and a fresh one serves the next call
-    monkeypatch.setenv("GAFD_COACD_TIMEOUT_S", "60")
-    assert len(geometry_mod._run_coacd(m, s, s.threshold_for(m))) > 1
+    runner = CoacdRunner()
+    try:
+        monkeypatch.setenv("GAFD_COACD_TIMEOUT_S", "0.000001")
+        with pytest.warns(UserWarning, match="GAFD_COACD_TIMEOUT_S"):
+            pieces = runner.decompose(m, s, s.threshold_for(m))
+        assert len(runner.fallbacks()) == 1 and runner.n_fallbacks == 1
+        assert runner.fallbacks()[-1]["used"] == "the component's convex hull"
+        assert len(pieces) == 1 and len(pieces[0]) >= 4  # the hull, not a hang
+        # the helper is killed on a timeout and a fresh one serves the next call
+        monkeypatch.setenv("GAFD_COACD_TIMEOUT_S", "60")
+        assert len(runner.decompose(m, s, s.threshold_for(m))) > 1
+    finally:
+        runner.close()
     monkeypatch.setenv("GAFD_COACD_TIMEOUT_S", "soon")
     with pytest.raises(ConfigError, match="GAFD_COACD_TIMEOUT_S"):
-        geometry_mod.coacd_timeout_s()
+        coacd_timeout_s()
+
+
+def test_coacd_fallback_records_are_bounded(monkeypatch):
+    m = _cavity_block()
+    s = geometry_mod.DecompositionSettings()
+    runner = CoacdRunner(max_fallbacks=1)
+    monkeypatch.setenv("GAFD_COACD_TIMEOUT_S", "0.000001")
+    try:
+        with pytest.warns(UserWarning, match="GAFD_COACD_TIMEOUT_S"):
+            for _ in range(2):
+                runner.decompose(m, s, s.threshold_for(m))
+    finally:
+        runner.close()
+    assert runner.n_fallbacks == 2 and len(runner.fallbacks()) == 1
+
+
+def test_geometry_builder_memo_is_bounded_and_owned(tmp_path, monkeypatch):
+    monkeypatch.setenv("GAFD_CACHE", str(tmp_path))
+    builder = GeometryBuilder(memo_size=1)
+    a = trimesh.creation.box(extents=[10.0, 10.0, 10.0])
+    b = trimesh.creation.box(extents=[12.0, 10.0, 10.0])
+    ga = builder.collision_geometry(a)
+    assert not ga.cache_hit and builder.collision_geometry(a).cache_hit
+    builder.collision_geometry(b)  # evicts a
+    st = builder.stats()
+    assert st.size == 1 and st.maxsize == 1 and st.evictions == 1
+    assert not builder.collision_geometry(a).cache_hit  # a hull: rebuilt, not on disk
+    assert not collision_geometry(a, builder=GeometryBuilder()).cache_hit  # another builder, its own memo

@@ -9,7 +9,8 @@ Public API::
     collision_geometry, DecompositionSettings  # convex pieces that keep cavities (disk-cached)
 
 MuJoCo collides a mesh as its convex hull, so fingers and non-convex parts are collided as convex
-pieces that keep their cavities, cached by content hash (see :mod:`gafd.sim.geometry`): a
+pieces that keep their cavities, cached by content hash (see :mod:`gafd.sim.geometry`, the
+choice; :mod:`gafd.sim.pieces`, :mod:`gafd.sim.coacd_runner`, :mod:`gafd.sim.diskcache`): a
 designed finger (:class:`FingerCollision`, from :func:`gafd.pipeline.pick_setup` or
 :mod:`gafd.validate`) finely only where the design's parts reach (an exact height-field
 decomposition of the fingertip), the rest coarsely; a part as its hull, exactly as an extrusion,
@@ -28,10 +29,12 @@ _os.environ.setdefault("MUJOCO_GL", "egl")
 from gafd.sim.geometry import (  # noqa: E402
     ConvexPieces,
     DecompositionSettings,
+    GeometryBuilder,
     cache_dir,
     cache_key,
     clear_memory_cache,
     collision_geometry,
+    default_geometry_builder,
     finger_geometry,
     is_convex,
     part_geometry,
@@ -44,6 +47,7 @@ __all__ = [
     "ConvexPieces",
     "DecompositionSettings",
     "FingerCollision",
+    "GeometryBuilder",
     "PickProtocol",
     "PickResult",
     "PickScene",
@@ -56,6 +60,7 @@ __all__ = [
     "clear_memory_cache",
     "collision_geometry",
     "contact_zone",
+    "default_geometry_builder",
     "finger_geometry",
     "is_convex",
     "part_geometry",

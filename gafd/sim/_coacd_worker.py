@@ -1,4 +1,4 @@
-"""CoACD helper process (see :func:`gafd.sim.geometry._coacd_bounded`); run as a script.
+"""CoACD helper process (see :class:`gafd.sim.coacd_runner.CoacdRunner`); run as a script.
 
 Protocol on stdin / stdout: each message is an 8-byte little-endian length and a pickle. A
 request is ``(vertices, faces, kwargs)``; the answer is ``("ok", [(vertices, faces), ...])`` or

@@ -1,0 +1,461 @@
+"""Convex-piece builders: hull, exact prism, height field, merge, and the finger's cut planes.
+
+MuJoCo collides a mesh geom as its convex hull, so a body with a cavity is collided as a list of
+convex pieces, each a ``(V_i, 3)`` float64 vertex array (the piece is the hull of its vertices).
+The builders here are exact or bounded by a tolerance and need no cache:
+
+* :func:`is_convex` / :func:`convex_pieces_of_hull`: a convex mesh is one piece, its hull;
+* :func:`prism_pieces`: the exact decomposition of an extrusion (gear, rack, bracket);
+* :func:`heightfield_pieces`: a solid that is a height field over a plane (a fingertip cut
+  behind its deepest imprint), within a tolerance;
+* :func:`merge_pieces`: caps the number of pieces of any decomposition;
+* :func:`split_finger`: cuts a finger into its contact region and the rest.
+
+Which builder serves which mesh is chosen in :mod:`gafd.sim.geometry`. All lengths are mm.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+
+from gafd.grasp_set import JAWS
+
+__all__ = [
+    "convex_pieces_of_hull",
+    "heightfield_pieces",
+    "is_convex",
+    "merge_pieces",
+    "prism_pieces",
+    "split_finger",
+]
+
+
+def is_convex(mesh: trimesh.Trimesh, rtol: float = 0.01, tol_mm: float | None = 0.4) -> bool:
+    """Whether ``mesh`` may collide as its convex hull.
+
+    True when its volume is within ``rtol`` of its hull's volume AND either trimesh finds every
+    edge convex (``mesh.is_convex``) or no point of the hull's surface lies farther than
+    ``tol_mm`` from the mesh (checked on ~2000 evenly spread samples, deterministic). The second
+    test catches small cavities on large meshes (a 2 mm deep cavity in a 100 mm finger changes
+    the volume by < 1 %).
+
+    Args:
+        mesh: closed triangle mesh, mm.
+        rtol: relative volume tolerance.
+        tol_mm: largest allowed gap between hull and mesh, mm; ``None`` skips the sampling
+            (then only trimesh's exact edge test can say True).
+    """
+    hull = mesh.convex_hull
+    hull_volume = float(hull.volume)
+    if hull_volume <= 0.0:
+        return False
+    if abs(hull_volume - abs(float(mesh.volume))) > rtol * hull_volume:
+        return False
+    if mesh.is_convex:
+        return True
+    if tol_mm is None:
+        return False
+    pts, _ = trimesh.sample.sample_surface_even(hull, 2000, seed=0)
+    pts = np.concatenate([np.asarray(pts), hull.triangles_center, hull.vertices])
+    _, dist, _ = trimesh.proximity.closest_point(mesh, pts)
+    return bool(np.max(dist) <= tol_mm)
+
+
+def convex_pieces_of_hull(mesh: trimesh.Trimesh) -> list[np.ndarray]:
+    """One piece: the vertices of ``mesh``'s convex hull, ``[(V, 3)]``, mm."""
+    return [np.asarray(mesh.convex_hull.vertices, dtype=np.float64).copy()]
+
+
+def _hull_volume(points: np.ndarray) -> float:
+    """Volume of the convex hull of (n, 3) points (0 when degenerate)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        return float(ConvexHull(points).volume)
+    except (QhullError, ValueError):
+        return 0.0
+
+
+def _hull_vertices(points: np.ndarray) -> np.ndarray:
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        return np.asarray(points[ConvexHull(points).vertices], dtype=np.float64)
+    except (QhullError, ValueError):
+        return np.asarray(points, dtype=np.float64)
+
+
+def merge_pieces(pieces: list[np.ndarray], max_pieces: int) -> list[np.ndarray]:
+    """Cap the number of convex pieces by merging neighbours (greedy, deterministic).
+
+    While there are more than ``max_pieces`` pieces, the pair of pieces whose axis-aligned boxes
+    touch (or, failing that, any pair) and whose merged convex hull adds the least volume over
+    the two pieces' own hulls is replaced by that hull. Merging fills the space between the two
+    pieces, so it costs fidelity where it adds volume: it is a safety cap, not the way to get few
+    pieces (set the tolerance instead).
+
+    Args:
+        pieces: list of (V_i, 3) vertex arrays, mm.
+        max_pieces: largest number of pieces to return (>= 1).
+
+    Returns:
+        The merged list (the input order of the untouched pieces kept; merged pieces replace
+        the lower index of the pair).
+    """
+    pieces = [np.asarray(p, dtype=np.float64) for p in pieces]
+    if len(pieces) <= max_pieces:
+        return pieces
+    vols = [_hull_volume(p) for p in pieces]
+    lo = np.array([p.min(axis=0) for p in pieces])
+    hi = np.array([p.max(axis=0) for p in pieces])
+    scale = float(np.max(hi.max(axis=0) - lo.min(axis=0)))
+    gap = 1e-3 * scale
+    alive = list(range(len(pieces)))
+    cost: dict[tuple[int, int], float] = {}
+
+    def touch(i: int, j: int) -> bool:
+        return bool(np.all(lo[i] <= hi[j] + gap) and np.all(lo[j] <= hi[i] + gap))
+
+    def pair_cost(i: int, j: int) -> float:
+        return _hull_volume(np.concatenate([pieces[i], pieces[j]])) - vols[i] - vols[j]
+
+    for a in range(len(alive)):
+        for b in range(a + 1, len(alive)):
+            i, j = alive[a], alive[b]
+            if touch(i, j):
+                cost[(i, j)] = pair_cost(i, j)
+    while len(alive) > max_pieces:
+        if not cost:  # nothing touches: merge the closest pair of centres
+            c = {i: 0.5 * (lo[i] + hi[i]) for i in alive}
+            best = min(((i, j) for a, i in enumerate(alive) for j in alive[a + 1:]),
+                       key=lambda ij: (float(np.linalg.norm(c[ij[0]] - c[ij[1]])), ij))
+        else:
+            best = min(cost, key=lambda ij: (cost[ij], ij))
+        i, j = best
+        merged = _hull_vertices(np.concatenate([pieces[i], pieces[j]]))
+        pieces[i] = merged
+        vols[i] = _hull_volume(merged)
+        lo[i], hi[i] = merged.min(axis=0), merged.max(axis=0)
+        alive.remove(j)
+        cost = {k: v for k, v in cost.items() if i not in k and j not in k}
+        for k in alive:
+            if k != i and touch(i, k):
+                cost[(min(i, k), max(i, k))] = pair_cost(min(i, k), max(i, k))
+    return [pieces[i] for i in alive]
+
+
+def _area2(points: np.ndarray) -> float:
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        return float(ConvexHull(points).volume)
+    except (QhullError, ValueError):
+        return 0.0
+
+
+def prism_pieces(mesh: trimesh.Trimesh, *, angle_tol: float = 1e-4, max_candidates: int = 8) -> list[np.ndarray] | None:
+    """Exact convex decomposition of an extrusion (a prism over any polygon, holes allowed).
+
+    A mesh is an extrusion along a unit axis ``a`` when every face normal is parallel to ``a``
+    (the two caps) or perpendicular to it (the walls) and every vertex lies on one of the two cap
+    planes. Candidate axes are the normals of the largest faces. The top cap's triangles are
+    merged greedily into convex polygons (two neighbouring polygons are merged when the convex
+    hull of their union has their summed area, i.e. the union is convex; longest shared edges
+    first, in the manner of Hertel-Mehlhorn); each polygon extruded between the caps is one
+    piece. The pieces tile the solid exactly: gear teeth, slots and bores are kept.
+
+    Returns:
+        The pieces ((V_i, 3) vertex arrays, mm), or ``None`` when the mesh is not an extrusion
+        (or the pieces' volume does not match the mesh's within 0.1 %).
+    """
+    n = np.asarray(mesh.face_normals, dtype=float)
+    areas = np.asarray(mesh.area_faces, dtype=float)
+    V = np.asarray(mesh.vertices, dtype=float)
+    ext = float(np.max(mesh.extents))
+    if len(n) < 8 or ext <= 0:
+        return None
+    cands: list[np.ndarray] = []
+    for i in np.argsort(-areas, kind="stable"):
+        a = n[i]
+        if not np.all(np.isfinite(a)) or abs(np.linalg.norm(a) - 1.0) > 1e-3:
+            continue
+        if any(abs(float(a @ c)) > 1.0 - angle_tol for c in cands):
+            continue
+        cands.append(a)
+        if len(cands) >= max_candidates:
+            break
+    for a in cands:
+        d = n @ a
+        cap = np.abs(d) > 1.0 - angle_tol
+        if not np.all(cap | (np.abs(d) < angle_tol)):
+            continue
+        h = V @ a
+        h0, h1 = float(h.min()), float(h.max())
+        tol = 1e-4 * ext
+        if h1 - h0 <= tol or not np.all((np.abs(h - h0) < tol) | (np.abs(h - h1) < tol)):
+            continue
+        top = np.nonzero(cap & (d > 0))[0]
+        if len(top) == 0:
+            continue
+        # a basis of the cap plane
+        e1 = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(a, e1)
+        tri = mesh.faces[top]
+        uv = np.stack([V @ e1, V @ e2], axis=1)
+        # shared vertices by rounded position (STL files repeat vertices)
+        key = np.round(uv[tri.ravel()] / (1e-6 * ext)).astype(np.int64)
+        _, vid = np.unique(key, axis=0, return_inverse=True)
+        vid = vid.reshape(-1, 3)
+        pts = uv[tri.ravel()].reshape(-1, 3, 2)
+        d1, d2 = pts[:, 1] - pts[:, 0], pts[:, 2] - pts[:, 0]
+        tri_area = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+        keep = tri_area > 1e-12 * ext * ext
+        edges: dict[tuple[int, int], list[int]] = {}
+        for t in np.nonzero(keep)[0]:
+            for k in range(3):
+                e = (int(vid[t, k]), int(vid[t, (k + 1) % 3]))
+                edges.setdefault((min(e), max(e)), []).append(int(t))
+        vuv = np.zeros((int(vid.max()) + 1, 2))
+        vuv[vid.ravel()] = pts.reshape(-1, 2)
+        pairs = []
+        for (p, q), ts in edges.items():
+            if len(ts) == 2:
+                L = float(np.linalg.norm(vuv[p] - vuv[q]))
+                pairs.append((-L, p, q, ts[0], ts[1]))
+        pairs.sort()
+        parent = {int(t): int(t) for t in np.nonzero(keep)[0]}
+        poly_pts = {t: pts[t] for t in parent}
+        poly_area = {t: float(tri_area[t]) for t in parent}
+
+        def find(t: int) -> int:
+            while parent[t] != t:
+                parent[t] = parent[parent[t]]
+                t = parent[t]
+            return t
+
+        changed = True
+        while changed:
+            changed = False
+            for _, _, _, t1, t2 in pairs:
+                r1, r2 = find(t1), find(t2)
+                if r1 == r2:
+                    continue
+                union = np.concatenate([poly_pts[r1], poly_pts[r2]])
+                A = poly_area[r1] + poly_area[r2]
+                if _area2(union) <= A * (1.0 + 1e-9) + 1e-12 * ext * ext:
+                    r, o = min(r1, r2), max(r1, r2)
+                    parent[o] = r
+                    poly_pts[r] = union
+                    poly_area[r] = A
+                    del poly_pts[o], poly_area[o]
+                    changed = True
+        pieces = []
+        for r in sorted(poly_pts):
+            q = np.unique(np.round(poly_pts[r], 12), axis=0)
+            base = q[:, :1] * e1 + q[:, 1:2] * e2
+            pieces.append(np.concatenate([base + h0 * a, base + h1 * a]))
+        vol = sum(poly_area.values()) * (h1 - h0)
+        if abs(vol - abs(float(mesh.volume))) > 1e-3 * abs(float(mesh.volume)):
+            continue
+        return pieces
+    return None
+
+
+def heightfield_pieces(
+    mesh: trimesh.Trimesh,
+    axis_sign: float,
+    base: float,
+    tolerance_mm: float,
+    *,
+    min_patch_mm: float = 1.0,
+) -> list[np.ndarray] | None:
+    """Convex pieces of a height-field solid over the plane ``x = base`` (exact up to a tolerance).
+
+    The solid must be ``{p: base <= s x_p <= s x_top(y, z)}`` with ``s = axis_sign`` (+1: it rises
+    toward +x, the left finger's part side; -1: toward -x): every face that faces ``-s x`` lies
+    on the base plane, and the prisms under the faces that face ``+s x`` add up to its volume
+    (else ``None``: not a height field). A fingertip cut at a plane behind its deepest imprint is
+    one. Its (y, z) footprint is split recursively into rectangles; the piece of a rectangle is
+    the convex hull of its top faces (assigned by centroid) and their projections on the base.
+    A rectangle is split again while that hull lies more than ``tolerance_mm`` outside the solid
+    anywhere over its footprint (checked at the surface vertices: the height of the hull above
+    the surface, or beside a cliff of the surface the distance to the solid, from ~0.1 mm
+    surface samples) and it is larger than ``min_patch_mm``. Each split is taken, among cuts at
+    1/4, 1/2, 3/4 of either side and along the surface's cliffs (steep faces), where the two
+    halves' hulls waste the least volume. A spherical imprint of radius R needs patches of
+    about ``sqrt(8 R tolerance)`` (a 2 mm ball cavity, R = 20 mm: ~9 pieces at 0.4 mm); the
+    case-study fingertips (ball cavity plus rack-tooth slots) take 5-37 pieces.
+
+    Returns:
+        List of (V_i, 3) vertex arrays (hull vertices, mm), or ``None``.
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    V = np.asarray(mesh.vertices, dtype=float)
+    Fc = np.asarray(mesh.faces)
+    nx = np.asarray(mesh.face_normals, dtype=float)[:, 0] * axis_sign
+    h_all = axis_sign * V[:, 0]
+    scale = float(np.max(mesh.extents))
+    eps = 1e-6 * max(scale, 1.0)
+    down = nx < -1e-6
+    if np.any(down) and np.max(np.abs(h_all[Fc[down]] - axis_sign * base)) > 1e-4 * max(scale, 1.0):
+        return None
+    up = np.nonzero(nx > 1e-6)[0]
+    if len(up) == 0:
+        return None
+    tri = V[Fc[up]]  # (m, 3, 3)
+    h = axis_sign * tri[:, :, 0]  # (m, 3)
+    hb = axis_sign * base
+    yz = tri[:, :, 1:]
+    e1, e2 = yz[:, 1] - yz[:, 0], yz[:, 2] - yz[:, 0]
+    area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    vol = float(np.sum(area * (h.mean(axis=1) - hb)))
+    if abs(vol - abs(float(mesh.volume))) > 5e-3 * abs(float(mesh.volume)):
+        return None
+    cen = yz.mean(axis=1)
+    # surface vertices to check (unique), in (h, y, z)
+    sv = np.unique(np.concatenate([h.reshape(-1, 1), yz.reshape(-1, 2)], axis=1).round(9), axis=0)
+
+    pieces: list[np.ndarray] = []
+    _tree: list = []
+
+    def tree():
+        """KD-tree of points sampled on the surface (~0.1 mm apart), built on first use."""
+        if not _tree:
+            from scipy.spatial import cKDTree
+
+            n = int(min(200_000, max(1000, float(mesh.area) / 0.01)))
+            pts, _ = trimesh.sample.sample_surface(mesh, n, seed=0)
+            _tree.append(cKDTree(np.concatenate([np.asarray(pts), V])))
+        return _tree[0]
+
+    def piece_of(idx: np.ndarray):
+        top = np.concatenate([h[idx].reshape(-1, 1), yz[idx].reshape(-1, 2)], axis=1)
+        bot = top.copy()
+        bot[:, 0] = hb
+        pts = np.unique(np.concatenate([top, bot]).round(9), axis=0)
+        try:
+            hull = ConvexHull(pts)
+        except (QhullError, ValueError):
+            return None, 0.0
+        P = pts[hull.vertices]
+        eq = hull.equations  # (a_h, a_y, a_z, e): inside when <= 0
+        upper = eq[eq[:, 0] > 1e-9]
+        lo, hi = pts[:, 1:].min(axis=0), pts[:, 1:].max(axis=0)
+        m = np.all((sv[:, 1:] >= lo - eps) & (sv[:, 1:] <= hi + eps), axis=1)
+        q = sv[m]
+        if len(q) == 0 or len(upper) == 0:
+            return P, 0.0
+        # points inside the footprint: the hull's vertical extent at (y, z) is non-empty
+        lower = eq[eq[:, 0] < -1e-9]
+        side = eq[np.abs(eq[:, 0]) <= 1e-9]
+        inside = np.ones(len(q), dtype=bool)
+        if len(side):
+            inside &= np.all(q[:, 1:] @ side[:, 1:3].T + side[:, 3] <= eps, axis=1)
+        top_h = np.min(-(q[:, 1:] @ upper[:, 1:3].T + upper[:, 3]) / upper[:, 0], axis=1)
+        if len(lower):
+            bot_h = np.max(-(q[:, 1:] @ lower[:, 1:3].T + lower[:, 3]) / lower[:, 0], axis=1)
+            inside &= bot_h <= top_h + eps
+        gap = (top_h - q[:, 0])[inside]
+        if not len(gap):
+            return P, 0.0
+        far = gap > tolerance_mm
+        if np.any(far):  # beside a cliff the hull may be close to the solid sideways
+            qi = q[inside][far]
+            pts3 = np.column_stack([axis_sign * top_h[inside][far], qi[:, 1], qi[:, 2]])
+            dist, _ = tree().query(pts3)
+            gap[far] = np.minimum(gap[far], dist)
+        return P, float(gap.max())
+
+    prism_vol = area * (h.mean(axis=1) - hb)
+    steep = nx[up] < 0.5  # faces of a cliff (more than 60 deg from the surface's axis)
+
+    def excess(idx: np.ndarray) -> float:
+        top = np.concatenate([h[idx].reshape(-1, 1), yz[idx].reshape(-1, 2)], axis=1)
+        bot = top.copy()
+        bot[:, 0] = hb
+        try:
+            return float(ConvexHull(np.concatenate([top, bot])).volume) - float(prism_vol[idx].sum())
+        except (QhullError, ValueError):
+            return 0.0
+
+    def rec(idx: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+        P, err = piece_of(idx)
+        size = hi - lo
+        if P is None:
+            return
+        if err <= tolerance_mm or len(idx) <= 1 or np.max(size) <= min_patch_mm:
+            pieces.append(P)
+            return
+        # split where the two halves' hulls waste the least volume (cliffs of an imprint
+        # are found this way), among a few cuts along y and z
+        best = None
+        st = idx[steep[idx]]
+        for k in (0, 1):
+            if size[k] <= min_patch_mm:
+                continue
+            cuts = list(lo[k] + np.array([0.25, 0.5, 0.75]) * size[k])
+            if len(st):  # cliffs of the surface: cut along them
+                c = np.unique(np.round(cen[st, k], 3))
+                c = c[(c > lo[k] + 0.05 * size[k]) & (c < hi[k] - 0.05 * size[k])]
+                if len(c) > 12:
+                    c = c[np.linspace(0, len(c) - 1, 12).astype(int)]
+                cuts.extend(c.tolist())
+            for cut in cuts:
+                a, b = idx[cen[idx, k] < cut], idx[cen[idx, k] >= cut]
+                if len(a) == 0 or len(b) == 0:
+                    continue
+                cost = excess(a) + excess(b)
+                if best is None or cost < best[0] - 1e-12:
+                    best = (cost, k, cut, a, b)
+        if best is None:
+            pieces.append(P)
+            return
+        _, k, cut, a, b = best
+        hi1, lo2 = hi.copy(), lo.copy()
+        hi1[k] = cut
+        lo2[k] = cut
+        rec(a, lo, hi1)
+        rec(b, lo2, hi)
+
+    all_idx = np.arange(len(up))
+    rec(all_idx, cen.min(axis=0), cen.max(axis=0))
+    return [np.column_stack([axis_sign * P[:, 0], P[:, 1], P[:, 2]]) for P in pieces]
+
+
+def split_finger(
+    mesh: trimesh.Trimesh, jaw: int, contact_x_mm: float, top_z_mm: float | None
+) -> dict[str, trimesh.Trimesh]:
+    """Cut a finger into its contact region and the rest, by two planes (exact, manifold3d).
+
+    Regions (empty ones are left out):
+
+    * ``"top"``: ``z > top_z_mm`` (mounting plate, upper body); skipped when ``top_z_mm`` is None;
+    * ``"front"``: ``z < top_z_mm`` and on the part's side of ``x = contact_x_mm`` (left finger,
+      ``jaw = JAWS["left"]`` = -1: ``x > contact_x_mm``; right finger: ``x < contact_x_mm``): the fingertip
+      surface and whatever else a part can reach;
+    * ``"back"``: ``z < top_z_mm`` behind that plane.
+
+    Each region lies in a convex slab of space (an intersection of half-spaces), so the convex
+    hull of any of its pieces stays in that slab: a coarse decomposition of ``top`` or ``back``
+    can never fill a cavity of ``front``.
+    """
+    from gafd.body import manifold_to_trimesh, trimesh_to_manifold
+
+    m = trimesh_to_manifold(mesh)
+    out: dict[str, trimesh.Trimesh] = {}
+    if top_z_mm is not None:
+        above, m = m.split_by_plane((0.0, 0.0, 1.0), float(top_z_mm))
+        if not above.is_empty():
+            out["top"] = manifold_to_trimesh(above)
+    s = -1.0 if jaw == JAWS["right"] else 1.0  # normal pointing from the finger toward the part
+    front, back = m.split_by_plane((s, 0.0, 0.0), s * float(contact_x_mm))
+    if not front.is_empty():
+        out["front"] = manifold_to_trimesh(front)
+    if not back.is_empty():
+        out["back"] = manifold_to_trimesh(back)
+    return out
+
+
