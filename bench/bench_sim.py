@@ -5,9 +5,11 @@ collision geometry build time cold (empty cache) and warm (disk cache hit), mode
 one trial's wall time (median over ``--trials``), its simulated time and real-time factor.
 Then, for every part of the case studies (designed fingers, ``run_design``): the collision
 geometry (pieces per finger region, part method) and its build time cold / warm (disk cache) /
-in-memory, and the trial wall time (median), simulated time and real-time factor.
+in-memory, and the trial wall time (median), simulated time and real-time factor. With
+``--coacd``: CoACD's pieces, error and time per threshold on a 14 x 20 x 30 mm block with a 2 mm
+deep spherical cavity (the figures :mod:`gafd.sim.decomposition` quotes without their times).
 
-    python bench/bench_sim.py [--trials 5] [--sdf] [--no-case-studies]
+    python bench/bench_sim.py [--trials 5] [--sdf] [--no-case-studies] [--coacd]
 
 Runs on one core (MuJoCo steps single-threaded); the cache goes to a temporary folder.
 """
@@ -50,6 +52,7 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=5)
     ap.add_argument("--sdf", action="store_true", help="also time collision='sdf' (slow)")
     ap.add_argument("--no-case-studies", action="store_true", help="only the ball fixture")
+    ap.add_argument("--coacd", action="store_true", help="also time CoACD per threshold on a cavity block")
     args = ap.parse_args()
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -110,8 +113,28 @@ def main() -> None:
             rs = run_pick(sc)
             print(f"sdf: compile {tc:.2f} s, trial {rs.wall_time_s:.3f} s, success {rs.success}, "
                   f"slip {rs.slip_mm:.2f} mm, rotation {rs.rotation_deg:.1f} deg")
+        if args.coacd:
+            coacd_thresholds()
         if not args.no_case_studies:
             case_studies(args.trials)
+
+
+def coacd_thresholds() -> None:
+    """CoACD on the cavity block: pieces and wall time per threshold (uncached, in this process)."""
+    from gafd.sim import DecompositionSettings, collision_geometry
+
+    box = trimesh.creation.box((14.0, 20.0, 30.0))
+    ball = trimesh.creation.icosphere(3, 20.0).apply_translation((0.0, 0.0, 33.0))
+    block = trimesh.boolean.difference([box, ball], engine="manifold")
+    print(f"\ncoacd on a {len(block.faces)}-triangle cavity block (14 x 20 x 30 mm, 2 mm cavity)")
+    runs = [(f"threshold {t:g}, mcts 20/10/2", DecompositionSettings(
+        threshold=t, mcts_iterations=20, mcts_nodes=10, mcts_max_depth=2, max_pieces=None, prism=False))
+        for t in (0.3, 0.05, 0.03, 0.02)]
+    runs.append(("defaults (tolerance 0.4 mm)", DecompositionSettings(max_pieces=None, prism=False)))
+    for label, s in runs:
+        t0 = time.perf_counter()
+        g = collision_geometry(block, s, use_cache=False, force_decompose=True)
+        print(f"  {label}: threshold {g.threshold:.3g}, {g.n_pieces} pieces, {time.perf_counter() - t0:.2f} s")
 
 
 def case_studies(trials: int) -> None:

@@ -50,7 +50,7 @@ from gafd.sim import (
 )
 from gafd.sim import geometry as geometry_mod
 from gafd.sim.coacd_runner import CoacdRunner, coacd_timeout_s
-from gafd.sim.geometry import GeometryBuilder, merge_pieces
+from gafd.sim.geometry import GeometryCache, merge_pieces
 from gafd.sim.scene import mesh_geoms_xml
 
 R_BALL = 20.0
@@ -579,15 +579,15 @@ def test_coacd_fallback_records_are_bounded(monkeypatch):
     assert runner.n_fallbacks == 2 and len(runner.fallbacks()) == 1
 
 
-def test_geometry_builder_memo_is_bounded_and_owned(tmp_path, monkeypatch):
+def test_geometry_memo_is_bounded_and_owned(tmp_path, monkeypatch):
     monkeypatch.setenv("GAFD_CACHE", str(tmp_path))
-    builder = GeometryBuilder(memo_size=1)
+    cache = GeometryCache(memo_size=1)
     a = trimesh.creation.box(extents=[10.0, 10.0, 10.0])
     b = trimesh.creation.box(extents=[12.0, 10.0, 10.0])
-    ga = builder.collision_geometry(a)
-    assert not ga.cache_hit and builder.collision_geometry(a).cache_hit
-    builder.collision_geometry(b)  # evicts a
-    st = builder.stats()
+    ga = collision_geometry(a, cache=cache)
+    assert not ga.cache_hit and collision_geometry(a, cache=cache).cache_hit
+    collision_geometry(b, cache=cache)  # evicts a
+    st = cache.stats()
     assert st.size == 1 and st.maxsize == 1 and st.evictions == 1
-    assert not builder.collision_geometry(a).cache_hit  # a hull: rebuilt, not on disk
-    assert not collision_geometry(a, builder=GeometryBuilder()).cache_hit  # another builder, its own memo
+    assert not collision_geometry(a, cache=cache).cache_hit  # a hull: rebuilt, not on disk
+    assert not collision_geometry(a, cache=GeometryCache()).cache_hit  # another cache, its own memo

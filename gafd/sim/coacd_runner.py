@@ -244,7 +244,8 @@ class CoacdRunner:
             got = [(np.asarray(comp.convex_hull.vertices), None)]
             used = "the component's convex hull"
         with self._lock:
-            self._fallbacks.append({"faces": int(len(f)), "threshold": float(threshold), "used": used, "timeout_s": timeout})
+            self._fallbacks.append(
+                {"faces": int(len(f)), "threshold": float(threshold), "used": used, "timeout_s": timeout})
             self._n_fallbacks += 1
         warnings.warn(
             f"collision_geometry: CoACD ran past {timeout:g} s (GAFD_COACD_TIMEOUT_S) on a {len(f)}-face component "

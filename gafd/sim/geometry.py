@@ -1,4 +1,4 @@
-"""Collision geometry for the MuJoCo pick: which builder serves which mesh, and the memo.
+"""Collision geometry for the MuJoCo pick: which piece builder serves which mesh, and the memo.
 
 MuJoCo collides a mesh geom as its convex hull, so a finger with a conformal cavity loaded as one
 mesh loses its cavity (the part would rest on the hull, ~cavity depth higher). This module turns a
@@ -18,10 +18,10 @@ mesh into a list of convex pieces that MuJoCo can collide exactly as pieces. The
   slab coarsely;
 * every decomposition is capped at ``max_pieces`` (:func:`~gafd.sim.pieces.merge_pieces`).
 
-Results are memoised in memory by content hash in the :class:`GeometryBuilder` that built them
-(a bounded :class:`~gafd.cache.LRUCache`) and, for CoACD, height fields and composites, on disk.
-The module-level functions use the process-wide :func:`default_geometry_builder`; pass
-``builder=`` to use another.
+Results are memoised in memory by content hash in a :class:`GeometryCache` (a bounded
+:class:`~gafd.cache.LRUCache`, with the disk cache and the CoACD runner it uses) and, for CoACD,
+height fields and composites, on disk. The functions use the process-wide
+:func:`default_geometry_cache`; pass ``cache=`` to use another.
 
 All lengths are millimetres (the library's unit); the scene builder converts to metres.
 """
@@ -65,7 +65,7 @@ __all__ = [
     "ConvexPieces",
     "DecompositionSettings",
     "DiskCache",
-    "GeometryBuilder",
+    "GeometryCache",
     "cache_dir",
     "cache_key",
     "clear_memory_cache",
@@ -73,7 +73,7 @@ __all__ = [
     "coacd_timeout_s",
     "collision_geometry",
     "convex_pieces_of_hull",
-    "default_geometry_builder",
+    "default_geometry_cache",
     "finger_geometry",
     "heightfield_pieces",
     "is_convex",
@@ -95,13 +95,21 @@ def _copies(pieces: list[np.ndarray]) -> list[np.ndarray]:
     return [p.copy() for p in pieces]
 
 
-class GeometryBuilder:
-    """Builds collision pieces, memoising them in memory and on disk.
+class GeometryCache:
+    """What collision-geometry builds share: an in-memory memo, the disk cache, a CoACD runner.
+
+    Pass one as ``cache=`` to :func:`collision_geometry`, :func:`finger_geometry` and
+    :func:`part_geometry`; they use :func:`default_geometry_cache` otherwise.
 
     Args:
         memo_size: most results kept in memory (least recently used evicted beyond it).
         disk: the disk cache (default: a new :class:`~gafd.sim.diskcache.DiskCache`).
         coacd: the CoACD runner (default: :func:`~gafd.sim.coacd_runner.default_coacd_runner`).
+
+    Attributes:
+        memo: key -> (method, pieces, regions), the in-memory results.
+        disk: the disk cache.
+        coacd: the CoACD runner.
     """
 
     def __init__(self, memo_size: int = 1024, *, disk: DiskCache | None = None,
@@ -119,264 +127,16 @@ class GeometryBuilder:
         self.memo.clear()
         self.disk.forget_unwritable()
 
-    # ------------------------------------------------------------------ whole meshes
-    def collision_geometry(
-        self,
-        mesh: trimesh.Trimesh,
-        settings: DecompositionSettings | None = None,
-        *,
-        use_cache: bool = True,
-        force_decompose: bool = False,
-    ) -> ConvexPieces:
-        """See :func:`gafd.sim.geometry.collision_geometry`."""
-        settings = settings or DecompositionSettings()
-        if len(mesh.faces) == 0 or len(mesh.vertices) < 4:
-            raise WorkpieceError(
-                "collision_geometry: the mesh is empty (no faces); pass a closed triangle mesh in mm."
-            )
-        t0 = time.perf_counter()
-        key = cache_key(mesh, settings) + ("f" if force_decompose else "")
-        threshold = settings.threshold_for(mesh)
-        if use_cache:
-            hit = self._whole_cached(key, threshold, t0)
-            if hit is not None:
-                return hit
-
-        def memo(method: str, pieces: list[np.ndarray]) -> None:
-            if use_cache:
-                self.memo.put(key, (method, _copies(pieces), {}))
-
-        if not force_decompose and is_convex(mesh, settings.convex_rtol, settings.tolerance_for(mesh)):
-            pieces = convex_pieces_of_hull(mesh)
-            memo("hull", pieces)
-            return ConvexPieces(pieces, "hull", _NAN, time.perf_counter() - t0, False, key)
-        if settings.prism:
-            prism = prism_pieces(mesh)
-            if prism is not None:
-                if settings.max_pieces is not None:
-                    prism = merge_pieces(prism, settings.max_pieces)
-                memo("prism", prism)
-                return ConvexPieces(prism, "prism", _NAN, time.perf_counter() - t0, False, key)
-        pieces = self.coacd.decompose(mesh, settings, threshold)
-        if not pieces:
-            raise WorkpieceError(
-                "collision_geometry: CoACD returned no usable convex piece; check that the mesh is "
-                "a closed volume in mm (trimesh: mesh.is_volume)."
-            )
-        n_coacd = len(pieces)
-        if settings.max_pieces is not None:
-            pieces = merge_pieces(pieces, settings.max_pieces)
-        written = None
-        if use_cache:
-            written = self.disk.write(key, pieces, {"threshold": threshold, "coacd_pieces": n_coacd,
-                                                    "settings": settings_dict(settings)})
-            memo("coacd", pieces)
-        return ConvexPieces(pieces, "coacd", threshold, time.perf_counter() - t0, False, key, written)
-
-    def _whole_cached(self, key: str, threshold: float, t0: float) -> ConvexPieces | None:
-        """A whole-mesh result from the memo or the disk (CoACD only), else ``None``."""
-        path = self.disk.path(key)
-        memo = self.memo.get(key)
-        if memo is not None:
-            method, pieces, _ = memo
-            assert pieces is not None
-            return ConvexPieces(
-                _copies(pieces), method, threshold if method == "coacd" else _NAN,
-                time.perf_counter() - t0, True, key, path if method == "coacd" else None,
-            )
-        entry = self.disk.read(key)  # only non-convex, non-prism meshes are written to disk
-        if entry is not None and entry[0]:
-            loaded = entry[0]
-            self.memo.put(key, ("coacd", loaded, {}))
-            return ConvexPieces(_copies(loaded), "coacd", threshold, time.perf_counter() - t0, True, key, path)
-        return None
-
-    # ------------------------------------------------------------------ height fields
-    def heightfield(
-        self, mesh: trimesh.Trimesh, axis_sign: float, base: float, tolerance_mm: float, use_cache: bool = True
-    ) -> tuple[list[np.ndarray] | None, bool, str]:
-        """:func:`~gafd.sim.pieces.heightfield_pieces` through the memo and the disk: (pieces, hit, key)."""
-        key = heightfield_key(mesh, axis_sign, base, tolerance_mm)
-        if use_cache:
-            memo = self.memo.get(key)
-            if memo is not None:
-                return (_copies(memo[1]) if memo[1] is not None else None), True, key
-            entry = self.disk.read(key)
-            if entry is not None and isinstance(entry[1].get("heightfield"), bool):
-                loaded = entry[0]
-                self.memo.put(key, ("heightfield", loaded or None, {}))
-                return (_copies(loaded) or None), True, key
-        pieces = heightfield_pieces(mesh, axis_sign, base, tolerance_mm)
-        if use_cache:
-            # an empty file records "not a height field"
-            self.disk.write(key, pieces or [], {"heightfield": pieces is not None})
-            self.memo.put(key, ("heightfield", _copies(pieces) if pieces is not None else None, {}))
-        return pieces, False, key
-
-    def _contact_region(self, region: trimesh.Trimesh, axis_sign: float, base: float,
-                        settings: DecompositionSettings, tolerance: Callable[[trimesh.Trimesh], float],
-                        use_cache: bool) -> tuple[list[np.ndarray], list[str], list[bool]]:
-        """A region a body touches, finely: per component hull, else height field, else CoACD.
-
-        Returns:
-            (pieces capped at ``settings.max_pieces``, cache keys used, their hit flags).
-        """
-        got: list[np.ndarray] = []
-        keys: list[str] = []
-        hits: list[bool] = []
-        for comp in region.split(only_watertight=False):
-            tol = tolerance(comp)
-            if is_convex(comp, settings.convex_rtol, tol):
-                got.extend(convex_pieces_of_hull(comp))
-                continue
-            hf, hit, key = self.heightfield(comp, axis_sign, base, tol, use_cache)
-            if hf is not None:
-                got.extend(hf)
-            else:
-                g = self.collision_geometry(comp, settings, use_cache=use_cache)
-                got.extend(g.pieces)
-                key, hit = g.key, g.cache_hit
-            keys.append(key)
-            hits.append(hit)
-        if settings.max_pieces is not None:
-            got = merge_pieces(got, settings.max_pieces)
-        return got, keys, hits
-
-    # ------------------------------------------------------------------ composites
-    def _composite_cached(self, key: str, build: Callable[[], ConvexPieces], use_cache: bool) -> ConvexPieces:
-        """A composite result (split finger or part) from the memo / disk cache, else ``build()``."""
-        t0 = time.perf_counter()
-        path = self.disk.path(key)
-        if use_cache:
-            memo = self.memo.get(key)
-            if memo is not None:
-                method, pieces, regions = memo
-                assert pieces is not None
-                return ConvexPieces(_copies(pieces), method, _NAN, time.perf_counter() - t0, True, key, path,
-                                    dict(regions))
-            entry = self.disk.read(key)
-            if entry is not None and entry[0] and isinstance(entry[1].get("method"), str):
-                pieces, meta = entry
-                regions = meta.get("regions", {})
-                regions = dict(regions) if isinstance(regions, dict) else {}
-                self.memo.put(key, (meta["method"], pieces, regions))
-                return ConvexPieces(_copies(pieces), meta["method"], _NAN, time.perf_counter() - t0, True, key,
-                                    path, dict(regions))
-        g = build()
-        written = None
-        if use_cache:
-            written = self.disk.write(key, g.pieces, {"method": g.method, "regions": g.regions})
-            self.memo.put(key, (g.method, _copies(g.pieces), dict(g.regions)))
-        g.key, g.cache_file = key, written
-        g.build_time_s = time.perf_counter() - t0
-        return g
-
-    def finger_geometry(
-        self,
-        mesh: trimesh.Trimesh,
-        jaw: int,
-        contact_x_mm: float,
-        top_z_mm: float | None,
-        fine: DecompositionSettings | None = None,
-        coarse: DecompositionSettings | None = None,
-        *,
-        use_cache: bool = True,
-    ) -> ConvexPieces:
-        """See :func:`gafd.sim.geometry.finger_geometry`."""
-        fine = fine or DecompositionSettings()
-        coarse = coarse or DecompositionSettings(tolerance_mm=1.5, max_pieces=8)
-        key = composite_key("finger", mesh, {
-            "jaw": int(jaw), "contact_x_mm": float(contact_x_mm),
-            "top_z_mm": None if top_z_mm is None else float(top_z_mm),
-            "fine": settings_dict(fine), "coarse": settings_dict(coarse)})
-        return self._composite_cached(
-            key, lambda: self._build_finger(mesh, jaw, contact_x_mm, top_z_mm, fine, coarse, use_cache), use_cache)
-
-    def _build_finger(self, mesh: trimesh.Trimesh, jaw: int, contact_x_mm: float, top_z_mm: float | None,
-                      fine: DecompositionSettings, coarse: DecompositionSettings, use_cache: bool) -> ConvexPieces:
-        t0 = time.perf_counter()
-        regions = split_finger(mesh, jaw, contact_x_mm, top_z_mm)
-        pieces: list[np.ndarray] = []
-        counts: dict[str, int] = {}
-        keys: list[str] = []
-        hits: list[bool] = []
-        axis_sign = -1.0 if jaw == JAWS["right"] else 1.0  # the front rises toward the part
-        for name in ("front", "back", "top"):
-            if name not in regions:
-                continue
-            if name == "front":
-                got, k, h = self._contact_region(regions[name], axis_sign, contact_x_mm, fine,
-                                                 lambda _comp: fine.tolerance_mm, use_cache)
-                keys.extend(k)
-                hits.extend(h)
-            else:
-                g = self.collision_geometry(regions[name], coarse, use_cache=use_cache)
-                got = g.pieces
-                keys.append(g.key)
-                hits.append(g.cache_hit)
-            pieces.extend(got)
-            counts[name] = len(got)
-        if not pieces:
-            raise WorkpieceError("finger_geometry: the finger is empty after the split; check the mesh and the planes.")
-        key = hashlib.sha256("|".join(keys).encode()).hexdigest()
-        return ConvexPieces(pieces, "split", _NAN, time.perf_counter() - t0, bool(hits) and all(hits), key, None, counts)
-
-    def part_geometry(
-        self,
-        mesh: trimesh.Trimesh,
-        grasp_frame: np.ndarray,
-        x_left_mm: float,
-        x_right_mm: float,
-        fine: DecompositionSettings | None = None,
-        coarse: DecompositionSettings | None = None,
-        *,
-        use_cache: bool = True,
-    ) -> ConvexPieces:
-        """See :func:`gafd.sim.geometry.part_geometry`."""
-        fine = fine or DecompositionSettings(rel_tolerance=0.01, max_pieces=24)
-        coarse = coarse or DecompositionSettings(rel_tolerance=0.05, max_pieces=8)
-        T = np.asarray(grasp_frame, dtype=float)
-        key = composite_key("part", mesh, {
-            "frame": [round(float(v), 12) for v in T.ravel()], "x_left_mm": float(x_left_mm),
-            "x_right_mm": float(x_right_mm), "fine": settings_dict(fine), "coarse": settings_dict(coarse)})
-        return self._composite_cached(
-            key, lambda: self._build_part(mesh, T, x_left_mm, x_right_mm, fine, coarse, use_cache), use_cache)
-
-    def _build_part(self, mesh: trimesh.Trimesh, T: np.ndarray, x_left_mm: float, x_right_mm: float,
-                    fine: DecompositionSettings, coarse: DecompositionSettings, use_cache: bool) -> ConvexPieces:
-        t0 = time.perf_counter()
-        whole = dataclasses.replace(fine, max_pieces=None if fine.max_pieces is None else 2 * fine.max_pieces)
-        if x_left_mm >= x_right_mm or is_convex(mesh, fine.convex_rtol, fine.tolerance_for(mesh)):
-            return self.collision_geometry(mesh, whole, use_cache=use_cache)
-        if fine.prism and prism_pieces(mesh) is not None:  # exact; collision_geometry memoises it
-            return self.collision_geometry(mesh, whole, use_cache=use_cache)
-        from gafd.body import manifold_to_trimesh, trimesh_to_manifold
-
-        mesh_g = mesh.copy()
-        mesh_g.apply_transform(np.linalg.inv(T))  # gripper frame: the cuts are x planes
-        m = trimesh_to_manifold(mesh_g)
-        upper, left = m.split_by_plane((1.0, 0.0, 0.0), float(x_left_mm))
-        right, middle = upper.split_by_plane((1.0, 0.0, 0.0), float(x_right_mm))
-        pieces: list[np.ndarray] = []
-        counts: dict[str, int] = {}
-        for name, reg, sign, base in (("left", left, -1.0, x_left_mm), ("middle", middle, 0.0, 0.0),
-                                      ("right", right, 1.0, x_right_mm)):
-            if reg.is_empty():
-                continue
-            region = manifold_to_trimesh(reg)
-            if name == "middle":
-                got = self.collision_geometry(region, coarse, use_cache=use_cache).pieces
-            else:
-                got, _, _ = self._contact_region(region, sign, base, fine, fine.tolerance_for, use_cache)
-            counts[name] = len(got)
-            pieces.extend(np.asarray(p, dtype=float) @ T[:3, :3].T + T[:3, 3] for p in got)
-        return ConvexPieces(pieces, "split", _NAN, time.perf_counter() - t0, False, "", None, counts)
-
 
 @functools.lru_cache(maxsize=1)
-def default_geometry_builder() -> GeometryBuilder:
-    """The process-wide :class:`GeometryBuilder` (made on first use; the default CoACD runner)."""
-    return GeometryBuilder(coacd=default_coacd_runner())
+def default_geometry_cache() -> GeometryCache:
+    """The process-wide :class:`GeometryCache` (made on first use; the default CoACD runner)."""
+    return GeometryCache()
+
+
+def clear_memory_cache() -> None:
+    """Forget the default cache's memo and which cache folders could not be written (the disk cache stays)."""
+    default_geometry_cache().clear()
 
 
 def collision_geometry(
@@ -385,7 +145,7 @@ def collision_geometry(
     *,
     use_cache: bool = True,
     force_decompose: bool = False,
-    builder: GeometryBuilder | None = None,
+    cache: GeometryCache | None = None,
 ) -> ConvexPieces:
     """Convex pieces of ``mesh`` (mm, the mesh's frame) that keep its cavities.
 
@@ -400,8 +160,8 @@ def collision_geometry(
         settings: decomposition settings (defaults: :class:`DecompositionSettings`).
         use_cache: read/write the disk cache (``cache_dir()``) and the in-process memo.
         force_decompose: decompose (prism or CoACD) even when the mesh is convex.
-        builder: the builder whose memo, disk cache and CoACD runner serve the call (default:
-            :func:`default_geometry_builder`).
+        cache: the memo, disk cache and CoACD runner to use (default:
+            :func:`default_geometry_cache`).
 
     Returns:
         :class:`ConvexPieces`.
@@ -409,8 +169,152 @@ def collision_geometry(
     Raises:
         WorkpieceError: the mesh is empty or has no volume.
     """
-    return (builder or default_geometry_builder()).collision_geometry(
-        mesh, settings, use_cache=use_cache, force_decompose=force_decompose)
+    cache = cache or default_geometry_cache()
+    settings = settings or DecompositionSettings()
+    if len(mesh.faces) == 0 or len(mesh.vertices) < 4:
+        raise WorkpieceError(
+            "collision_geometry: the mesh is empty (no faces); pass a closed triangle mesh in mm."
+        )
+    t0 = time.perf_counter()
+    key = cache_key(mesh, settings) + ("f" if force_decompose else "")
+    threshold = settings.threshold_for(mesh)
+    if use_cache:
+        hit = _whole_cached(cache, key, threshold, t0)
+        if hit is not None:
+            return hit
+
+    def memo(method: str, pieces: list[np.ndarray]) -> None:
+        if use_cache:
+            cache.memo.put(key, (method, _copies(pieces), {}))
+
+    if not force_decompose and is_convex(mesh, settings.convex_rtol, settings.tolerance_for(mesh)):
+        pieces = convex_pieces_of_hull(mesh)
+        memo("hull", pieces)
+        return ConvexPieces(pieces, "hull", _NAN, time.perf_counter() - t0, False, key)
+    if settings.prism:
+        prism = prism_pieces(mesh)
+        if prism is not None:
+            if settings.max_pieces is not None:
+                prism = merge_pieces(prism, settings.max_pieces)
+            memo("prism", prism)
+            return ConvexPieces(prism, "prism", _NAN, time.perf_counter() - t0, False, key)
+    pieces = cache.coacd.decompose(mesh, settings, threshold)
+    if not pieces:
+        raise WorkpieceError(
+            "collision_geometry: CoACD returned no usable convex piece; check that the mesh is "
+            "a closed volume in mm (trimesh: mesh.is_volume)."
+        )
+    n_coacd = len(pieces)
+    if settings.max_pieces is not None:
+        pieces = merge_pieces(pieces, settings.max_pieces)
+    written = None
+    if use_cache:
+        written = cache.disk.write(key, pieces, {"threshold": threshold, "coacd_pieces": n_coacd,
+                                                "settings": settings_dict(settings)})
+        memo("coacd", pieces)
+    return ConvexPieces(pieces, "coacd", threshold, time.perf_counter() - t0, False, key, written)
+
+
+def _whole_cached(cache: GeometryCache, key: str, threshold: float, t0: float) -> ConvexPieces | None:
+    """A whole-mesh result from the memo or the disk (CoACD only), else ``None``."""
+    path = cache.disk.path(key)
+    memo = cache.memo.get(key)
+    if memo is not None:
+        method, pieces, _ = memo
+        assert pieces is not None
+        return ConvexPieces(
+            _copies(pieces), method, threshold if method == "coacd" else _NAN,
+            time.perf_counter() - t0, True, key, path if method == "coacd" else None,
+        )
+    entry = cache.disk.read(key)  # only non-convex, non-prism meshes are written to disk
+    if entry is not None and entry[0]:
+        loaded = entry[0]
+        cache.memo.put(key, ("coacd", loaded, {}))
+        return ConvexPieces(_copies(loaded), "coacd", threshold, time.perf_counter() - t0, True, key, path)
+    return None
+
+
+def _heightfield_cached(
+    cache: GeometryCache, mesh: trimesh.Trimesh, axis_sign: float, base: float, tolerance_mm: float, use_cache: bool
+) -> tuple[list[np.ndarray] | None, bool, str]:
+    """:func:`~gafd.sim.pieces.heightfield_pieces` through the memo and the disk: (pieces, hit, key)."""
+    key = heightfield_key(mesh, axis_sign, base, tolerance_mm)
+    if use_cache:
+        memo = cache.memo.get(key)
+        if memo is not None:
+            return (_copies(memo[1]) if memo[1] is not None else None), True, key
+        entry = cache.disk.read(key)
+        if entry is not None and isinstance(entry[1].get("heightfield"), bool):
+            loaded = entry[0]
+            cache.memo.put(key, ("heightfield", loaded or None, {}))
+            return (_copies(loaded) or None), True, key
+    pieces = heightfield_pieces(mesh, axis_sign, base, tolerance_mm)
+    if use_cache:
+        # an empty file records "not a height field"
+        cache.disk.write(key, pieces or [], {"heightfield": pieces is not None})
+        cache.memo.put(key, ("heightfield", _copies(pieces) if pieces is not None else None, {}))
+    return pieces, False, key
+
+
+def _contact_region(cache: GeometryCache, region: trimesh.Trimesh, axis_sign: float, base: float,
+                    settings: DecompositionSettings, tolerance: Callable[[trimesh.Trimesh], float],
+                    use_cache: bool) -> tuple[list[np.ndarray], list[str], list[bool]]:
+    """A region a body touches, finely: per component hull, else height field, else CoACD.
+
+    Returns:
+        (pieces capped at ``settings.max_pieces``, cache keys used, their hit flags).
+    """
+    got: list[np.ndarray] = []
+    keys: list[str] = []
+    hits: list[bool] = []
+    for comp in region.split(only_watertight=False):
+        tol = tolerance(comp)
+        if is_convex(comp, settings.convex_rtol, tol):
+            got.extend(convex_pieces_of_hull(comp))
+            continue
+        hf, hit, key = _heightfield_cached(cache, comp, axis_sign, base, tol, use_cache)
+        if hf is not None:
+            got.extend(hf)
+        else:
+            g = collision_geometry(comp, settings, use_cache=use_cache, cache=cache)
+            got.extend(g.pieces)
+            key, hit = g.key, g.cache_hit
+        keys.append(key)
+        hits.append(hit)
+    if settings.max_pieces is not None:
+        got = merge_pieces(got, settings.max_pieces)
+    return got, keys, hits
+
+
+def _composite_cached(
+    cache: GeometryCache, key: str, build: Callable[[], ConvexPieces], use_cache: bool
+) -> ConvexPieces:
+    """A composite result (split finger or part) from the memo / disk cache, else ``build()``."""
+    t0 = time.perf_counter()
+    path = cache.disk.path(key)
+    if use_cache:
+        memo = cache.memo.get(key)
+        if memo is not None:
+            method, pieces, regions = memo
+            assert pieces is not None
+            return ConvexPieces(_copies(pieces), method, _NAN, time.perf_counter() - t0, True, key, path,
+                                dict(regions))
+        entry = cache.disk.read(key)
+        if entry is not None and entry[0] and isinstance(entry[1].get("method"), str):
+            pieces, meta = entry
+            regions = meta.get("regions", {})
+            regions = dict(regions) if isinstance(regions, dict) else {}
+            cache.memo.put(key, (meta["method"], pieces, regions))
+            return ConvexPieces(_copies(pieces), meta["method"], _NAN, time.perf_counter() - t0, True, key,
+                                path, dict(regions))
+    g = build()
+    written = None
+    if use_cache:
+        written = cache.disk.write(key, g.pieces, {"method": g.method, "regions": g.regions})
+        cache.memo.put(key, (g.method, _copies(g.pieces), dict(g.regions)))
+    g.key, g.cache_file = key, written
+    g.build_time_s = time.perf_counter() - t0
+    return g
 
 
 def finger_geometry(
@@ -422,7 +326,7 @@ def finger_geometry(
     coarse: DecompositionSettings | None = None,
     *,
     use_cache: bool = True,
-    builder: GeometryBuilder | None = None,
+    cache: GeometryCache | None = None,
 ) -> ConvexPieces:
     """Collision pieces of a finger: its contact region finely, the rest coarsely.
 
@@ -437,8 +341,47 @@ def finger_geometry(
         :class:`ConvexPieces` with ``method == "split"``, ``regions`` = pieces per region,
         ``threshold`` = nan (CoACD thresholds vary per region).
     """
-    return (builder or default_geometry_builder()).finger_geometry(
-        mesh, jaw, contact_x_mm, top_z_mm, fine, coarse, use_cache=use_cache)
+    cache = cache or default_geometry_cache()
+    fine = fine or DecompositionSettings()
+    coarse = coarse or DecompositionSettings(tolerance_mm=1.5, max_pieces=8)
+    key = composite_key("finger", mesh, {
+        "jaw": int(jaw), "contact_x_mm": float(contact_x_mm),
+        "top_z_mm": None if top_z_mm is None else float(top_z_mm),
+        "fine": settings_dict(fine), "coarse": settings_dict(coarse)})
+    return _composite_cached(
+        cache, key, lambda: _build_finger(cache, mesh, jaw, contact_x_mm, top_z_mm, fine, coarse, use_cache), use_cache)
+
+
+def _build_finger(
+    cache: GeometryCache, mesh: trimesh.Trimesh, jaw: int, contact_x_mm: float, top_z_mm: float | None,
+    fine: DecompositionSettings, coarse: DecompositionSettings, use_cache: bool,
+) -> ConvexPieces:
+    t0 = time.perf_counter()
+    regions = split_finger(mesh, jaw, contact_x_mm, top_z_mm)
+    pieces: list[np.ndarray] = []
+    counts: dict[str, int] = {}
+    keys: list[str] = []
+    hits: list[bool] = []
+    axis_sign = -1.0 if jaw == JAWS["right"] else 1.0  # the front rises toward the part
+    for name in ("front", "back", "top"):
+        if name not in regions:
+            continue
+        if name == "front":
+            got, k, h = _contact_region(cache, regions[name], axis_sign, contact_x_mm, fine,
+                                        lambda _comp: fine.tolerance_mm, use_cache)
+            keys.extend(k)
+            hits.extend(h)
+        else:
+            g = collision_geometry(regions[name], coarse, use_cache=use_cache, cache=cache)
+            got = g.pieces
+            keys.append(g.key)
+            hits.append(g.cache_hit)
+        pieces.extend(got)
+        counts[name] = len(got)
+    if not pieces:
+        raise WorkpieceError("finger_geometry: the finger is empty after the split; check the mesh and the planes.")
+    key = hashlib.sha256("|".join(keys).encode()).hexdigest()
+    return ConvexPieces(pieces, "split", _NAN, time.perf_counter() - t0, bool(hits) and all(hits), key, None, counts)
 
 
 def part_geometry(
@@ -450,7 +393,7 @@ def part_geometry(
     coarse: DecompositionSettings | None = None,
     *,
     use_cache: bool = True,
-    builder: GeometryBuilder | None = None,
+    cache: GeometryCache | None = None,
 ) -> ConvexPieces:
     """Collision pieces of a part (world frame): fine where the fingers can touch it, coarse between.
 
@@ -469,10 +412,46 @@ def part_geometry(
         :class:`ConvexPieces`; ``method`` is ``"hull"``, ``"prism"``, ``"coacd"`` (whole) or
         ``"split"`` (with ``regions``).
     """
-    return (builder or default_geometry_builder()).part_geometry(
-        mesh, grasp_frame, x_left_mm, x_right_mm, fine, coarse, use_cache=use_cache)
+    cache = cache or default_geometry_cache()
+    fine = fine or DecompositionSettings(rel_tolerance=0.01, max_pieces=24)
+    coarse = coarse or DecompositionSettings(rel_tolerance=0.05, max_pieces=8)
+    T = np.asarray(grasp_frame, dtype=float)
+    key = composite_key("part", mesh, {
+        "frame": [round(float(v), 12) for v in T.ravel()], "x_left_mm": float(x_left_mm),
+        "x_right_mm": float(x_right_mm), "fine": settings_dict(fine), "coarse": settings_dict(coarse)})
+    return _composite_cached(
+        cache, key, lambda: _build_part(cache, mesh, T, x_left_mm, x_right_mm, fine, coarse, use_cache), use_cache)
 
 
-def clear_memory_cache() -> None:
-    """Forget the default builder's memo and which cache folders could not be written (the disk cache stays)."""
-    default_geometry_builder().clear()
+def _build_part(
+    cache: GeometryCache, mesh: trimesh.Trimesh, T: np.ndarray, x_left_mm: float, x_right_mm: float,
+    fine: DecompositionSettings, coarse: DecompositionSettings, use_cache: bool,
+) -> ConvexPieces:
+    t0 = time.perf_counter()
+    whole = dataclasses.replace(fine, max_pieces=None if fine.max_pieces is None else 2 * fine.max_pieces)
+    if x_left_mm >= x_right_mm or is_convex(mesh, fine.convex_rtol, fine.tolerance_for(mesh)):
+        return collision_geometry(mesh, whole, use_cache=use_cache, cache=cache)
+    if fine.prism and prism_pieces(mesh) is not None:  # exact; collision_geometry memoises it
+        return collision_geometry(mesh, whole, use_cache=use_cache, cache=cache)
+    from gafd.body import manifold_to_trimesh, trimesh_to_manifold
+
+    mesh_g = mesh.copy()
+    mesh_g.apply_transform(np.linalg.inv(T))  # gripper frame: the cuts are x planes
+    m = trimesh_to_manifold(mesh_g)
+    upper, left = m.split_by_plane((1.0, 0.0, 0.0), float(x_left_mm))
+    right, middle = upper.split_by_plane((1.0, 0.0, 0.0), float(x_right_mm))
+    pieces: list[np.ndarray] = []
+    counts: dict[str, int] = {}
+    # the outer slabs rise away from the middle: the left one toward -x, the right one toward +x
+    for name, reg, sign, base in (("left", left, float(JAWS["left"]), x_left_mm), ("middle", middle, 0.0, 0.0),
+                                  ("right", right, float(JAWS["right"]), x_right_mm)):
+        if reg.is_empty():
+            continue
+        region = manifold_to_trimesh(reg)
+        if name == "middle":
+            got = collision_geometry(region, coarse, use_cache=use_cache, cache=cache).pieces
+        else:
+            got, _, _ = _contact_region(cache, region, sign, base, fine, fine.tolerance_for, use_cache)
+        counts[name] = len(got)
+        pieces.extend(np.asarray(p, dtype=float) @ T[:3, :3].T + T[:3, 3] for p in got)
+    return ConvexPieces(pieces, "split", _NAN, time.perf_counter() - t0, False, "", None, counts)

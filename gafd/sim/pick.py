@@ -222,6 +222,189 @@ def _contact_hit(data, finger: np.ndarray, target: np.ndarray) -> bool:
     return bool(np.any((finger[a] & target[b]) | (finger[b] & target[a])))
 
 
+class _PickRun:
+    """One pick trial while it runs: the model's state, the trajectory ``Q`` and the verdicts.
+
+    The phases of a trial, in order: :meth:`scripted_phases` (settle, descend, close, grip, lift,
+    hold, shakes; slip judged against the pose at the end of ``grip``), :meth:`grasp_verdict`
+    (the gripped pose against the designed one), :meth:`pull_test` (a rising downward force).
+    """
+
+    def __init__(self, scene: PickScene, p: PickProtocol, displacement_mm: tuple[float, float], yaw_deg: float,
+                 render_dir: Path | str | None) -> None:
+        import mujoco
+
+        self.scene, self.p = scene, p
+        self.model, self.ids = scene.model, scene.ids
+        self.dt = p.timestep_s
+        self.data = mujoco.MjData(self.model)
+        self.phases = _phases(p, scene.setup)
+        self.m_moving = p.base_mass_kg + 2.0 * p.jaw_mass_kg
+        j_open = -scene.setup.open_clearance_mm * MM
+        _initial_state(scene, self.data, displacement_mm, yaw_deg, p.approach_height_mm * MM, j_open)
+        self.n_pull = _steps(p.pull_max_N / p.pull_rate_N_per_s, self.dt) if p.pull else 0
+        n_total = sum(ph.n for ph in self.phases) + self.n_pull
+        self.Q = np.empty((n_total + 1, self.model.nq))  # qpos after each step, row 0 the start
+        self.Q[0] = self.data.qpos
+        self.k = 1  # next row of Q
+        self.finger = scene.finger_geom
+        self.target = scene.part_geom.copy()
+        self.target[scene.table_geom] = True
+        self.recorder = None
+        if render_dir is not None:
+            from gafd.sim.render import FrameRecorder
+
+            self.recorder = FrameRecorder(scene, Path(render_dir))
+        self.approach_contact = False
+        self.info: dict[str, dict] = {}
+        self.ref: tuple[np.ndarray, np.ndarray] | None = None  # (rel (3,) mm, quat (4,)) after grip
+        self.failed = False
+        self.failure: str | None = None
+
+    # ------------------------------------------------------------------ scripted phases
+    def scripted_phases(self) -> None:
+        """Run the scripted phases, judging slip after ``grip``; fills ``info``."""
+        for ph in self.phases:
+            if self.failed and self.p.stop_on_failure and ph.name in _JUDGED:
+                self.info[ph.name] = {"skipped": True}
+                continue
+            k0 = self._step_phase(ph)
+            self.info[ph.name] = {"t_start_s": (k0 - 1) * self.dt, "t_end_s": (self.k - 1) * self.dt}
+            if ph.name == "grip":
+                rel, quat = _rel_pose(self.scene, self.Q[self.k - 1:self.k])
+                self.ref = (rel[0], quat[0])
+            if self.ref is not None and ph.name != "close":
+                self._judge_slip(ph.name, k0)
+            if ph.name.startswith("shake"):
+                self._shake_accel(ph.name, k0)
+            if self.recorder is not None and ph.name in _FRAMES:
+                self.recorder.capture(_FRAMES[ph.name], self.data)
+        self.info.setdefault("settle", {})["approach_contact"] = self.approach_contact
+
+    def _step_phase(self, ph: _Phase) -> int:
+        """Step through ``ph``'s commands (recording ``Q``, watching approach contact); its first row."""
+        import mujoco
+
+        ids, ctrl, step, model, data = self.ids, self.data.ctrl, mujoco.mj_step, self.model, self.data
+        a_p, a_v, a_ff = ids["act_base_p"], ids["act_base_v"], ids["act_base_ff"]
+        C = np.zeros((ph.n, model.nu))
+        C[:, a_p:a_p + 3] = ph.base_pos
+        C[:, a_v:a_v + 3] = ph.base_vel
+        C[:, a_ff:a_ff + 3] = ph.base_acc * self.m_moving
+        C[:, ids["act_grip_left"]] = ph.jaw
+        C[:, ids["act_grip_right"]] = ph.jaw
+        k0 = k = self.k
+        Q = self.Q
+        check = ph.name in ("settle", "descend")
+        for i in range(ph.n):
+            ctrl[:] = C[i]
+            step(model, data)
+            Q[k] = data.qpos
+            k += 1
+            if check and not self.approach_contact:
+                self.approach_contact = _contact_hit(data, self.finger, self.target)
+        self.k = k
+        return k0
+
+    def _judge_slip(self, name: str, k0: int) -> None:
+        """Slip and rotation over rows ``k0:k`` against the reference; a judged phase may fail."""
+        assert self.ref is not None
+        p = self.p
+        rel, quat = _rel_pose(self.scene, self.Q[k0:self.k])
+        s, r = _slip(rel, quat, *self.ref)
+        self.info[name]["slip_mm"] = float(s.max())
+        self.info[name]["rotation_deg"] = float(r.max())
+        if name in _JUDGED and (s.max() > p.success_slip_mm or r.max() > p.success_rot_deg):
+            if not self.failed:
+                self.failure = (f"slipped in {name}: {s.max():.2f} mm, {r.max():.2f} deg relative "
+                                "to the fingers")
+            self.failed = True
+
+    def _shake_accel(self, name: str, k0: int) -> None:
+        """Measured and commanded peak acceleration of a shake phase, g."""
+        axis = "xyz".index(name[-1])
+        bq = self.ids["base_qpos"] + axis
+        x = self.Q[k0 - 1:self.k, bq]
+        acc = np.diff(x, 2) / (self.dt * self.dt) if len(x) > 2 else np.zeros(1)
+        self.info[name]["peak_accel_g"] = float(np.max(np.abs(acc)) / G)
+        self.info[name]["commanded_peak_accel_g"] = float(self.p.shake_peak_accel_g[axis])
+
+    # ------------------------------------------------------------------ verdicts
+    def grasp_verdict(self) -> tuple[tuple[float, float, float], float, float, bool]:
+        """(grasp offset (3,) mm, error mm, error deg, off the designed grasp) of the gripped pose."""
+        grasp_offset = (0.0, 0.0, 0.0)
+        g_err_mm = g_err_deg = float("nan")
+        ref, p, scene = self.ref, self.p, self.scene
+        if ref is not None:
+            designed = (scene.com_mm - scene.tcp_mm) @ scene.R_grasp
+            grasp_offset = tuple(float(v) for v in (ref[0] - designed))
+            g_err_mm = float(np.linalg.norm(ref[0] - designed))
+            q = np.asarray(ref[1], dtype=float)
+            g_err_deg = float(np.degrees(2.0 * np.arccos(np.clip(abs(q[0]) / np.linalg.norm(q), 0.0, 1.0))))
+            self.info["grip"]["grasp_error_mm"] = g_err_mm
+            self.info["grip"]["grasp_error_deg"] = g_err_deg
+        off_grasp = p.judge_grasp_offset and ref is not None and (
+            g_err_mm > p.success_slip_mm or g_err_deg > p.success_rot_deg)
+        if off_grasp and self.failure is None:
+            self.failure = (f"gripped off the designed grasp: {g_err_mm:.2f} mm, {g_err_deg:.2f} deg from the "
+                            "designed pose relative to the fingers")
+        if ref is None:
+            self.failure = "no grip phase ran"
+        return grasp_offset, g_err_mm, g_err_deg, bool(off_grasp)
+
+    def pull_test(self) -> float:
+        """The pull test after the scripted phases: the holding force, N (nan without a pull)."""
+        p, info = self.p, self.info
+        if not p.pull:
+            return float("nan")
+        if self.failed:
+            info["pull"] = {"skipped": True, "force_N": 0.0, "reason": "part lost before the pull"}
+            return 0.0
+        import mujoco
+
+        ids, data, model, Q, dt = self.ids, self.data, self.model, self.Q, self.dt
+        step = mujoco.mj_step
+        pb = ids["part_body"]
+        a_p = ids["act_base_p"]
+        Cp = np.zeros(model.nu)
+        Cp[a_p:a_p + 3] = (0.0, 0.0, p.lift_mm * MM)
+        Cp[ids["act_grip_left"]] = Cp[ids["act_grip_right"]] = self.phases[-1].jaw[-1]
+        data.ctrl[:] = Cp
+        k = self.k
+        rel0, quat0 = _rel_pose(self.scene, Q[k - 1:k])
+        rel0, quat0 = rel0[0], quat0[0]
+        k0 = k
+        n_pull = self.n_pull
+        forces = p.pull_rate_N_per_s * (np.arange(n_pull) + 1.0) * dt
+        slipped_at = -1
+        chunk = max(1, int(round(0.01 / dt)))
+        for i in range(n_pull):
+            data.xfrc_applied[pb, 2] = -forces[i]
+            step(model, data)
+            Q[k] = data.qpos
+            k += 1
+            if (i + 1) % chunk == 0 or i == n_pull - 1:
+                a = k - min(chunk, i + 1)
+                rel, quat = _rel_pose(self.scene, Q[a:k])
+                s, r = _slip(rel, quat, rel0, quat0)
+                bad = np.nonzero((s > p.pull_slip_mm) | (r > p.success_rot_deg))[0]
+                if len(bad):
+                    slipped_at = (a - k0) + int(bad[0])
+                    break
+        self.k = k
+        data.xfrc_applied[pb, :] = 0.0
+        rel, quat = _rel_pose(self.scene, Q[k0:k])
+        s, r = _slip(rel, quat, rel0, quat0)
+        capped = slipped_at < 0
+        holding = float(p.pull_max_N if capped else forces[max(slipped_at - 1, 0)])
+        info["pull"] = {
+            "t_start_s": (k0 - 1) * dt, "t_end_s": (k - 1) * dt, "force_N": holding,
+            "capped": capped, "slip_mm": float(s.max()), "rotation_deg": float(r.max()),
+            "total_with_gravity_N": holding + self.scene.setup.part_mass_kg * G,
+        }
+        return holding
+
+
 def run_pick(
     scene: PickScene,
     protocol: PickProtocol | None = None,
@@ -235,8 +418,6 @@ def run_pick(
     ``protocol`` defaults to the scene's; only its timing/judging fields may differ from the
     scene's (contact and actuator parameters are compiled into the model).
     """
-    import mujoco
-
     p = protocol or scene.protocol
     p.validate()
     if p.timestep_s != scene.protocol.timestep_s:
@@ -244,161 +425,25 @@ def run_pick(
             "run_pick: protocol.timestep_s differs from the scene's; rebuild the scene "
             "(build_scene) with this protocol."
         )
-    setup, model, ids = scene.setup, scene.model, scene.ids
-    dt = p.timestep_s
     t_wall0 = time.perf_counter()
-    data = mujoco.MjData(model)
-    phases = _phases(p, setup)
-    nu = model.nu
-    a_p, a_v, a_ff = ids["act_base_p"], ids["act_base_v"], ids["act_base_ff"]
-    a_gl, a_gr = ids["act_grip_left"], ids["act_grip_right"]
-    m_moving = p.base_mass_kg + 2.0 * p.jaw_mass_kg
-    j_open = -setup.open_clearance_mm * MM
-    _initial_state(scene, data, displacement_mm, yaw_deg, p.approach_height_mm * MM, j_open)
-
-    n_pull = _steps(p.pull_max_N / p.pull_rate_N_per_s, dt) if p.pull else 0
-    n_total = sum(ph.n for ph in phases) + n_pull
-    Q = np.empty((n_total + 1, model.nq))
-    Q[0] = data.qpos
-    k = 1
-    finger = scene.finger_geom
-    target = scene.part_geom.copy()
-    target[scene.table_geom] = True
-
-    recorder = None
-    if render_dir is not None:
-        from gafd.sim.render import FrameRecorder
-
-        recorder = FrameRecorder(scene, Path(render_dir))
-
-    approach_contact = False
-    info: dict[str, dict] = {}
-    spans: dict[str, tuple[int, int]] = {}
-    ref = None
-    failed = False
-    failure: str | None = None
-    step = mujoco.mj_step
-    ctrl = data.ctrl
-    for ph in phases:
-        if failed and p.stop_on_failure and ph.name in _JUDGED:
-            info[ph.name] = {"skipped": True}
-            continue
-        C = np.zeros((ph.n, nu))
-        C[:, a_p:a_p + 3] = ph.base_pos
-        C[:, a_v:a_v + 3] = ph.base_vel
-        C[:, a_ff:a_ff + 3] = ph.base_acc * m_moving
-        C[:, a_gl] = ph.jaw
-        C[:, a_gr] = ph.jaw
-        k0 = k
-        check = ph.name in ("settle", "descend")
-        for i in range(ph.n):
-            ctrl[:] = C[i]
-            step(model, data)
-            Q[k] = data.qpos
-            k += 1
-            if check and not approach_contact:
-                approach_contact = _contact_hit(data, finger, target)
-        spans[ph.name] = (k0, k)
-        info[ph.name] = {"t_start_s": (k0 - 1) * dt, "t_end_s": (k - 1) * dt}
-        if ph.name == "grip":
-            rel, quat = _rel_pose(scene, Q[k - 1:k])
-            ref = (rel[0], quat[0])
-        if ref is not None and ph.name != "close":
-            rel, quat = _rel_pose(scene, Q[k0:k])
-            s, r = _slip(rel, quat, *ref)
-            info[ph.name]["slip_mm"] = float(s.max())
-            info[ph.name]["rotation_deg"] = float(r.max())
-            if ph.name in _JUDGED and (s.max() > p.success_slip_mm or r.max() > p.success_rot_deg):
-                if not failed:
-                    failure = (f"slipped in {ph.name}: {s.max():.2f} mm, {r.max():.2f} deg relative "
-                               "to the fingers")
-                failed = True
-        if ph.name.startswith("shake"):
-            axis = "xyz".index(ph.name[-1])
-            bq = ids["base_qpos"] + axis
-            x = Q[k0 - 1:k, bq]
-            acc = np.diff(x, 2) / (dt * dt) if len(x) > 2 else np.zeros(1)
-            info[ph.name]["peak_accel_g"] = float(np.max(np.abs(acc)) / G)
-            info[ph.name]["commanded_peak_accel_g"] = float(p.shake_peak_accel_g[axis])
-        if recorder is not None and ph.name in _FRAMES:
-            recorder.capture(_FRAMES[ph.name], data)
-    info.setdefault("settle", {})["approach_contact"] = approach_contact
-
+    run = _PickRun(scene, p, displacement_mm, yaw_deg, render_dir)
+    run.scripted_phases()
+    info = run.info
     judged = [info[n] for n in _JUDGED if n in info and "slip_mm" in info[n]]
     slip = max((d["slip_mm"] for d in judged), default=float("nan"))
     rot = max((d["rotation_deg"] for d in judged), default=float("nan"))
-
-    grasp_offset = (0.0, 0.0, 0.0)
-    g_err_mm = g_err_deg = float("nan")
-    if ref is not None:
-        designed = (scene.com_mm - scene.tcp_mm) @ scene.R_grasp
-        grasp_offset = tuple(float(v) for v in (ref[0] - designed))
-        g_err_mm = float(np.linalg.norm(ref[0] - designed))
-        q = np.asarray(ref[1], dtype=float)
-        g_err_deg = float(np.degrees(2.0 * np.arccos(np.clip(abs(q[0]) / np.linalg.norm(q), 0.0, 1.0))))
-        info["grip"]["grasp_error_mm"] = g_err_mm
-        info["grip"]["grasp_error_deg"] = g_err_deg
-    off_grasp = p.judge_grasp_offset and ref is not None and (
-        g_err_mm > p.success_slip_mm or g_err_deg > p.success_rot_deg)
-    if off_grasp and failure is None:
-        failure = (f"gripped off the designed grasp: {g_err_mm:.2f} mm, {g_err_deg:.2f} deg from the "
-                   "designed pose relative to the fingers")
-    if ref is None:
-        failure = "no grip phase ran"
-    success = bool(judged) and not failed and not off_grasp
-
-    # ---------------------------------------------------------------- pull test
-    holding = float("nan")
-    if p.pull:
-        if failed:
-            holding = 0.0
-            info["pull"] = {"skipped": True, "force_N": 0.0, "reason": "part lost before the pull"}
-        else:
-            pb = ids["part_body"]
-            last = phases[-1]
-            Cp = np.zeros(nu)
-            Cp[a_p:a_p + 3] = (0.0, 0.0, p.lift_mm * MM)
-            Cp[a_gl] = Cp[a_gr] = last.jaw[-1]
-            ctrl[:] = Cp
-            rel0, quat0 = _rel_pose(scene, Q[k - 1:k])
-            rel0, quat0 = rel0[0], quat0[0]
-            k0 = k
-            forces = p.pull_rate_N_per_s * (np.arange(n_pull) + 1.0) * dt
-            slipped_at = -1
-            chunk = max(1, int(round(0.01 / dt)))
-            for i in range(n_pull):
-                data.xfrc_applied[pb, 2] = -forces[i]
-                step(model, data)
-                Q[k] = data.qpos
-                k += 1
-                if (i + 1) % chunk == 0 or i == n_pull - 1:
-                    a = k - min(chunk, i + 1)
-                    rel, quat = _rel_pose(scene, Q[a:k])
-                    s, r = _slip(rel, quat, rel0, quat0)
-                    bad = np.nonzero((s > p.pull_slip_mm) | (r > p.success_rot_deg))[0]
-                    if len(bad):
-                        slipped_at = (a - k0) + int(bad[0])
-                        break
-            data.xfrc_applied[pb, :] = 0.0
-            rel, quat = _rel_pose(scene, Q[k0:k])
-            s, r = _slip(rel, quat, rel0, quat0)
-            capped = slipped_at < 0
-            holding = float(p.pull_max_N if capped else forces[max(slipped_at - 1, 0)])
-            info["pull"] = {
-                "t_start_s": (k0 - 1) * dt, "t_end_s": (k - 1) * dt, "force_N": holding,
-                "capped": capped, "slip_mm": float(s.max()), "rotation_deg": float(r.max()),
-                "total_with_gravity_N": holding + setup.part_mass_kg * G,
-            }
-
-    render = recorder.report() if recorder is not None else None
+    grasp_offset, g_err_mm, g_err_deg, off_grasp = run.grasp_verdict()
+    success = bool(judged) and not run.failed and not off_grasp
+    holding = run.pull_test()
+    render = run.recorder.report() if run.recorder is not None else None
     return PickResult(
         success=success,
         slip_mm=float(slip),
         rotation_deg=float(rot),
         holding_force_N=float(holding),
-        approach_contact=bool(approach_contact),
+        approach_contact=bool(run.approach_contact),
         phases=info,
-        sim_time_s=(k - 1) * dt,
+        sim_time_s=(run.k - 1) * p.timestep_s,
         wall_time_s=time.perf_counter() - t_wall0,
         displacement_mm=(float(displacement_mm[0]), float(displacement_mm[1])),
         yaw_deg=float(yaw_deg),
@@ -406,7 +451,7 @@ def run_pick(
         render=render,
         grasp_error_mm=g_err_mm,
         grasp_error_deg=g_err_deg,
-        failure=None if success else failure,
+        failure=None if success else run.failure,
     )
 
 

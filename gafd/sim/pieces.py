@@ -171,10 +171,18 @@ def prism_pieces(mesh: trimesh.Trimesh, *, angle_tol: float = 1e-4, max_candidat
     """
     n = np.asarray(mesh.face_normals, dtype=float)
     areas = np.asarray(mesh.area_faces, dtype=float)
-    V = np.asarray(mesh.vertices, dtype=float)
     ext = float(np.max(mesh.extents))
     if len(n) < 8 or ext <= 0:
         return None
+    for a in _extrusion_axes(n, areas, angle_tol, max_candidates):
+        pieces = _prism_along(mesh, a, n, ext, angle_tol)
+        if pieces is not None:
+            return pieces
+    return None
+
+
+def _extrusion_axes(n: np.ndarray, areas: np.ndarray, angle_tol: float, max_candidates: int) -> list[np.ndarray]:
+    """Candidate extrusion axes: the unit normals (F, 3) of the largest faces, no two parallel."""
     cands: list[np.ndarray] = []
     for i in np.argsort(-areas, kind="stable"):
         a = n[i]
@@ -185,82 +193,101 @@ def prism_pieces(mesh: trimesh.Trimesh, *, angle_tol: float = 1e-4, max_candidat
         cands.append(a)
         if len(cands) >= max_candidates:
             break
-    for a in cands:
-        d = n @ a
-        cap = np.abs(d) > 1.0 - angle_tol
-        if not np.all(cap | (np.abs(d) < angle_tol)):
-            continue
-        h = V @ a
-        h0, h1 = float(h.min()), float(h.max())
-        tol = 1e-4 * ext
-        if h1 - h0 <= tol or not np.all((np.abs(h - h0) < tol) | (np.abs(h - h1) < tol)):
-            continue
-        top = np.nonzero(cap & (d > 0))[0]
-        if len(top) == 0:
-            continue
-        # a basis of the cap plane
-        e1 = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
-        e1 /= np.linalg.norm(e1)
-        e2 = np.cross(a, e1)
-        tri = mesh.faces[top]
-        uv = np.stack([V @ e1, V @ e2], axis=1)
-        # shared vertices by rounded position (STL files repeat vertices)
-        key = np.round(uv[tri.ravel()] / (1e-6 * ext)).astype(np.int64)
-        _, vid = np.unique(key, axis=0, return_inverse=True)
-        vid = vid.reshape(-1, 3)
-        pts = uv[tri.ravel()].reshape(-1, 3, 2)
-        d1, d2 = pts[:, 1] - pts[:, 0], pts[:, 2] - pts[:, 0]
-        tri_area = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
-        keep = tri_area > 1e-12 * ext * ext
-        edges: dict[tuple[int, int], list[int]] = {}
-        for t in np.nonzero(keep)[0]:
-            for k in range(3):
-                e = (int(vid[t, k]), int(vid[t, (k + 1) % 3]))
-                edges.setdefault((min(e), max(e)), []).append(int(t))
-        vuv = np.zeros((int(vid.max()) + 1, 2))
-        vuv[vid.ravel()] = pts.reshape(-1, 2)
-        pairs = []
-        for (p, q), ts in edges.items():
-            if len(ts) == 2:
-                L = float(np.linalg.norm(vuv[p] - vuv[q]))
-                pairs.append((-L, p, q, ts[0], ts[1]))
-        pairs.sort()
-        parent = {int(t): int(t) for t in np.nonzero(keep)[0]}
-        poly_pts = {t: pts[t] for t in parent}
-        poly_area = {t: float(tri_area[t]) for t in parent}
+    return cands
 
-        def find(t: int) -> int:
-            while parent[t] != t:
-                parent[t] = parent[parent[t]]
-                t = parent[t]
-            return t
 
-        changed = True
-        while changed:
-            changed = False
-            for _, _, _, t1, t2 in pairs:
-                r1, r2 = find(t1), find(t2)
-                if r1 == r2:
-                    continue
-                union = np.concatenate([poly_pts[r1], poly_pts[r2]])
-                A = poly_area[r1] + poly_area[r2]
-                if _area2(union) <= A * (1.0 + 1e-9) + 1e-12 * ext * ext:
-                    r, o = min(r1, r2), max(r1, r2)
-                    parent[o] = r
-                    poly_pts[r] = union
-                    poly_area[r] = A
-                    del poly_pts[o], poly_area[o]
-                    changed = True
-        pieces = []
-        for r in sorted(poly_pts):
-            q = np.unique(np.round(poly_pts[r], 12), axis=0)
-            base = q[:, :1] * e1 + q[:, 1:2] * e2
-            pieces.append(np.concatenate([base + h0 * a, base + h1 * a]))
-        vol = sum(poly_area.values()) * (h1 - h0)
-        if abs(vol - abs(float(mesh.volume))) > 1e-3 * abs(float(mesh.volume)):
-            continue
-        return pieces
-    return None
+def _prism_along(mesh: trimesh.Trimesh, a: np.ndarray, n: np.ndarray, ext: float,
+                 angle_tol: float) -> list[np.ndarray] | None:
+    """The prism pieces of ``mesh`` extruded along unit axis ``a``, or ``None`` when it is not one."""
+    V = np.asarray(mesh.vertices, dtype=float)
+    d = n @ a
+    cap = np.abs(d) > 1.0 - angle_tol
+    if not np.all(cap | (np.abs(d) < angle_tol)):
+        return None
+    h = V @ a
+    h0, h1 = float(h.min()), float(h.max())
+    tol = 1e-4 * ext
+    if h1 - h0 <= tol or not np.all((np.abs(h - h0) < tol) | (np.abs(h - h1) < tol)):
+        return None
+    top = np.nonzero(cap & (d > 0))[0]
+    if len(top) == 0:
+        return None
+    # a basis of the cap plane
+    e1 = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(a, e1)
+    uv = np.stack([V @ e1, V @ e2], axis=1)
+    poly_pts, poly_area = _convex_cap_polygons(uv, mesh.faces[top], ext)
+    pieces = []
+    for r in sorted(poly_pts):
+        q = np.unique(np.round(poly_pts[r], 12), axis=0)
+        base = q[:, :1] * e1 + q[:, 1:2] * e2
+        pieces.append(np.concatenate([base + h0 * a, base + h1 * a]))
+    vol = sum(poly_area.values()) * (h1 - h0)
+    if abs(vol - abs(float(mesh.volume))) > 1e-3 * abs(float(mesh.volume)):
+        return None
+    return pieces
+
+
+def _convex_cap_polygons(uv: np.ndarray, tri: np.ndarray, ext: float) -> tuple[dict[int, np.ndarray], dict[int, float]]:
+    """The cap's triangles merged greedily into convex polygons (Hertel-Mehlhorn style).
+
+    Args:
+        uv: (V, 2) vertex coordinates in the cap plane, mm.
+        tri: (T, 3) vertex indices of the cap's triangles.
+        ext: the mesh's largest extent, mm (scales the tolerances).
+
+    Returns:
+        (polygon id -> its (k, 2) corner points (with repeats), polygon id -> its area mm^2).
+    """
+    # shared vertices by rounded position (STL files repeat vertices)
+    key = np.round(uv[tri.ravel()] / (1e-6 * ext)).astype(np.int64)
+    _, vid = np.unique(key, axis=0, return_inverse=True)
+    vid = vid.reshape(-1, 3)
+    pts = uv[tri.ravel()].reshape(-1, 3, 2)
+    d1, d2 = pts[:, 1] - pts[:, 0], pts[:, 2] - pts[:, 0]
+    tri_area = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+    keep = tri_area > 1e-12 * ext * ext
+    edges: dict[tuple[int, int], list[int]] = {}
+    for t in np.nonzero(keep)[0]:
+        for k in range(3):
+            e = (int(vid[t, k]), int(vid[t, (k + 1) % 3]))
+            edges.setdefault((min(e), max(e)), []).append(int(t))
+    vuv = np.zeros((int(vid.max()) + 1, 2))
+    vuv[vid.ravel()] = pts.reshape(-1, 2)
+    pairs = []
+    for (p, q), ts in edges.items():
+        if len(ts) == 2:
+            L = float(np.linalg.norm(vuv[p] - vuv[q]))
+            pairs.append((-L, p, q, ts[0], ts[1]))
+    pairs.sort()
+    parent = {int(t): int(t) for t in np.nonzero(keep)[0]}
+    poly_pts = {t: pts[t] for t in parent}
+    poly_area = {t: float(tri_area[t]) for t in parent}
+
+    def find(t: int) -> int:
+        while parent[t] != t:
+            parent[t] = parent[parent[t]]
+            t = parent[t]
+        return t
+
+    changed = True
+    while changed:  # longest shared edges first; merge while the union stays convex
+        changed = False
+        for _, _, _, t1, t2 in pairs:
+            r1, r2 = find(t1), find(t2)
+            if r1 == r2:
+                continue
+            union = np.concatenate([poly_pts[r1], poly_pts[r2]])
+            A = poly_area[r1] + poly_area[r2]
+            if _area2(union) <= A * (1.0 + 1e-9) + 1e-12 * ext * ext:
+                r, o = min(r1, r2), max(r1, r2)
+                parent[o] = r
+                poly_pts[r] = union
+                poly_area[r] = A
+                del poly_pts[o], poly_area[o]
+                changed = True
+    return poly_pts, poly_area
 
 
 def heightfield_pieces(
@@ -291,51 +318,91 @@ def heightfield_pieces(
     Returns:
         List of (V_i, 3) vertex arrays (hull vertices, mm), or ``None``.
     """
-    from scipy.spatial import ConvexHull, QhullError
-
-    V = np.asarray(mesh.vertices, dtype=float)
-    Fc = np.asarray(mesh.faces)
-    nx = np.asarray(mesh.face_normals, dtype=float)[:, 0] * axis_sign
-    h_all = axis_sign * V[:, 0]
-    scale = float(np.max(mesh.extents))
-    eps = 1e-6 * max(scale, 1.0)
-    down = nx < -1e-6
-    if np.any(down) and np.max(np.abs(h_all[Fc[down]] - axis_sign * base)) > 1e-4 * max(scale, 1.0):
+    surface = _HeightField.of(mesh, axis_sign, base)
+    if surface is None:
         return None
-    up = np.nonzero(nx > 1e-6)[0]
-    if len(up) == 0:
-        return None
-    tri = V[Fc[up]]  # (m, 3, 3)
-    h = axis_sign * tri[:, :, 0]  # (m, 3)
-    hb = axis_sign * base
-    yz = tri[:, :, 1:]
-    e1, e2 = yz[:, 1] - yz[:, 0], yz[:, 2] - yz[:, 0]
-    area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
-    vol = float(np.sum(area * (h.mean(axis=1) - hb)))
-    if abs(vol - abs(float(mesh.volume))) > 5e-3 * abs(float(mesh.volume)):
-        return None
-    cen = yz.mean(axis=1)
-    # surface vertices to check (unique), in (h, y, z)
-    sv = np.unique(np.concatenate([h.reshape(-1, 1), yz.reshape(-1, 2)], axis=1).round(9), axis=0)
+    return surface.decompose(tolerance_mm, min_patch_mm)
 
-    pieces: list[np.ndarray] = []
-    _tree: list = []
 
-    def tree():
+class _HeightField:
+    """The top faces of a height-field solid in (h, y, z) coordinates, ``h = axis_sign * x``.
+
+    Attributes:
+        mesh: the solid, mm.
+        axis_sign: +1 or -1 (see :func:`heightfield_pieces`).
+        h: (m, 3) heights of the m top faces' corners, mm.
+        hb: the base plane's height, mm.
+        yz: (m, 3, 2) the corners' (y, z), mm.
+        cen: (m, 2) the faces' (y, z) centroids, mm.
+        sv: (k, 3) unique surface vertices (h, y, z), mm, where the tolerance is checked.
+        prism_vol: (m,) volume of the prism under each face, mm^3.
+        steep: (m,) whether a face is a cliff (more than 60 deg from the surface's axis).
+        eps: length tolerance of the geometric tests, mm.
+    """
+
+    def __init__(self, mesh: trimesh.Trimesh, axis_sign: float, h: np.ndarray, hb: float, yz: np.ndarray,
+                 area: np.ndarray, steep: np.ndarray, eps: float) -> None:
+        self.mesh, self.axis_sign = mesh, axis_sign
+        self.h, self.hb, self.yz = h, hb, yz
+        self.cen = yz.mean(axis=1)
+        # surface vertices to check (unique), in (h, y, z)
+        self.sv = np.unique(np.concatenate([h.reshape(-1, 1), yz.reshape(-1, 2)], axis=1).round(9), axis=0)
+        self.prism_vol = area * (h.mean(axis=1) - hb)
+        self.steep = steep
+        self.eps = eps
+        self._tree = None
+
+    @classmethod
+    def of(cls, mesh: trimesh.Trimesh, axis_sign: float, base: float) -> _HeightField | None:
+        """The height field of ``mesh`` over ``x = base``, or ``None`` when it is not one."""
+        V = np.asarray(mesh.vertices, dtype=float)
+        Fc = np.asarray(mesh.faces)
+        nx = np.asarray(mesh.face_normals, dtype=float)[:, 0] * axis_sign
+        h_all = axis_sign * V[:, 0]
+        scale = float(np.max(mesh.extents))
+        eps = 1e-6 * max(scale, 1.0)
+        down = nx < -1e-6
+        if np.any(down) and np.max(np.abs(h_all[Fc[down]] - axis_sign * base)) > 1e-4 * max(scale, 1.0):
+            return None
+        up = np.nonzero(nx > 1e-6)[0]
+        if len(up) == 0:
+            return None
+        tri = V[Fc[up]]  # (m, 3, 3)
+        h = axis_sign * tri[:, :, 0]  # (m, 3)
+        hb = axis_sign * base
+        yz = tri[:, :, 1:]
+        e1, e2 = yz[:, 1] - yz[:, 0], yz[:, 2] - yz[:, 0]
+        area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+        vol = float(np.sum(area * (h.mean(axis=1) - hb)))
+        if abs(vol - abs(float(mesh.volume))) > 5e-3 * abs(float(mesh.volume)):
+            return None
+        steep = nx[up] < 0.5  # faces of a cliff (more than 60 deg from the surface's axis)
+        return cls(mesh, axis_sign, h, hb, yz, area, steep, eps)
+
+    def tree(self):
         """KD-tree of points sampled on the surface (~0.1 mm apart), built on first use."""
-        if not _tree:
+        if self._tree is None:
             from scipy.spatial import cKDTree
 
+            mesh = self.mesh
             n = int(min(200_000, max(1000, float(mesh.area) / 0.01)))
             pts, _ = trimesh.sample.sample_surface(mesh, n, seed=0)
-            _tree.append(cKDTree(np.concatenate([np.asarray(pts), V])))
-        return _tree[0]
+            self._tree = cKDTree(np.concatenate([np.asarray(pts), np.asarray(mesh.vertices, dtype=float)]))
+        return self._tree
 
-    def piece_of(idx: np.ndarray):
-        top = np.concatenate([h[idx].reshape(-1, 1), yz[idx].reshape(-1, 2)], axis=1)
+    def _prism_points(self, idx: np.ndarray) -> np.ndarray:
+        """The top corners of faces ``idx`` and their projections on the base, (2 * 3 n, 3) (h, y, z)."""
+        top = np.concatenate([self.h[idx].reshape(-1, 1), self.yz[idx].reshape(-1, 2)], axis=1)
         bot = top.copy()
-        bot[:, 0] = hb
-        pts = np.unique(np.concatenate([top, bot]).round(9), axis=0)
+        bot[:, 0] = self.hb
+        return np.concatenate([top, bot])
+
+    def piece(self, idx: np.ndarray, tolerance_mm: float) -> tuple[np.ndarray | None, float]:
+        """(hull vertices (V, 3) (h, y, z), how far the hull lies outside the solid, mm) of faces ``idx``."""
+        from scipy.spatial import ConvexHull, QhullError
+
+        eps, sv = self.eps, self.sv
+        pts = np.unique(self._prism_points(idx).round(9), axis=0)
         try:
             hull = ConvexHull(pts)
         except (QhullError, ValueError):
@@ -364,35 +431,30 @@ def heightfield_pieces(
         far = gap > tolerance_mm
         if np.any(far):  # beside a cliff the hull may be close to the solid sideways
             qi = q[inside][far]
-            pts3 = np.column_stack([axis_sign * top_h[inside][far], qi[:, 1], qi[:, 2]])
-            dist, _ = tree().query(pts3)
+            pts3 = np.column_stack([self.axis_sign * top_h[inside][far], qi[:, 1], qi[:, 2]])
+            dist, _ = self.tree().query(pts3)
             gap[far] = np.minimum(gap[far], dist)
         return P, float(gap.max())
 
-    prism_vol = area * (h.mean(axis=1) - hb)
-    steep = nx[up] < 0.5  # faces of a cliff (more than 60 deg from the surface's axis)
+    def excess(self, idx: np.ndarray) -> float:
+        """Volume by which the hull of faces ``idx`` exceeds the solid under them, mm^3."""
+        from scipy.spatial import ConvexHull, QhullError
 
-    def excess(idx: np.ndarray) -> float:
-        top = np.concatenate([h[idx].reshape(-1, 1), yz[idx].reshape(-1, 2)], axis=1)
-        bot = top.copy()
-        bot[:, 0] = hb
         try:
-            return float(ConvexHull(np.concatenate([top, bot])).volume) - float(prism_vol[idx].sum())
+            return float(ConvexHull(self._prism_points(idx)).volume) - float(self.prism_vol[idx].sum())
         except (QhullError, ValueError):
             return 0.0
 
-    def rec(idx: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
-        P, err = piece_of(idx)
+    def best_cut(self, idx: np.ndarray, lo: np.ndarray, hi: np.ndarray, min_patch_mm: float):
+        """The cut of rectangle ``[lo, hi]`` whose halves' hulls waste the least volume.
+
+        Candidates: 1/4, 1/2, 3/4 of either side (longer than ``min_patch_mm``) and the cliffs'
+        centroids along it (at most 12). Returns ``(cost, axis, cut, idx_a, idx_b)`` or ``None``.
+        """
+        cen = self.cen
         size = hi - lo
-        if P is None:
-            return
-        if err <= tolerance_mm or len(idx) <= 1 or np.max(size) <= min_patch_mm:
-            pieces.append(P)
-            return
-        # split where the two halves' hulls waste the least volume (cliffs of an imprint
-        # are found this way), among a few cuts along y and z
         best = None
-        st = idx[steep[idx]]
+        st = idx[self.steep[idx]]
         for k in (0, 1):
             if size[k] <= min_patch_mm:
                 continue
@@ -407,22 +469,39 @@ def heightfield_pieces(
                 a, b = idx[cen[idx, k] < cut], idx[cen[idx, k] >= cut]
                 if len(a) == 0 or len(b) == 0:
                     continue
-                cost = excess(a) + excess(b)
+                cost = self.excess(a) + self.excess(b)
                 if best is None or cost < best[0] - 1e-12:
                     best = (cost, k, cut, a, b)
-        if best is None:
-            pieces.append(P)
-            return
-        _, k, cut, a, b = best
-        hi1, lo2 = hi.copy(), lo.copy()
-        hi1[k] = cut
-        lo2[k] = cut
-        rec(a, lo, hi1)
-        rec(b, lo2, hi)
+        return best
 
-    all_idx = np.arange(len(up))
-    rec(all_idx, cen.min(axis=0), cen.max(axis=0))
-    return [np.column_stack([axis_sign * P[:, 0], P[:, 1], P[:, 2]]) for P in pieces]
+    def decompose(self, tolerance_mm: float, min_patch_mm: float) -> list[np.ndarray]:
+        """Split the footprint recursively (see :func:`heightfield_pieces`); pieces in (x, y, z), mm."""
+        pieces: list[np.ndarray] = []
+
+        def rec(idx: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+            P, err = self.piece(idx, tolerance_mm)
+            if P is None:
+                return
+            if err <= tolerance_mm or len(idx) <= 1 or np.max(hi - lo) <= min_patch_mm:
+                pieces.append(P)
+                return
+            # split where the two halves' hulls waste the least volume (cliffs of an imprint
+            # are found this way), among a few cuts along y and z
+            best = self.best_cut(idx, lo, hi, min_patch_mm)
+            if best is None:
+                pieces.append(P)
+                return
+            _, k, cut, a, b = best
+            hi1, lo2 = hi.copy(), lo.copy()
+            hi1[k] = cut
+            lo2[k] = cut
+            rec(a, lo, hi1)
+            rec(b, lo2, hi)
+
+        cen = self.cen
+        rec(np.arange(len(cen)), cen.min(axis=0), cen.max(axis=0))
+        s = self.axis_sign
+        return [np.column_stack([s * P[:, 0], P[:, 1], P[:, 2]]) for P in pieces]
 
 
 def split_finger(

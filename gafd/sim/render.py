@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from gafd.grasp_set import JAWS
+
 __all__ = ["FrameRecorder"]
 
 
@@ -107,7 +109,8 @@ class FrameRecorder:
             pts.append(tri)
         Rb = data.xmat[bb].reshape(3, 3)
         tb = data.xpos[bb] * 1e3
-        for side, sign in (("left", 1.0), ("right", -1.0)):
+        for side, jaw in JAWS.items():
+            sign = float(-jaw)  # the jaw's closing direction along gripper x
             q = data.qpos[sc.ids[f"jaw_{side}_qpos"]] * 1e3
             geo = getattr(sc.geometry, side)
             for v in geo.hull_meshes():

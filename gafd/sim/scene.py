@@ -32,8 +32,10 @@ import numpy as np
 import trimesh
 
 from gafd.errors import ConfigError
+from gafd.grasp_set import JAWS
 from gafd.sim.geometry import (
     ConvexPieces,
+    GeometryCache,
     collision_geometry,
     convex_pieces_of_hull,
     finger_geometry,
@@ -168,18 +170,19 @@ class SceneGeometry:
         }
 
 
-def _finger_pieces(setup: PickSetup, side: str, protocol: PickProtocol) -> ConvexPieces:
+def _finger_pieces(setup: PickSetup, side: str, protocol: PickProtocol, cache: GeometryCache | None) -> ConvexPieces:
     c = getattr(setup, f"collision_{side}")
     if c is None:
-        return collision_geometry(getattr(setup, f"finger_{side}"), protocol.decomposition)
+        return collision_geometry(getattr(setup, f"finger_{side}"), protocol.decomposition, cache=cache)
     g = finger_geometry(c.mesh, c.jaw, c.contact_x_mm, c.top_z_mm, protocol.decomposition,
-                        protocol.body_decomposition)
+                        protocol.body_decomposition, cache=cache)
     shift = np.array([float(c.shift_mm), 0.0, 0.0])
     g.pieces = [p + shift for p in g.pieces]
     return g
 
 
-def build_geometry(setup: PickSetup, protocol: PickProtocol | None = None) -> SceneGeometry:
+def build_geometry(setup: PickSetup, protocol: PickProtocol | None = None, *,
+                   cache: GeometryCache | None = None) -> SceneGeometry:
     """Collision geometry of ``setup`` according to ``protocol.collision`` (cached, see geometry).
 
     The part: :func:`~gafd.sim.geometry.part_geometry` (hull, exact prism, or CoACD with
@@ -189,6 +192,8 @@ def build_geometry(setup: PickSetup, protocol: PickProtocol | None = None) -> Sc
     ``collision == "coacd"``, from their :class:`~gafd.sim.setup.FingerCollision` recipes when the
     setup has them (contact region with ``protocol.decomposition``, the rest with
     ``protocol.body_decomposition``), else each whole finger with ``protocol.decomposition``.
+    ``cache``: the memo, disk cache and CoACD runner to build with (default: the process-wide
+    :func:`~gafd.sim.geometry.default_geometry_cache`).
     """
     protocol = protocol or PickProtocol()
     t0 = time.perf_counter()
@@ -196,11 +201,10 @@ def build_geometry(setup: PickSetup, protocol: PickProtocol | None = None) -> Sc
     part = part_geometry(
         setup.part_mesh, np.asarray(setup.grasp_frame, dtype=float),
         float(setup.finger_left.bounds[1, 0]) + m, float(setup.finger_right.bounds[0, 0]) - m,
-        protocol.part_decomposition, protocol.part_body_decomposition,
+        protocol.part_decomposition, protocol.part_body_decomposition, cache=cache,
     )
     if protocol.collision == "coacd":
-        left = _finger_pieces(setup, "left", protocol)
-        right = _finger_pieces(setup, "right", protocol)
+        left, right = (_finger_pieces(setup, side, protocol, cache) for side in JAWS)
     else:
         left = ConvexPieces(convex_pieces_of_hull(setup.finger_left), "hull", float("nan"), 0.0, False, "")
         right = ConvexPieces(convex_pieces_of_hull(setup.finger_right), "hull", float("nan"), 0.0, False, "")
@@ -265,6 +269,9 @@ def build_scene(
 ) -> PickScene:
     """Build and compile the MJCF pick scene of ``setup`` (see the module doc for its layout).
 
+    Phases: the collision geometry (:func:`build_geometry`, unless given), the mesh assets and
+    geoms, the MJCF text, the compile, the named indices.
+
     Args:
         setup: the part, fingers, grasp and gripper parameters (mm, kg, N).
         protocol: contact, actuator and collision parameters (defaults: :class:`PickProtocol`).
@@ -277,17 +284,24 @@ def build_scene(
         WorkpieceError, ConfigError: invalid setup or protocol; ConfigError if MuJoCo rejects
             the generated model (the message includes MuJoCo's).
     """
-    import mujoco
-
     protocol = protocol or PickProtocol()
     setup.validate()
     protocol.validate()
     geometry = geometry or build_geometry(setup, protocol)
-    p = protocol
     T = np.asarray(setup.grasp_frame, dtype=float)
     R, tcp = T[:3, :3], T[:3, 3]
     com, inertia = _part_inertia(setup.part_mesh, setup.part_mass_kg)
+    attrs = _contact_attrs(setup, protocol)
+    assets, geoms = _scene_geoms(setup, protocol, geometry, com, attrs)
+    xml = _scene_xml(setup, protocol, attrs, geoms, com, inertia, R, tcp)
+    model, compile_time = _compile(setup, xml, assets)
+    ids, finger, part, table = _scene_ids(model)
+    return PickScene(model, xml, assets, geometry, setup, protocol, com, tcp.copy(), R.copy(),
+                     compile_time, ids, finger, part, table)
 
+
+def _contact_attrs(setup: PickSetup, p: PickProtocol) -> dict[str, str]:
+    """MJCF attribute strings of the contacts: ``sol``, ``table_friction``, ``part``, ``finger``."""
     mu = float(setup.friction)
     fr = f"{mu:.6g} {p.torsional_friction_mm * MM:.6g} {p.rolling_friction_mm * MM:.6g}"
     frt = f"{p.table_friction:.6g} {p.torsional_friction_mm * MM:.6g} {p.rolling_friction_mm * MM:.6g}"
@@ -296,26 +310,38 @@ def build_scene(
                   'group="0" rgba="0.85 0.55 0.2 1"')
     finger_attrs = (f'contype="{_FINGER_BITS[0]}" conaffinity="{_FINGER_BITS[1]}" friction="{fr}" '
                     f'{sol} group="1" rgba="0.3 0.5 0.85 1"')
+    return {"sol": sol, "table_friction": frt, "part": part_attrs, "finger": finger_attrs}
 
+
+def _scene_geoms(setup: PickSetup, p: PickProtocol, geometry: SceneGeometry, com: np.ndarray,
+                 attrs: dict[str, str]) -> tuple[dict[str, bytes], dict[str, str]]:
+    """(mesh file name -> STL bytes, MJCF snippets ``a_part, g_part, a_left, g_left, a_right, g_right``)."""
     assets: dict[str, bytes] = {}
-    a_part, g_part, b = mesh_geoms_xml("part", geometry.part.pieces, offset_mm=com, attrs=part_attrs,
+    a_part, g_part, b = mesh_geoms_xml("part", geometry.part.pieces, offset_mm=com, attrs=attrs["part"],
                                        max_hull_vertices=p.max_hull_vertices)
     assets.update(b)
-    if p.collision == "sdf":
-        al, gl = [], []
-        for side, mesh in (("finger_left", setup.finger_left), ("finger_right", setup.finger_right)):
-            assets[f"{side}_0.stl"] = _stl_bytes(np.asarray(mesh.vertices) * MM, np.asarray(mesh.faces))
-            al.append(f'<mesh name="{side}_0" file="{side}_0.stl" inertia="shell"/>')
-            gl.append(f'<geom name="{side}_0" type="sdf" mesh="{side}_0" {finger_attrs}/>')
-        a_left, g_left, a_right, g_right = al[0], gl[0], al[1], gl[1]
-    else:
-        a_left, g_left, b = mesh_geoms_xml("finger_left", geometry.left.pieces, attrs=finger_attrs,
-                                           max_hull_vertices=p.max_hull_vertices)
-        assets.update(b)
-        a_right, g_right, b = mesh_geoms_xml("finger_right", geometry.right.pieces,
-                                             attrs=finger_attrs, max_hull_vertices=p.max_hull_vertices)
-        assets.update(b)
+    geoms = {"a_part": a_part, "g_part": g_part}
+    for side in JAWS:
+        name = f"finger_{side}"
+        if p.collision == "sdf":
+            mesh = getattr(setup, name)
+            assets[f"{name}_0.stl"] = _stl_bytes(np.asarray(mesh.vertices) * MM, np.asarray(mesh.faces))
+            a = f'<mesh name="{name}_0" file="{name}_0.stl" inertia="shell"/>'
+            g = f'<geom name="{name}_0" type="sdf" mesh="{name}_0" {attrs["finger"]}/>'
+        else:
+            a, g, b = mesh_geoms_xml(name, getattr(geometry, side).pieces, attrs=attrs["finger"],
+                                     max_hull_vertices=p.max_hull_vertices)
+            assets.update(b)
+        geoms[f"a_{side}"], geoms[f"g_{side}"] = a, g
+    return assets, geoms
 
+
+def _scene_xml(setup: PickSetup, p: PickProtocol, attrs: dict[str, str], geoms: dict[str, str],
+               com: np.ndarray, inertia: np.ndarray, R: np.ndarray, tcp: np.ndarray) -> str:
+    """The MJCF text: gains from the protocol, the part's inertia (kg m^2), poses in metres."""
+    sol, frt = attrs["sol"], attrs["table_friction"]
+    a_part, g_part = geoms["a_part"], geoms["g_part"]
+    a_left, g_left, a_right, g_right = geoms["a_left"], geoms["g_left"], geoms["a_right"], geoms["g_right"]
     F = float(setup.grip_force_N)
     jaw_range = setup.stroke_mm / 4.0 * MM
     kp_jaw = F / (p.jaw_servo_band_mm * MM)
@@ -394,6 +420,13 @@ def build_scene(
   </actuator>
 </mujoco>
 """
+    return xml
+
+
+def _compile(setup: PickSetup, xml: str, assets: dict[str, bytes]) -> tuple[object, float]:
+    """(the compiled ``mujoco.MjModel``, compile time s); MuJoCo's errors as ConfigError."""
+    import mujoco
+
     t0 = time.perf_counter()
     try:
         model = mujoco.MjModel.from_xml_string(xml, assets=assets)
@@ -402,7 +435,12 @@ def build_scene(
             f"MuJoCo rejected the pick scene of {setup.part_name!r}: {exc}. Check the meshes "
             "(closed, in mm) and the protocol's contact parameters."
         ) from exc
-    compile_time = time.perf_counter() - t0
+    return model, time.perf_counter() - t0
+
+
+def _scene_ids(model) -> tuple[dict[str, int], np.ndarray, np.ndarray, int]:
+    """(named indices, (ngeom,) finger-geom mask, (ngeom,) part-geom mask, table geom id)."""
+    import mujoco
 
     def jid(name):
         return int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name))
@@ -425,5 +463,4 @@ def build_scene(
     finger = np.array([n.startswith("finger_") for n in names], dtype=bool)
     part = np.array([n.startswith("part_") for n in names], dtype=bool)
     table = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "table"))
-    return PickScene(model, xml, assets, geometry, setup, protocol, com, tcp.copy(), R.copy(),
-                     compile_time, ids, finger, part, table)
+    return ids, finger, part, table

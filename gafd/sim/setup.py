@@ -14,7 +14,8 @@ import numpy as np
 import trimesh
 
 from gafd.errors import ConfigError, WorkpieceError
-from gafd.sim.geometry import DecompositionSettings
+from gafd.grasp_set import JAWS
+from gafd.sim.decomposition import DecompositionSettings
 
 __all__ = ["FingerCollision", "PickProtocol", "PickSetup", "G", "contact_zone"]
 
@@ -39,7 +40,7 @@ class FingerCollision:
     Attributes:
         mesh: the finger at its design position (gripper frame of the design's main grasp), mm;
             a closed volume.
-        jaw: -1 left, +1 right.
+        jaw: ``JAWS["left"]`` (-1) or ``JAWS["right"]`` (+1).
         shift_mm: translation along gripper x from the design position to this pick's grasp
             configuration, mm (left finger: ``+advance_mm``, right finger: ``-advance_mm``).
         contact_x_mm: the plane ``x = contact_x_mm`` (design frame) behind which no part can
@@ -60,7 +61,7 @@ def contact_zone(jaw: int, part_bounds: list[np.ndarray], margin_mm: float = 4.0
     """``(contact_x_mm, top_z_mm)`` of a finger from the boxes of the parts it picks.
 
     Args:
-        jaw: -1 left, +1 right.
+        jaw: ``JAWS["left"]`` (-1) or ``JAWS["right"]`` (+1).
         part_bounds: per part, its (2, 3) axis-aligned bounds in the finger's design frame (the
             part at its grasp, moved by minus the finger's shift to that grasp), mm.
         margin_mm: how far beyond the parts the fine region reaches (covers the start
@@ -71,7 +72,7 @@ def contact_zone(jaw: int, part_bounds: list[np.ndarray], margin_mm: float = 4.0
         the margin; ``top_z_mm`` = the highest part point plus the margin.
     """
     b = np.asarray(part_bounds, dtype=float).reshape(-1, 2, 3)
-    if jaw < 0:
+    if jaw == JAWS["left"]:
         cx = float(b[:, 0, 0].min()) - margin_mm
     else:
         cx = float(b[:, 1, 0].max()) + margin_mm
@@ -159,7 +160,7 @@ class PickSetup:
                 raise ConfigError(f"PickSetup.{name}={v!r} must be > 0.")
         if self.friction < 0.0:
             raise ConfigError(f"PickSetup.friction={self.friction!r} must be >= 0.")
-        for side, jaw in (("left", -1), ("right", 1)):
+        for side, jaw in JAWS.items():
             c = getattr(self, f"collision_{side}")
             if c is None:
                 continue
@@ -182,7 +183,8 @@ class PickSetup:
 
 @dataclass
 class PickProtocol:
-    """How the simulated pick runs and is judged. Defaults are tuned for <= 0.5 s wall per trial.
+    """How the simulated pick runs and is judged. Defaults are tuned for a short trial
+    (``bench/bench_sim.py`` times it).
 
     Phases, in order: ``settle`` (part settles on the table, gripper open above it), ``descend``
     (open gripper moves down ``approach_height_mm`` to the grasp pose), ``close`` (jaw position
@@ -243,8 +245,9 @@ class PickProtocol:
             velocity and acceleration feed-forward).
         collision: collision geometry of the fingers: ``"coacd"`` (convex pieces, default: see
             :mod:`gafd.sim.geometry`; CoACD, height fields and exact prisms),
-            ``"sdf"`` (MuJoCo 4 mesh SDF of the exact finger meshes; experimental: ~0.5 s compile,
-            ~3x slower here, and the cavity-finger ball pick fails by rotation, 14 deg) or
+            ``"sdf"`` (MuJoCo 4 mesh SDF of the exact finger meshes; experimental: slower to compile
+            and to step, ``bench/bench_sim.py --sdf``, and the cavity-finger ball pick fails by
+            rotation, 14 deg) or
             ``"hull"`` (one convex hull per finger: cavities vanish; only to show why it is wrong).
         decomposition: settings of the convex decomposition of the fingers' contact regions
             (and of whole fingers when a setup has no :class:`FingerCollision`).
