@@ -26,6 +26,7 @@ import numpy as np
 
 from agents import repo_relative
 from gafd.errors import ConfigError, GafdError
+from gafd.grasp_set import JAWS
 
 __all__ = ["CompareSetup", "ReplayPolicy", "TaskRunner", "WorkerSpec", "bootstrap_ci", "compare", "failure_kinds", "worker_runner"]
 
@@ -538,7 +539,7 @@ class ReplayPolicy:
         names = list(u.decisions()[0])
         d = self.decisions
         plan = [u.slot_ranks(i).index(int(d["grasp_ranks"][n])) if u.slot_ranks(i) else 0 for i, n in enumerate(names)]
-        for jaw in ("left", "right"):
+        for jaw in JAWS:
             plan += [names.index(n) for n in d[jaw][:-1]]
         self._plan = plan
 

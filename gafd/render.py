@@ -19,6 +19,8 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from gafd.grasp_set import JAWS
+
 __all__ = ["COLORS", "VIEWS", "decimate", "render_finger_png", "render_grasp_png", "shaded_polygons"]
 
 #: view name -> (right, up, toward the viewer) unit vectors
@@ -220,7 +222,7 @@ def render_contact_maps(designs: Mapping[str, object], path: Path | str, title: 
     fig.suptitle(title, fontsize=8)
     for r, (label, d) in enumerate(rows):
         names = list(d.prepared.names)
-        for c, jaw in enumerate(("left", "right")):
+        for c, jaw in enumerate(JAWS):
             ax = fig.add_subplot(len(rows), 2, 2 * r + c + 1)
             tip = d.merged.fingertip(jaw)
             ext = (float(tip.y[0]), float(tip.y[-1]), float(tip.z[0]), float(tip.z[-1]))
