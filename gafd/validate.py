@@ -118,6 +118,8 @@ def read_report(folder: Path | str) -> dict:
         report = json.loads(text)
     except json.JSONDecodeError as e:
         raise GafdError(f"{rpath}: not valid JSON ({e.msg} at line {e.lineno}, column {e.colno})") from None
+    except RecursionError:
+        raise GafdError(f"{rpath}: nested too deeply to be a report of gafd design") from None
     if not isinstance(report, dict):
         raise GafdError(f"{rpath}: must hold a JSON object (the report of gafd design), found {type(report).__name__ if not isinstance(report, list) else 'a list'}")
     return report

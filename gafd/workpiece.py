@@ -6,10 +6,12 @@ stable poses, with its centre of mass above the origin, its material and its mas
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import functools
 import hashlib
 import logging
+import os
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -93,6 +95,30 @@ def _check_units(units: str) -> float:
         raise WorkpieceError(f"unknown units {units!r}; use one of: {', '.join(UNITS_TO_MM)}") from None
 
 
+@contextlib.contextmanager
+def _native_stderr_silenced():
+    """Send what native code writes to file descriptors 1 and 2 to /dev/null meanwhile.
+
+    OpenCASCADE (through cascadio) prints its own error lines for a broken STEP file; the loader
+    reports the failure itself, in one line.
+    """
+    import sys
+
+    for stream in (sys.stdout, sys.stderr):
+        stream.flush()
+    saved = [os.dup(1), os.dup(2)]
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 1)
+        os.dup2(null, 2)
+        yield
+    finally:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in (*saved, null):
+            os.close(fd)
+
+
 def _read(path: Path) -> trimesh.Trimesh:
     """Read any supported file into one Trimesh in the file's own units (STEP: metres)."""
     suffix = path.suffix.lower()
@@ -108,8 +134,14 @@ def _read(path: Path) -> trimesh.Trimesh:
             f"{path}: unsupported file type {suffix!r}; supported: {', '.join(MESH_FORMATS + STEP_FORMATS)}"
         )
     try:
-        loaded = trimesh.load(str(path), force="mesh", process=False)
+        if suffix in STEP_FORMATS:
+            with _native_stderr_silenced():  # OpenCASCADE prints its own errors on fd 2
+                loaded = trimesh.load(str(path), force="mesh", process=False)
+        else:
+            loaded = trimesh.load(str(path), force="mesh", process=False)
     except Exception as e:  # trimesh raises many kinds for garbage input
+        if suffix in STEP_FORMATS:  # cascadio reports a failed conversion as a missing temp file
+            raise WorkpieceError(f"{path}: not a readable STEP file (OpenCASCADE could not convert it to a mesh)") from None
         raise WorkpieceError(f"{path}: cannot be read as a {suffix} mesh ({type(e).__name__}: {e})") from None
     if isinstance(loaded, trimesh.Scene):
         geoms = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)]
