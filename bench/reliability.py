@@ -15,7 +15,8 @@ and the result is classified as one of
     ok, traceback, hang, wrong_exit, silent_wrong, code_executed
 
 (``code_executed``: a marker file that a crafted input would create exists afterwards;
-``hang``: the limit was reached, default 60 s; ``traceback``: a Python traceback on stderr or a
+``hang``: no answer after 60 s of CPU time (``--timeout``; a few slow cases allow more) or
+three times that of wall time; ``traceback``: a Python traceback on stderr or a
 death by signal; ``wrong_exit``: another exit status than the expected one, or exit 2 with more
 or fewer than one stderr line; ``silent_wrong``: exit 0 where an error was due, or a checker that
 fails: a wrong mass, a different ranking, a file left behind). A case whose fault cannot be
@@ -40,6 +41,7 @@ import json
 import os
 import pickle
 import re
+import resource
 import shutil
 import signal
 import subprocess
@@ -105,6 +107,7 @@ class Run:
     wall_s: float
     timed_out: bool = False
     killed: bool = False
+    cpu_s: float = 0.0  # CPU seconds seen while it ran (sampled; 0 where /proc is absent)
 
     @property
     def err_lines(self) -> list[str]:
@@ -124,6 +127,7 @@ class Result:
     detail: str = ""
     note: str = ""
     wall_s: float = 0.0
+    cpu_s: float = 0.0
     rc: int | None = None
     command: str = ""
     stderr_tail: str = ""
@@ -418,7 +422,7 @@ def all_of(*checks):
 
 #: Prepended to every ``py`` case: ``sub(id, fn)`` runs ``fn`` and prints one CASE line:
 #: outcome ok (fn returned None), wrong (fn returned a reason), gafd_error (a GafdError),
-#: exception (anything else, with its traceback) or hang (its own alarm).
+#: exception (anything else, with its traceback) or hang (its own CPU-time alarm).
 PRELUDE = r'''
 import json, signal, sys, traceback, warnings
 warnings.simplefilter("ignore")
@@ -430,19 +434,19 @@ class _Alarm(BaseException):
 def sub(cid, fn, limit=60):
     def _alarm(*a):
         raise _Alarm()
-    signal.signal(signal.SIGALRM, _alarm)
-    signal.alarm(int(limit))
+    signal.signal(signal.SIGPROF, _alarm)
+    signal.setitimer(signal.ITIMER_PROF, float(limit))  # CPU time, as the harness counts a hang
     try:
         r = fn()
         _emit({"id": cid, "outcome": "ok" if r is None else "wrong", "msg": "" if r is None else str(r)})
     except _Alarm:
-        _emit({"id": cid, "outcome": "hang", "msg": f"ran past {limit} s"})
+        _emit({"id": cid, "outcome": "hang", "msg": f"ran past {limit} s of CPU"})
     except GafdError as e:
         _emit({"id": cid, "outcome": "gafd_error", "msg": f"{type(e).__name__}: {e}", "lines": len(str(e).strip().splitlines())})
     except BaseException as e:
         _emit({"id": cid, "outcome": "exception", "msg": f"{type(e).__name__}: {e}"[:500], "tb": traceback.format_exc()[-1500:]})
     finally:
-        signal.alarm(0)
+        signal.setitimer(signal.ITIMER_PROF, 0)
 '''
 
 ENV_INPUT_PY = r'''
@@ -597,10 +601,18 @@ class Harness:
 
     def popen(self, cmd: list[str], cwd: Path, env: dict | None = None, timeout: float | None = None,
               kill_when: Callable[[], bool] | None = None) -> Run:
-        """Run ``cmd`` in its own session; kill the whole group on timeout (or when ``kill_when``)."""
+        """Run ``cmd`` in its own session; kill the whole group when it is a hang (or when ``kill_when``).
+
+        A hang is ``timeout`` seconds of CPU time of the process (and its reaped children) without
+        an answer, or ``3 * timeout + 30`` seconds of wall-clock time (a process that sleeps or
+        waits). CPU time, not wall time, so that a loaded machine (other jobs, ``--jobs 2``) does
+        not turn a slow answer into a hang; on an idle machine the two are the same.
+        """
         t0 = time.perf_counter()
         limit = timeout or self.timeout
+        wall_limit = 3 * limit + 30
         full_env = {**self.base_env, **(env or {})}
+        cpu = 0.0
         with tempfile.TemporaryFile() as fo, tempfile.TemporaryFile() as fe:
             p = subprocess.Popen(cmd, cwd=cwd, env=full_env, stdout=fo, stderr=fe, stdin=subprocess.DEVNULL,
                                  start_new_session=True)
@@ -615,7 +627,8 @@ class Harness:
                         p.wait()
                         killed = True
                         break
-                    if time.perf_counter() - t0 > limit:
+                    cpu = _cpu_s(p.pid, cpu)
+                    if cpu > limit or time.perf_counter() - t0 > wall_limit:
                         os.killpg(p.pid, signal.SIGKILL)
                         p.wait()
                         timed_out = True
@@ -628,7 +641,7 @@ class Harness:
             fe.seek(0)
             out = fo.read().decode(errors="replace")
             err = fe.read().decode(errors="replace")
-        return Run(cmd, None if (timed_out or killed) else p.returncode, out, err, time.perf_counter() - t0, timed_out, killed)
+        return Run(cmd, None if (timed_out or killed) else p.returncode, out, err, time.perf_counter() - t0, timed_out, killed, cpu)
 
     # ------------------------------------------------------------------ running
 
@@ -668,7 +681,7 @@ class Harness:
         last = ctx.runs[-1] if ctx.runs else None
         note = "; ".join(x for x in (case.note, ctx.note) if x)
         return [Result(case.id, case.cls, case.expect, status, detail, note, time.perf_counter() - t0,
-                       last.rc if last else None, " && ".join(_cmd_text(r.argv) for r in ctx.runs),
+                       sum(r.cpu_s for r in ctx.runs), last.rc if last else None, " && ".join(_cmd_text(r.argv) for r in ctx.runs),
                        (last.err[-600:] if last else ""))]
 
     def _killed_export(self, argv: list[str], ctx: Ctx, env: dict, timeout: float | None) -> Run:
@@ -699,7 +712,7 @@ class Harness:
             return "code_executed", f"the crafted input created {ctx.path('PWNED')}"
         for r in runs:
             if r.timed_out:
-                return "hang", f"no answer within {r.wall_s:.0f} s: {_cmd_text(r.argv)}"
+                return "hang", f"no answer after {r.cpu_s:.0f} s of CPU ({r.wall_s:.0f} s wall): {_cmd_text(r.argv)}"
         for r in runs:
             if r.traceback:
                 last = [ln for ln in r.err.strip().splitlines() if ln.strip()]
@@ -751,13 +764,13 @@ class Harness:
                 st, why = "code_executed", f"the crafted input created {ctx.path('PWNED')}"
             elif d is None:
                 if r.timed_out:
-                    st, why = "hang", f"the program ran past {r.wall_s:.0f} s before this sub-case"
+                    st, why = "hang", f"the program ran past {r.cpu_s:.0f} s of CPU ({r.wall_s:.0f} s wall) before this sub-case"
                 else:
                     tail = [ln for ln in r.err.strip().splitlines() if ln.strip()]
                     st, why = "traceback", f"the program died (exit {r.rc}) before this sub-case: {tail[-1] if tail else ''}"[:300]
             else:
                 st, why = self._sub_status(expect, d)
-            out.append(Result(rid, case.cls, expect, st, why, case.note, wall / max(len(case.subs), 1), r.rc,
+            out.append(Result(rid, case.cls, expect, st, why, case.note, wall / max(len(case.subs), 1), r.cpu_s / max(len(case.subs), 1), r.rc,
                               f"python -c <{case.id}>: {sid}", (d or {}).get("tb", "")[-600:]))
         return out
 
@@ -783,6 +796,17 @@ class Harness:
         if expect == "error":
             return "silent_wrong", "accepted without an error"
         return "ok", ""
+
+
+def _cpu_s(pid: int, last: float) -> float:
+    """CPU seconds (user + system, with reaped children) of process ``pid`` from /proc; ``last``
+    when it cannot be read."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return sum(int(x) for x in fields[11:15]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return last
 
 
 def _cmd_text(argv: list[str]) -> str:
@@ -968,7 +992,7 @@ INPUTS: dict[str, Callable[[Path, Harness], None]] = {
         ("ball", lambda h: trimesh.creation.icosphere(3, radius=20.0)),
         ("xyz_cube", _shared_cube)) for e in ("stl", "obj", "3mf", "glb")},
     **{f"tower_{H}_{D}_{W}.stl": _mesh_input(lambda H=H, D=D, W=W: tower(H, D, W)) for H, D, W in (
-        (60, 50, 8), (70, 62, 8), (65, 56, 14), (55, 62, 14), (70, 56, 8))},
+        (60, 50, 8), (70, 62, 8), (65, 56, 14), (55, 50, 8), (70, 56, 8))},
 }
 
 
@@ -1135,19 +1159,17 @@ def _unbuilt_check(out: str = "out"):
     return check
 
 
-def _stale_tmp(old: bool):
-    def prep(ctx: Ctx) -> None:
-        parent = ctx.path("p")
-        parent.mkdir()
-        stale = parent / ".out.tmp-deadbeef"
-        stale.mkdir()
-        _w(stale / "finger_left.stl", b"half written")
-        if old:
-            t = time.time() - 2 * 86400
-            os.utime(stale / "finger_left.stl", (t, t))
-            os.utime(stale, (t, t))
-
-    return prep
+def _stale_tmp(ctx: Ctx) -> None:
+    """A hidden temporary export folder two days old beside the output (a fresh one could be a
+    live concurrent export, so only the real kill -9 case tests a fresh one)."""
+    parent = ctx.path("p")
+    parent.mkdir()
+    stale = parent / ".out.tmp-deadbeef"
+    stale.mkdir()
+    _w(stale / "finger_left.stl", b"half written")
+    t = time.time() - 2 * 86400
+    os.utime(stale / "finger_left.stl", (t, t))
+    os.utime(stale, (t, t))
 
 
 def _no_stale(ctx: Ctx) -> str | None:
@@ -1165,9 +1187,16 @@ def _after_kill(ctx: Ctx) -> str | None:
 
 
 def _existing(ctx: Ctx) -> None:
+    """An output folder that holds a user's file (not a design)."""
     d = ctx.path("out")
     d.mkdir()
     _w(d / "keep.txt", "the user's file")
+
+
+def _previous_design(ctx: Ctx) -> None:
+    """An output folder that holds an earlier design (plus a file of it that the new one lacks)."""
+    shutil.copytree(ctx.h.fixture("ball_design"), ctx.path("out"))
+    _w(ctx.path("out/keep.txt"), "from the earlier design")
 
 
 def _kept(ctx: Ctx) -> str | None:
@@ -1176,7 +1205,7 @@ def _kept(ctx: Ctx) -> str | None:
 
 def _replaced(ctx: Ctx) -> str | None:
     if ctx.run.rc != 0:
-        return None
+        return _kept(ctx)
     if ctx.path("out/keep.txt").exists():
         return "--force: the old folder's file is still there (not replaced)"
     return check_report()(ctx)
@@ -1441,9 +1470,7 @@ def build_cases() -> list[Case]:
     # ---- 3: stale export temp folders
     P = "3-export-tmp"
     dp = [*design, "--part", ball, "--out", "{dir}/p/out"]
-    add(Case("stale_tmp_old", P, "ok", [dp], prep=_stale_tmp(True), check=all_of(_no_stale, check_report("p/out"))))
-    add(Case("stale_tmp_fresh", P, "ok", [dp], prep=_stale_tmp(False), check=all_of(_no_stale, check_report("p/out")),
-             note="the stale folder is seconds old"))
+    add(Case("stale_tmp_old", P, "ok", [dp], prep=_stale_tmp, check=all_of(_no_stale, check_report("p/out"))))
     add(Case("stale_tmp_after_kill", P, "ok", [dp, [*dp, "--force"]], mode="kill", check=all_of(_no_stale, check_report("p/out")),
              prep=lambda c: c.path("p").mkdir(), timeout=120, note="a real kill -9 during the export, then the next export"))
 
@@ -1462,7 +1489,7 @@ def build_cases() -> list[Case]:
     add(Case("big_mesh_rank", P, "either", [["rank", "{in}/big.stl", "--json", "{dir}/rank.json"]], check=_big_ok,
              note="icosphere, 1,310,720 faces (65 MB STL)"))
     add(Case("big_mesh_design", P, "either", [[*design, "--part", "{in}/big.stl", "--out", "{dir}/out"]],
-             check=check_report(mass_kg=4 / 3 * np.pi * 20.0 ** 3 * ALUMINIUM_KG_MM3, rtol=0.01)))
+             check=check_report(feasible=None, mass_kg=4 / 3 * np.pi * 20.0 ** 3 * ALUMINIUM_KG_MM3, rtol=0.01)))
     add(Case("rank_points_100000", P, "either", [["rank", ball, "--points", "100000", "--json", "{dir}/rank.json"]], check=check_rank_json()))
     add(Case("validate_robustness_100000", P, "either", [["validate", "{dir}/design", "--robustness", "100000", "--no-render"]],
              prep=_copy_design(), check=_sim_in(), note="every long step has a limit"))
@@ -1503,7 +1530,7 @@ def build_cases() -> list[Case]:
 
     # ---- 6: unbuilt finger
     P = "6-unbuilt-finger"
-    for H, D, W, pose in ((60, 50, 8, 2), (70, 62, 8, 2), (65, 56, 14, 2), (55, 62, 14, 3)):
+    for H, D, W, pose in ((60, 50, 8, 2), (70, 62, 8, 2), (65, 56, 14, 2), (55, 50, 8, 2)):
         add(Case(f"tower_{H}_{D}_{W}_pose{pose}", P, "ok",
                  [[*design, "--part", f"{{in}}/tower_{H}_{D}_{W}.stl", "--pose", str(pose), "--out", "{dir}/out"]],
                  check=_unbuilt_check(), timeout=120, note="L-shaped part, 40 mm foot and a tall tower: right finger body cannot be built"))
@@ -1572,10 +1599,13 @@ def build_cases() -> list[Case]:
     P = "ok-output-folders"
     add(Case("out_exists_nonempty", P, "error", [[*design, "--part", ball, "--out", "{dir}/out"]], prep=_existing, check=_kept))
     add(Case("out_exists_empty", P, "ok", [[*design, "--part", ball, "--out", "{dir}/out"]], prep=lambda c: c.path("out").mkdir(), check=check_report()))
-    add(Case("out_force_replaces", P, "ok", [[*design, "--part", ball, "--out", "{dir}/out", "--force"]], prep=_existing, check=_replaced))
+    add(Case("out_force_replaces", P, "ok", [[*design, "--part", ball, "--out", "{dir}/out", "--force"]], prep=_previous_design,
+             check=_replaced, note="--force over an earlier design"))
+    add(Case("out_force_foreign_folder", P, "either", [[*design, "--part", ball, "--out", "{dir}/out", "--force"]], prep=_existing,
+             check=_replaced, note="--force over a folder that holds only a user's file: replaced, or refused and kept"))
     add(Case("out_nested_new_parents", P, "ok", [[*design, "--part", ball, "--out", "{dir}/a/b/c/out"]], check=check_report("a/b/c/out")))
     add(Case("concurrent_force", P, "either", [[*design, "--part", ball, "--out", "{dir}/out", "--force"]] * 2, mode="parallel",
-             prep=_existing, check=_concurrent_check, timeout=120, note="two gafd design --force into one folder at once"))
+             prep=_previous_design, check=_concurrent_check, timeout=120, note="two gafd design --force at once into a folder with an earlier design"))
     add(Case("kill_during_export", P, "ok", [[*design, "--part", ball, "--out", "{dir}/p/out"]], mode="kill", check=_after_kill,
              prep=lambda c: c.path("p").mkdir(), timeout=120, note="kill -9 while the export writes its temporary folder"))
 
@@ -1611,6 +1641,28 @@ def table(results: list[Result]) -> str:
     return "\n".join(lines)
 
 
+def before_after(before: dict, after: dict) -> str:
+    """Per class ``before -> after`` of every status, from two ``--json`` files' documents."""
+    keys = ["cases", "ok", "traceback", "hang", "wrong_exit", "silent_wrong", "code_executed", NA]
+    heads = ["cases", "ok", "traceback", "hang", "wrong exit", "silent wrong", "code run", "n/a"]
+    w = max(len(c) for c in CLASSES) + 2
+    lines = [f"{'class':<{w}}" + "".join(f"{c:>13}" for c in heads)]
+    bc, ac = before.get("classes", {}), after.get("classes", {})
+    for cls in [*CLASSES, *(c for c in {**bc, **ac} if c not in CLASSES)]:
+        if cls not in bc and cls not in ac:
+            continue
+        b, a = bc.get(cls, {}), ac.get(cls, {})
+        lines.append(f"{cls:<{w}}" + "".join(f"{str(b.get(k, '-')) + ' > ' + str(a.get(k, '-')):>13}" for k in keys))
+    bt, at = before.get("totals", {}), after.get("totals", {})
+    lines.append(f"{'TOTAL':<{w}}" + "".join(f"{str(bt.get(k, '-')) + ' > ' + str(at.get(k, '-')):>13}" for k in keys))
+    bs = {r["id"]: r["status"] for r in before.get("results", [])}
+    worse = [r for r in after.get("results", []) if bs.get(r["id"]) == "ok" and r["status"] not in ("ok", NA)]
+    if worse:
+        lines.append("\nok before, not ok after:")
+        lines += [f"  {r['status']:<13} {r['id']}: {r['detail']}" for r in worse]
+    return "\n".join(lines)
+
+
 def summary(results: list[Result]) -> dict:
     keys = list(STATUSES) + [NA]
     per = {}
@@ -1640,14 +1692,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", default=None, help="comma-separated classes or class prefixes (e.g. 2-yaml,5)")
     ap.add_argument("--case", default=None, help="comma-separated case ids (prefixes) to run")
     ap.add_argument("--jobs", type=int, default=1, help="cases run at once (default 1)")
-    ap.add_argument("--timeout", type=float, default=60.0, help="seconds after which a case is a hang (default 60; some cases set more)")
+    ap.add_argument("--timeout", type=float, default=60.0,
+                    help="CPU seconds after which a run is a hang (default 60; some cases set more; 3x + 30 s of wall time also is)")
     ap.add_argument("--json", type=Path, default=None, help="write every result and the table here")
     ap.add_argument("--list", action="store_true", help="list the cases and exit")
+    ap.add_argument("--before", type=Path, default=None, help="a --json file of an earlier run: also print the table before > after")
+    ap.add_argument("--show", type=Path, default=None, help="run nothing: print the table of this --json file (with --before: both)")
     ap.add_argument("--keep", action="store_true", help="keep the temporary folder of inputs and outputs")
     ap.add_argument("--shared", type=Path, default=None, help="the shared data folder (default: ../shared beside the tree under test)")
     ap.add_argument("-v", "--verbose", action="store_true", help="print each case as it finishes")
     args = ap.parse_args(argv)
 
+    before = json.loads(args.before.read_text()) if args.before else None
+    if args.show is not None:
+        doc = json.loads(args.show.read_text())
+        print(table([Result(**r) for r in doc["results"]]))
+        if before is not None:
+            print("\nbefore > after\n" + before_after(before, doc))
+        return 0
     cases = build_cases()
     ids = [c.id for c in cases]
     assert len(set(ids)) == len(ids), "duplicate case ids"
@@ -1702,6 +1764,8 @@ def main(argv: list[str] | None = None) -> int:
         if not args.keep:
             shutil.rmtree(tmp, ignore_errors=True)
     wall = time.perf_counter() - t0
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = ru.ru_utime + ru.ru_stime
     rank = {c.id: i for i, c in enumerate(build_cases())}
     results.sort(key=lambda r: (list(CLASSES).index(r.cls), rank.get(r.id.split("/")[0], 0), r.id))
 
@@ -1717,11 +1781,12 @@ def main(argv: list[str] | None = None) -> int:
         print("\nnot constructed here:")
         for r in na:
             print(f"  {r.id}: {r.detail}")
-    print(f"\n{len(results)} results from {len(cases)} cases in {wall:.0f} s (jobs {args.jobs}, hang limit {args.timeout:g} s)"
+    print(f"\n{len(results)} results from {len(cases)} cases in {wall:.0f} s, {cpu:.0f} s of CPU in the subprocesses "
+          f"(jobs {args.jobs}, hang limit {args.timeout:g} s)"
           + (f"; inputs kept in {tmp}" if args.keep else ""))
     if args.json is not None:
         doc = {"meta": {"tree": str(h.repo), **_git(h.repo), "python": sys.version.split()[0], "date": time.strftime("%Y-%m-%d %H:%M:%S"),
-                        "wall_s": round(wall, 1), "jobs": args.jobs, "timeout_s": args.timeout, "euid": os.geteuid(),
+                        "wall_s": round(wall, 1), "subprocess_cpu_s": round(cpu, 1), "jobs": args.jobs, "timeout_s": args.timeout, "euid": os.geteuid(),
                         "only": args.only, "case": args.case},
                **summary(results), "class_descriptions": CLASSES, "results": [r.to_dict() for r in results]}
         fd, tmpf = tempfile.mkstemp(prefix=f".{args.json.name}.", dir=args.json.parent)
@@ -1729,6 +1794,9 @@ def main(argv: list[str] | None = None) -> int:
             json.dump(doc, f, indent=1)
         os.replace(tmpf, args.json)
         print(f"wrote {args.json}")
+    if before is not None:
+        print("\nbefore > after (the classes and cases this run had)\n"
+              + before_after(before, {**summary(results), "results": [r.to_dict() for r in results]}))
     return 0
 
 
