@@ -32,21 +32,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-
-def free_tls_keys() -> int | None:
-    """Number of POSIX thread-local keys this process can still create (None off Linux/glibc)."""
-    if not sys.platform.startswith("linux"):
-        return None
-    libc = ctypes.CDLL(None)
-    keys = []
-    while True:
-        k = ctypes.c_uint()
-        if libc.pthread_key_create(ctypes.byref(k), None) != 0:
-            break
-        keys.append(k.value)
-    for k in keys:
-        libc.pthread_key_delete(k)
-    return len(keys)
+from gafd.raycast import free_tls_keys  # noqa: E402
 
 
 def reserve_tls_keys(n: int) -> list[int]:

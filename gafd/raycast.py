@@ -46,7 +46,7 @@ try:  # embreex is a dependency on x86_64 only
 except ImportError:  # pragma: no cover - exercised only where embreex is not installed
     _rtcore = None
 
-__all__ = ["HAS_EMBREE", "RayScene", "embree_device", "mesh_scene"]
+__all__ = ["HAS_EMBREE", "RayScene", "embree_device", "free_tls_keys", "mesh_scene"]
 
 #: whether the casts run on Embree (embreex installed) or on trimesh's numpy ray tracer
 HAS_EMBREE = _rtcore is not None
@@ -230,3 +230,26 @@ def mesh_scene(mesh: trimesh.Trimesh) -> RayScene:
     scene = RayScene.of(mesh)
     setattr(mesh, _ATTR, (key, scene))
     return scene
+
+
+def free_tls_keys() -> int | None:
+    """How many POSIX thread-local keys this process can still create (glibc: 1024 in all).
+
+    A diagnostic for the leak this module prevents (each Embree device holds one key); ``None``
+    off Linux. It creates keys until the C library refuses, counts them and deletes them again.
+    """
+    import ctypes
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return None
+    libc = ctypes.CDLL(None)
+    keys = []
+    while True:
+        k = ctypes.c_uint()
+        if libc.pthread_key_create(ctypes.byref(k), None) != 0:
+            break
+        keys.append(k.value)
+    for k in keys:
+        libc.pthread_key_delete(k)
+    return len(keys)

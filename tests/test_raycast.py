@@ -17,24 +17,10 @@ import trimesh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gafd.raycast import HAS_EMBREE, RayScene, mesh_scene
+from gafd.raycast import HAS_EMBREE, RayScene, free_tls_keys, mesh_scene
 
 LINUX = sys.platform.startswith("linux")
 needs_tls_count = pytest.mark.skipif(not (LINUX and HAS_EMBREE), reason="counts glibc thread-local keys of Embree devices (Linux, embreex)")
-
-
-def free_tls_keys() -> int:
-    """How many POSIX thread-local keys this process can still create (glibc: 1024 in all)."""
-    libc = ctypes.CDLL(None)
-    keys = []
-    while True:
-        k = ctypes.c_uint()
-        if libc.pthread_key_create(ctypes.byref(k), None) != 0:
-            break
-        keys.append(k.value)
-    for k in keys:
-        libc.pthread_key_delete(k)
-    return len(keys)
 
 
 def random_mesh(seed: int) -> trimesh.Trimesh:
