@@ -133,6 +133,13 @@ def check_output_file(path: str | Path, *, force: bool = False, flag: str = "--j
     return p
 
 
+def user_file_mode() -> int:
+    """The mode a new file gets from ``open()`` under the current umask (0644 under umask 022)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def write_bytes_atomic(path: str | Path, data: bytes, *, force: bool = True) -> Path:
     """Write ``data`` to ``path`` through a temporary file in the same folder and ``os.replace``.
 
@@ -145,6 +152,7 @@ def write_bytes_atomic(path: str | Path, data: bytes, *, force: bool = True) -> 
     p.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
     try:
+        os.fchmod(fd, user_file_mode())  # mkstemp makes 0600: give the file the mode open() would
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()

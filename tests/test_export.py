@@ -381,3 +381,22 @@ def test_a_killed_export_leaves_a_temp_folder_that_the_next_export_removes(desig
     assert not (tmp_path / "killed").exists()
     write(design, tmp_path / "next", pictures=False)
     assert sorted(x.name for x in tmp_path.iterdir()) == ["next"]
+
+
+def test_atomic_writes_get_the_users_normal_file_mode(tmp_path):
+    """mkstemp creates 0600 files; what GAFD publishes must be readable like any file the user writes."""
+    import os
+
+    from gafd.io import write_bytes_atomic, write_json_atomic
+
+    old = os.umask(0o022)
+    try:
+        a = write_json_atomic(tmp_path / "r.json", {"x": 1})
+        b = write_bytes_atomic(tmp_path / "b.bin", b"x")
+        assert (a.stat().st_mode & 0o777) == 0o644
+        assert (b.stat().st_mode & 0o777) == 0o644
+        os.umask(0o027)
+        c = write_json_atomic(tmp_path / "c.json", {"x": 1})
+        assert (c.stat().st_mode & 0o777) == 0o640
+    finally:
+        os.umask(old)
