@@ -8,10 +8,9 @@ import warnings
 from collections.abc import Callable, Mapping
 from typing import Any
 
-import numpy as np
-
 from gafd.errors import GafdError
 from gafd.grasp_set import JAWS
+from gafd.io import json_safe
 from gafd.pipeline import Design, build_design
 
 from envs.cache import LoadedTask, Outcome
@@ -23,25 +22,19 @@ _TIMING_KEYS = frozenset({"timing_s", "time_s", "wall_time_s", "build_time_s", "
 
 
 def clean_info(x: Any) -> Any:
-    """JSON-ready copy: numpy to Python, non-finite floats to None, no wall-clock timings
-    (so that the same decisions give equal infos in every run)."""
-    if isinstance(x, Mapping):
-        return {str(k): clean_info(v) for k, v in x.items() if k not in _TIMING_KEYS}
-    if isinstance(x, (list, tuple)):
-        return [clean_info(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return clean_info(x.tolist())
-    if isinstance(x, (bool, np.bool_)):
-        return bool(x)
-    if isinstance(x, (int, np.integer)):
-        return int(x)
-    if isinstance(x, (float, np.floating)):
-        v = float(x)
-        return v if math.isfinite(v) else None
-    if x is None or isinstance(x, str):
+    """JSON-ready copy (:func:`gafd.io.json_safe`: numpy to Python, non-finite floats to None)
+    without wall-clock timings (so that the same decisions give equal infos in every run); any
+    other object becomes its ``str``."""
+    return _without_timings(json_safe(x))
+
+
+def _without_timings(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: _without_timings(v) for k, v in x.items() if k not in _TIMING_KEYS}
+    if isinstance(x, list):
+        return [_without_timings(v) for v in x]
+    if x is None or isinstance(x, (str, bool, int, float)):
         return x
-    if hasattr(x, "to_dict"):
-        return clean_info(x.to_dict())
     return str(x)
 
 
