@@ -14,7 +14,7 @@ import warnings
 import numpy as np
 import pytest
 import trimesh
-from conftest import manifest_params, workpiece
+from conftest import workpiece
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -513,22 +513,6 @@ def test_design_over_the_payload_is_infeasible_not_an_error(tmp_path, capsys) ->
 
 
 # ----------------------------------------------------------------------------- real parts
-
-
-@pytest.mark.shared
-@pytest.mark.parametrize("row", manifest_params())
-def test_real_part_loads_without_repairs_and_its_poses_sum_to_one(row) -> None:
-    if row is None:
-        workpiece("MANIFEST.tsv")  # skips: no shared folder
-    path = workpiece(row["file"])
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", RepairWarning)
-        mesh = load_mesh(path, units=row["unit_in_file"])
-    assert load_notes(mesh) == []
-    assert mesh.volume / 1000.0 == pytest.approx(float(row["volume_cm3"]), rel=0.02)
-    T, p = stable_poses(mesh)
-    assert p.sum() == pytest.approx(1.0, abs=1e-9)
-    assert (p > 0).all()
 
 
 @pytest.mark.shared

@@ -19,9 +19,11 @@ from gafd.workpiece import (
     MESH_FORMATS,
     UNITS_TO_MM,
     Part,
+    RepairWarning,
     UnitsWarning,
     clean_mesh,
     load_mesh,
+    load_notes,
     load_part,
     make_part,
     point_cloud,
@@ -674,9 +676,13 @@ def test_real_part(row, materials):
     path = workpiece(row["file"])
     with warnings.catch_warnings():
         warnings.simplefilter("error", UnitsWarning)
+        warnings.simplefilter("error", RepairWarning)  # no real part needs a repair (one body each)
         mesh = load_mesh(path, units=row["unit_in_file"])
+    assert load_notes(mesh) == []
     assert mesh.is_volume
     np.testing.assert_allclose(mesh.extents, extents_mm(row), rtol=0.01)
+    _, p = stable_poses(mesh)
+    assert p.sum() == pytest.approx(1.0, abs=1e-9) and (p > 0).all()
     assert mesh.volume / 1000.0 == pytest.approx(float(row["volume_cm3"]), rel=0.02)
     part = make_part(mesh, name=path.stem, material="pla", materials=materials, pose=0)
     assert part.pose_index == 0
