@@ -10,17 +10,28 @@
 #         published pin-on-disc tests of FDM parts (e.g. PLA on steel 0.3-0.4); TPU (rubber-like)
 #         on metals and plastics 0.6-0.9 as for rubber on dry surfaces in [ET-F] (rubber 1.0, we
 #         take lower values for a hard 95A grade).
+#  [FDM]  Print rules of the printed finger materials (gafd/printcheck.py): a 0.4 mm nozzle; the
+#         thinnest wall that prints solid is two perimeters, 2 x 0.4 = 0.8 mm (three, 1.2 mm, for
+#         flexible TPU, which bridges and holds thin walls badly); overhangs up to 45 deg from the
+#         vertical print without support (35 deg for TPU); tensile strength of a printed part
+#         across its layers (the weak direction), about 60 % of the datasheet's in-plane figure
+#         [MW]: PLA 60 -> 35 MPa, PETG 50 -> 30 MPa, ABS 40 -> 25 MPa, TPU 95A 40 -> 20 MPa.
 materials:
-  pla:        {density_kg_m3: 1240, youngs_modulus_GPa: 3.5,   kind: both,   printable: true,  source: "[MW]"}
-  petg:       {density_kg_m3: 1270, youngs_modulus_GPa: 2.1,   kind: both,   printable: true,  source: "[MW]"}
-  tpu_95a:    {density_kg_m3: 1210, youngs_modulus_GPa: 0.026, kind: finger, printable: true,  source: "[MW]"}
+  pla:        {density_kg_m3: 1240, youngs_modulus_GPa: 3.5,   kind: both,   printable: true,  source: "[MW]",
+               nozzle_mm: 0.4, min_wall_mm: 0.8, max_overhang_deg: 45, tensile_strength_MPa: 35}
+  petg:       {density_kg_m3: 1270, youngs_modulus_GPa: 2.1,   kind: both,   printable: true,  source: "[MW]",
+               nozzle_mm: 0.4, min_wall_mm: 0.8, max_overhang_deg: 45, tensile_strength_MPa: 30}
+  tpu_95a:    {density_kg_m3: 1210, youngs_modulus_GPa: 0.026, kind: finger, printable: true,  source: "[MW]",
+               nozzle_mm: 0.4, min_wall_mm: 1.2, max_overhang_deg: 35, tensile_strength_MPa: 20}
   # a PLA finger printed with a TPU 95A contact skin on the fingertip (two-material FDM): the body's
   # stiffness and density are PLA's, the contact friction is TPU's (pairs below)
-  pla_tpu_pad: {density_kg_m3: 1240, youngs_modulus_GPa: 3.5, kind: finger, printable: true, source: "[MW] PLA body; friction of TPU 95A"}
+  pla_tpu_pad: {density_kg_m3: 1240, youngs_modulus_GPa: 3.5, kind: finger, printable: true, source: "[MW] PLA body; friction of TPU 95A",
+                nozzle_mm: 0.4, min_wall_mm: 0.8, max_overhang_deg: 45, tensile_strength_MPa: 35}
   ptfe:       {density_kg_m3: 2200, youngs_modulus_GPa: 0.5,   kind: finger, printable: false, source: "[ET-D] [ET-E]"}
   aluminium:  {density_kg_m3: 2700, youngs_modulus_GPa: 69,    kind: both,   printable: false, source: "[ET-D] [ET-E]"}
   steel:      {density_kg_m3: 7850, youngs_modulus_GPa: 200,   kind: both,   printable: false, source: "[ET-D] [ET-E]"}
-  abs:        {density_kg_m3: 1050, youngs_modulus_GPa: 2.2,   kind: part,   printable: true,  source: "[MW]"}
+  abs:        {density_kg_m3: 1050, youngs_modulus_GPa: 2.2,   kind: part,   printable: true,  source: "[MW]",
+               nozzle_mm: 0.4, min_wall_mm: 0.8, max_overhang_deg: 45, tensile_strength_MPa: 25}
   rubber:     {density_kg_m3: 1100, youngs_modulus_GPa: 0.05,  kind: part,   printable: false, source: "[ET-D]"}
   cardboard:  {density_kg_m3: 700,  youngs_modulus_GPa: 1.0,   kind: part,   printable: false, source: "[ET-D]"}
 friction:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -197,6 +198,12 @@ def _cmd_design(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     report = design.report()
+    if design.fingers:
+        from gafd.printcheck import check_design
+
+        t0 = time.perf_counter()
+        report["print_check"] = check_design(design)
+        report["print_check"]["time_s"] = round(time.perf_counter() - t0, 4)
     sims: dict = {}
     validate = None
     if args.validate and design.feasible:

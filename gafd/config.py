@@ -84,6 +84,14 @@ class Material(_Strict):
     kind: Literal["finger", "part", "both"] = "both"
     printable: bool = False
     source: str = ""
+    #: print rules of a printable finger material (:mod:`gafd.printcheck`): the nozzle diameter,
+    #: the thinnest wall that prints solid (two perimeters of that nozzle, or more), the steepest
+    #: overhang from the vertical that prints without support, and the tensile strength of a
+    #: printed part (the weaker, across-layer figure), MPa; None where the material is not printed
+    nozzle_mm: float | None = Field(default=None, gt=0)
+    min_wall_mm: float | None = Field(default=None, gt=0)
+    max_overhang_deg: float | None = Field(default=None, gt=0, lt=90)
+    tensile_strength_MPa: float | None = Field(default=None, gt=0)
 
     @property
     def density_kg_mm3(self) -> float:

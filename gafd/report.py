@@ -59,6 +59,10 @@ def design_markdown(report: Mapping) -> str:
             lines.append(f"| {jaw} | {_f(f.get('volume_mm3'), '.0f')} | {_f(f.get('mass_g'), '.1f')} | {_f(f.get('finger_length_mm'), '.1f')} "
                          f"| {_f(f.get('tip_deflection_mm'), '.3f')} | {f.get('watertight')} |")
         lines += ["", "Tip deflection: cantilever estimate F L^3 / (3 E I) at the gripper's default grip force.", ""]
+    if report.get("print_check"):
+        from gafd.printcheck import print_check_markdown
+
+        lines += [print_check_markdown(report["print_check"])]
     t = report.get("timing_s", {})
     if t:
         lines += ["Timing: " + ", ".join(f"{k} {_f(v, '.2f')} s" for k, v in t.items()), ""]
