@@ -215,7 +215,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
             sims.update(validate_folder(folder, robustness_trials=args.robustness, render=True))
 
     path = write_design(out, report=report, report_md=design_markdown(report), force=args.force, design=design,
-                        finalize=validate)
+                        finalize=validate, step=not args.no_step)
     for p in report["parts"]:
         if p["name"] in sims:
             p["sim"] = sims[p["name"]]
@@ -251,6 +251,37 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_view(args: argparse.Namespace) -> int:
+    folder = Path(args.dir)
+    page = folder / "report.html"
+    if not folder.is_dir():
+        raise UsageError(f"{folder} is not a folder: give a design folder written by gafd design")
+    if not page.is_file():
+        raise UsageError(f"{folder} has no report.html: give a folder written by gafd design (or run gafd validate {folder})")
+    if args.serve is None:
+        import webbrowser
+
+        url = page.resolve().as_uri()
+        if not webbrowser.open(url):
+            print(f"no web browser found here; open {url} in one, or serve the folder with: gafd view {folder} --serve")
+        else:
+            print(f"opened {url}")
+        return 0
+    check_range("--serve", args.serve, 1, 65535)
+    import functools
+    import http.server
+
+    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(folder))
+    with http.server.ThreadingHTTPServer((args.host, int(args.serve)), handler) as srv:
+        host, port = srv.server_address[:2]
+        print(f"serving {folder} at http://{host}:{port}/report.html (Ctrl-C stops)", flush=True)
+        try:
+            srv.serve_forever()
+        except KeyboardInterrupt:
+            print("stopped")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``gafd``."""
     ap = _Parser(prog="gafd", description="Automated multi-function finger design for parallel-jaw grippers")
@@ -275,6 +306,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--validate", action="store_true", help="also run the MuJoCo pick test of every part")
     d.add_argument("--robustness", type=int, default=8, help="displaced-start pick trials per part with --validate, 0 to 1000 (default 8)")
     d.add_argument("--quiet", action="store_true", help="no progress bar")
+    d.add_argument("--no-step", action="store_true", help="do not write fingers.step (written when the step extra is installed)")
     d.set_defaults(func=_cmd_design)
 
     v = sub.add_parser("validate", help="MuJoCo pick test of a design folder; adds a sim block per part to its report.json")
@@ -282,6 +314,15 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--robustness", type=int, default=8, help="displaced-start trials per part, 0 to 1000 (default 8)")
     v.add_argument("--no-render", action="store_true", help="no PNG frames")
     v.set_defaults(func=_cmd_validate)
+
+    w = sub.add_parser("view", help="open a design folder's report.html in a web browser, or serve the folder")
+    w.add_argument("dir", help="a folder written by gafd design")
+    w.add_argument("--serve", type=int, nargs="?", const=8000, default=None, metavar="PORT",
+                   help="serve the folder over HTTP instead (default port 8000), e.g. for a browser on another machine")
+    w.add_argument("--host", default="127.0.0.1",
+                   help="address to serve on (default 127.0.0.1: this machine only, reach it through an SSH tunnel; "
+                        "0.0.0.0 serves every network the machine is on)")
+    w.set_defaults(func=_cmd_view)
 
     # Commands of packages built on gafd (the agents' train/compare): entry points in the group
     # "gafd.commands", each a function taking the subparsers object. gafd itself never imports them.

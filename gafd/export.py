@@ -12,6 +12,11 @@
     finger_left.png, finger_right.png   pictures of each finger            (pictures=True)
     grasp_<part>.png                    the fingers around each part       (pictures=True)
     contacts.png                        where each part touches each merged fingertip (design=)
+    report.html                         one self-contained page: 3D view, tables, pictures
+                                        (:mod:`gafd.html_report`; html=True, when there are fingers)
+    fingers.step                        both fingers as B-rep solids, mm (step=True and the ``step``
+                                        extra installed; otherwise ``report.json`` ``exports.step``
+                                        says why it was skipped)
 
 Everything is written to a temporary sibling folder first (``.<out>.tmp-<host>-<pid>-<tag>``),
 which is renamed into place only once complete: a reader never sees a half-written design. An
@@ -27,6 +32,7 @@ and why.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -46,7 +52,7 @@ from gafd.errors import GafdError
 from gafd.grasp_set import JAWS
 from gafd.io import json_safe
 
-__all__ = ["remove_stale_temps", "write_design"]
+__all__ = ["STEP_EXTRA_HINT", "mesh_to_brep_solid", "read_step_solids", "remove_stale_temps", "step_available", "write_design", "write_step"]
 
 FINGER_NAMES: tuple[str, ...] = tuple(JAWS)
 _COLORS = {"part": [160, 163, 170, 255], "left": [51, 115, 204, 255], "right": [230, 128, 38, 255]}
@@ -78,8 +84,10 @@ def _scene_meshes(entry: Mapping, jaws: tuple[str, ...] = FINGER_NAMES) -> tuple
     return entry["part"], {k: fingers[k] for k in jaws}
 
 
-def _build(tmp: Path, fingers, scenes, report, report_md, pictures, design=None, missing=None) -> None:
+def _build(tmp: Path, fingers, scenes, report, report_md, pictures, design=None, missing=None,
+           html: bool = True, step: bool = False) -> None:
     files: list[str] = []
+    exports: dict = {}
     missing = dict(missing or {})
     jaws = tuple(k for k in FINGER_NAMES if k in fingers)
     if not fingers:  # a refused design: the reports only
@@ -144,8 +152,21 @@ def _build(tmp: Path, fingers, scenes, report, report_md, pictures, design=None,
                                 "where each part touches each merged fingertip (Ap after / before the merge, epsilon final / initial)")
             pics.append("contacts.png")
 
+    if fingers and step:
+        if step_available():
+            t0 = time.perf_counter()
+            write_step(tmp / "fingers.step", {f"finger_{k}": fingers[k] for k in jaws})
+            files.append("fingers.step")
+            exports["step"] = {"file": "fingers.step", "units": "mm", "solids": [f"finger_{k}" for k in jaws],
+                               "time_s": round(time.perf_counter() - t0, 3)}
+        else:
+            exports["step"] = {"file": None, "skipped": STEP_EXTRA_HINT}
     files += ["report.json", "report.md", *pics]
+    if fingers and html:
+        files.append("report.html")
     rep = dict(report)
+    if exports:
+        rep["exports"] = exports
     rep["files"] = files
     rep["pictures"] = pics
     rep["scene_offsets_mm"] = {k: [0.0, v, 0.0] for k, v in offsets.items()}
@@ -161,6 +182,253 @@ def _build(tmp: Path, fingers, scenes, report, report_md, pictures, design=None,
         md += "\n## Pictures\n\n" + "".join(f"![{Path(p).stem}]({p})\n\n" for p in pics)
     md += "\n## Files\n\n" + "".join(f"- [{f}]({f})\n" for f in files if f not in pics)
     (tmp / "report.md").write_text(md)
+    if fingers and html:
+        from gafd.html_report import viewer_scene, write_report_html
+
+        if getattr(design, "merged", None) is not None and getattr(design, "prepared", None) is not None:
+            glb, meta = viewer_scene(design)
+        else:
+            glb, meta = _fingers_glb(fingers)
+        write_report_html(tmp / "report.html", rep, glb=glb, meta=meta, pictures=[tmp / p for p in pics])
+
+
+def _fingers_glb(fingers: Mapping[str, trimesh.Trimesh]) -> tuple[bytes, dict]:
+    """The 3D scene of fingers without a design (no parts): GLB bytes and the page's meta."""
+    from gafd.html_report import FINGER_COLORS
+
+    s = trimesh.Scene()
+    for k, m in fingers.items():
+        s.add_geometry(m, node_name=f"finger_{k}", geom_name=f"finger_{k}")
+    return s.export(file_type="glb"), {"parts": [], "fingers": {k: FINGER_COLORS[k] for k in fingers},
+                                       "open_dx_mm": {k: 0.0 for k in fingers}}
+
+
+# ----------------------------------------------------------------------------- STEP (the step extra)
+
+#: what report.json says when fingers.step was not written for want of the extra
+STEP_EXTRA_HINT = ("fingers.step not written: the step extra (cadquery-ocp-novtk) is not installed; "
+                   "pip install -c constraints.txt -e '.[step]'")
+
+
+def step_available() -> bool:
+    """Whether the STEP writer (OCP, from the ``step`` extra's cadquery-ocp-novtk) can be imported."""
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec("OCP") is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def mesh_to_brep_solid(mesh: trimesh.Trimesh):
+    """A closed triangle mesh as an OpenCascade solid (``OCP.TopoDS.TopoDS_Solid``), same units.
+
+    Coplanar neighbouring triangles become one planar face (trimesh's ``facets``; a facet whose
+    boundary is not a set of simple loops stays triangles); every face is bounded by edges shared
+    with its neighbours, so the shell is closed without sewing. The faces lie on the planes of
+    their triangles, so the volume and the bounding box are the mesh's (up to the flatness
+    tolerance of trimesh's facets).
+
+    Raises:
+        GafdError: the mesh is not a closed, consistently oriented volume.
+    """
+    from OCP.BRep import BRep_Builder
+    from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeEdge, BRepBuilderAPI_MakeFace, BRepBuilderAPI_MakeSolid, BRepBuilderAPI_MakeVertex
+    from OCP.gp import gp_Dir, gp_Pln, gp_Pnt
+    from OCP.TopoDS import TopoDS_Shell, TopoDS_Wire
+
+    if not mesh.is_volume:
+        raise GafdError("STEP export: the finger mesh is not a closed, consistently oriented volume")
+    faces = np.asarray(mesh.faces)
+    verts = np.asarray(mesh.vertices, dtype=np.float64)
+    label = np.full(len(faces), -1, dtype=np.int64)
+    facets = mesh.facets
+    for i, fac in enumerate(facets):
+        label[fac] = i
+    de = np.asarray(mesh.edges)  # (3 n_faces, 2) directed edges, face f owns rows 3f..3f+2
+    ef = np.asarray(mesh.edges_face)
+    inv = np.asarray(mesh.edges_unique_inverse)
+    pair = np.argsort(inv, kind="stable").reshape(-1, 2)  # the two directed copies of each edge
+    other = np.empty(len(de), dtype=np.int64)
+    other[pair[:, 0]], other[pair[:, 1]] = ef[pair[:, 1]], ef[pair[:, 0]]
+    lab = label[ef]
+    boundary = np.flatnonzero((lab >= 0) & (lab != label[other]))
+    eu = np.asarray(mesh.edges_unique)
+    forward = eu[inv][:, 0] == de[:, 0]
+
+    vtx = [BRepBuilderAPI_MakeVertex(gp_Pnt(*p)).Vertex() for p in verts.tolist()]
+    edges = [BRepBuilderAPI_MakeEdge(vtx[a], vtx[b]).Edge() for a, b in eu.tolist()]
+    builder = BRep_Builder()
+    shell = TopoDS_Shell()
+    builder.MakeShell(shell)
+
+    def wire(rows: list[int]) -> TopoDS_Wire:
+        w = TopoDS_Wire()
+        builder.MakeWire(w)
+        for k in rows:
+            e = edges[inv[k]]
+            builder.Add(w, e if forward[k] else e.Reversed())
+        w.Closed(True)
+        return w
+
+    def add_face(loops: list[list[int]], normal: np.ndarray, origin: np.ndarray) -> None:
+        plane = gp_Pln(gp_Pnt(*origin.tolist()), gp_Dir(*normal.tolist()))
+        area = [float(np.cross(verts[de[r, 0]], verts[de[np.roll(r, -1), 0]]).sum(axis=0) @ normal) for r in map(np.asarray, loops)]
+        outer = int(np.argmax(area))
+        mf = BRepBuilderAPI_MakeFace(plane, wire(loops[outer]), True)
+        for i, rows in enumerate(loops):
+            if i != outer:
+                mf.Add(wire(rows))
+        builder.Add(shell, mf.Face())
+
+    by_facet: dict[int, list[int]] = {}
+    for k, fl in zip(boundary.tolist(), lab[boundary].tolist()):
+        by_facet.setdefault(fl, []).append(k)
+    done = np.zeros(len(faces), dtype=bool)
+    normals, origins = np.asarray(mesh.facets_normal), np.asarray(mesh.facets_origin)
+    for fl, rows in by_facet.items():
+        nxt: dict[int, int] = {}
+        for k in rows:
+            nxt.setdefault(int(de[k, 0]), k)
+        if len(nxt) != len(rows):  # a vertex the boundary passes twice: keep the triangles
+            continue
+        loops = []
+        while nxt:
+            start, k = nxt.popitem()
+            loop = [k]
+            b = int(de[k, 1])
+            while b != start:
+                k = nxt.pop(b)
+                loop.append(k)
+                b = int(de[k, 1])
+            loops.append(loop)
+        done[facets[fl]] = True
+        add_face(loops, normals[fl], origins[fl])
+    fn = np.asarray(mesh.face_normals)
+    for f in np.flatnonzero(~done).tolist():
+        add_face([[3 * f, 3 * f + 1, 3 * f + 2]], fn[f], verts[faces[f, 0]])
+    shell.Closed(True)
+    return BRepBuilderAPI_MakeSolid(shell).Solid()
+
+
+def write_step(path: Path | str, solids: Mapping[str, trimesh.Trimesh]) -> Path:
+    """Write closed meshes (mm) as B-rep solids into one STEP file (AP214, unit mm), atomically.
+
+    Args:
+        path: the ``.step`` file.
+        solids: name -> closed mesh, mm; written in this order as the solids of one compound.
+
+    Returns:
+        ``path``.
+
+    Raises:
+        GafdError: the ``step`` extra is not installed, a mesh is not a closed volume, or the
+            writer fails.
+    """
+    if not step_available():
+        raise GafdError(STEP_EXTRA_HINT)
+    import tempfile
+
+    from OCP.BRep import BRep_Builder
+    from OCP.IFSelect import IFSelect_RetDone
+    from OCP.Interface import Interface_Static
+    from OCP.STEPControl import STEPControl_AsIs, STEPControl_Writer
+    from OCP.TopoDS import TopoDS_Compound
+
+    path = Path(path)
+    builder = BRep_Builder()
+    comp = TopoDS_Compound()
+    builder.MakeCompound(comp)
+    for m in solids.values():
+        builder.Add(comp, mesh_to_brep_solid(m))
+    writer = STEPControl_Writer()
+    Interface_Static.SetCVal_s("write.step.unit", "MM")
+    Interface_Static.SetCVal_s("write.step.schema", "AP214IS")
+    Interface_Static.SetCVal_s("write.step.product.name", "gafd fingers: " + ", ".join(solids))
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        with _quiet_stdout():
+            writer.Transfer(comp, STEPControl_AsIs)
+            status = writer.Write(tmp_name)
+        if status != IFSelect_RetDone:
+            raise GafdError(f"STEP export: the writer failed on {path} (status {status})")
+        os.chmod(tmp_name, 0o666 & ~_umask())
+        os.replace(tmp_name, path)
+    finally:
+        if os.path.exists(tmp_name):
+            os.unlink(tmp_name)
+    return path
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Silence file descriptor 1 (OpenCascade prints its transfer statistics there, from C++)."""
+    import sys
+
+    try:
+        sys.stdout.flush()
+        fd = os.dup(1)
+    except (OSError, ValueError, AttributeError):
+        yield
+        return
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 1)
+            try:
+                yield
+            finally:
+                os.dup2(fd, 1)
+    finally:
+        os.close(fd)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def read_step_solids(path: Path | str) -> list[dict]:
+    """Volume and bounding box of every solid in a STEP file, in the file's units read as mm.
+
+    Returns:
+        One ``{"volume_mm3", "bounds_mm": [[xmin, ymin, zmin], [xmax, ymax, zmax]]}`` per solid, in
+        file order (bounds exact from the vertices of planar faces: ``BRepBndLib.AddOptimal``).
+
+    Raises:
+        GafdError: the extra is not installed or the file cannot be read.
+    """
+    if not step_available():
+        raise GafdError(STEP_EXTRA_HINT)
+    from OCP.Bnd import Bnd_Box
+    from OCP.BRepBndLib import BRepBndLib
+    from OCP.BRepGProp import BRepGProp
+    from OCP.GProp import GProp_GProps
+    from OCP.IFSelect import IFSelect_RetDone
+    from OCP.STEPControl import STEPControl_Reader
+    from OCP.TopAbs import TopAbs_SOLID
+    from OCP.TopExp import TopExp_Explorer
+
+    reader = STEPControl_Reader()
+    with _quiet_stdout():
+        if reader.ReadFile(str(path)) != IFSelect_RetDone:
+            raise GafdError(f"{path}: not a readable STEP file")
+        reader.TransferRoots()
+    shape = reader.OneShape()
+    out = []
+    ex = TopExp_Explorer(shape, TopAbs_SOLID)
+    while ex.More():
+        s = ex.Current()
+        props = GProp_GProps()
+        BRepGProp.VolumeProperties_s(s, props)
+        box = Bnd_Box()
+        BRepBndLib.AddOptimal_s(s, box, False, False)
+        lo, hi = box.CornerMin(), box.CornerMax()
+        out.append({"volume_mm3": float(props.Mass()),
+                    "bounds_mm": [[lo.X(), lo.Y(), lo.Z()], [hi.X(), hi.Y(), hi.Z()]]})
+        ex.Next()
+    return out
 
 
 #: how long a temporary folder of ours whose owner cannot be asked (written on another host, or
@@ -249,6 +517,8 @@ def write_design(
     design=None,
     missing: Mapping[str, str] | None = None,
     finalize: Callable[[Path], object] | None = None,
+    html: bool = True,
+    step: bool = False,
 ) -> Path:
     """Write a finger design to ``out_dir`` atomically (see the module docstring for the files).
 
@@ -275,6 +545,9 @@ def write_design(
         finalize: called with the complete temporary folder before it is renamed into place (e.g.
             the pick test of ``gafd design --validate``, which adds to the folder); if it raises,
             nothing is committed: the temporary folder is removed and ``out_dir`` left as it was.
+        html: write ``report.html`` (when there are fingers).
+        step: write ``fingers.step`` when the ``step`` extra is installed (``report.json``
+            ``exports.step`` says it was skipped otherwise).
 
     Before writing, stale temporary folders of earlier, killed exports in the same parent are
     removed (:func:`remove_stale_temps`).
@@ -321,7 +594,7 @@ def write_design(
     tmp = out.parent / _temp_name(out.name, "tmp", tag)
     tmp.mkdir()
     try:
-        _build(tmp, fingers, scenes, report, report_md, pictures, design, missing)
+        _build(tmp, fingers, scenes, report, report_md, pictures, design, missing, html=html, step=step)
         if finalize is not None:
             finalize(tmp)
     except BaseException:

@@ -33,7 +33,7 @@ from gafd.grasp_set import JAWS
 from gafd.io import json_safe, write_json_atomic
 from gafd.pick_setup import PickPart, pick_setups
 
-__all__ = ["folder_setups", "read_report", "validate_folder"]
+__all__ = ["folder_setups", "read_report", "rewrite_report_html", "validate_folder"]
 
 
 def _slug(name: str) -> str:
@@ -342,7 +342,37 @@ def validate_folder(
             entry["sim"] = json_safe(results[entry["name"]])
     write_json_atomic(rpath, report)
     _append_markdown(folder / "report.md", results, render)
+    rewrite_report_html(folder, report)
     return results
+
+
+def rewrite_report_html(folder: Path | str, report: dict) -> Path | None:
+    """Write ``report.html`` of a design folder anew from ``report`` (with its pick results).
+
+    The 3D scene is the one embedded in the folder's ``report.html`` (written by ``gafd design``);
+    a folder without one gets the fingers alone (``finger_*.stl``). The pictures are the report's
+    and each part's ``after_shake.png``. Returns the page, or None for a folder without fingers.
+    """
+    from gafd.html_report import FINGER_COLORS, embedded_scene, write_report_html
+
+    folder = Path(folder)
+    page = folder / "report.html"
+    emb = embedded_scene(page) if page.is_file() else None
+    if emb is None:
+        stls = {jaw: folder / f"finger_{jaw}.stl" for jaw in JAWS if (folder / f"finger_{jaw}.stl").is_file()}
+        if not stls:
+            return None
+        scene = trimesh.Scene()
+        for jaw, f in stls.items():
+            scene.add_geometry(_load_finger(f), node_name=f"finger_{jaw}", geom_name=f"finger_{jaw}")
+        emb = (scene.export(file_type="glb"),
+               {"parts": [], "fingers": {j: FINGER_COLORS[j] for j in stls}, "open_dx_mm": {j: 0.0 for j in stls}})
+    pics = [folder / str(p) for p in report.get("pictures", []) or [] if isinstance(p, str)]
+    for entry in report.get("parts", []) or []:
+        files = ((entry.get("sim") or {}).get("render") or {}).get("files", []) if isinstance(entry, dict) else []
+        pics += [folder / f for f in files if isinstance(f, str) and f.endswith("after_shake.png")]
+    pics = [p for p in pics if p.resolve().parent.is_relative_to(folder.resolve())]
+    return write_report_html(page, report, glb=emb[0], meta=emb[1], pictures=pics)
 
 
 def _append_markdown(path: Path, results: dict[str, dict], render: bool) -> None:
