@@ -547,6 +547,15 @@ class ReplayPolicy:
         return int(self._plan.pop(0))
 
 
+def _save_step(design, folder: Path, L: dict, name: str) -> None:
+    """``fingers.step`` of a saved design (the step extra); ``L["step"][name]``: its path or why not."""
+    from gafd.export import STEP_EXTRA_HINT, write_fingers_step
+
+    path = write_fingers_step(folder, design)
+    if getattr(design, "fingers", None):
+        L.setdefault("step", {})[name] = str(path) if path is not None else STEP_EXTRA_HINT
+
+
 def _save_pair(env_kw: dict, tasks: str, L: dict, root: Path, pols: dict) -> None:
     """Export the baseline's and the oracle's design of one task, with a picture of each."""
     import matplotlib
@@ -567,6 +576,7 @@ def _save_pair(env_kw: dict, tasks: str, L: dict, root: Path, pols: dict) -> Non
             L.setdefault("export_errors", {})[name] = str(ex)
             continue
         designs[name] = env.unwrapped.design
+        _save_step(designs[name], d, L, name)
         img = env.render()
         d.mkdir(parents=True, exist_ok=True)
         plt.imsave(d / "render.png", img)

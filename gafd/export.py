@@ -52,7 +52,7 @@ from gafd.errors import GafdError
 from gafd.grasp_set import JAWS
 from gafd.io import json_safe
 
-__all__ = ["STEP_EXTRA_HINT", "mesh_to_brep_solid", "read_step_solids", "remove_stale_temps", "step_available", "write_design", "write_step"]
+__all__ = ["STEP_EXTRA_HINT", "mesh_to_brep_solid", "read_step_solids", "remove_stale_temps", "step_available", "write_design", "write_fingers_step", "write_step"]
 
 FINGER_NAMES: tuple[str, ...] = tuple(JAWS)
 _COLORS = {"part": [160, 163, 170, 255], "left": [51, 115, 204, 255], "right": [230, 128, 38, 255]}
@@ -387,6 +387,19 @@ def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+def write_fingers_step(folder: Path | str, design) -> Path | None:
+    """``folder/fingers.step`` with the built fingers of ``design`` (an object with ``fingers``:
+    jaw -> object with a ``mesh``), when the step extra is installed; None (nothing written) when
+    it is not or the design has no fingers."""
+    have = dict(getattr(design, "fingers", None) or {})
+    fingers = {f"finger_{k}": getattr(have[k], "mesh", have[k]) for k in FINGER_NAMES if k in have}
+    if not fingers or not step_available():
+        return None
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    return write_step(folder / "fingers.step", fingers)
 
 
 def read_step_solids(path: Path | str) -> list[dict]:
