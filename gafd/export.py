@@ -126,41 +126,43 @@ def _build(tmp: Path, fingers, scenes, report, report_md, pictures, design=None,
         (tmp / "scene.glb").write_bytes(glb.export(file_type="glb"))
         files.append("scene.glb")
 
-    pics: list[str] = []
-    if pictures and fingers:
-        from gafd.render import COLORS, render_finger_png, render_grasp_png
+    step_job = None
+    if fingers and step:  # fingers.step is written beside the pictures (in a child process where it can)
+        step_job = _StepJob(tmp / "fingers.step", {f"finger_{k}": fingers[k] for k in jaws})
+    try:
+        pics: list[str] = []
+        if pictures and fingers:
+            from gafd.render import COLORS, render_finger_png, render_grasp_png
 
-        for k in jaws:
-            name = f"finger_{k}.png"
-            render_finger_png(fingers[k], tmp / name, f"{k} finger", color=COLORS[k])
-            pics.append(name)
-        used: set[str] = set()
-        for pname, entry in scenes.items():
-            part, placed = _scene_meshes(entry, jaws)
-            base = f"grasp_{_slug(pname)}"
-            name, i = f"{base}.png", 1
-            while name in used:
-                i += 1
-                name = f"{base}_{i}.png"
-            used.add(name)
-            render_grasp_png(placed, part, tmp / name, f"fingers on {pname}")
-            pics.append(name)
-        if getattr(design, "merged", None) is not None and getattr(design, "prepared", None) is not None:
-            from gafd.render import render_contact_maps
+            for k in jaws:
+                name = f"finger_{k}.png"
+                render_finger_png(fingers[k], tmp / name, f"{k} finger", color=COLORS[k])
+                pics.append(name)
+            used: set[str] = set()
+            for pname, entry in scenes.items():
+                part, placed = _scene_meshes(entry, jaws)
+                base = f"grasp_{_slug(pname)}"
+                name, i = f"{base}.png", 1
+                while name in used:
+                    i += 1
+                    name = f"{base}_{i}.png"
+                used.add(name)
+                render_grasp_png(placed, part, tmp / name, f"fingers on {pname}")
+                pics.append(name)
+            if getattr(design, "merged", None) is not None and getattr(design, "prepared", None) is not None:
+                from gafd.render import render_contact_maps
 
-            render_contact_maps({"design": design}, tmp / "contacts.png",
-                                "where each part touches each merged fingertip (Ap after / before the merge, epsilon final / initial)")
-            pics.append("contacts.png")
-
-    if fingers and step:
-        if step_available():
-            t0 = time.perf_counter()
-            write_step(tmp / "fingers.step", {f"finger_{k}": fingers[k] for k in jaws})
+                render_contact_maps({"design": design}, tmp / "contacts.png",
+                                    "where each part touches each merged fingertip (Ap after / before the merge, epsilon final / initial)")
+                pics.append("contacts.png")
+    except BaseException:
+        if step_job is not None:
+            step_job.cancel()
+        raise
+    if step_job is not None:
+        exports["step"] = step_job.result()
+        if exports["step"].get("file"):
             files.append("fingers.step")
-            exports["step"] = {"file": "fingers.step", "units": "mm", "solids": [f"finger_{k}" for k in jaws],
-                               "time_s": round(time.perf_counter() - t0, 3)}
-        else:
-            exports["step"] = {"file": None, "skipped": STEP_EXTRA_HINT}
     files += ["report.json", "report.md", *pics]
     if fingers and html:
         files.append("report.html")
@@ -204,6 +206,92 @@ def _fingers_glb(fingers: Mapping[str, trimesh.Trimesh]) -> tuple[bytes, dict]:
 
 
 # ----------------------------------------------------------------------------- STEP (the step extra)
+
+class _StepJob:
+    """``write_step`` run beside the caller's other work: in a forked child process where the
+    platform forks (OpenCascade holds the GIL, a thread would not overlap), inline otherwise.
+
+    :meth:`result` waits (at most :data:`STEP_TIMEOUT_S`; then the child is killed) and returns
+    the ``exports.step`` block of ``report.json``: the file, or ``skipped`` (no extra) or
+    ``failed`` (why) - a failed STEP export does not fail the design.
+    """
+
+    def __init__(self, path: Path, solids: Mapping[str, trimesh.Trimesh]) -> None:
+        self.path, self.solids, self.t0 = path, dict(solids), time.perf_counter()
+        self.pid: int | None = None
+        self.inline: dict | None = None
+        if not step_available():
+            self.inline = {"file": None, "skipped": STEP_EXTRA_HINT}
+            return
+        if not hasattr(os, "fork"):
+            self.inline = self._write()
+            return
+        for m in self.solids.values():  # computed once here, not in the child and the parent again
+            _ = m.facets, m.edges_unique, m.face_normals
+        self.err = path.parent / f".{path.name}.err"
+        pid = os.fork()
+        if pid == 0:  # the child: write, say why if it fails, leave without running the parent's exit code
+            code = 1
+            try:
+                r = self._write()
+                if "failed" in r:
+                    self.err.write_text(r["failed"])
+                else:
+                    code = 0
+            except BaseException as e:  # noqa: BLE001 - anything, reported to the parent
+                with contextlib.suppress(BaseException):
+                    self.err.write_text(f"{type(e).__name__}: {e}")
+            finally:
+                os._exit(code)
+        self.pid = pid
+
+    def _write(self) -> dict:
+        try:
+            write_step(self.path, self.solids)
+        except GafdError as e:
+            return {"file": None, "failed": str(e)}
+        return self._done()
+
+    def _done(self) -> dict:
+        return {"file": self.path.name, "units": "mm", "solids": list(self.solids),
+                "time_s": round(time.perf_counter() - self.t0, 3)}
+
+    def cancel(self) -> None:
+        """Stop the child (the caller failed and removes the folder)."""
+        if self.pid is not None:
+            with contextlib.suppress(OSError):
+                os.kill(self.pid, 9)
+                os.waitpid(self.pid, 0)
+            self.pid = None
+
+    def result(self) -> dict:
+        if self.inline is not None:
+            return self.inline
+        assert self.pid is not None
+        deadline = time.monotonic() + STEP_TIMEOUT_S
+        status = None
+        while status is None:
+            pid, st = os.waitpid(self.pid, os.WNOHANG)
+            if pid == self.pid:
+                status = st
+            elif time.monotonic() > deadline:
+                os.kill(self.pid, 9)
+                os.waitpid(self.pid, 0)
+                return {"file": None, "failed": f"the STEP export took more than {STEP_TIMEOUT_S:.0f} s and was stopped"}
+            else:
+                time.sleep(0.01)
+        if os.waitstatus_to_exitcode(status) == 0 and self.path.is_file():
+            return self._done()
+        why = self.err.read_text() if self.err.is_file() else f"the STEP writer ended with status {os.waitstatus_to_exitcode(status)}"
+        with contextlib.suppress(OSError):
+            self.err.unlink()
+        with contextlib.suppress(OSError):
+            self.path.unlink()
+        return {"file": None, "failed": why}
+
+
+#: the longest a STEP export may take before it is stopped, s
+STEP_TIMEOUT_S = 300.0
 
 #: what report.json says when fingers.step was not written for want of the extra
 STEP_EXTRA_HINT = ("fingers.step not written: the step extra (cadquery-ocp-novtk) is not installed; "
@@ -273,8 +361,10 @@ def mesh_to_brep_solid(mesh: trimesh.Trimesh):
 
     def add_face(loops: list[list[int]], normal: np.ndarray, origin: np.ndarray) -> None:
         plane = gp_Pln(gp_Pnt(*origin.tolist()), gp_Dir(*normal.tolist()))
-        area = [float(np.cross(verts[de[r, 0]], verts[de[np.roll(r, -1), 0]]).sum(axis=0) @ normal) for r in map(np.asarray, loops)]
-        outer = int(np.argmax(area))
+        outer = 0
+        if len(loops) > 1:  # the outer loop winds counter-clockwise about the normal, holes clockwise
+            area = [float(np.cross(verts[de[r, 0]], verts[de[np.roll(r, -1), 0]]).sum(axis=0) @ normal) for r in map(np.asarray, loops)]
+            outer = int(np.argmax(area))
         mf = BRepBuilderAPI_MakeFace(plane, wire(loops[outer]), True)
         for i, rows in enumerate(loops):
             if i != outer:

@@ -78,6 +78,19 @@ def test_write_fingers_step_for_saved_designs(design, tmp_path):
     assert export.write_fingers_step(tmp_path / "none", object()) is None and not (tmp_path / "none").exists()
 
 
+@needs_step
+def test_a_failed_step_export_is_reported_not_fatal(design, tmp_path, monkeypatch):
+    def broken(path, solids):
+        raise GafdError("STEP export: the writer failed (test)")
+
+    monkeypatch.setattr(export, "write_step", broken)  # the forked child runs the same code
+    out = write_design(tmp_path / "d", report=design.report(), report_md="# x\n", design=design, pictures=False,
+                       html=False, step=True)
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["exports"]["step"] == {"file": None, "failed": "STEP export: the writer failed (test)"}
+    assert sorted(p.name for p in out.iterdir()) == sorted(rep["files"])  # no stray file left
+
+
 def test_without_the_extra_the_report_says_it_skipped(design, tmp_path, monkeypatch):
     monkeypatch.setattr(export, "step_available", lambda: False)
     out = write_design(tmp_path / "d", report=design.report(), report_md="# x\n", design=design, pictures=False,
