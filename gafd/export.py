@@ -308,14 +308,63 @@ def step_available() -> bool:
         return False
 
 
+#: neighbouring triangles are one planar B-rep face when their normals differ by less than this
+#: angle and each one's far vertex lies this close to the other's plane (rad, mm)
+FLAT_ANGLE_RAD = 1e-6
+FLAT_TOL_MM = 1e-5
+
+
+def _planar_groups(mesh: trimesh.Trimesh) -> tuple[np.ndarray, list[np.ndarray], np.ndarray, np.ndarray]:
+    """Connected groups of coplanar triangles (two or more): ``(label (n_faces,), -1 for a lone
+    triangle; groups, face indices each; normals (g, 3); origins (g, 3))``.
+
+    Unlike trimesh's ``facets`` (which joins faces by the angle between neighbours and so lets a
+    gently curved surface chain into one bowed "facet"), a group's every face lies within
+    :data:`FLAT_TOL_MM` of the group's plane; a group that drifts further is left as triangles.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = len(mesh.faces)
+    adj = np.asarray(mesh.face_adjacency)
+    fn = np.asarray(mesh.face_normals)
+    verts = np.asarray(mesh.vertices, dtype=np.float64)
+    faces = np.asarray(mesh.faces)
+    label = np.full(n, -1, dtype=np.int64)
+    if len(adj) == 0:
+        return label, [], np.zeros((0, 3)), np.zeros((0, 3))
+    far = np.asarray(mesh.face_adjacency_unshared)  # (p, 2): the vertex of each face not on the shared edge
+    a, b = adj[:, 0], adj[:, 1]
+    flat = (np.asarray(mesh.face_adjacency_angles) < FLAT_ANGLE_RAD) & (
+        np.abs(np.einsum("pk,pk->p", verts[far[:, 1]] - verts[faces[a, 0]], fn[a])) < FLAT_TOL_MM)
+    g = coo_matrix((np.ones(int(flat.sum())), (a[flat], b[flat])), shape=(n, n))
+    _, comp = connected_components(g, directed=False)
+    sizes = np.bincount(comp)
+    multi = sizes[comp] > 1
+    ids, inverse = np.unique(comp[multi], return_inverse=True)
+    label[multi] = inverse
+    groups = np.split(np.flatnonzero(multi)[np.argsort(inverse, kind="stable")], np.cumsum(np.bincount(inverse))[:-1])
+    area = np.asarray(mesh.area_faces)
+    # the plane of a group: its largest face's; a group whose faces leave that plane stays triangles
+    f_of = np.flatnonzero(multi)
+    order = np.lexsort((area[f_of], inverse))  # by group, then by area
+    big = f_of[order[np.cumsum(np.bincount(inverse)) - 1]]  # the largest face of each group
+    normals, origins = fn[big], verts[faces[big, 0]]
+    off = np.abs(np.einsum("fvk,fk->fv", verts[faces[f_of]] - origins[label[f_of]][:, None, :], normals[label[f_of]])).max(axis=1)
+    bowed = np.zeros(len(ids), dtype=bool)
+    np.logical_or.at(bowed, label[f_of], off > FLAT_TOL_MM)
+    label[f_of[bowed[label[f_of]]]] = -1
+    return label, groups, normals, origins
+
+
 def mesh_to_brep_solid(mesh: trimesh.Trimesh):
     """A closed triangle mesh as an OpenCascade solid (``OCP.TopoDS.TopoDS_Solid``), same units.
 
-    Coplanar neighbouring triangles become one planar face (trimesh's ``facets``; a facet whose
-    boundary is not a set of simple loops stays triangles); every face is bounded by edges shared
-    with its neighbours, so the shell is closed without sewing. The faces lie on the planes of
-    their triangles, so the volume and the bounding box are the mesh's (up to the flatness
-    tolerance of trimesh's facets).
+    Coplanar neighbouring triangles become one planar face (:func:`_planar_groups`, flat to
+    :data:`FLAT_TOL_MM`; a group whose boundary is not a set of simple loops stays triangles);
+    every face is bounded by edges shared with its neighbours, so the shell is closed without
+    sewing. The faces lie on the planes of their triangles, so the volume and the bounding box
+    are the mesh's (to 1e-12 relative on the case studies' fingers).
 
     Raises:
         GafdError: the mesh is not a closed, consistently oriented volume.
@@ -329,10 +378,7 @@ def mesh_to_brep_solid(mesh: trimesh.Trimesh):
         raise GafdError("STEP export: the finger mesh is not a closed, consistently oriented volume")
     faces = np.asarray(mesh.faces)
     verts = np.asarray(mesh.vertices, dtype=np.float64)
-    label = np.full(len(faces), -1, dtype=np.int64)
-    facets = mesh.facets
-    for i, fac in enumerate(facets):
-        label[fac] = i
+    label, facets, normals, origins = _planar_groups(mesh)
     de = np.asarray(mesh.edges)  # (3 n_faces, 2) directed edges, face f owns rows 3f..3f+2
     ef = np.asarray(mesh.edges_face)
     inv = np.asarray(mesh.edges_unique_inverse)
@@ -375,7 +421,6 @@ def mesh_to_brep_solid(mesh: trimesh.Trimesh):
     for k, fl in zip(boundary.tolist(), lab[boundary].tolist()):
         by_facet.setdefault(fl, []).append(k)
     done = np.zeros(len(faces), dtype=bool)
-    normals, origins = np.asarray(mesh.facets_normal), np.asarray(mesh.facets_origin)
     for fl, rows in by_facet.items():
         nxt: dict[int, int] = {}
         for k in rows:
