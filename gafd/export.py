@@ -226,8 +226,6 @@ class _StepJob:
         if not hasattr(os, "fork"):
             self.inline = self._write()
             return
-        for m in self.solids.values():  # computed once here, not in the child and the parent again
-            _ = m.facets, m.edges_unique, m.face_normals
         self.err = path.parent / f".{path.name}.err"
         pid = os.fork()
         if pid == 0:  # the child: write, say why if it fails, leave without running the parent's exit code
