@@ -27,6 +27,7 @@ import numpy as np
 from agents import repo_relative
 from gafd.errors import ConfigError, GafdError
 from gafd.grasp_set import JAWS
+from gafd.io import write_bytes_atomic, write_json_atomic
 
 __all__ = ["CompareSetup", "ReplayPolicy", "TaskRunner", "WorkerSpec", "bootstrap_ci", "compare", "failure_kinds", "worker_runner"]
 
@@ -518,8 +519,8 @@ def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 
     }
     md = _markdown(res, names)
     res["markdown"] = md
-    (outd / "results.json").write_text(json.dumps({k2: v for k2, v in res.items() if k2 != "markdown"}, indent=2, default=str))
-    (outd / "results.md").write_text(md)
+    write_json_atomic(outd / "results.json", {k2: v for k2, v in res.items() if k2 != "markdown"})
+    write_bytes_atomic(outd / "results.md", md.encode())
     return res
 
 

@@ -17,6 +17,7 @@ import json
 from pathlib import Path
 
 from agents import CHECKPOINT_DIR
+from gafd.io import write_bytes_atomic
 
 
 def _eval_section(d: Path) -> list[str]:
@@ -87,9 +88,7 @@ def main() -> None:
     args = ap.parse_args()
     d = Path(args.checkpoint)
     text = card(d, Path(args.notes) if args.notes else None)
-    tmp = d / "README.md.tmp"
-    tmp.write_text(text)
-    tmp.replace(d / "README.md")
+    write_bytes_atomic(d / "README.md", text.encode())
     print(f"wrote {d / 'README.md'}")
 
 

@@ -28,7 +28,6 @@ and why.
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import re
 import shutil
@@ -44,7 +43,7 @@ import trimesh
 
 from gafd.errors import GafdError
 from gafd.grasp_set import JAWS
-from gafd.io import json_safe
+from gafd.io import json_text
 
 __all__ = ["remove_stale_temps", "write_design"]
 
@@ -151,8 +150,7 @@ def _build(tmp: Path, fingers, scenes, report, report_md, pictures, design=None,
     rep["scene_offsets_mm"] = {k: [0.0, v, 0.0] for k, v in offsets.items()}
     if missing:
         rep["missing_fingers"] = missing
-    text = json.dumps(json_safe(rep), indent=2, allow_nan=False)
-    (tmp / "report.json").write_text(text + "\n")
+    (tmp / "report.json").write_text(json_text(rep))
     md = report_md.rstrip() + "\n"
     if missing:
         md += "\n## Missing fingers\n\n" + "".join(

@@ -3,53 +3,45 @@
 from __future__ import annotations
 
 import json
-import math
 import os
 import tempfile
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic_core import to_jsonable_python
 
 from gafd.errors import GafdError
 
 
-def _default(o: Any) -> Any:
+def _jsonable_fallback(o: Any) -> Any:
+    """What :func:`pydantic_core.to_jsonable_python` cannot take itself: numpy arrays and scalars
+    (``np.float64`` is a float and needs none), objects with ``to_dict()``."""
     if isinstance(o, np.ndarray):
         return o.tolist()
     if isinstance(o, np.generic):
         return o.item()
-    if isinstance(o, Path):
-        return str(o)
+    if hasattr(o, "to_dict"):
+        return o.to_dict()
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
 def json_safe(x: Any) -> Any:
-    """A strict-JSON copy: numpy to Python, non-finite floats to None, paths to text,
-    objects with ``to_dict()`` to their dict."""
-    if isinstance(x, Mapping):
-        return {str(k): json_safe(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [json_safe(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return json_safe(x.tolist())
-    if isinstance(x, (bool, np.bool_)):
-        return bool(x)
-    if isinstance(x, (int, np.integer)):
-        return int(x)
-    if isinstance(x, (float, np.floating)):
-        return float(x) if math.isfinite(float(x)) else None
-    if isinstance(x, Path):
-        return str(x)
-    if hasattr(x, "to_dict"):
-        return json_safe(x.to_dict())
-    return x
+    """A strict-JSON copy of ``x``: numpy to Python, non-finite floats (NaN, +-inf) to None, paths
+    to text, tuples and sets to lists, mapping keys to text, objects with ``to_dict()`` to their
+    dict (:func:`pydantic_core.to_jsonable_python`; the one conversion every JSON file goes
+    through).
+
+    Raises:
+        pydantic_core.PydanticSerializationError: something in ``x`` has no JSON form.
+    """
+    return to_jsonable_python(x, fallback=_jsonable_fallback, inf_nan_mode="null")
 
 
-def to_json(data: Any) -> str:
-    """JSON text of ``data`` (numpy arrays and scalars allowed)."""
-    return json.dumps(data, indent=2, default=_default, allow_nan=True)
+def json_text(data: Any) -> str:
+    """Strict JSON text of ``data`` (:func:`json_safe`, indent 2, a final newline): what every
+    JSON file GAFD writes holds."""
+    return json.dumps(json_safe(data), indent=2, allow_nan=False) + "\n"
 
 
 def _nearest_existing(p: Path) -> Path:
@@ -167,5 +159,4 @@ def write_bytes_atomic(path: str | Path, data: bytes, *, force: bool = True) -> 
 def write_json_atomic(path: str | Path, data: Any, *, force: bool = True) -> Path:
     """Write ``data`` as strict JSON (non-finite floats as null) atomically (see
     :func:`write_bytes_atomic`)."""
-    text = json.dumps(json_safe(data), indent=2, allow_nan=False)
-    return write_bytes_atomic(path, (text + "\n").encode(), force=force)
+    return write_bytes_atomic(path, json_text(data).encode(), force=force)
