@@ -14,8 +14,8 @@ loaders only with ``--trust-pickle`` (``gafd convert-checkpoint`` turns one into
 from __future__ import annotations
 
 import csv
+import io
 import json
-import os
 import platform
 import sys
 import time
@@ -26,10 +26,11 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from gafd.config import read_yaml, validate
 from gafd.errors import ConfigError, GafdError
+from gafd.io import write_bytes_atomic, write_json_atomic
 
 __all__ = [
-    "EnvSettings", "PPOSettings", "TrainConfig", "load_train_config", "make_env", "shard_task_set", "single_thread", "train",
-    "versions", "write_run_files",
+    "EnvSettings", "PPOSettings", "TrainConfig", "load_train_config", "make_env", "make_model", "make_vec_env", "shard_task_set",
+    "single_thread", "train", "versions", "worker_seeds", "write_run_files",
 ]
 
 
@@ -116,15 +117,32 @@ def versions() -> dict[str, str]:
 
 
 def single_thread() -> None:
-    """One BLAS / torch thread in this process (the workers of a run share the cores)."""
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    os.environ.setdefault("MKL_NUM_THREADS", "1")
+    """One BLAS / OpenMP / torch thread in this process (the workers of a run share the cores).
+
+    The BLAS libraries numpy and scipy load are limited through :func:`threadpoolctl.threadpool_limits`
+    (an environment variable set after numpy is imported would not reach them); torch, where it is
+    installed, through ``torch.set_num_threads``.
+    """
+    import numpy  # noqa: F401  (load the BLAS libraries so that the limit reaches them)
+    import scipy.linalg  # noqa: F401
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1)
     try:
         import torch
+    except ImportError:  # the design-only install (no ``rl`` extra)
+        return
+    torch.set_num_threads(1)
 
-        torch.set_num_threads(1)
-    except Exception:  # pragma: no cover
-        pass
+
+def worker_seeds(seed: int, n_envs: int) -> list[int]:
+    """The seeds the training workers' environments get on their first reset.
+
+    ``MaskablePPO(seed=seed)`` seeds its vec env (``VecEnv.seed``: ``seed + i`` for worker ``i``),
+    which overrides any reset seed the workers were made with; :func:`train` relies on that and
+    records these (``worker_seeds`` in ``ppo_gafd.json``).
+    """
+    return [int(seed) + i for i in range(n_envs)]
 
 
 def make_env(task_spec: str, env: EnvSettings | dict, *, design_cache_size: int | None = None, monitor: str | None = None, **extra):
@@ -153,13 +171,43 @@ def shard_task_set(task_spec: str, max_parts: int, worker: int, n_workers: int):
     return cs
 
 
-def _env_fn(task_spec, env: dict, cache: int, monitor: str | None, seed: int):
+def _env_fn(task_spec, env: dict, cache: int, monitor: str | None, seed: int | None = None):
+    """A factory of one environment; ``seed``: reset it with this seed when made (the evaluation
+    env, which no model seeds; the training workers are seeded by the model, see :func:`worker_seeds`)."""
     def _f():
         e = make_env(task_spec, env, design_cache_size=cache, monitor=monitor)
-        e.reset(seed=seed)
+        if seed is not None:
+            e.reset(seed=seed)
         return e
 
     return _f
+
+
+def make_vec_env(cfg: "TrainConfig", monitor_dir: Path | None, *, subprocesses: bool | None = None):
+    """The training workers of ``cfg`` as a vec env (a SubprocVecEnv for ``n_envs`` > 1 unless
+    ``subprocesses`` is False), each on its slice of the pool with ``shard_tasks``; unseeded until the
+    model seeds it (:func:`worker_seeds`)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    env_d = cfg.env.model_dump()
+    specs = [shard_task_set(cfg.train_tasks, cfg.env.max_parts, i, cfg.n_envs) if cfg.shard_tasks else cfg.train_tasks
+             for i in range(cfg.n_envs)]
+    fns = [_env_fn(specs[i], env_d, cfg.design_cache_size, None if monitor_dir is None else str(monitor_dir / str(i)))
+           for i in range(cfg.n_envs)]
+    sub = cfg.n_envs > 1 if subprocesses is None else subprocesses
+    return SubprocVecEnv(fns) if sub else DummyVecEnv(fns)
+
+
+def make_model(cfg: "TrainConfig", venv, tensorboard_log: str | None = None):
+    """The MaskablePPO of ``cfg`` on ``venv``, seeded with ``cfg.seed`` (which seeds ``venv``)."""
+    from sb3_contrib import MaskablePPO
+
+    p = cfg.ppo
+    return MaskablePPO(
+        "MultiInputPolicy", venv, learning_rate=p.learning_rate, n_steps=p.n_steps, batch_size=p.batch_size,
+        n_epochs=p.n_epochs, gamma=p.gamma, gae_lambda=p.gae_lambda, ent_coef=p.ent_coef, clip_range=p.clip_range,
+        policy_kwargs={"net_arch": list(p.net_arch)}, tensorboard_log=tensorboard_log, seed=cfg.seed, device="cpu", verbose=0,
+    )
 
 
 def _callbacks(cfg: TrainConfig, run: Path, eval_env, total: int, t_start: float, t_learn0: float | None = None):
@@ -233,10 +281,11 @@ def write_run_files(run: Path, model, cfg: "TrainConfig", cfg_path: Path, **extr
     import torch
 
     rows = _learning_curve(run)
-    with open(run / "learning_curve.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=["timesteps", "source", "reward"])
-        w.writeheader()
-        w.writerows(rows)
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=["timesteps", "source", "reward"])
+    w.writeheader()
+    w.writerows(rows)
+    write_bytes_atomic(run / "learning_curve.csv", buf.getvalue().encode())
     from agents import repo_relative as rel
 
     conf = cfg.model_dump()
@@ -244,11 +293,11 @@ def write_run_files(run: Path, model, cfg: "TrainConfig", cfg_path: Path, **extr
     meta = {
         "env": cfg.env.model_dump(), "train_tasks": rel(cfg.train_tasks), "val_tasks": rel(cfg.val_tasks),
         "config_file": rel(cfg_path), "config": conf,
-        "seed": cfg.seed, "worker_seeds": [cfg.seed + 1000 * i for i in range(cfg.n_envs)],
+        "seed": cfg.seed, "worker_seeds": worker_seeds(cfg.seed, cfg.n_envs),
         "timesteps": int(model.num_timesteps), "torch_threads": torch.get_num_threads(), "versions": versions(),
         "created": time.strftime("%Y-%m-%d %H:%M:%S"), **extra,
     }
-    (run / "ppo_gafd.json").write_text(json.dumps(meta, indent=2, default=str))
+    write_json_atomic(run / "ppo_gafd.json", meta)
 
 
 def _learning_curve(run: Path) -> list[dict]:
@@ -289,9 +338,8 @@ def train(config: str | Path | None = None, *, out_dir: str | Path | None = None
     upd = {k: v for k, v in {"total_timesteps": total_timesteps, "max_wall_minutes": max_wall_minutes, "seed": seed}.items() if v is not None}
     if upd:
         cfg = cfg.model_copy(update=upd)
-    from sb3_contrib import MaskablePPO
     from stable_baselines3.common.utils import set_random_seed
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+    from stable_baselines3.common.vec_env import DummyVecEnv
 
     t_start = time.perf_counter()
     run = Path(out_dir or cfg.out_dir) / time.strftime("%Y%m%d-%H%M%S")
@@ -300,18 +348,11 @@ def train(config: str | Path | None = None, *, out_dir: str | Path | None = None
     # fail early (in this process) on a bad task set or env setting
     make_env(cfg.train_tasks, env_d).close()
     set_random_seed(cfg.seed)
-    specs = [shard_task_set(cfg.train_tasks, cfg.env.max_parts, i, cfg.n_envs) if cfg.shard_tasks else cfg.train_tasks for i in range(cfg.n_envs)]
-    fns = [_env_fn(specs[i], env_d, cfg.design_cache_size, str(run / "monitor" / str(i)), cfg.seed + 1000 * i) for i in range(cfg.n_envs)]
-    venv = SubprocVecEnv(fns) if cfg.n_envs > 1 else DummyVecEnv(fns)
+    venv = make_vec_env(cfg, run / "monitor")
     if cfg.env.simulate and cfg.pick_after_minutes > 0:
         venv.env_method("set_simulate", False)
     eval_env = DummyVecEnv([_env_fn(cfg.val_tasks, env_d, cfg.design_cache_size, None, cfg.seed + 99)])
-    p = cfg.ppo
-    model = MaskablePPO(
-        "MultiInputPolicy", venv, learning_rate=p.learning_rate, n_steps=p.n_steps, batch_size=p.batch_size,
-        n_epochs=p.n_epochs, gamma=p.gamma, gae_lambda=p.gae_lambda, ent_coef=p.ent_coef, clip_range=p.clip_range,
-        policy_kwargs={"net_arch": list(p.net_arch)}, tensorboard_log=str(run / "tb"), seed=cfg.seed, device="cpu", verbose=0,
-    )
+    model = make_model(cfg, venv, tensorboard_log=str(run / "tb"))
     t_learn = time.perf_counter()
     cbs, prog = _callbacks(cfg, run, eval_env, cfg.total_timesteps, t_start, t_learn)
     try:
