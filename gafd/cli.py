@@ -276,14 +276,24 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--no-render", action="store_true", help="no PNG frames")
     v.set_defaults(func=_cmd_validate)
 
-    # Commands of packages built on gafd (the agents' train/compare): entry points in the group
-    # "gafd.commands", each a function taking the subparsers object. gafd itself never imports them.
+    _add_plugin_commands(sub)
+    return ap
+
+
+def _add_plugin_commands(sub: argparse._SubParsersAction) -> None:
+    """Commands of packages built on gafd (the agents' train/compare): entry points in the group
+    "gafd.commands", each a function taking the subparsers object. gafd itself never imports them.
+    A plugin that cannot be loaded or fails to add its commands is one warning line on stderr;
+    the other commands still work."""
     from importlib.metadata import entry_points
 
     for ep in entry_points(group="gafd.commands"):
-        ep.load()(sub)
-
-    return ap
+        try:
+            ep.load()(sub)
+        except Exception as e:  # a broken plugin must not break `gafd design`
+            why = _one_line(f"{type(e).__name__}: {e}")[:300]
+            print(f"gafd: warning: the command plugin {ep.name} ({ep.value}) cannot be loaded, its commands are "
+                  f"unavailable: {why}", file=sys.stderr)
 
 
 def _one_line(text: str) -> str:

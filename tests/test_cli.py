@@ -301,3 +301,18 @@ def test_rank_json_needs_force_to_overwrite(box_stl, tmp_path, capsys):
     again = json.loads(out.read_text())
     assert again.pop("timing_s") and first.pop("timing_s")
     assert again == first
+
+
+def test_a_broken_command_plugin_is_one_warning_line_not_a_broken_cli(monkeypatch, capsys):
+    import importlib.metadata as md
+
+    eps = [md.EntryPoint(name="agents", value="agents.cli:add_commands", group="gafd.commands"),
+           md.EntryPoint(name="broken", value="no_such_gafd_plugin_module:add", group="gafd.commands"),
+           md.EntryPoint(name="raises", value="gafd.errors:GafdError.no_such_attribute", group="gafd.commands")]
+    monkeypatch.setattr(md, "entry_points", lambda group=None, **kw: [e for e in eps if e.group == group])
+    assert main(["design", "--help"]) == 0
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert len(err) == 2, err
+    assert "plugin broken (no_such_gafd_plugin_module:add)" in err[0] and "ModuleNotFoundError" in err[0]
+    assert "plugin raises" in err[1] and "AttributeError" in err[1]
+    assert main(["train", "--help"]) == 0  # the working plugin's commands are still there
