@@ -3,7 +3,8 @@
 For each task (one episode per policy; the oracle runs last on each task so that it cannot warm
 the design cache for the others' timings) it records the reward and its terms. ``results.json``:
 
-* ``policies[name]``: ``mean_reward``, ``ci95`` (bootstrap of the mean, 2000 resamples),
+* ``policies[name]``: ``mean_reward``, ``ci95`` (BCa bootstrap of the mean, 2000 resamples,
+  :mod:`agents.stats`; paired differences' CIs bootstrap the per-task differences),
   ``success_rate``, ``collision_free_rate``, ``mean_epsilon_final``, ``designs_evaluated`` (mean
   per task), ``seconds_per_task``, ``n_tasks``;
 * ``tasks[i]``: index, name, parts, ``rewards`` (every policy's), the oracle's exactness;
@@ -25,28 +26,17 @@ from typing import Any
 import numpy as np
 
 from agents import repo_relative
+from agents.stats import mean_ci
 from gafd.errors import ConfigError, GafdError
 from gafd.grasp_set import JAWS
 from gafd.io import write_bytes_atomic, write_json_atomic
 
-__all__ = ["CompareSetup", "ReplayPolicy", "TaskRunner", "WorkerSpec", "bootstrap_ci", "compare", "failure_kinds", "worker_runner"]
+__all__ = ["CompareSetup", "ReplayPolicy", "TaskRunner", "WorkerSpec", "compare", "failure_kinds", "worker_runner"]
 
 from agents.policies import POLICY_NAMES as ORDER  # noqa: E402  (table order)
 
 #: policies compared against the baseline and the oracle in ``gap``
 LEARNED = ("ppo", "ppo_search", "random", "random_search")
-
-
-def bootstrap_ci(x, seed: int = 0, n: int = 2000) -> list[float]:
-    """95% bootstrap interval of the mean."""
-    x = np.asarray(x, float)
-    if x.size == 0:
-        return [math.nan, math.nan]
-    if x.size == 1:
-        return [float(x[0]), float(x[0])]
-    rng = np.random.default_rng(seed)
-    m = x[rng.integers(0, x.size, size=(n, x.size))].mean(axis=1)
-    return [float(np.percentile(m, 2.5)), float(np.percentile(m, 97.5))]
 
 
 def _episode(env, policy, index: int, save: str | None = None) -> dict[str, Any]:
@@ -264,6 +254,13 @@ def _fmt(x: float) -> str:
     return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.3f}"
 
 
+def _fmt_ci(c: list[float | None]) -> str:
+    """A signed interval ``[-0.012, +0.034]``; ``n/a`` where none can be claimed (too few tasks)."""
+    if any(v is None or not math.isfinite(v) for v in c):
+        return "n/a"
+    return f"[{c[0]:+.3f}, {c[1]:+.3f}]"
+
+
 @dataclass
 class CompareSetup:
     """What :func:`compare`'s setup phase decides: the policies, the environment and the tasks.
@@ -380,7 +377,7 @@ def _policy_summary(n: str, es: list[dict], seed: int) -> dict[str, Any]:
     """One policy's figures over its episodes (``results.json`` ``policies[n]``)."""
     r = [e["reward"] for e in es]
     out: dict[str, Any] = {
-        "mean_reward": float(np.mean(r)), "ci95": bootstrap_ci(r, seed),
+        "mean_reward": float(np.mean(r)), "ci95": mean_ci(r, seed),
         "success_rate": float(np.mean([e["success_rate"] for e in es])),
         "collision_free_rate": float(np.mean([e["collision_free_rate"] for e in es])),
         "mean_epsilon_final": float(np.mean([e["epsilon_final"] for e in es])),
@@ -415,7 +412,7 @@ def _gap(per: dict[str, list[dict]], seed: int) -> dict[str, Any]:
                 d = o.mean() - b.mean()
                 dev = float(np.mean([per[name][j]["designs_evaluated"] for j in ex]))
                 st = {"mean": float(p.mean()), "minus_baseline": float((p - b).mean()),
-                      "minus_baseline_ci95": bootstrap_ci(p - b, seed),
+                      "minus_baseline_ci95": mean_ci(p - b, seed),
                       "gap_closed": float((p.mean() - b.mean()) / d) if d > 1e-12 else None,
                       "over_oracle": float(p.mean() / o.mean()) if o.mean() != 0 else None,
                       "designs_per_task": dev, "designs_fraction_of_oracle": dev / oracle_designs if oracle_designs > 0 else None,
@@ -430,11 +427,11 @@ def _gap(per: dict[str, list[dict]], seed: int) -> dict[str, Any]:
         gap["all_tasks"] = {}
         for name in (n for n in LEARNED + ("oracle",) if n in per):
             dpb = np.array([a["reward"] - b["reward"] for a, b in zip(per[name], per["baseline"])])
-            gap["all_tasks"][name] = {"minus_baseline": float(dpb.mean()), "minus_baseline_ci95": bootstrap_ci(dpb, seed),
+            gap["all_tasks"][name] = {"minus_baseline": float(dpb.mean()), "minus_baseline_ci95": mean_ci(dpb, seed),
                                       "tasks_better": int(np.sum(dpb > 1e-9)), "tasks_worse": int(np.sum(dpb < -1e-9))}
             if name == "ppo":
                 gap["all_tasks_ppo_minus_baseline"] = float(dpb.mean())
-                gap["all_tasks_ppo_minus_baseline_ci95"] = bootstrap_ci(dpb, seed)
+                gap["all_tasks_ppo_minus_baseline_ci95"] = mean_ci(dpb, seed)
     return gap
 
 
@@ -617,14 +614,12 @@ def _markdown(res: dict, names: list[str]) -> str:
                          f"baseline below the oracle on {g['tasks_baseline_below_oracle']} tasks)")
         pct = lambda x: ("%.1f%%" % (100 * x)) if x is not None else "n/a"  # noqa: E731
         for name, st in (g.get("per_policy") or {}).items():
-            c = st["minus_baseline_ci95"]
-            lines.append(f"- {name} {st['mean']:.3f}: {name} - baseline {st['minus_baseline']:+.3f} (paired 95% CI [{c[0]:+.3f}, {c[1]:+.3f}]; "
+            lines.append(f"- {name} {st['mean']:.3f}: {name} - baseline {st['minus_baseline']:+.3f} (paired 95% CI {_fmt_ci(st['minus_baseline_ci95'])}; "
                          f"better on {st['tasks_better_than_baseline']}, worse on {st['tasks_worse_than_baseline']}, equal to the oracle on "
                          f"{st['tasks_equal_to_oracle']}), gap closed {pct(st['gap_closed'])}, {name} / oracle {pct(st['over_oracle'])}, "
                          f"{st['designs_per_task']:.1f} designs per task = {pct(st['designs_fraction_of_oracle'])} of the oracle's {g['oracle_designs_per_task']:.1f}")
         for name, st in (g.get("all_tasks") or {}).items():
-            c = st["minus_baseline_ci95"]
-            lines.append(f"- all {res['episodes']} tasks: {name} - baseline {st['minus_baseline']:+.3f} (paired 95% CI [{c[0]:+.3f}, {c[1]:+.3f}]; "
+            lines.append(f"- all {res['episodes']} tasks: {name} - baseline {st['minus_baseline']:+.3f} (paired 95% CI {_fmt_ci(st['minus_baseline_ci95'])}; "
                          f"better on {st['tasks_better']}, worse on {st['tasks_worse']})")
     if res.get("baseline_losses"):
         lines += ["", "## Where the paper's rules lose (oracle - baseline, largest first)", "",
