@@ -23,7 +23,6 @@ Figures (all wall-clock, this process):
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import sys
@@ -173,8 +172,9 @@ def main(argv=None) -> int:
     for k, v in out.items():
         print(f"{k:48s} {v:12.3f}")
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=2)
+        from gafd.io import write_json_atomic
+
+        write_json_atomic(args.json, out)
     return 0
 
 

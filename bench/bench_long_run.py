@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import ctypes
-import json
 import os
 import resource
 import sys
@@ -117,8 +116,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"built {a.designs} designs ({n_feasible} feasible) in {wall:.0f} s ({out['ms_per_design']:.0f} ms each) in one process; "
           f"peak RSS {out['peak_rss_mb']:.0f} MB; free keys {keys0} -> {keys1}: {'ok' if ok else 'LEAKING'}")
     if a.json:
-        with open(a.json, "w") as fh:
-            json.dump(out, fh, indent=2)
+        from gafd.io import write_json_atomic
+
+        write_json_atomic(a.json, out)
     return 0 if ok else 1
 
 

@@ -1789,10 +1789,9 @@ def main(argv: list[str] | None = None) -> int:
                         "wall_s": round(wall, 1), "subprocess_cpu_s": round(cpu, 1), "jobs": args.jobs, "timeout_s": args.timeout, "euid": os.geteuid(),
                         "only": args.only, "case": args.case},
                **summary(results), "class_descriptions": CLASSES, "results": [r.to_dict() for r in results]}
-        fd, tmpf = tempfile.mkstemp(prefix=f".{args.json.name}.", dir=args.json.parent)
-        with os.fdopen(fd, "w") as f:
-            json.dump(doc, f, indent=1)
-        os.replace(tmpf, args.json)
+        from gafd.io import write_json_atomic
+
+        write_json_atomic(args.json, doc)
         print(f"wrote {args.json}")
     if before is not None:
         print("\nbefore > after (the classes and cases this run had)\n"
