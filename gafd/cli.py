@@ -244,6 +244,24 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_cache(args: argparse.Namespace) -> int:
+    from gafd.sim.diskcache import DiskCache
+
+    mb = lambda b: f"{b / 2**20:.1f} MB"  # noqa: E731
+    cache = DiskCache()
+    if args.action == "info":
+        st = cache.stats()
+        print(f"path: {st.path}\nentries: {st.entries}\nsize: {mb(st.bytes)}\n"
+              f"limit: {mb(st.limit_bytes)} (GAFD_CACHE_MAX_MB; least recently used entries are removed past it)")
+        return 0
+    if not args.yes:
+        st = cache.stats()
+        raise UsageError(f"clear removes {st.entries} entries ({mb(st.bytes)}) from {st.path}; pass --yes to do it")
+    st = cache.clear()
+    print(f"removed {st.entries} entries ({mb(st.bytes)}) from {st.path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``gafd``."""
     ap = _Parser(prog="gafd", description="Automated multi-function finger design for parallel-jaw grippers")
@@ -275,6 +293,11 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--robustness", type=int, default=8, help="displaced-start trials per part, 0 to 1000 (default 8)")
     v.add_argument("--no-render", action="store_true", help="no PNG frames")
     v.set_defaults(func=_cmd_validate)
+
+    c = sub.add_parser("cache", help="the collision-geometry cache on disk ($GAFD_CACHE, default ~/.cache/gafd): info, clear")
+    c.add_argument("action", choices=("info", "clear"), help="info: folder, entries, size, limit; clear: remove every entry")
+    c.add_argument("--yes", action="store_true", help="with clear: really remove the entries")
+    c.set_defaults(func=_cmd_cache)
 
     _add_plugin_commands(sub)
     return ap

@@ -9,6 +9,11 @@ absent and is recomputed and rewritten; a cache folder that cannot be written (a
 place, read-only) gives one warning and the run goes on without writing to it
 (:class:`DiskCache`).
 
+The folder is bounded: after a write, entries are removed least recently used first (a read
+touches its entry) until the folder holds at most :func:`cache_limit_bytes`
+(``$GAFD_CACHE_MAX_MB``, default :data:`DEFAULT_MAX_MB`). ``gafd cache info`` and
+``gafd cache clear --yes`` show and empty it.
+
 The file format and the keys are fixed by :data:`CACHE_VERSION`: changing either orphans every
 entry already on disk.
 """
@@ -19,6 +24,7 @@ import dataclasses
 import hashlib
 import json
 import os
+import re
 import tempfile
 import threading
 import warnings
@@ -30,12 +36,16 @@ from typing import Any
 import numpy as np
 import trimesh
 
+from gafd.errors import ConfigError
 from gafd.sim.decomposition import DecompositionSettings
 
 __all__ = [
     "CACHE_VERSION",
+    "DEFAULT_MAX_MB",
+    "CacheStats",
     "DiskCache",
     "cache_dir",
+    "cache_limit_bytes",
     "cache_key",
     "composite_key",
     "heightfield_key",
@@ -52,6 +62,61 @@ def cache_dir() -> Path:
     root = os.environ.get("GAFD_CACHE")
     base = Path(root).expanduser() if root else Path.home() / ".cache" / "gafd"
     return base / "coacd"
+
+
+#: the size the cache folder is pruned to when ``$GAFD_CACHE_MAX_MB`` is not set, MB (2**20 bytes)
+DEFAULT_MAX_MB = 2048.0
+#: the file name of an entry (a key: an optional kind, then a SHA-256 hex digest)
+_ENTRY_NAME = re.compile(r"^[a-z]*[0-9a-f]{64}\.npz$")
+
+
+def cache_limit_bytes() -> int:
+    """The most bytes of entries the cache folder keeps: ``$GAFD_CACHE_MAX_MB`` (a number of MB,
+    2**20 bytes, >= 0; 0 keeps only the entry just written) or :data:`DEFAULT_MAX_MB`.
+
+    Raises:
+        ConfigError: ``$GAFD_CACHE_MAX_MB`` is not a finite number >= 0.
+    """
+    text = os.environ.get("GAFD_CACHE_MAX_MB", "").strip()
+    if not text:
+        return int(DEFAULT_MAX_MB * 2**20)
+    try:
+        mb = float(text)
+    except ValueError:
+        mb = float("nan")
+    if not (mb >= 0 and mb != float("inf")):
+        raise ConfigError(f"GAFD_CACHE_MAX_MB={text!r}: give the cache's size limit as a number of MB >= 0 (default {DEFAULT_MAX_MB:g})")
+    return int(mb * 2**20)
+
+
+@dataclasses.dataclass(frozen=True)
+class CacheStats:
+    """What the cache folder holds: ``path``, ``entries`` (files), ``bytes`` (their sizes) and
+    ``limit_bytes`` (:func:`cache_limit_bytes`)."""
+
+    path: Path
+    entries: int
+    bytes: int
+    limit_bytes: int
+
+
+def _entries(folder: Path) -> list[tuple[float, int, Path]]:
+    """(last use: mtime, size, path) of every entry file in ``folder`` (none when it is absent)."""
+    out: list[tuple[float, int, Path]] = []
+    try:
+        it = os.scandir(folder)
+    except OSError:
+        return out
+    with it:
+        for d in it:
+            if not _ENTRY_NAME.match(d.name):
+                continue
+            try:
+                st = d.stat(follow_symlinks=False)
+            except OSError:  # removed meanwhile by another process
+                continue
+            out.append((st.st_mtime, st.st_size, Path(d.path)))
+    return out
 
 
 def settings_dict(settings: DecompositionSettings) -> dict[str, Any]:
@@ -162,11 +227,17 @@ class DiskCache:
     place, read-only, full) gives one warning per folder and the run goes on without writing to
     it (entries already there are still read). The folder is looked up on every call
     (``$GAFD_CACHE`` may change between calls).
+
+    Bounded: a read touches its entry (its mtime is its last use); a write that takes the folder
+    past :func:`cache_limit_bytes` removes entries least recently used first until it fits
+    (:meth:`prune`; the entry just written stays). The size is scanned on the first write to a
+    folder, then counted up per write (other processes' writes are seen at the next prune).
     """
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
         self._unwritable: set[str] = set()
+        self._bytes: dict[str, int] = {}  # folder -> bytes of entries counted since its last scan
 
     def path(self, key: str) -> Path:
         """The file of entry ``key``."""
@@ -180,7 +251,13 @@ class DiskCache:
                 return None
         except OSError:
             return None
-        return read_entry(path)
+        entry = read_entry(path)
+        if entry is not None:
+            try:
+                os.utime(path)  # its last use, for the pruning (atime is often not kept)
+            except OSError:  # removed by another process, or a read-only folder
+                pass
+        return entry
 
     def write(self, key: str, pieces: list[np.ndarray], meta: dict) -> Path | None:
         """Write entry ``key`` atomically; its path, or ``None`` when the folder cannot be written."""
@@ -203,7 +280,73 @@ class DiskCache:
                     stacklevel=3,
                 )
             return None
+        self._after_write(path)
         return path
+
+    def _after_write(self, path: Path) -> None:
+        """Count the entry just written; prune the folder when it may be past the limit."""
+        folder = str(path.parent)
+        try:
+            size = path.stat().st_size
+        except OSError:
+            return
+        limit = cache_limit_bytes()
+        with self._lock:
+            if folder not in self._bytes:
+                self._bytes[folder] = sum(s for _, s, _ in _entries(path.parent))
+            else:
+                self._bytes[folder] += size
+            over = self._bytes[folder] > limit
+        if over:
+            self.prune(limit, keep=path)
+
+    def prune(self, limit_bytes: int | None = None, *, keep: Path | None = None) -> int:
+        """Remove entries, least recently used first, until the folder holds at most
+        ``limit_bytes`` (default :func:`cache_limit_bytes`); ``keep`` is never removed.
+
+        Returns:
+            the number of entries removed.
+        """
+        limit = cache_limit_bytes() if limit_bytes is None else int(limit_bytes)
+        folder = cache_dir()
+        ents = sorted(_entries(folder), key=lambda e: (e[0], str(e[2])))
+        total = sum(s for _, s, _ in ents)
+        removed = 0
+        for _, size, p in ents:
+            if total <= limit:
+                break
+            if keep is not None and p == keep:
+                continue
+            try:
+                p.unlink()
+            except FileNotFoundError:  # another process pruned it first
+                pass
+            except OSError:
+                continue
+            total -= size
+            removed += 1
+        with self._lock:
+            self._bytes[str(folder)] = total
+        return removed
+
+    def stats(self) -> CacheStats:
+        """What the folder holds now (:class:`CacheStats`)."""
+        ents = _entries(cache_dir())
+        return CacheStats(cache_dir(), len(ents), sum(s for _, s, _ in ents), cache_limit_bytes())
+
+    def clear(self) -> CacheStats:
+        """Remove every entry (and no other file) from the folder; what was removed."""
+        folder = cache_dir()
+        n = b = 0
+        for _, size, p in _entries(folder):
+            try:
+                p.unlink()
+            except OSError:
+                continue
+            n, b = n + 1, b + size
+        with self._lock:
+            self._bytes.pop(str(folder), None)
+        return CacheStats(folder, n, b, cache_limit_bytes())
 
     def forget_unwritable(self) -> None:
         """Try folders that could not be written again."""
