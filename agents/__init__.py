@@ -3,6 +3,7 @@
 ``agents`` sits on top of ``envs`` (configs -> gafd -> envs -> agents); nothing below imports it.
 """
 
+import importlib.util
 from pathlib import Path
 
 #: the shipped MaskablePPO policy, a safe policy file (tensors and JSON, see ``agents.checkpoint``;
@@ -21,3 +22,22 @@ def repo_relative(path: str | Path) -> str:
         return str(Path(path).resolve().relative_to(root))
     except ValueError:
         return str(path)
+
+
+#: the packages of the ``rl`` extra the agents' commands import (torch, SB3, sb3-contrib, TensorBoard)
+RL_MODULES = ("torch", "stable_baselines3", "sb3_contrib", "tensorboard")
+
+
+def require_rl(command: str, modules: tuple[str, ...] = RL_MODULES) -> None:
+    """Refuse ``command`` in one line when a package of the ``rl`` extra is missing (looked up, not
+    imported).
+
+    Raises:
+        gafd.errors.MissingExtraError: naming the missing packages and the install command.
+    """
+    from gafd.errors import MissingExtraError
+
+    missing = [m for m in modules if importlib.util.find_spec(m) is None]
+    if missing:
+        raise MissingExtraError(f"{command} needs the rl extra ({', '.join(missing)} not installed): "
+                                f"install gafd[rl] (pip install -c constraints.txt -e \".[rl]\")")

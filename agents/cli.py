@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import argparse
 
+from agents import require_rl
 from gafd.errors import ConfigError
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
+    require_rl("gafd train")
     from agents.train import load_train_config, train
     from gafd.cli import check_range, check_seed
     from gafd.io import check_output_dir
@@ -25,6 +27,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_convert(args: argparse.Namespace) -> int:
+    require_rl("gafd convert-checkpoint", ("torch", "stable_baselines3", "sb3_contrib"))
     from agents.checkpoint import convert_sb3_zip
 
     dst = convert_sb3_zip(args.src, args.dst, trust_pickle=args.trust_pickle, force=args.force)
@@ -41,6 +44,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     names = [s.strip() for s in args.policies.split(",") if s.strip()]
     if not names:
         raise ConfigError("--policies is empty: give e.g. baseline,ppo,random,oracle")
+    if any(n.startswith("ppo") for n in names):  # the other policies need no torch
+        require_rl(f"gafd compare --policies {','.join(n for n in names if n.startswith('ppo'))}", ("torch", "stable_baselines3", "sb3_contrib"))
     check_range("--samples", args.samples, 1)
     check_range("--episodes", args.episodes, 1)
     check_range("--max-designs", args.max_designs, 1)

@@ -26,3 +26,7 @@ class InfeasibleDesign(GafdError):
 class CheckpointError(GafdError):
     """A policy checkpoint cannot be used: not GAFD's safe format (tensors and JSON), a pickle-based
     file refused without --trust-pickle, or weights that do not fit the architecture it describes."""
+
+
+class MissingExtraError(GafdError):
+    """A command needs packages of an optional extra that is not installed (``gafd[rl]``)."""
