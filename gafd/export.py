@@ -43,18 +43,13 @@ import trimesh
 
 from gafd.errors import GafdError
 from gafd.grasp_set import JAWS
-from gafd.io import json_text
+from gafd.io import file_slug, json_text
 
 __all__ = ["remove_stale_temps", "write_design"]
 
 FINGER_NAMES: tuple[str, ...] = tuple(JAWS)
 _COLORS = {"part": [160, 163, 170, 255], "left": [51, 115, 204, 255], "right": [230, 128, 38, 255]}
 SCENE_GAP_MM = 20.0
-
-
-def _slug(name: str) -> str:
-    s = re.sub(r"[^A-Za-z0-9_.-]+", "_", str(name)).strip("._")
-    return s or "part"
 
 
 def _colored(mesh: trimesh.Trimesh, rgba) -> trimesh.Trimesh:
@@ -128,7 +123,7 @@ def _build(tmp: Path, fingers, scenes, report, report_md, pictures, design=None,
         used: set[str] = set()
         for pname, entry in scenes.items():
             part, placed = _scene_meshes(entry, jaws)
-            base = f"grasp_{_slug(pname)}"
+            base = f"grasp_{file_slug(pname)}"
             name, i = f"{base}.png", 1
             while name in used:
                 i += 1

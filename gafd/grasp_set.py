@@ -8,9 +8,33 @@ from types import MappingProxyType
 
 import numpy as np
 
+from gafd.errors import GafdError
+
 #: The two jaws of a parallel gripper, name -> sign: -1 the left jaw (on -x, closing along +x),
 #: +1 the right jaw. The one home of this constant (iterate it for "both jaws, left first").
 JAWS: Mapping[str, int] = MappingProxyType({"left": -1, "right": 1})
+
+
+def gripper_frame(axis, center) -> np.ndarray:
+    """4x4 homogeneous transform from the gripper frame of a grasp to the world frame.
+
+    Gripper x = the closing ``axis`` (3,) made horizontal, z = world up, y = z cross x; origin at
+    ``center`` (3,), mm. The one home of this frame (:meth:`GraspSet.gripper_frame`, and
+    ``gafd validate`` for the grasps of a report).
+
+    Raises:
+        GafdError: ``axis`` is vertical (a top grasp needs a horizontal closing axis).
+    """
+    x = np.array(axis, dtype=float)
+    x[2] = 0.0
+    n = float(np.linalg.norm(x))
+    if n < 1e-9:
+        raise GafdError(f"a grasp's closing axis {list(map(float, axis))} is vertical; a top grasp needs a horizontal closing axis")
+    x /= n
+    z = np.array([0.0, 0.0, 1.0])
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, np.cross(z, x), z, np.asarray(center, dtype=float)
+    return T
 
 
 @dataclass(frozen=True)
@@ -73,14 +97,7 @@ class GraspSet:
 
         Gripper x = closing axis, z = world up, y = z cross x; origin at ``center``.
         """
-        x = np.asarray(self.axis, dtype=float)
-        x = x - np.array([0.0, 0.0, x[2]])
-        x = x / np.linalg.norm(x)
-        z = np.array([0.0, 0.0, 1.0])
-        y = np.cross(z, x)
-        T = np.eye(4)
-        T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, self.center
-        return T
+        return gripper_frame(self.axis, self.center)
 
     def to_dict(self) -> dict:
         """JSON-ready dict (lists of floats)."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -42,6 +43,14 @@ def json_text(data: Any) -> str:
     """Strict JSON text of ``data`` (:func:`json_safe`, indent 2, a final newline): what every
     JSON file GAFD writes holds."""
     return json.dumps(json_safe(data), indent=2, allow_nan=False) + "\n"
+
+
+def file_slug(name: str) -> str:
+    """``name`` (a part's) as a file-name stem: each run of characters other than letters, digits,
+    ``_``, ``.`` and ``-`` becomes ``_``, leading and trailing dots and underscores go; ``part``
+    when nothing is left (``grasp_<slug>.png``, ``sim_<slug>/``)."""
+    s = re.sub(r"[^A-Za-z0-9_.-]+", "_", str(name)).strip("._")
+    return s or "part"
 
 
 def _nearest_existing(p: Path) -> Path:

@@ -57,6 +57,7 @@ from gafd.fingertip import (
     table_z,
 )
 from gafd.grasp_set import JAWS, GraspSet
+from gafd.workpiece import farthest_point_sampling
 
 __all__ = [
     "JawContact",
@@ -276,15 +277,8 @@ def representative_nodes(mask: np.ndarray, y: np.ndarray, z: np.ndarray, first: 
     Y, Z = np.meshgrid(y, z, indexing="ij")
     pts = np.column_stack([Y.ravel()[cand], Z.ravel()[cand]])
     k = int(np.flatnonzero(cand == first)[0]) if np.any(cand == first) else 0
-    chosen = [k]
-    dist = np.linalg.norm(pts - pts[k], axis=1)
-    for _ in range(min(n, cand.size) - 1):
-        k = int(np.argmax(dist))
-        if dist[k] <= 0:
-            break
-        chosen.append(k)
-        dist = np.minimum(dist, np.linalg.norm(pts - pts[k], axis=1))
-    return cand[np.array(chosen)]
+    # the nodes of a grid are distinct, so every one of the min(n, m) picks is a new node
+    return cand[farthest_point_sampling(pts, min(n, cand.size), start=k)]
 
 
 def touch_mask(surface: np.ndarray, u_hit: np.ndarray, tol: float) -> tuple[np.ndarray, int, float] | None:

@@ -21,7 +21,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import re
 from pathlib import Path
 from typing import Any
 
@@ -29,16 +28,11 @@ import numpy as np
 import trimesh
 
 from gafd.errors import GafdError
-from gafd.grasp_set import JAWS
-from gafd.io import json_safe, write_json_atomic
+from gafd.grasp_set import JAWS, gripper_frame
+from gafd.io import file_slug, json_safe, write_json_atomic
 from gafd.pick_setup import PickPart, pick_setups
 
 __all__ = ["folder_setups", "read_report", "validate_folder"]
-
-
-def _slug(name: str) -> str:
-    s = re.sub(r"[^A-Za-z0-9_.-]+", "_", str(name)).strip("._")
-    return s or "part"
 
 
 _MISSING = object()
@@ -126,17 +120,11 @@ def read_report(folder: Path | str) -> dict:
 
 
 def _gripper_frame(grasp: dict) -> np.ndarray:
-    """Gripper -> world transform of a report grasp (as :meth:`gafd.grasp_set.GraspSet.gripper_frame`)."""
-    x = np.asarray(grasp["axis"], dtype=float).copy()
-    x[2] = 0.0
-    n = float(np.linalg.norm(x))
-    if n < 1e-9:
-        raise GafdError("report.json: a grasp axis is vertical; a top grasp needs a horizontal closing axis")
-    x /= n
-    z = np.array([0.0, 0.0, 1.0])
-    T = np.eye(4)
-    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, np.cross(z, x), z, np.asarray(grasp["center"], dtype=float)
-    return T
+    """Gripper -> world transform of a report grasp (:func:`gafd.grasp_set.gripper_frame`)."""
+    try:
+        return gripper_frame(grasp["axis"], grasp["center"])
+    except GafdError as e:
+        raise GafdError(f"report.json: {e}") from None
 
 
 def _load_finger(path: Path) -> trimesh.Trimesh:
@@ -329,7 +317,7 @@ def validate_folder(
     setups = folder_setups(folder)
     results: dict[str, dict] = {}
     for name, setup in setups.items():
-        rd = folder / f"sim_{_slug(name)}" if render else None
+        rd = folder / f"sim_{file_slug(name)}" if render else None
         d = pick_report(setup, protocol, render_dir=rd, robustness_trials=robustness_trials, seed=seed)
         if d.get("render"):
             d["render"]["files"] = [os.path.relpath(f, folder) for f in d["render"]["files"]]
@@ -365,6 +353,6 @@ def _append_markdown(path: Path, results: dict[str, dict], render: bool) -> None
               "from displaced starts (up to 2 mm and 5 deg yaw).", ""]
     if render:
         for name in results:
-            lines.append(f"![{name} after the shake](sim_{_slug(name)}/after_shake.png)")
+            lines.append(f"![{name} after the shake](sim_{file_slug(name)}/after_shake.png)")
         lines.append("")
     write_bytes_atomic(path, (old + "\n".join(lines) + "\n").encode())
