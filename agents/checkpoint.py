@@ -290,21 +290,18 @@ def is_sb3_zip(path: str | Path) -> bool:
 
 def save_policy(policy, path: str | Path, *, env: dict[str, Any] | None = None) -> Path:
     """Write ``policy`` (an sb3-contrib maskable policy) to ``path`` in the safe format, atomically
-    (a temporary file beside it, then renamed). Returns the path."""
+    (:func:`gafd.io.write_bytes_atomic`). Returns the path."""
     import torch
+
+    from gafd.io import write_bytes_atomic
 
     path = Path(path)
     spec = policy_spec(policy, env)
     sd = {k: v.detach().to("cpu").clone().contiguous() for k, v in policy.state_dict().items()}
     payload = {"format": FORMAT, "version": VERSION, "spec": json.dumps(spec, indent=1), "state_dict": sd}
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        torch.save(payload, tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+    buf = io.BytesIO()
+    torch.save(payload, buf)
+    return write_bytes_atomic(path, buf.getvalue())
 
 
 def _check_weights(policy, sd: dict[str, Any], where: str) -> None:

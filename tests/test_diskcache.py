@@ -89,3 +89,14 @@ def test_gafd_cache_info_and_clear(cache, capsys):
     assert main(["cache", "clear", "--yes"]) == 0
     assert "removed 3 entries" in capsys.readouterr().out
     assert _names() == set() and (cache_dir() / "keep.me").exists()
+
+
+def test_entries_get_the_users_normal_file_mode(cache):
+    old = os.umask(0o022)
+    try:
+        piece = np.random.default_rng(0).normal(size=(8, 3))
+        p = cache.write(_key(9), [piece], {})
+    finally:
+        os.umask(old)
+    assert p is not None and (p.stat().st_mode & 0o777) == 0o644  # not mkstemp's 0600
+    assert cache.read(_key(9)) is not None

@@ -22,10 +22,10 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import io
 import json
 import os
 import re
-import tempfile
 import threading
 import warnings
 import zipfile
@@ -37,6 +37,7 @@ import numpy as np
 import trimesh
 
 from gafd.errors import ConfigError
+from gafd.io import write_bytes_atomic
 from gafd.sim.decomposition import DecompositionSettings
 
 __all__ = [
@@ -169,23 +170,13 @@ _READ_ERRORS = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zli
 
 
 def _save_atomic(path: Path, pieces: list[np.ndarray], meta: dict) -> None:
-    """Write ``pieces`` to ``path`` (npz) atomically: temp file in the same folder + os.replace."""
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Write ``pieces`` to ``path`` (npz) atomically, with the user's file mode
+    (:func:`gafd.io.write_bytes_atomic`: temp file in the same folder + os.replace)."""
     counts = np.asarray([len(p) for p in pieces], dtype=np.int64)
     verts = np.concatenate(pieces, axis=0) if pieces else np.zeros((0, 3))
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, counts=counts, vertices=verts, meta=np.asarray(json.dumps(meta)))
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    buf = io.BytesIO()
+    np.savez(buf, counts=counts, vertices=verts, meta=np.asarray(json.dumps(meta)))
+    write_bytes_atomic(path, buf.getvalue())
 
 
 def read_entry(path: Path) -> tuple[list[np.ndarray], dict] | None:
