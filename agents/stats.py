@@ -9,6 +9,7 @@ of the bootstrap means (what GAFD used before) under-covers; BCa corrects for th
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
@@ -32,7 +33,8 @@ def mean_ci(x: Sequence[float] | np.ndarray, seed: int = 0, n_resamples: int = N
     Guards: values that are all equal (one value included) give the zero-width interval
     ``[v, v]`` (there is nothing to resample; scipy's BCa would give NaN and a warning); fewer than
     :data:`MIN_N` values that differ, or none, give ``[nan, nan]`` (no interval can be claimed:
-    ``null`` in results.json, ``n/a`` in the tables).
+    ``null`` in results.json, ``n/a`` in the tables). Where BCa is undefined (every resample
+    mean on one side of the mean) the percentile interval of the same resamples stands in.
     """
     a = np.asarray(x, dtype=float).ravel()
     if a.size and np.all(a == a[0]):
@@ -41,7 +43,19 @@ def mean_ci(x: Sequence[float] | np.ndarray, seed: int = 0, n_resamples: int = N
         return [math.nan, math.nan]
     from scipy.stats import bootstrap
 
-    res = bootstrap((a,), np.mean, n_resamples=n_resamples, confidence_level=level, method="BCa",
-                    rng=np.random.default_rng(seed), vectorized=True)
-    ci = res.confidence_interval
-    return [float(ci.low), float(ci.high)]
+    # the interval of the mean is affine-equivariant: bootstrap the standardised values so that
+    # BCa's jackknife neither underflows (values ~1e-150) nor overflows, then map back
+    loc, scale = float(np.mean(a)), float(np.ptp(a))  # ptp > 0: not all equal; no squares to under- or overflow
+    z = (a - loc) / scale
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a NaN bound is handled below
+        ci = bootstrap((z,), np.mean, n_resamples=n_resamples, confidence_level=level, method="BCa",
+                       rng=np.random.default_rng(seed), vectorized=True).confidence_interval
+    lo, hi = float(ci.low), float(ci.high)
+    if not (math.isfinite(lo) and math.isfinite(hi)):  # BCa undefined (no resample mean below the mean)
+        ci = bootstrap((z,), np.mean, n_resamples=n_resamples, confidence_level=level, method="percentile",
+                       rng=np.random.default_rng(seed), vectorized=True).confidence_interval
+        lo, hi = float(ci.low), float(ci.high)
+    # every resample's mean lies within the data: keep the rounding of the map back there too
+    lo_x, hi_x = float(a.min()), float(a.max())
+    return [min(max(loc + scale * lo, lo_x), hi_x), min(max(loc + scale * hi, lo_x), hi_x)]

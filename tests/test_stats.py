@@ -58,3 +58,14 @@ def test_the_interval_is_finite_ordered_and_within_the_data(x, seed):
     lo, hi = mean_ci(x, seed=seed)
     assert math.isfinite(lo) and math.isfinite(hi)
     assert min(x) - 1e-12 <= lo <= hi <= max(x) + 1e-12
+
+
+@pytest.mark.parametrize("scale", [1e-156, 1.0, 1e150])
+def test_the_interval_scales_with_the_data(scale):
+    """No under- or overflow at any scale. (Not exact: a resample holding each value once has the
+    sample's mean up to rounding, and which side of it rounding puts it on moves BCa's bias
+    correction, so the bounds agree to ~0.1%, not to the last digit.)"""
+    x = np.random.default_rng(8).lognormal(size=8)
+    lo, hi = mean_ci(x, seed=4)
+    assert lo < hi
+    assert mean_ci(x * scale, seed=4) == pytest.approx([lo * scale, hi * scale], rel=1e-2)
