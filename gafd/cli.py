@@ -282,6 +282,24 @@ def _cmd_view(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_cache(args: argparse.Namespace) -> int:
+    from gafd.sim.diskcache import DiskCache
+
+    mb = lambda b: f"{b / 2**20:.1f} MB"  # noqa: E731
+    cache = DiskCache()
+    if args.action == "info":
+        st = cache.stats()
+        print(f"path: {st.path}\nentries: {st.entries}\nsize: {mb(st.bytes)}\n"
+              f"limit: {mb(st.limit_bytes)} (GAFD_CACHE_MAX_MB; least recently used entries are removed past it)")
+        return 0
+    if not args.yes:
+        st = cache.stats()
+        raise UsageError(f"clear removes {st.entries} entries ({mb(st.bytes)}) from {st.path}; pass --yes to do it")
+    st = cache.clear()
+    print(f"removed {st.entries} entries ({mb(st.bytes)}) from {st.path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``gafd``."""
     ap = _Parser(prog="gafd", description="Automated multi-function finger design for parallel-jaw grippers")
@@ -324,14 +342,30 @@ def build_parser() -> argparse.ArgumentParser:
                         "0.0.0.0 serves every network the machine is on)")
     w.set_defaults(func=_cmd_view)
 
-    # Commands of packages built on gafd (the agents' train/compare): entry points in the group
-    # "gafd.commands", each a function taking the subparsers object. gafd itself never imports them.
+
+    c = sub.add_parser("cache", help="the collision-geometry cache on disk ($GAFD_CACHE, default ~/.cache/gafd): info, clear")
+    c.add_argument("action", choices=("info", "clear"), help="info: folder, entries, size, limit; clear: remove every entry")
+    c.add_argument("--yes", action="store_true", help="with clear: really remove the entries")
+    c.set_defaults(func=_cmd_cache)
+
+    _add_plugin_commands(sub)
+    return ap
+
+
+def _add_plugin_commands(sub: argparse._SubParsersAction) -> None:
+    """Commands of packages built on gafd (the agents' train/compare): entry points in the group
+    "gafd.commands", each a function taking the subparsers object. gafd itself never imports them.
+    A plugin that cannot be loaded or fails to add its commands is one warning line on stderr;
+    the other commands still work."""
     from importlib.metadata import entry_points
 
     for ep in entry_points(group="gafd.commands"):
-        ep.load()(sub)
-
-    return ap
+        try:
+            ep.load()(sub)
+        except Exception as e:  # a broken plugin must not break `gafd design`
+            why = _one_line(f"{type(e).__name__}: {e}")[:300]
+            print(f"gafd: warning: the command plugin {ep.name} ({ep.value}) cannot be loaded, its commands are "
+                  f"unavailable: {why}", file=sys.stderr)
 
 
 def _one_line(text: str) -> str:
