@@ -55,6 +55,8 @@ __all__ = [
     "primary_value",
     "rack_gear",
     "rack_max_teeth",
+    "ring",
+    "flanged_bushing",
     "sample_shape_params",
     "split_of",
     "spur_gear",
@@ -420,6 +422,66 @@ def stepped_shaft(
     return _finish(_to_trimesh(solid), f, centre_bbox=False)
 
 
+def ring(outer_diameter: float = 60.0, bore: float = 40.0, height: float = 12.0, sections: int = CIRCLE_SEGMENTS) -> trimesh.Trimesh:
+    """A plain ring (a washer, a bearing race) lying flat, axis along z, ``height`` mm tall.
+
+    The default (60 mm outside, 40 mm bore) is wider than the default gripper's 50 mm stroke and
+    its bore takes the closed fingertips: a part to be held from inside (an internal grasp).
+    The wall, ``(outer_diameter - bore) / 2``, must be at least 0.5 mm.
+    """
+    f = "ring"
+    d = _positive(f, "outer_diameter", outer_diameter)
+    b = _positive(f, "bore", bore)
+    h = _positive(f, "height", height)
+    n = _integer(f, "sections", sections, 8)
+    if b >= d - 2 * MIN_WALL_MM:
+        raise ConfigError(
+            f"{f}: bore={b:g} mm must be smaller than outer_diameter - 2*{MIN_WALL_MM:g} mm wall "
+            f"= {d - 2 * MIN_WALL_MM:g} mm (outer_diameter={d:g})"
+        )
+    cs = _circle_cs(d / 2.0, n) - _circle_cs(b / 2.0, n)
+    return _finish(_to_trimesh(manifold3d.Manifold.extrude(cs, h)), f, centre_bbox=False)
+
+
+def flanged_bushing(
+    outer_diameter: float = 40.0,
+    bore: float = 30.0,
+    length: float = 25.0,
+    flange_diameter: float = 60.0,
+    flange_thickness: float = 5.0,
+    sections: int = CIRCLE_SEGMENTS,
+) -> trimesh.Trimesh:
+    """A flanged bushing standing on its flange: a tube ``outer_diameter`` x ``length`` mm (the
+    flange included) with a through ``bore``, and a ``flange_diameter`` x ``flange_thickness``
+    collar at the bottom; axis along z.
+
+    The default's flange (60 mm) is wider than the default gripper's stroke, its barrel (40 mm)
+    is not, and its bore (30 mm) takes the closed fingertips: it offers external grasps on the
+    barrel and internal grasps in the bore. Walls of at least 0.5 mm; the flange thinner than
+    the length.
+    """
+    f = "flanged_bushing"
+    d = _positive(f, "outer_diameter", outer_diameter)
+    b = _positive(f, "bore", bore)
+    L = _positive(f, "length", length)
+    fd = _positive(f, "flange_diameter", flange_diameter)
+    ft = _positive(f, "flange_thickness", flange_thickness)
+    n = _integer(f, "sections", sections, 8)
+    if b >= d - 2 * MIN_WALL_MM:
+        raise ConfigError(
+            f"{f}: bore={b:g} mm must be smaller than outer_diameter - 2*{MIN_WALL_MM:g} mm wall "
+            f"= {d - 2 * MIN_WALL_MM:g} mm (outer_diameter={d:g})"
+        )
+    if fd <= d:
+        raise ConfigError(f"{f}: flange_diameter={fd:g} mm must be larger than outer_diameter={d:g} mm")
+    if ft >= L:
+        raise ConfigError(f"{f}: flange_thickness={ft:g} mm must be smaller than length={L:g} mm")
+    hole = _circle_cs(b / 2.0, n)
+    tube = manifold3d.Manifold.extrude(_circle_cs(d / 2.0, n) - hole, L)
+    flange = manifold3d.Manifold.extrude(_circle_cs(fd / 2.0, n) - hole, ft)
+    return _finish(_to_trimesh(tube + flange), f, centre_bbox=False)
+
+
 #: kind name -> generator
 SHAPES: dict[str, Callable[..., trimesh.Trimesh]] = {
     "ball": ball,
@@ -430,6 +492,8 @@ SHAPES: dict[str, Callable[..., trimesh.Trimesh]] = {
     "hex_nut": hex_nut,
     "l_bracket": l_bracket,
     "stepped_shaft": stepped_shaft,
+    "ring": ring,
+    "flanged_bushing": flanged_bushing,
 }
 
 
@@ -615,6 +679,28 @@ FAMILIES: dict[str, ParamSpace] = {
         sequence=("diameters", "lengths"),
         n_segments=(2, 4),
     ),
+    "ring": ParamSpace(
+        "ring",
+        "outer_diameter",
+        {
+            "outer_diameter": ParamRange(20, _cap(120), 1),
+            "bore": ParamRange(lambda p, w: 0.4 * p["outer_diameter"], lambda p, w: 0.8 * p["outer_diameter"], 0.5),
+            "height": ParamRange(4, 30, 1),
+        },
+        width=lambda p: p["outer_diameter"],
+    ),
+    "flanged_bushing": ParamSpace(
+        "flanged_bushing",
+        "outer_diameter",
+        {
+            "outer_diameter": ParamRange(16, lambda p, w: min(80.0, w / 1.25), 1),
+            "bore": ParamRange(lambda p, w: 0.4 * p["outer_diameter"], lambda p, w: 0.8 * p["outer_diameter"], 0.5),
+            "flange_diameter": ParamRange(lambda p, w: 1.2 * p["outer_diameter"], _cap(100), 1),
+            "length": ParamRange(10, 50, 1),
+            "flange_thickness": ParamRange(2, lambda p, w: min(10.0, 0.4 * p["length"]), 0.5),
+        },
+        width=lambda p: p["flange_diameter"],
+    ),
 }
 
 
@@ -737,6 +823,13 @@ def describe_params(kind: str, params: Mapping[str, Any]) -> str:
     if kind == "l_bracket":
         return (
             f"L bracket {_g(p['width'])}x{_g(p['length'])}x{_g(p['height'])} t={_g(p['thickness'])}"
+        )
+    if kind == "ring":
+        return f"ring d={_g(p['outer_diameter'])} bore={_g(p['bore'])} h={_g(p['height'])}"
+    if kind == "flanged_bushing":
+        return (
+            f"flanged bushing d={_g(p['outer_diameter'])} bore={_g(p['bore'])} l={_g(p['length'])} "
+            f"flange={_g(p['flange_diameter'])}x{_g(p['flange_thickness'])}"
         )
     ds = "/".join(_g(d) for d in p["diameters"])
     ls = "/".join(_g(v) for v in p["lengths"])

@@ -26,7 +26,7 @@ from gafd.shapes import (
     split_of,
 )
 
-AXIAL = {"ball", "cylinder", "spur_gear", "hex_nut", "stepped_shaft"}  # centred on their axis
+AXIAL = {"ball", "cylinder", "spur_gear", "hex_nut", "stepped_shaft", "ring", "flanged_bushing"}  # centred on their axis
 FAST = settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
@@ -401,3 +401,19 @@ def test_describe_params() -> None:
         p = sample_shape_params(kind, np.random.default_rng(3), "train", 50.0)
         label = describe_params(kind, p)
         assert isinstance(label, str) and 0 < len(label) < 80
+
+
+def test_ring_and_bushing_volumes_and_errors() -> None:
+    ring = make_shape("ring")
+    assert ring.volume == pytest.approx((_poly_area(30) - _poly_area(20)) * 12, rel=1e-6)
+    assert ring.extents[0] == pytest.approx(60.0)
+    bush = make_shape("flanged_bushing")
+    expect = (_poly_area(20) - _poly_area(15)) * 25 + (_poly_area(30) - _poly_area(20)) * 5
+    assert bush.volume == pytest.approx(expect, rel=1e-6)
+    assert bush.extents[2] == pytest.approx(25.0)
+    with pytest.raises(ConfigError, match="bore=60"):
+        make_shape("ring", outer_diameter=60, bore=60)
+    with pytest.raises(ConfigError, match="flange_diameter=30"):
+        make_shape("flanged_bushing", flange_diameter=30)
+    with pytest.raises(ConfigError, match="flange_thickness=30"):
+        make_shape("flanged_bushing", flange_thickness=30)
