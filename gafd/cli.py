@@ -92,7 +92,7 @@ def _cmd_rank(args: argparse.Namespace) -> int:
         args.part, materials=mats, units=args.units, pose=args.pose,
         material=args.part_material or DEFAULT_PART_MATERIAL, allow_multiple_bodies=args.multi_body,
     )
-    params = GraspParams(n_points=args.points, top=args.top, seed=args.seed)
+    params = GraspParams(n_points=args.points, top=args.top, seed=args.seed, grasp_type=args.grasp_type)
     res = rank_grasps(part, gripper, mats, finger_material=args.finger_material or DEFAULT_FINGER_MATERIAL, params=params)
     data = res.to_dict()
     data["gripper"] = gripper.name
@@ -106,7 +106,8 @@ def _cmd_rank(args: argparse.Namespace) -> int:
         f"in {res.timing_s['total']:.3f} s"
     )
     for i, g in enumerate(res.grasps):
-        print(f"  #{i + 1:<2d} epsilon {g.epsilon:.5f}  opening {g.opening_mm:6.1f} mm  axis ({g.axis[0]:+.3f}, {g.axis[1]:+.3f})")
+        kind = "internal" if g.internal else "external"
+        print(f"  #{i + 1:<2d} {kind}  epsilon {g.epsilon:.5f}  opening {g.opening_mm:6.1f} mm  axis ({g.axis[0]:+.3f}, {g.axis[1]:+.3f})")
     if res.n_feasible == 0 or not res.grasps:
         for why in res.reasons.values():
             print(f"  - {why}")
@@ -255,6 +256,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--points", type=int, default=300, help="points in the surface cloud, 10 to 5000 (default 300)")
     r.add_argument("--top", type=int, default=10, help="grasp sets to return, 1 to 100 (default 10)")
     r.add_argument("--seed", type=int, default=0, help="seed of the point cloud and the sampling, 0 to 2**32-1 (default 0)")
+    r.add_argument("--grasp-type", default="auto", choices=("auto", "external", "internal"),
+                   help="grasp sets to rank: both types in one list (auto, default), or external / internal only")
     r.add_argument("--json", type=Path, default=None, help="write the ranking as JSON here")
     r.add_argument("--force", action="store_true", help="overwrite an existing --json file")
     r.set_defaults(func=_cmd_rank)

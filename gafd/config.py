@@ -65,10 +65,20 @@ class Gripper(_Strict):
     min_opening_mm: float = Field(ge=0, default=0.0)
     synchronous: bool = True
     grip_force: GripForce
+    opening_force: GripForce | None = Field(
+        default=None,
+        description="force range of the jaws opening (internal grasps), N; default: the closing force range",
+    )
     payload_kg: float = Field(gt=0)
     max_finger_length_mm: float = Field(gt=0, description="from the jaw face to the fingertip's end")
     jaw: JawInterface
     finger_clearance_mm: float = Field(ge=0, default=2.0, description="lowest fingertip height above the table")
+
+    @property
+    def open_force(self) -> GripForce:
+        """The force range of the jaws opening (an internal grasp's grip force), N: ``opening_force``
+        where the record gives it, else the closing force range ``grip_force``."""
+        return self.opening_force if self.opening_force is not None else self.grip_force
 
     @property
     def max_opening_mm(self) -> float:

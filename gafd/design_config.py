@@ -40,6 +40,10 @@ class PartSpec(_Strict):
     allow_multiple_bodies: bool = Field(
         default=False, description="a file of separate bodies is one rigid part (otherwise refused); CLI --multi-body",
     )
+    grasp_type: Literal["auto", "external", "internal"] = Field(
+        default="auto",
+        description="grasp sets the part may be held by: external and internal in one ranked list (auto), or one type only",
+    )
 
     @model_validator(mode="after")
     def _one_source(self) -> "PartSpec":

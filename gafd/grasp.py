@@ -43,10 +43,15 @@ from threadpoolctl import threadpool_limits
 
 from gafd.config import DEFAULT_FINGER_MATERIAL, Gripper, MaterialTable
 from gafd.contact import ContactSpec, contact_model
+from gafd.errors import ConfigError
 from gafd.grasp_set import JAWS, GraspSet
 from gafd.quality import contact_wrenches, gaussian_directions, full_rank, hull_epsilon, support_bound
 from gafd.raycast import mesh_scene
 from gafd.workpiece import Part, PointCloud, point_cloud
+
+
+#: the grasp types a part may be held by (``GraspParams.grasp_type``, a part's ``grasp_type``)
+GRASP_TYPES = ("auto", "external", "internal")
 
 
 @dataclass(frozen=True)
@@ -72,6 +77,12 @@ class GraspParams:
         min_tip_below_mm: contacts are at least this high above the lowest fingertip height
             (gripper ``finger_clearance_mm``), so that the fingertip reaches below them, mm.
         seed: seed of the point cloud and the sampling.
+        internal_finger_mm: how far an internal grasp's finger reaches from its contact toward the
+            grasp centre (the fingertip blank's thickness), mm: the jaw opening at the grip is the
+            bore width along the axis minus twice this, and the closed fingers must pass the bore
+            with ``clearance_mm`` on each side.
+        grasp_type: ``"auto"`` (external and internal grasp sets in one ranked list),
+            ``"external"`` or ``"internal"`` only.
     """
 
     n_points: int = 300
@@ -89,6 +100,14 @@ class GraspParams:
     patch_radius_mm: float = 3.0
     min_tip_below_mm: float = 2.0
     seed: int = 0
+    internal_finger_mm: float = 10.0
+    grasp_type: str = "auto"
+
+    def __post_init__(self) -> None:
+        if self.grasp_type not in GRASP_TYPES:
+            raise ConfigError(f"GraspParams.grasp_type must be one of {', '.join(GRASP_TYPES)}, got {self.grasp_type!r}")
+        if not (np.isfinite(self.internal_finger_mm) and self.internal_finger_mm >= 0):
+            raise ConfigError(f"GraspParams.internal_finger_mm must be a finite number >= 0, got {self.internal_finger_mm!r}")
 
     def key(self) -> str:
         """Stable text of every parameter (for cache keys)."""
@@ -110,6 +129,7 @@ class RankResult:
         stats: search statistics (hulls built, bound tightness...).
         timing_s: seconds per step.
         cloud: the point cloud used.
+        n_internal_feasible: of ``n_feasible``, the internal candidates (jaws opening in a bore).
     """
 
     part: str
@@ -122,6 +142,7 @@ class RankResult:
     stats: dict[str, float]
     timing_s: dict[str, float]
     cloud: PointCloud | None = field(default=None, repr=False)
+    n_internal_feasible: int = 0
 
     def to_dict(self) -> dict:
         """JSON-ready summary (the ``gafd rank --json`` format)."""
@@ -132,6 +153,7 @@ class RankResult:
             "min_contacts": self.contact.k,
             "n_candidates": int(self.n_candidates),
             "n_feasible": int(self.n_feasible),
+            "n_internal_feasible": int(self.n_internal_feasible),
             "reasons": self.reasons,
             "removed": {k: int(v) for k, v in self.removed.items()},
             "grasps": [g.to_dict() for g in self.grasps],
@@ -306,6 +328,98 @@ def _filter_pairs(
         f"part material between a contact and its jaw (the finger could not release): {r} candidates"
     ))
     return _Pairs(i[ok], j[ok], axis[ok], opening[ok], b_left[ok], b_right[ok], vis, n_pairs)
+
+
+def _filter_internal_pairs(
+    part: Part, cloud: PointCloud, gripper: Gripper, params: GraspParams, removed: dict[str, int], reasons: dict[str, str]
+) -> tuple[_Candidates, int]:
+    """Internal grasp candidates (k = 2): pairs of inner-surface points held by OPENING jaws.
+
+    For a pair (i left, j right), axis the horizontal direction from i to j, the filters are
+    (removals counted under ``internal_<name>``):
+
+    * facing: each outward normal is within ``max_facing_angle_deg`` of the direction against its
+      jaw's opening motion (left: +axis, right: -axis), i.e. it faces the grasp centre;
+    * level: as for external grasps;
+    * bore: the closed fingers pass the bore, ``w - 2 (f + c) >= min_opening`` with ``w`` the
+      distance of the contacts along the axis, ``f = internal_finger_mm``, ``c = clearance_mm``;
+    * stroke: the jaw opening at the grip ``w - 2 f`` is at most the largest opening;
+    * reach: as for external grasps;
+    * visibility: nothing of the part lies between the two contacts along the axis (the segment is
+      the bore), and the finger's column above each contact (``c + f / 2`` from it toward the
+      centre) is free up to the sky, so the fingers come down into the bore from above.
+
+    Returns the candidates (``opening`` is the jaw opening at the grip, mm) and the pair count.
+    """
+    P, N = cloud.points, cloud.normals
+    cos_max = np.cos(np.radians(params.max_facing_angle_deg))
+    f, c = float(params.internal_finger_mm), float(params.clearance_mm)
+    empty = _Candidates(np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64), np.zeros((0, 3)), np.zeros(0))
+
+    def count(name: str, ok: np.ndarray, why: Callable[[int], str]) -> None:
+        _count(removed, reasons, "internal_" + name, ok, lambda r: "internal: " + why(r))
+
+    i, j = np.triu_indices(len(P), 1)
+    d = P[j] - P[i]
+    d[:, 2] = 0.0
+    L = np.linalg.norm(d, axis=1)
+    ok = L > 1e-6
+    i, j, d, L = i[ok], j[ok], d[ok], L[ok]
+    axis = d / L[:, None]
+    n_pairs = len(i)
+    ok = (np.einsum("bi,bi->b", N[i], axis) >= cos_max) & (-np.einsum("bi,bi->b", N[j], axis) >= cos_max)
+    count("facing", ok, lambda r: (
+        f"a contact's normal is more than {params.max_facing_angle_deg:g} deg from facing the grasp centre "
+        f"(no inner surface to open against): {r} candidates"
+    ))
+    i, j, axis = i[ok], j[ok], axis[ok]
+    dz = np.abs(P[j, 2] - P[i, 2])
+    w = np.einsum("bi,bi->b", P[j] - P[i], axis)
+    ok = dz <= np.tan(np.radians(params.max_tilt_deg)) * np.maximum(w, 1e-9)
+    count("level", ok, lambda r: f"the line between the contacts tilts more than {params.max_tilt_deg:g} deg: {r} candidates")
+    i, j, axis, w = i[ok], j[ok], axis[ok], w[ok]
+    need = 2 * (f + c) + gripper.min_opening_mm
+    ok = w >= need - 1e-9
+    count("bore", ok, lambda r: (
+        f"the closed fingertips do not fit the bore: {w[~ok].max():.2f} mm (widest rejected bore width) < "
+        f"{need:.2f} mm = 2 x ({f:g} mm finger + {c:g} mm clearance) + {gripper.min_opening_mm:g} mm closed opening, "
+        f"for {r} candidates"
+    ))
+    i, j, axis, w = i[ok], j[ok], axis[ok], w[ok]
+    opening = w - 2 * f
+    ok = opening <= gripper.max_opening_mm + 1e-9
+    count("stroke", ok, lambda r: (
+        f"the jaws cannot open that wide: {opening[~ok].min():.1f} mm > {gripper.max_opening_mm:.1f} mm "
+        f"(narrowest rejected opening: bore width minus 2 x {f:g} mm fingers) for {r} candidates"
+    ))
+    i, j, axis, w, opening = i[ok], j[ok], axis[ok], w[ok], opening[ok]
+    low = np.minimum(P[i, 2], P[j, 2])
+    ok = (part.height_mm - low) + c <= gripper.max_finger_length_mm
+    count("reach", ok, lambda r: (
+        f"contact too far below the part's top for the {gripper.max_finger_length_mm:g} mm finger length: {r} candidates"
+    ))
+    i, j, axis, w, opening = i[ok], j[ok], axis[ok], w[ok], opening[ok]
+    if len(i):
+        scene = mesh_scene(part.mesh)
+        eps = 1e-3 * max(float(part.mesh.scale), 1.0)
+        free = np.ones(len(i), dtype=bool)
+        iray, _, loc = scene.first_hits(P[i] + eps * axis, axis)
+        if len(iray):
+            dist = np.einsum("bi,bi->b", loc - P[i][iray], axis[iray])
+            free[iray] = dist >= w[iray] - 2 * eps - 1e-3 * np.maximum(w[iray], 1.0)
+        inset = (c + 0.5 * f) * axis
+        up = np.array([0.0, 0.0, 1.0])
+        free &= ~scene.any(P[i] + inset, np.broadcast_to(up, inset.shape)) & ~scene.any(P[j] - inset, np.broadcast_to(up, inset.shape))
+        ok = free
+    else:
+        ok = np.zeros(0, dtype=bool)
+    count("visibility", ok, lambda r: (
+        f"part material between the contacts or above the fingers' way into the bore: {r} candidates"
+    ))
+    i, j, axis, opening = i[ok], j[ok], axis[ok], opening[ok]
+    if not len(i):
+        return empty, n_pairs
+    return _Candidates(np.stack([i, j], axis=1), _pair_jaws(len(i)), axis, opening), n_pairs
 
 
 def _add_contacts(
@@ -626,13 +740,13 @@ def _candidate_wrenches(
     return contact_wrenches(lp, ln, spec.mu, model=spec.model, cone_edges=p.cone_edges, torque_scale=1.0 / part.r_max, torsion_mm=spec.torsion_mm)
 
 
-def _grasp_set(cand: _Candidates, pts: np.ndarray, nrm: np.ndarray, b: int, epsilon: float) -> GraspSet:
+def _grasp_set(cand: _Candidates, pts: np.ndarray, nrm: np.ndarray, b: int, epsilon: float, internal: bool = False) -> GraspSet:
     """Candidate b as a :class:`GraspSet` (centre: midpoint of the two jaws' contact centroids)."""
     jw = cand.jaw[b]
     c = 0.5 * (pts[b][jw < 0].mean(axis=0) + pts[b][jw > 0].mean(axis=0))
     return GraspSet(
         contacts=pts[b].copy(), normals=nrm[b].copy(), jaw=jw.copy(), axis=cand.axis[b].copy(),
-        center=c, opening_mm=float(cand.opening[b]), epsilon=epsilon, indices=cand.idx[b].copy(),
+        center=c, opening_mm=float(cand.opening[b]), epsilon=epsilon, indices=cand.idx[b].copy(), internal=internal,
     )
 
 
@@ -686,30 +800,48 @@ def rank_grasps(
     timing["point_cloud"] = time.perf_counter() - t0
 
     t = time.perf_counter()
-    cand, n_cand, removed, reasons = _generate(part, cloud, spec, gripper, p, rng)
+    if p.grasp_type == "internal":
+        cand, n_cand, removed, reasons = _Candidates(np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64), np.zeros((0, 3)), np.zeros(0)), 0, {}, {}
+    else:
+        cand, n_cand, removed, reasons = _generate(part, cloud, spec, gripper, p, rng)
+    icand, n_icand = None, 0
+    if p.grasp_type != "external":
+        if spec.k == 2:
+            icand, n_icand = _filter_internal_pairs(part, cloud, gripper, p, removed, reasons)
+        else:
+            reasons["internal_contact"] = (
+                f"internal: internal grasp sets are made of two soft contacts; the {spec.model} contact model "
+                f"(mu = {spec.mu:g}) needs {spec.k}"
+            )
     timing["candidates"] = time.perf_counter() - t
     B = len(cand.idx)
+    Bi = 0 if icand is None else len(icand.idx)
 
     t = time.perf_counter()
     grasps: list[GraspSet] = []
     stats: dict[str, float] = {}
-    if B:
-        pts = cloud.points[cand.idx]  # (B, k, 3) world
-        nrm = cloud.normals[cand.idx]
-        w = _candidate_wrenches(part, cand, pts, nrm, spec, p)
-        timing["wrenches"] = time.perf_counter() - t
+    for c, internal in ((cand, False), (icand, True)):
+        if c is None or not len(c.idx):
+            continue
+        pts = cloud.points[c.idx]  # (B, k, 3) world
+        nrm = cloud.normals[c.idx]
+        w = _candidate_wrenches(part, c, pts, nrm, spec, p)
+        timing["internal_wrenches" if internal else "wrenches"] = time.perf_counter() - t
         t = time.perf_counter()
         # many small matrix products: one BLAS thread is ~5x faster than a pool fighting for 2 cores
         with threadpool_limits(limits=1, user_api="blas"):
-            chosen, eps, stats = rank_candidates(
-                w, top=p.top, tolerance=p.tolerance, contact_points=pts, jaw=cand.jaw, dedup_mm=p.dedup_mm, max_hulls=p.max_hulls
+            chosen, eps, st = rank_candidates(
+                w, top=p.top, tolerance=p.tolerance, contact_points=pts, jaw=c.jaw, dedup_mm=p.dedup_mm, max_hulls=p.max_hulls
             )
-        grasps = [_grasp_set(cand, pts, nrm, int(b), float(e)) for b, e in zip(chosen, eps)]
-        if not grasps:
-            reasons["closure"] = f"none of the {B} feasible candidates is {spec.closure} closure with {spec.model} contacts"
+        stats.update({("internal_" + k if internal else k): v for k, v in st.items()})
+        grasps += [_grasp_set(c, pts, nrm, int(b), float(e), internal) for b, e in zip(chosen, eps)]
+    if Bi:  # one ranked list: external and internal sets by epsilon (stable: external first on a tie)
+        grasps = sorted(grasps, key=lambda g: -g.epsilon)[: p.top]
+    if (B or Bi) and not grasps:
+        reasons["closure"] = f"none of the {B + Bi} feasible candidates is {spec.closure} closure with {spec.model} contacts"
     timing["ranking"] = time.perf_counter() - t
     timing["total"] = time.perf_counter() - t0
     return RankResult(
-        part=part.name, contact=spec, n_candidates=n_cand, n_feasible=B, grasps=grasps,
-        reasons=reasons, removed=removed, stats=stats, timing_s=timing, cloud=cloud,
+        part=part.name, contact=spec, n_candidates=n_cand + n_icand, n_feasible=B + Bi, grasps=grasps,
+        reasons=reasons, removed=removed, stats=stats, timing_s=timing, cloud=cloud, n_internal_feasible=Bi,
     )

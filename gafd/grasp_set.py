@@ -29,6 +29,11 @@ class GraspSet:
         epsilon: Ferrari-Canny epsilon of the grasp (L1 wrench space, L2 ball), dimensionless
             (torques scaled by ``torque_scale``).
         indices: (k,) indices of the contacts in the part's point cloud (-1 where not from it).
+        internal: an internal grasp (DESIGN.md "Internal grasps"): the contacts lie on inner
+            surfaces (a bore), the jaws OPEN to grip (the left jaw pushes along -axis, the right
+            along +axis), so the outward normals face the grasp centre and the forces on the part
+            point away from it; ``opening_mm`` is then the jaw opening at the grip (the bore
+            width along the axis minus the fingers) and the grip force the gripper's opening force.
     """
 
     contacts: np.ndarray
@@ -39,6 +44,7 @@ class GraspSet:
     opening_mm: float
     epsilon: float
     indices: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    internal: bool = False
 
     @classmethod
     def antipodal(
@@ -64,6 +70,11 @@ class GraspSet:
         )
 
     @property
+    def closing_sign(self) -> int:
+        """+1 when the jaws close to grip (external), -1 when they open (internal)."""
+        return -1 if self.internal else 1
+
+    @property
     def k(self) -> int:
         """Number of contacts."""
         return int(len(self.contacts))
@@ -86,6 +97,7 @@ class GraspSet:
         """JSON-ready dict (lists of floats)."""
         return {
             "epsilon": float(self.epsilon),
+            "internal": bool(self.internal),
             "opening_mm": float(self.opening_mm),
             "axis": [float(v) for v in self.axis],
             "center": [float(v) for v in self.center],

@@ -14,6 +14,7 @@ exports the result.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import time
@@ -139,6 +140,8 @@ class Preparer:
         """Stage 1-2 for one part, cached. Returns (part, ranking, cache_hit); see :func:`prepare_part`."""
         mesh = self.mesh(spec)
         mu = materials.mu(finger_material, spec.material)
+        if spec.grasp_type != params.grasp_type:  # the part's own grasp type (gafd.design_config.PartSpec)
+            params = dataclasses.replace(params, grasp_type=spec.grasp_type)
         key = hashlib.sha256(
             "|".join([
                 mesh_hash(mesh), str(spec.pose), spec.name, spec.material, finger_material, repr(mu),
@@ -166,6 +169,7 @@ def grasp_params(cfg: DesignConfig, gripper: Gripper) -> GraspParams:
     return GraspParams(
         n_points=g.n_points, top=g.top, max_facing_angle_deg=g.max_facing_angle_deg,
         clearance_mm=g.clearance_mm, tolerance=g.tolerance, dedup_mm=g.dedup_mm, seed=g.seed,
+        internal_finger_mm=cfg.fingertip.tip_thickness_mm,
     )
 
 

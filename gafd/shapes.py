@@ -444,20 +444,20 @@ def ring(outer_diameter: float = 60.0, bore: float = 40.0, height: float = 12.0,
 
 
 def flanged_bushing(
-    outer_diameter: float = 40.0,
-    bore: float = 30.0,
+    outer_diameter: float = 34.0,
+    bore: float = 26.0,
     length: float = 25.0,
-    flange_diameter: float = 60.0,
-    flange_thickness: float = 5.0,
+    flange_diameter: float = 44.0,
+    flange_thickness: float = 4.0,
     sections: int = CIRCLE_SEGMENTS,
 ) -> trimesh.Trimesh:
     """A flanged bushing standing on its flange: a tube ``outer_diameter`` x ``length`` mm (the
     flange included) with a through ``bore``, and a ``flange_diameter`` x ``flange_thickness``
     collar at the bottom; axis along z.
 
-    The default's flange (60 mm) is wider than the default gripper's stroke, its barrel (40 mm)
-    is not, and its bore (30 mm) takes the closed fingertips: it offers external grasps on the
-    barrel and internal grasps in the bore. Walls of at least 0.5 mm; the flange thinner than
+    The default fits the default gripper's 50 mm stroke (flange 44 mm) and its bore (26 mm)
+    takes the closed fingertips: it offers both external grasps on the barrel and internal grasps
+    in the bore. Walls of at least 0.5 mm; the flange thinner than
     the length.
     """
     f = "flanged_bushing"

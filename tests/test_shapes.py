@@ -408,7 +408,7 @@ def test_ring_and_bushing_volumes_and_errors() -> None:
     assert ring.volume == pytest.approx((_poly_area(30) - _poly_area(20)) * 12, rel=1e-6)
     assert ring.extents[0] == pytest.approx(60.0)
     bush = make_shape("flanged_bushing")
-    expect = (_poly_area(20) - _poly_area(15)) * 25 + (_poly_area(30) - _poly_area(20)) * 5
+    expect = (_poly_area(17) - _poly_area(13)) * 25 + (_poly_area(22) - _poly_area(17)) * 4
     assert bush.volume == pytest.approx(expect, rel=1e-6)
     assert bush.extents[2] == pytest.approx(25.0)
     with pytest.raises(ConfigError, match="bore=60"):

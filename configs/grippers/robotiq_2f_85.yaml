@@ -10,6 +10,9 @@ stroke_mm: 85.0
 min_opening_mm: 0.0
 synchronous: true
 grip_force: {min_N: 20.0, max_N: 235.0, default_N: 60.0}
+# Opening force (internal grasps): not given separately in the datasheet; taken equal to the
+# closing force (check it for your gripper).
+opening_force: {min_N: 20.0, max_N: 235.0, default_N: 60.0}
 payload_kg: 5.0
 max_finger_length_mm: 70.0
 finger_clearance_mm: 2.0

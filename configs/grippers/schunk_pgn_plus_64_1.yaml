@@ -10,6 +10,9 @@ stroke_mm: 20.0
 min_opening_mm: 0.0
 synchronous: true
 grip_force: {min_N: 60.0, max_N: 250.0, default_N: 200.0}
+# Opening force (internal grasps): not given separately in the datasheet; taken equal to the
+# closing force (check it for your gripper).
+opening_force: {min_N: 60.0, max_N: 250.0, default_N: 200.0}
 payload_kg: 1.25
 max_finger_length_mm: 80.0
 finger_clearance_mm: 2.0

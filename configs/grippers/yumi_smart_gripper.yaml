@@ -10,6 +10,9 @@ stroke_mm: 50.0
 min_opening_mm: 0.0
 synchronous: true
 grip_force: {min_N: 2.0, max_N: 20.0, default_N: 15.0}
+# Opening force (internal grasps): not given separately in the datasheet; taken equal to the
+# closing force (check it for your gripper).
+opening_force: {min_N: 2.0, max_N: 20.0, default_N: 15.0}
 payload_kg: 0.5
 max_finger_length_mm: 60.0
 finger_clearance_mm: 2.0
