@@ -12,6 +12,10 @@ Frames and coordinates (all lengths in mm)
   origin at the TCP, x the closing axis (left jaw on -x, moving +x), z up (= world z), y = z x x.
 * Each jaw works in a **jaw-local depth** ``u = -jaw * x`` (``jaw`` = -1 left, +1 right), so
   ``u = x`` for the left jaw and ``u = -x`` for the right jaw and "toward the part" is always +u.
+  An **internal** grasp (:attr:`gafd.grasp_set.GraspSet.internal`: the jaws open in a bore) turns
+  the direction round: ``u = +jaw * x`` (:func:`u_sign`), the fingertip is on the finger's outer
+  face and its rays are cast from the grasp centre (in the bore) outward onto the inner surface:
+  the blank extruded outward until it meets the inner surface.
   The face coordinates (y, z) are the gripper frame's for both jaws (no mirror in y).
 * The face is sampled at the **nodes** ``y[i], z[j]`` of a regular grid of spacing ``res_mm``,
   with an odd number of nodes along each axis so that one node sits exactly on the grid centre
@@ -64,6 +68,7 @@ __all__ = [
     "node_weights",
     "part_in_gripper_frame",
     "table_z",
+    "u_sign",
 ]
 
 #: smallest |cos| used for the true area (a grazing hit counts at most 1000x its projection)
@@ -141,6 +146,12 @@ class PartSurface:
         return np.isfinite(self.u_hit)
 
 
+def u_sign(jaw: int, internal: bool = False) -> int:
+    """Gripper-frame x per unit of jaw-local depth u (``x = u_sign * u``, +u toward the part): ``-jaw``
+    for an external grasp (the jaw closes onto the part), ``+jaw`` for an internal one (it opens)."""
+    return int(jaw) if internal else -int(jaw)
+
+
 def jaw_sign(jaw: int | str) -> int:
     """-1 for the left jaw, +1 for the right; accepts -1/+1 or ``"left"``/``"right"``."""
     if isinstance(jaw, str):
@@ -197,7 +208,7 @@ def jaw_contact(grasp: GraspSet, jaw: int | str) -> tuple[np.ndarray, float]:
         )
     T = np.linalg.inv(grasp.gripper_frame())
     c = np.asarray(grasp.contacts, dtype=float)[sel] @ T[:3, :3].T + T[:3, 3]
-    u = -j * c[:, 0]
+    u = u_sign(j, bool(grasp.internal)) * c[:, 0]
     return c[:, 1:].mean(axis=0), float(u.max())
 
 
@@ -243,24 +254,31 @@ def node_weights(ny: int, nz: int, res_mm: float) -> np.ndarray:
     return np.outer(wy, wz) * res_mm**2
 
 
-def cast_part(mesh_g: trimesh.Trimesh, jaw: int | str, y: np.ndarray, z: np.ndarray) -> PartSurface:
+def cast_part(mesh_g: trimesh.Trimesh, jaw: int | str, y: np.ndarray, z: np.ndarray, internal: bool = False) -> PartSurface:
     """Cast one ray per face node along +u (the jaw's closing direction) onto a part.
 
     Args:
         mesh_g: the part in the gripper frame.
         jaw: -1/'left' (rays along +x) or +1/'right' (rays along -x).
         y: (ny,), z: (nz,) node coordinates, mm.
+        internal: an internal grasp's fingertip: the rays start on the grasp centre's plane x = 0
+            (in the bore) and run outward (left jaw along -x, right along +x); a ray that starts
+            inside the part's material stops where it starts (u = 0).
 
     Returns:
         The :class:`PartSurface`. The hit depth is recomputed in float64 from the hit triangle's
         plane (the rays are cast by :mod:`gafd.raycast`, in float32).
     """
     j = jaw_sign(jaw)
+    sx = u_sign(j, internal)
     Y, Z = np.meshgrid(np.asarray(y, float), np.asarray(z, float), indexing="ij")
     n = Y.size
-    x0 = mesh_g.bounds[0, 0] - 1.0 if j < 0 else mesh_g.bounds[1, 0] + 1.0
+    if internal:
+        x0 = 0.0
+    else:
+        x0 = mesh_g.bounds[0, 0] - 1.0 if j < 0 else mesh_g.bounds[1, 0] + 1.0
     origins = np.column_stack([np.full(n, x0), Y.ravel(), Z.ravel()])
-    d = np.array([-float(j), 0.0, 0.0])
+    d = np.array([float(sx), 0.0, 0.0])
     src = mesh_g.metadata.get("gafd_world")
     if src is not None and len(src[0].faces) == len(mesh_g.faces):
         # same faces in the same order: cast the rigidly moved rays on the world mesh's scene
@@ -281,7 +299,9 @@ def cast_part(mesh_g: trimesh.Trimesh, jaw: int | str, y: np.ndarray, z: np.ndar
         # the ray o + s d meets the plane n.(p - v0) = 0 at s = n.(v0 - o) / n.d
         s = np.einsum("ij,ij->i", fn, v0 - o) / np.where(np.abs(nd) > 1e-12, nd, 1e-12)
         x_hit = o[:, 0] + s * d[0]
-        u[hit] = -j * x_hit
+        if internal:  # a back face first: the ray started inside the material
+            x_hit = np.where(nd > 0, x0, x_hit)
+        u[hit] = sx * x_hit
         normals[hit] = fn
         cos[hit] = np.abs(nd)
     shape = Y.shape
@@ -308,6 +328,8 @@ class Fingertip:
         n_floor: number of nodes raised to ``u_base + min_floor_mm`` (the part reached deeper).
         contact_tol_mm: default tolerance of the contact tests, mm.
         name: label (the part name for a single-part fingertip).
+        internal: the fingertip of an internal grasp (on the finger's outer face, ``u = +jaw x``,
+            see :func:`u_sign`).
     """
 
     jaw: int
@@ -324,6 +346,7 @@ class Fingertip:
     n_floor: int = 0
     contact_tol_mm: float = 0.01
     name: str = ""
+    internal: bool = False
 
     # ----------------------------------------------------------------- geometry helpers
     @property
@@ -354,7 +377,7 @@ class Fingertip:
 
     def x_of(self, u: np.ndarray | float) -> np.ndarray:
         """Gripper-frame x of jaw-local depth(s) u, mm."""
-        return -self.jaw * np.asarray(u, dtype=float)
+        return u_sign(self.jaw, self.internal) * np.asarray(u, dtype=float)
 
     def _part(self, part: PartSurface | np.ndarray | None) -> PartSurface:
         p = self.part if part is None else part
@@ -423,9 +446,10 @@ class Fingertip:
         f_wall = np.concatenate([np.column_stack([p_t, p_b, q_b]), np.column_stack([p_t, q_b, q_t])])
         f_base = np.column_stack([np.full(nb, cidx), q_b, p_b])
         faces = np.concatenate([f_top, f_wall, f_base])
-        # (u, y, z) -> gripper (x, y, z); the right jaw's u = -x mirrors, so flip its winding
-        vertices[:, 0] *= -self.jaw
-        if self.jaw > 0:
+        # (u, y, z) -> gripper (x, y, z); where u = -x it mirrors, so flip the winding
+        sx = u_sign(self.jaw, self.internal)
+        vertices[:, 0] *= sx
+        if sx < 0:
             faces = faces[:, ::-1]
         mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
         if world:
@@ -523,14 +547,15 @@ def build_fingertip(
         grid = face_grid(center_yz, params, table_z(grasp) + params.min_height_above_table_mm)
     y, z, ci = grid
     mesh_g = part_in_gripper_frame(part, grasp) if mesh_g is None else mesh_g
-    ps = cast_part(mesh_g, j, y, z)
+    internal = bool(grasp.internal)
+    ps = cast_part(mesh_g, j, y, z, internal)
     u_front = u_c + params.imprint_mm
     u_base = u_front - params.tip_thickness_mm
     surface, n_floor = floor_surface(carve_surface(ps.u_hit, u_front, params.res_mm), u_base, params)
     return Fingertip(
         jaw=j, y=y, z=z, surface=surface, u_front=u_front, u_base=u_base, res_mm=params.res_mm,
         center_index=ci, u_contact=u_c, frame=grasp.gripper_frame(), part=ps, n_floor=n_floor,
-        contact_tol_mm=params.contact_tol_mm, name=name,
+        contact_tol_mm=params.contact_tol_mm, name=name, internal=internal,
     )
 
 

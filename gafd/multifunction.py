@@ -28,6 +28,15 @@ Procedure (one jaw; the left and the right jaw are merged separately, each with 
 
 Each jaw closes on its own until it touches (a real parallel gripper couples the jaws; the part
 then slides by the difference of the two advances, which is reported, not simulated).
+
+Internal grasps (:attr:`gafd.grasp_set.GraspSet.internal`, the jaws open in a bore) have their
+fingertips on the finger's OUTER face (:func:`gafd.fingertip.u_sign`). A finger that serves both
+kinds has two contact faces: the external parts are merged as above on the inner face, the
+internal parts among themselves on the outer face (each group in the given order restricted to
+it, its main part first); the two groups never subtract from each other. :attr:`MergeResult.left`
+/ ``right`` are then the external group's fingertips and :attr:`MergeResult.internal_tips` the
+internal group's; the finger body (:mod:`gafd.body_internal`) joins them and the clash check
+tells whether one face gets in the way of the other group's parts.
 """
 
 from __future__ import annotations
@@ -236,6 +245,9 @@ class MergeResult:
         parts: part name -> :class:`PartResult`.
         order_left, order_right: the subtraction orders used (main part first).
         initial: part name -> (left, right) own fingertips.
+        internal_tips: jaw name -> the internal group's merged fingertip when the design mixes
+            internal and external grasps (empty otherwise: ``left`` / ``right`` serve every part).
+        internal_parts: names of the parts held by an internal grasp.
     """
 
     left: Fingertip
@@ -244,10 +256,22 @@ class MergeResult:
     order_left: list[str]
     order_right: list[str]
     initial: dict[str, tuple[Fingertip, Fingertip]]
+    internal_tips: dict[str, Fingertip] = field(default_factory=dict)
+    internal_parts: tuple[str, ...] = ()
 
     def fingertip(self, jaw: str) -> Fingertip:
-        """The merged fingertip of ``"left"`` or ``"right"``."""
+        """The merged fingertip of ``"left"`` or ``"right"`` (the external group's in a mixed design)."""
         return self.left if jaw == "left" else self.right
+
+    def fingertips(self, jaw: str) -> list[Fingertip]:
+        """Every merged fingertip of a jaw: one, or (mixed design) the external then the internal one."""
+        return [self.fingertip(jaw)] + ([self.internal_tips[jaw]] if jaw in self.internal_tips else [])
+
+    def fingertip_of(self, name: str, jaw: str) -> Fingertip:
+        """The merged fingertip of a jaw that holds part ``name``."""
+        if name in self.internal_parts and jaw in self.internal_tips:
+            return self.internal_tips[jaw]
+        return self.fingertip(jaw)
 
     def to_dict(self) -> dict:
         """JSON-ready summary."""
@@ -358,13 +382,13 @@ def jaw_contacts_after(
     as_ = float((w[mask] / np.maximum(ps.cos[mask], MIN_COS)).sum())
     sel = representative_nodes(mask, tip.y, tip.z, first, n_points)
     iy, iz = np.unravel_index(sel, mask.shape)
-    x = -tip.jaw * ps.u_hit[iy, iz]
+    x = tip.x_of(ps.u_hit[iy, iz])
     p_g = np.column_stack([x, tip.y[iy], tip.z[iz]])
     n_g = ps.normals[iy, iz]
     T = grasp.gripper_frame()
     return JawContact(
         ap_mm2=ap, as_mm2=as_, advance_mm=advance,
-        jaw_x_mm=float(-tip.jaw * (tip.u_base + advance)), n_nodes=int(mask.sum()),
+        jaw_x_mm=float(tip.x_of(tip.u_base + advance)), n_nodes=int(mask.sum()),
         points=p_g @ T[:3, :3].T + T[:3, 3], normals=n_g @ T[:3, :3].T,
     )
 
@@ -437,9 +461,11 @@ def merge(
     for n in names:
         initial[n] = fingertip_pair(parts[n], grasps[n], fp, mesh_g=meshes_g[n], name=n)
 
+    internal = tuple(n for n in names if grasps[n].internal)
+    groups = [g for g in ([n for n in names if not grasps[n].internal], list(internal)) if g]
     orders: dict[str, list[str]] = {}
-    merged: dict[str, Fingertip] = {}
-    surfaces: dict[str, dict[str, PartSurface]] = {}
+    merged: list[dict[str, Fingertip]] = [{} for _ in groups]  # per group: jaw name -> fingertip
+    surfaces: dict[str, dict[str, PartSurface]] = {jn: {} for jn in JAWS}
     shifts: dict[str, dict[str, float | None]] = {n: {} for n in names}
     z_min = max(table_z(grasps[n]) + fp.min_height_above_table_mm for n in names)
     for jname, j in JAWS.items():
@@ -447,18 +473,25 @@ def merge(
         default = paper_order({n: (initial[n][k].projected_area_mm2(), initial[n][k].true_area_mm2()) for n in names})
         order = _check_order(order_left if j < 0 else order_right, names, jname, default)
         orders[jname] = order
-        merged[jname], surfaces[jname], sh = _merged_fingertip(j, order, meshes_g, grasps, params, z_min)
-        for n, v in sh.items():
-            shifts[n][jname] = v
+        for gi, group in enumerate(groups):
+            sub = [n for n in order if n in group]
+            merged[gi][jname], ps, sh = _merged_fingertip(j, sub, {n: meshes_g[n] for n in group}, grasps, params, z_min)
+            surfaces[jname].update(ps)
+            for n, v in sh.items():
+                shifts[n][jname] = v
+
+    def tips_of(n: str) -> dict[str, Fingertip]:
+        return merged[len(groups) - 1] if grasps[n].internal else merged[0]
 
     results = {
-        n: _part_result(n, parts[n], grasps[n], initial[n], merged, {jn: surfaces[jn][n] for jn in JAWS}, shifts[n],
+        n: _part_result(n, parts[n], grasps[n], initial[n], tips_of(n), {jn: surfaces[jn][n] for jn in JAWS}, shifts[n],
                         (part_params or {}).get(n, params), params)
         for n in names
     }
     return MergeResult(
-        left=merged["left"], right=merged["right"], parts=results,
+        left=merged[0]["left"], right=merged[0]["right"], parts=results,
         order_left=orders["left"], order_right=orders["right"], initial=initial,
+        internal_tips=dict(merged[1]) if len(groups) > 1 else {}, internal_parts=internal,
     )
 
 
@@ -476,7 +509,8 @@ def _merged_fingertip(
     main = order[0]
     c_yz, u_c = jaw_contact(grasps[main], j)
     y, z, ci = face_grid(c_yz, fp, z_min)
-    ps = {n: cast_part(meshes_g[n], j, y, z) for n in names}
+    internal = bool(grasps[main].internal)
+    ps = {n: cast_part(meshes_g[n], j, y, z, internal) for n in names}
     u_front = u_c + fp.imprint_mm
     u_base = u_front - fp.tip_thickness_mm
     s, sh = merged_surface(
@@ -487,7 +521,7 @@ def _merged_fingertip(
     tip = Fingertip(
         jaw=j, y=y, z=z, surface=s, u_front=u_front, u_base=u_base, res_mm=fp.res_mm,
         center_index=ci, u_contact=u_c, frame=grasps[main].gripper_frame(), part=ps[main],
-        n_floor=n_floor, contact_tol_mm=fp.contact_tol_mm, name="+".join(order),
+        n_floor=n_floor, contact_tol_mm=fp.contact_tol_mm, name="+".join(order), internal=internal,
     )
     return tip, ps, sh
 
@@ -567,6 +601,9 @@ def pair_retention(
         a0 = float(ap_first[k]) if ap_first is not None else _own_ap(mesh_a, grasp_a, j, fp)
         cast_a: dict[int, np.ndarray] = {}  # rows kept by the table clip -> first's cast
         for b, (mesh_b, grasp_b) in enumerate(later):
+            if bool(grasp_b.internal) != bool(grasp_a.internal):  # opposite faces: nothing is subtracted
+                out[k, b] = 1.0
+                continue
             try:
                 _, u_cb = jaw_contact(grasp_b, j)
                 z_min = max(table_z(grasp_a), table_z(grasp_b)) + fp.min_height_above_table_mm
@@ -576,9 +613,9 @@ def pair_retention(
                 continue
             w = node_weights(len(y), len(z), fp.res_mm)
             if len(z) not in cast_a:
-                cast_a[len(z)] = cast_part(mesh_a, j, y, z).u_hit
+                cast_a[len(z)] = cast_part(mesh_a, j, y, z, bool(grasp_a.internal)).u_hit
             ha = cast_a[len(z)]
-            hb = cast_part(mesh_b, j, y, z).u_hit
+            hb = cast_part(mesh_b, j, y, z, bool(grasp_b.internal)).u_hit
             s, _ = merged_surface({"a": ha, "b": hb}, {"a": u_c, "b": u_cb}, ["a", "b"], ci, u_front, fp.res_mm, params.delta_mm)
             s, _ = floor_surface(s, u_base, fp)
             ta, tb = touch_mask(s, ha, tol), touch_mask(s, hb, tol)
