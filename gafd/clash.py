@@ -44,8 +44,9 @@ import numpy as np
 import trimesh
 
 from gafd.body import Finger, trimesh_to_manifold
+from gafd.body_internal import fingertip_for
 from gafd.errors import ConfigError
-from gafd.fingertip import cast_part, jaw_name
+from gafd.fingertip import cast_part, jaw_name, u_sign
 from gafd.grasp_set import JAWS
 from gafd.raycast import mesh_scene
 
@@ -157,6 +158,12 @@ class _View:
     jaw: int
     tip_mask: np.ndarray | None
     finger: Finger | None
+    internal: bool = False
+
+    @property
+    def sx(self) -> int:
+        """Gripper-frame x per unit of the jaw's advance toward the part (:func:`gafd.fingertip.u_sign`)."""
+        return u_sign(self.jaw, self.internal)
 
     def manifold(self) -> manifold3d.Manifold:
         if self.finger is not None:
@@ -164,13 +171,13 @@ class _View:
         return trimesh_to_manifold(self.mesh)
 
 
-def _view(f, name: str, jaw: int) -> _View:
+def _view(f, name: str, jaw: int, internal: bool = False) -> _View:
     if isinstance(f, Finger):
         if f.jaw != jaw:
             raise ConfigError(f"finger_{name} is a {jaw_name(f.jaw)} finger")
-        return _View(name, f.mesh, jaw, f.tip_face_mask, f)
+        return _View(name, f.mesh, jaw, f.tip_face_mask, f, internal)
     if isinstance(f, trimesh.Trimesh):
-        return _View(name, f, jaw, None, None)
+        return _View(name, f, jaw, None, None, internal)
     raise ConfigError(f"finger_{name} must be a gafd.body.Finger or a trimesh.Trimesh, got {type(f).__name__}")
 
 
@@ -180,10 +187,10 @@ def _fmt(p: np.ndarray) -> str:
 
 def _designed_area(v: _View, part_g: trimesh.Trimesh, advance: float, tol: float) -> float | None:
     """Projected area of the designed contact (fingertip nodes within tol at the advance), mm^2."""
-    tip = v.finger.fingertip if v.finger is not None else None
+    tip = fingertip_for(v.finger, v.internal) if v.finger is not None else None
     if tip is None:
         return None
-    ps = cast_part(part_g, v.jaw, tip.y, tip.z)
+    ps = cast_part(part_g, v.jaw, tip.y, tip.z, v.internal)
     gap = ps.u_hit - tip.surface
     mask = np.isfinite(gap) & (gap <= advance + tol)
     return float(tip.weights[mask].sum())
@@ -202,6 +209,7 @@ def clash_check(
     contact_tol_mm: float = 0.05,
     sample_spacing_mm: float = 0.5,
     seed: int = 0,
+    internal: bool = False,
 ) -> ClashResult:
     """Clash analysis of a finger pair gripping one part: descent, closing stroke, table.
 
@@ -217,6 +225,9 @@ def clash_check(
         contact_tol_mm: contact tolerance, mm (see the module docstring for how it is used).
         sample_spacing_mm: mean spacing of the part surface samples, mm.
         seed: seed of the samples.
+        internal: the part is held by an internal grasp: each jaw's advance is along
+            :func:`gafd.fingertip.u_sign` (outward), the fingers come down with the jaws
+            ``open_clearance_mm`` further CLOSED and open onto the part.
 
     Returns:
         The :class:`ClashResult`.
@@ -225,7 +236,7 @@ def clash_check(
     _check_args(open_clearance_mm, approach_height_mm, contact_tol_mm, sample_spacing_mm)
     oc, D, tol = float(open_clearance_mm), float(approach_height_mm), float(contact_tol_mm)
     views = [
-        (_view(f, name, sign), float(adv))
+        (_view(f, name, sign, internal), float(adv))
         for (name, sign), f, adv in zip(JAWS.items(), (finger_left, finger_right), (advance_left, advance_right))
     ]
     rng = np.random.default_rng(seed)
@@ -284,8 +295,8 @@ class _Region:
     @staticmethod
     def of(v: _View, adv: float, oc: float, D: float) -> "_Region":
         lo, hi = v.mesh.bounds
-        off_c = np.array([-v.jaw * adv, 0.0, 0.0])
-        off_o = np.array([-v.jaw * (adv - oc), 0.0, 0.0])
+        off_c = np.array([v.sx * adv, 0.0, 0.0])
+        off_o = np.array([v.sx * (adv - oc), 0.0, 0.0])
         desc = (lo + off_o, hi + off_o + [0.0, 0.0, D])
         clo = (np.minimum(lo + off_o, lo + off_c), np.maximum(hi + off_o, hi + off_c))
         return _Region(off_c, off_o, desc, clo)
@@ -341,7 +352,7 @@ def _closing_phase(
     est_area = 0.0
     hit = False
     if len(o) and oc > 0:
-        d = np.array([float(v.jaw), 0.0, 0.0])
+        d = np.array([-float(v.sx), 0.0, 0.0])
         iray, itri, loc = mesh_scene(v.mesh).first_hits(o, d)
         if len(iray):
             dist = np.einsum("ij,j->i", loc - o[iray], d)

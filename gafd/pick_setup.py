@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import trimesh
 
+from gafd.fingertip import u_sign
 from gafd.grasp_set import JAWS
 
 if TYPE_CHECKING:
@@ -37,6 +38,8 @@ class PickPart:
         advance_mm: jaw name -> the jaw's advance from the design position to this grasp along
             ``u = -jaw x``, mm (finite).
         friction: the finger-part friction coefficient.
+        internal: the part is held by an internal grasp (the jaws open to grip; its advances are
+            along :func:`gafd.fingertip.u_sign`, outward).
     """
 
     name: str
@@ -46,6 +49,7 @@ class PickPart:
     mesh_gripper: trimesh.Trimesh
     advance_mm: Mapping[str, float]
     friction: float
+    internal: bool = False
 
 
 def pick_setups(
@@ -57,6 +61,7 @@ def pick_setups(
     stroke_mm: float,
     contact_margin_mm: float = 4.0,
     names: Collection[str] | None = None,
+    open_force_N: float | None = None,
 ) -> dict[str, PickSetup]:
     """The :class:`gafd.sim.PickSetup` of each part (or of ``names`` only).
 
@@ -69,6 +74,8 @@ def pick_setups(
         stroke_mm: the gripper's stroke, mm.
         contact_margin_mm: how far beyond the parts the fine region reaches, mm.
         names: the parts to build setups for (default all), in ``parts`` order.
+        open_force_N: the gripper's opening force, N, the grip force of the parts held by an
+            internal grasp (default ``grip_force_N``).
 
     Returns:
         part name -> PickSetup, in ``parts`` order.
@@ -80,7 +87,7 @@ def pick_setups(
         bounds = []
         for p in parts:
             b = p.mesh_gripper.bounds.copy()
-            b[:, 0] += sgn * float(p.advance_mm[jaw])  # into the finger's design frame
+            b[:, 0] -= u_sign(sgn, p.internal) * float(p.advance_mm[jaw])  # into the finger's design frame
             bounds.append(b)
         zones[jaw] = contact_zone(sgn, bounds, contact_margin_mm)
 
@@ -90,7 +97,7 @@ def pick_setups(
             continue
         coll, placed = {}, {}
         for jaw, sgn in JAWS.items():
-            shift = -sgn * float(p.advance_mm[jaw])
+            shift = u_sign(sgn, p.internal) * float(p.advance_mm[jaw])
             f = fingers[jaw].copy()
             f.apply_translation([shift, 0.0, 0.0])
             placed[jaw] = f
@@ -98,8 +105,9 @@ def pick_setups(
         out[p.name] = PickSetup(
             part_mesh=p.mesh, part_mass_kg=p.mass_kg,
             finger_left=placed["left"], finger_right=placed["right"], grasp_frame=p.grasp_frame,
-            open_clearance_mm=open_clearance_mm, grip_force_N=float(grip_force_N),
+            open_clearance_mm=open_clearance_mm,
+            grip_force_N=float(open_force_N if (p.internal and open_force_N is not None) else grip_force_N),
             stroke_mm=float(stroke_mm), friction=p.friction, part_name=p.name,
-            collision_left=coll["left"], collision_right=coll["right"],
+            collision_left=coll["left"], collision_right=coll["right"], internal=p.internal,
         )
     return out

@@ -28,6 +28,7 @@ import trimesh
 
 from gafd import shapes
 from gafd.body import BodyParams, Finger, build_finger
+from gafd.body_internal import build_internal_finger
 from gafd.cache import CacheStats, LRUCache, file_fingerprint
 from gafd.clash import ClashResult, clash_check
 from gafd.config import Gripper, MaterialTable, load_gripper, load_materials
@@ -410,7 +411,11 @@ def _bodies_phase(design: Design, progress: Progress) -> tuple[dict[str, trimesh
     for jaw in JAWS:
         advances = {n: float(merged.parts[n].after[jaw].advance_mm) for n in prepared.names}
         try:
-            design.fingers[jaw] = build_finger(merged.fingertip(jaw), jaw, parts_g, advances, prepared.gripper, mat, bp)
+            if merged.internal_parts:  # a finger that enters a bore (gafd.body_internal)
+                design.fingers[jaw] = build_internal_finger(
+                    merged.fingertips(jaw), jaw, parts_g, advances, merged.internal_parts, prepared.gripper, mat, bp)
+            else:
+                design.fingers[jaw] = build_finger(merged.fingertip(jaw), jaw, parts_g, advances, prepared.gripper, mat, bp)
         except InfeasibleDesign as e:
             design.finger_errors[jaw] = str(e)
             design.reasons.append(f"finger body: {e}")
@@ -429,7 +434,7 @@ def _clash_phase(design: Design, parts_g: Mapping[str, trimesh.Trimesh], bp: Bod
         pd.clash = clash_check(
             design.fingers["left"], design.fingers["right"], parts_g[n],
             float(pr.after["left"].advance_mm), float(pr.after["right"].advance_mm), table_z(pd.grasp),
-            open_clearance_mm=bp.open_clearance_mm,
+            open_clearance_mm=bp.open_clearance_mm, internal=pd.grasp.internal,
         )
         if not pd.clash.collision_free:
             design.reasons.append(f"{n}: collision ({'; '.join(pd.clash.details) or 'see clash'})")
@@ -526,7 +531,7 @@ def pick_setup(design: Design, name: str, *, contact_margin_mm: float = 4.0) -> 
             name=n, mesh=design.prepared.parts[n].part.mesh, mass_kg=design.prepared.parts[n].part.mass_kg,
             grasp_frame=pd.grasp.gripper_frame(), mesh_gripper=part_in_gripper_frame(design.prepared.parts[n].part.mesh, pd.grasp),
             advance_mm={jaw: float(design.merged.parts[n].after[jaw].advance_mm) for jaw in JAWS},
-            friction=design.prepared.parts[n].ranking.contact.mu,
+            friction=design.prepared.parts[n].ranking.contact.mu, internal=pd.grasp.internal,
         )
         for n, pd in design.parts.items()
     ]
@@ -534,7 +539,7 @@ def pick_setup(design: Design, name: str, *, contact_margin_mm: float = 4.0) -> 
     return pick_setups(
         {jaw: f.mesh for jaw, f in design.fingers.items()}, parts,
         open_clearance_mm=design.prepared.config.body.open_clearance_mm, grip_force_N=g.grip_force.default_N,
-        stroke_mm=g.stroke_mm, contact_margin_mm=contact_margin_mm, names=(name,),
+        stroke_mm=g.stroke_mm, contact_margin_mm=contact_margin_mm, names=(name,), open_force_N=g.open_force.default_N,
     )[name]
 
 

@@ -249,7 +249,9 @@ def _report_part(entry: Any, i: int, folder: Path, materials, seen: set[str]) ->
     part_g.apply_transform(np.linalg.inv(T))
     if not all(math.isfinite(a) for a in adv.values()):
         raise GafdError(f"{name}: a fingertip does not reach the part (advance is not finite)")
-    return PickPart(name=name, mesh=mesh, mass_kg=mass, grasp_frame=T, mesh_gripper=part_g, advance_mm=adv, friction=mu)
+    internal = bool(_field(grasp, "internal", f"{where}.grasp", rpath, "bool", False))
+    return PickPart(name=name, mesh=mesh, mass_kg=mass, grasp_frame=T, mesh_gripper=part_g, advance_mm=adv, friction=mu,
+                    internal=internal)
 
 
 def folder_setups(folder: Path | str, *, contact_margin_mm: float = 4.0) -> dict[str, Any]:
@@ -292,6 +294,7 @@ def folder_setups(folder: Path | str, *, contact_margin_mm: float = 4.0) -> dict
     return pick_setups(
         fingers, parts, open_clearance_mm=open_clearance, grip_force_N=float(gripper.grip_force.default_N),
         stroke_mm=float(gripper.stroke_mm), contact_margin_mm=contact_margin_mm,
+        open_force_N=float(gripper.open_force.default_N),
     )
 
 

@@ -128,8 +128,9 @@ def _phases(protocol: PickProtocol, setup: PickSetup) -> list[_Phase]:
     p, dt = protocol, protocol.timestep_s
     h0 = p.approach_height_mm * MM
     hl = p.lift_mm * MM
-    j_open = -setup.open_clearance_mm * MM
-    j_closed = setup.stroke_mm / 4.0 * MM
+    # approach and grip targets of the jaw joints (+ closes): an internal grasp starts closed and opens
+    j_open = -setup.grip_sign * setup.open_clearance_mm * MM
+    j_closed = setup.grip_sign * setup.stroke_mm / 4.0 * MM
     out: list[_Phase] = []
 
     def hold_at(name, n, pos, jaw):
@@ -240,7 +241,7 @@ class _PickRun:
         self.data = mujoco.MjData(self.model)
         self.phases = _phases(p, scene.setup)
         self.m_moving = p.base_mass_kg + 2.0 * p.jaw_mass_kg
-        j_open = -scene.setup.open_clearance_mm * MM
+        j_open = -scene.setup.grip_sign * scene.setup.open_clearance_mm * MM
         _initial_state(scene, self.data, displacement_mm, yaw_deg, p.approach_height_mm * MM, j_open)
         self.n_pull = _steps(p.pull_max_N / p.pull_rate_N_per_s, self.dt) if p.pull else 0
         n_total = sum(ph.n for ph in self.phases) + self.n_pull

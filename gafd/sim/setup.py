@@ -103,6 +103,9 @@ class PickSetup:
         friction: sliding friction coefficient finger/part (set on both geoms, since MuJoCo takes
             the larger of a pair's coefficients).
         part_name: a name for reports.
+        internal: the part is held by an internal grasp (from inside a bore): the jaws start
+            ``open_clearance_mm`` further CLOSED than the grasp configuration and OPEN to grip,
+            ``grip_force_N`` being then the gripper's opening force.
         collision_left, collision_right: optional :class:`FingerCollision` recipes; when given,
             the fingers' collision geometry is built from them (contact region finely, the rest
             coarsely, shared across the parts of a design) instead of decomposing
@@ -123,6 +126,13 @@ class PickSetup:
     part_name: str = "part"
     collision_left: FingerCollision | None = None
     collision_right: FingerCollision | None = None
+    internal: bool = False
+
+    @property
+    def grip_sign(self) -> int:
+        """+1 when the jaws close to grip (external), -1 when they open (internal): the sign of the
+        jaw joints' motion from the approach to the grip (the joints' positive direction closes)."""
+        return -1 if self.internal else 1
 
     def validate(self) -> None:
         """Check the setup; raise :class:`WorkpieceError` / :class:`ConfigError` naming the field."""
