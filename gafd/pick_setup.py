@@ -81,15 +81,24 @@ def pick_setups(
         part name -> PickSetup, in ``parts`` order.
     """
     from gafd.sim import FingerCollision, PickSetup, contact_zone
+    from gafd.sim.setup import internal_contact_zone
 
-    zones = {}
+    # per jaw and grasp type: (recipe jaw, contact_x, top_z); an internal grasp's contact face is
+    # the finger's outer face (gafd.sim.setup.internal_contact_zone)
+    zones: dict[tuple[str, bool], tuple[int, float, float]] = {}
     for jaw, sgn in JAWS.items():
         bounds = []
         for p in parts:
+            if p.internal:
+                continue
             b = p.mesh_gripper.bounds.copy()
-            b[:, 0] -= u_sign(sgn, p.internal) * float(p.advance_mm[jaw])  # into the finger's design frame
+            b[:, 0] += sgn * float(p.advance_mm[jaw])  # into the finger's design frame
             bounds.append(b)
-        zones[jaw] = contact_zone(sgn, bounds, contact_margin_mm)
+        if bounds:
+            zones[jaw, False] = (sgn, *contact_zone(sgn, bounds, contact_margin_mm))
+        inner = [(p.mesh_gripper, float(p.advance_mm[jaw])) for p in parts if p.internal]
+        if inner:
+            zones[jaw, True] = internal_contact_zone(sgn, fingers[jaw], inner, contact_margin_mm)
 
     out: dict[str, PickSetup] = {}
     for p in parts:
@@ -101,7 +110,7 @@ def pick_setups(
             f = fingers[jaw].copy()
             f.apply_translation([shift, 0.0, 0.0])
             placed[jaw] = f
-            coll[jaw] = FingerCollision(fingers[jaw], sgn, shift, *zones[jaw])
+            coll[jaw] = FingerCollision(fingers[jaw], zones[jaw, p.internal][0], shift, *zones[jaw, p.internal][1:])
         out[p.name] = PickSetup(
             part_mesh=p.mesh, part_mass_kg=p.mass_kg,
             finger_left=placed["left"], finger_right=placed["right"], grasp_frame=p.grasp_frame,

@@ -14,6 +14,7 @@ import numpy as np
 import trimesh
 
 from gafd.errors import ConfigError, WorkpieceError
+from gafd.fingertip import cast_part
 from gafd.grasp_set import JAWS
 from gafd.sim.decomposition import DecompositionSettings
 
@@ -40,7 +41,9 @@ class FingerCollision:
     Attributes:
         mesh: the finger at its design position (gripper frame of the design's main grasp), mm;
             a closed volume.
-        jaw: ``JAWS["left"]`` (-1) or ``JAWS["right"]`` (+1).
+        jaw: ``JAWS["left"]`` (-1) or ``JAWS["right"]`` (+1): the side whose part-facing face is
+            the contact region (the finger's own jaw; for an internal grasp, whose contact face is
+            the finger's outer face, the opposite sign: see :func:`internal_contact_zone`).
         shift_mm: translation along gripper x from the design position to this pick's grasp
             configuration, mm (left finger: ``+advance_mm``, right finger: ``-advance_mm``).
         contact_x_mm: the plane ``x = contact_x_mm`` (design frame) behind which no part can
@@ -77,6 +80,36 @@ def contact_zone(jaw: int, part_bounds: list[np.ndarray], margin_mm: float = 4.0
     else:
         cx = float(b[:, 1, 0].max()) + margin_mm
     return cx, float(b[:, 1, 2].max()) + margin_mm
+
+
+def internal_contact_zone(jaw: int, finger: trimesh.Trimesh, parts: list[tuple[trimesh.Trimesh, float]],
+                          margin_mm: float = 4.0) -> tuple[int, float, float]:
+    """``(recipe jaw, contact_x_mm, top_z_mm)`` of a finger that holds parts from inside (internal grasps).
+
+    Its contact face is its OUTER face (left finger: toward -x), so the recipe takes the opposite
+    jaw sign (the fine "front" is then the outer side) and cuts the finger at the bore walls'
+    innermost reach minus the margin: rays from the grasp centre outward over the finger's
+    (y, z) footprint find the nearest wall of each part (design frame, mm).
+
+    Args:
+        jaw: the finger's jaw, -1 left or +1 right.
+        finger: the finger at its design position, gripper frame, mm.
+        parts: the internal parts, each ``(mesh in the gripper frame of its own grasp, the jaw's
+            advance to it along the outward u)``, mm.
+        margin_mm: how far inside the walls' reach the fine region starts, mm.
+    """
+    lo, hi = finger.bounds
+    ys = np.arange(lo[1], hi[1] + 1e-9, 1.0)
+    zs = np.arange(lo[2], hi[2] + 1e-9, 1.0)
+    u_min = np.inf
+    for m, adv in parts:
+        u = cast_part(m, jaw, ys, zs, True).u_hit - float(adv)
+        if np.isfinite(u).any():
+            u_min = min(u_min, float(u[np.isfinite(u)].min()))
+    if not np.isfinite(u_min):
+        u_min = float(max(-jaw * lo[0], jaw * hi[0]))
+    top = max(float(m.bounds[1, 2]) for m, _ in parts) + margin_mm
+    return -int(jaw), float(jaw * (u_min - margin_mm)), top
 
 
 @dataclass
@@ -174,8 +207,9 @@ class PickSetup:
             c = getattr(self, f"collision_{side}")
             if c is None:
                 continue
-            if not isinstance(c, FingerCollision) or c.jaw != jaw:
-                raise ConfigError(f"PickSetup.collision_{side} must be a FingerCollision with jaw={jaw}.")
+            want = -jaw if self.internal else jaw  # an internal grasp's contact face is the outer one
+            if not isinstance(c, FingerCollision) or c.jaw != want:
+                raise ConfigError(f"PickSetup.collision_{side} must be a FingerCollision with jaw={want}.")
             f = getattr(self, f"finger_{side}")
             expect = np.asarray(c.mesh.bounds) + np.array([c.shift_mm, 0.0, 0.0])
             if not np.allclose(np.asarray(f.bounds), expect, atol=1e-3):
