@@ -124,3 +124,153 @@ def test_cli_rank_shows_the_internal_flag(tmp_path) -> None:
     ext = subprocess.run([sys.executable, "-m", "gafd.cli", "rank", str(stl), "--grasp-type", "external"],
                          capture_output=True, text=True, timeout=120)
     assert ext.returncode == 0 and "wider than the stroke" in ext.stdout
+
+
+# ----------------------------------------------------------------------------- fingertips, body, clash
+
+
+RING_CFG = {"name": "ring_internal", "parts": [{"name": "ring", "shape": {"kind": "ring"}, "material": "aluminium"}]}
+
+
+@pytest.fixture(scope="module")
+def ring_design():
+    from gafd.design_config import DesignConfig
+    from gafd.pipeline import run_design
+
+    return run_design(DesignConfig(**RING_CFG))
+
+
+def test_internal_fingertip_is_on_the_outer_face_and_fits_the_bore(ring_rank) -> None:
+    from gafd.fingertip import build_fingertip, part_in_gripper_frame
+
+    part = _part("ring")
+    g = ring_rank.grasps[0]
+    mesh_g = part_in_gripper_frame(part.mesh, g)
+    for jaw in (-1, 1):
+        tip = build_fingertip(part.mesh, g, jaw)
+        assert tip.internal
+        m = tip.to_mesh()
+        assert m.is_volume
+        # the left fingertip lies on -x of the centre, its contact face outward (toward -x), and it
+        # never reaches the other side of the bore
+        x = m.vertices[:, 0]
+        assert np.all(jaw * x > 0) and np.all(jaw * x <= tip.u_front + 1e-6)
+        # the surface copies the inner surface where the face sees it: the centre node on the wall
+        i, k = tip.center_index
+        assert tip.part.u_hit[i, k] == pytest.approx(tip.surface[i, k], abs=1e-6)
+        assert abs(float(tip.x_of(tip.surface[i, k]))) == pytest.approx(20.0, abs=0.5)  # the bore radius
+        assert tip.projected_area_mm2() > 100.0
+        # no fingertip material inside the ring wall: ring points are not inside the tip
+        inside = m.contains(mesh_g.vertices[np.abs(mesh_g.vertices[:, 2]) < 50])
+        assert not inside.any()
+
+
+def test_ring_design_is_feasible_with_fingers_inside_the_bore(ring_design) -> None:
+    d = ring_design
+    assert d.feasible, d.reasons
+    pd = d.parts["ring"]
+    assert pd.grasp.internal and pd.clash.collision_free
+    assert d.merged.parts["ring"].epsilon_final > 0
+    for jaw, f in d.fingers.items():
+        assert f.mesh.is_volume
+        assert f.finger_length_mm <= d.prepared.gripper.max_finger_length_mm
+        h = f.half_opening_mm["ring"]
+        assert 0 <= h <= d.prepared.gripper.max_opening_mm / 2
+        # below the ring's top the finger stays inside the bore (radius 20 about the ring's axis)
+        ring_g = d.placed("ring")["part"]
+        axis_xy = ring_g.bounds.mean(axis=0)[:2]
+        v = f.mesh.vertices
+        low = v[v[:, 2] < ring_g.bounds[1, 2]]
+        assert np.all(np.linalg.norm(low[:, :2] - axis_xy, axis=1) <= 20.0 + 1e-3)
+    rep = d.report()
+    assert rep["parts"][0]["grasp"]["internal"] is True
+
+
+def test_clash_check_with_closing_jaws_refuses_the_internal_fingers(ring_design) -> None:
+    from gafd.clash import clash_check
+    from gafd.fingertip import table_z
+
+    d = ring_design
+    pd = d.parts["ring"]
+    pr = d.merged.parts["ring"]
+    args = (d.fingers["left"], d.fingers["right"], d.placed("ring")["part"],
+            float(pr.after["left"].advance_mm), float(pr.after["right"].advance_mm), table_z(pd.grasp))
+    ok = clash_check(*args, open_clearance_mm=3.0, internal=True)
+    assert ok.collision_free
+    # the same fingers approached open (an external grasp's motion) come down into the ring wall
+    bad = clash_check(*args, open_clearance_mm=3.0, internal=False)
+    assert not bad.collision_free and bad.descent_collision
+
+
+def test_internal_body_refuses_a_finger_longer_than_the_gripper_allows(ring_design) -> None:
+    from gafd.body import BodyParams
+    from gafd.body_internal import build_internal_finger
+    from gafd.errors import InfeasibleDesign
+
+    d = ring_design
+    short = d.prepared.gripper.model_copy(update={"max_finger_length_mm": 8.0})
+    mat = d.prepared.materials.material(d.prepared.config.finger_material)
+    tip = d.merged.fingertip("left")
+    with pytest.raises(InfeasibleDesign, match="finger length: .* > max_finger_length_mm = 8.0 mm"):
+        build_internal_finger([tip], "left", {"ring": d.placed("ring")["part"]}, {"ring": 0.0}, ("ring",), short, mat, BodyParams())
+
+
+# ----------------------------------------------------------------------------- MuJoCo
+
+
+@pytest.mark.slow
+def test_ring_designed_and_validated_in_mujoco_with_opening_jaws(tmp_path) -> None:
+    """`gafd design` then `gafd validate` of the ring: picked from inside, a holding force > 0."""
+    import yaml
+
+    from gafd.cli import main
+
+    cfg = tmp_path / "ring.yaml"
+    cfg.write_text(yaml.safe_dump(RING_CFG))
+    out = tmp_path / "ring"
+    assert main(["design", str(cfg), "--out", str(out), "--quiet"]) == 0
+    assert main(["validate", str(out), "--robustness", "0", "--no-render"]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["feasible"] is True
+    sim = rep["parts"][0]["sim"]
+    assert sim["success"] is True, sim["failure"]
+    assert sim["holding_force_N"] > 0
+    assert sim["approach_contact"] is False
+
+
+@pytest.mark.slow
+def test_negative_control_jaws_closing_drop_the_ring(ring_design) -> None:
+    import dataclasses
+
+    from gafd.pipeline import pick_setup
+    from gafd.sim import PickProtocol, pick_report
+
+    setup = pick_setup(ring_design, "ring")
+    assert setup.internal and setup.grip_force_N == YUMI.open_force.default_N
+    flip = {side: dataclasses.replace(getattr(setup, f"collision_{side}"), jaw=-getattr(setup, f"collision_{side}").jaw)
+            for side in ("left", "right")}
+    closing = dataclasses.replace(setup, internal=False, collision_left=flip["left"], collision_right=flip["right"])
+    res = pick_report(closing, PickProtocol())
+    assert res["success"] is False and res["holding_force_N"] == 0.0
+
+
+@pytest.mark.slow
+def test_ring_and_a_small_external_part_on_one_finger_pair() -> None:
+    from gafd.design_config import DesignConfig
+    from gafd.pipeline import run_design, simulate_design
+
+    cfg = DesignConfig(name="ring_and_ball", parts=[
+        {"name": "ring", "shape": {"kind": "ring"}, "material": "aluminium"},
+        {"name": "ball", "shape": {"kind": "ball", "params": {"diameter": 16}}, "material": "aluminium"},
+    ])
+    d = run_design(cfg)
+    assert d.feasible, d.reasons
+    assert d.parts["ring"].grasp.internal and not d.parts["ball"].grasp.internal
+    assert set(d.merged.internal_tips) == {"left", "right"}  # two contact faces per finger
+    for jaw in ("left", "right"):
+        tips = d.fingers[jaw].tips
+        assert sorted(t.internal for t in tips) == [False, True]
+    sim = simulate_design(d)
+    for n in ("ring", "ball"):
+        assert sim[n]["success"] is True, (n, sim[n]["failure"])
+        assert sim[n]["holding_force_N"] > 0
