@@ -102,13 +102,14 @@ def _cmd_rank(args: argparse.Namespace) -> int:
         data["load_notes"] = part.notes
     print(
         f"{part.name}: {res.contact.model} contacts (mu {res.contact.mu:g}, k = {res.contact.k}), "
-        f"{res.n_candidates} candidates, {res.n_feasible} feasible, {len(res.grasps)} ranked "
-        f"in {res.timing_s['total']:.3f} s"
+        f"{res.n_candidates} candidates, {res.n_feasible} feasible"
+        + (f" (internal: {res.n_internal_candidates} candidates, {res.n_internal_feasible} feasible)" if res.n_internal_candidates else "")
+        + f", {len(res.grasps)} ranked in {res.timing_s['total']:.3f} s"
     )
     for i, g in enumerate(res.grasps):
         kind = "internal" if g.internal else "external"
         print(f"  #{i + 1:<2d} {kind}  epsilon {g.epsilon:.5f}  opening {g.opening_mm:6.1f} mm  axis ({g.axis[0]:+.3f}, {g.axis[1]:+.3f})")
-    if res.n_feasible == 0 or not res.grasps:
+    if not res.grasps:
         for why in res.reasons.values():
             print(f"  - {why}")
     if args.json:

@@ -121,15 +121,17 @@ class RankResult:
     Attributes:
         part: part name.
         contact: the contact model used.
-        n_candidates: candidate grasp sets generated.
-        n_feasible: candidates passing every geometric filter.
+        n_candidates: external candidate grasp sets generated (the jaws close on the part).
+        n_feasible: of those, the candidates passing every geometric filter.
         grasps: up to ``top`` grasp sets, best epsilon first (all exact, all > 0).
         reasons: per filter that removed candidates, why (e.g. "wider than the stroke: ...").
         removed: per filter, how many candidates it removed.
         stats: search statistics (hulls built, bound tightness...).
         timing_s: seconds per step.
         cloud: the point cloud used.
-        n_internal_feasible: of ``n_feasible``, the internal candidates (jaws opening in a bore).
+        n_internal_candidates: internal candidate grasp sets generated (the jaws open in a bore),
+            counted apart so that an external-only part's figures stay what they were.
+        n_internal_feasible: of those, the candidates passing every internal filter.
     """
 
     part: str
@@ -142,6 +144,7 @@ class RankResult:
     stats: dict[str, float]
     timing_s: dict[str, float]
     cloud: PointCloud | None = field(default=None, repr=False)
+    n_internal_candidates: int = 0
     n_internal_feasible: int = 0
 
     def to_dict(self) -> dict:
@@ -153,6 +156,7 @@ class RankResult:
             "min_contacts": self.contact.k,
             "n_candidates": int(self.n_candidates),
             "n_feasible": int(self.n_feasible),
+            "n_internal_candidates": int(self.n_internal_candidates),
             "n_internal_feasible": int(self.n_internal_feasible),
             "reasons": self.reasons,
             "removed": {k: int(v) for k, v in self.removed.items()},
@@ -842,6 +846,7 @@ def rank_grasps(
     timing["ranking"] = time.perf_counter() - t
     timing["total"] = time.perf_counter() - t0
     return RankResult(
-        part=part.name, contact=spec, n_candidates=n_cand + n_icand, n_feasible=B + Bi, grasps=grasps,
-        reasons=reasons, removed=removed, stats=stats, timing_s=timing, cloud=cloud, n_internal_feasible=Bi,
+        part=part.name, contact=spec, n_candidates=n_cand, n_feasible=B, grasps=grasps,
+        reasons=reasons, removed=removed, stats=stats, timing_s=timing, cloud=cloud,
+        n_internal_candidates=n_icand, n_internal_feasible=Bi,
     )

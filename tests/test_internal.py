@@ -35,7 +35,7 @@ def test_ring_wider_than_the_stroke_yields_internal_grasp_sets_only(ring_rank) -
     assert min(part.mesh.extents[:2]) > YUMI.max_opening_mm  # no external grasp can pass it
     res = ring_rank
     assert res.grasps and all(g.internal for g in res.grasps)
-    assert res.n_internal_feasible == res.n_feasible > 0
+    assert res.n_feasible == 0 < res.n_internal_feasible <= res.n_internal_candidates
     assert "stroke" in res.reasons  # the external sets were refused for the stroke, and said so
     for g in res.grasps:
         assert g.epsilon > 0
@@ -62,13 +62,13 @@ def test_part_with_both_offers_both_flagged_and_forcing_a_type() -> None:
     assert kinds == {True, False}
     eps = [g.epsilon for g in res.grasps]
     assert eps == sorted(eps, reverse=True)  # one list, ranked by epsilon
-    assert 0 < res.n_internal_feasible < res.n_feasible
+    assert res.n_internal_feasible > 0 and res.n_feasible > 0
     ext = rank_grasps(part, YUMI, MATS, top=60, params=GraspParams(grasp_type="external"))
     inn = rank_grasps(part, YUMI, MATS, top=60, params=GraspParams(grasp_type="internal"))
     assert ext.grasps and not any(g.internal for g in ext.grasps) and ext.n_internal_feasible == 0
     assert inn.grasps and all(g.internal for g in inn.grasps)
-    assert inn.n_feasible == res.n_internal_feasible
-    assert ext.n_feasible == res.n_feasible - res.n_internal_feasible
+    assert inn.n_internal_feasible == res.n_internal_feasible and inn.n_feasible == inn.n_candidates == 0
+    assert ext.n_feasible == res.n_feasible and ext.n_candidates == res.n_candidates and ext.n_internal_candidates == 0
     # the external sets of auto are exactly those of external-only (same candidates, same search)
     assert [round(g.epsilon, 12) for g in res.grasps if not g.internal] == [round(g.epsilon, 12) for g in ext.grasps][
         : sum(not g.internal for g in res.grasps)
@@ -84,7 +84,7 @@ def test_forcing_external_on_the_ring_refuses_it_with_the_stroke_reason() -> Non
 
 def test_bore_narrower_than_the_closed_fingertips_has_no_internal_grasp() -> None:
     res = rank_grasps(_part("ring", bore=22.0), YUMI, MATS)
-    assert not res.grasps and res.n_feasible == 0
+    assert not res.grasps and res.n_feasible == 0 and res.n_internal_feasible == 0
     assert "closed fingertips do not fit the bore" in res.reasons["internal_bore"]
     assert "2 x (10 mm finger + 2 mm clearance)" in res.reasons["internal_bore"]
     assert "wider than the stroke" in res.reasons["stroke"]
