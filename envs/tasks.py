@@ -270,7 +270,10 @@ class ProceduralTaskSet(TaskSet):
                     break
             else:
                 raise ConfigError(f"task set {self.name!r}: could not draw a part that fits {self._gripper.name} (stroke, payload) in 100 tries")
-            parts.append(PartSpec(name=f"p{j}_{kind}", shape=ShapeSpec(kind=kind, params=params), material=material, pose=pose))
+            # external grasp sets only: the v0 observations predate internal grasps (a bore offers
+            # them since issue #13; an env that shows them is a new env version)
+            parts.append(PartSpec(name=f"p{j}_{kind}", shape=ShapeSpec(kind=kind, params=params), material=material, pose=pose,
+                                  grasp_type="external"))
             labels.append(f"{shapes.describe_params(kind, params)} ({material}, pose {pose})")
         cfg = DesignConfig(
             name=f"{self.name}/{i}", description="; ".join(labels), gripper=sp.gripper,
@@ -350,7 +353,8 @@ class FolderTaskSet(TaskSet):
             m = int(rng.integers(self.n_parts[0], self.n_parts[1] + 1))
             chosen = sorted(int(c) for c in rng.choice(len(self.files), size=m, replace=False))
         parts = [
-            PartSpec(name=self._names[c], file=str(self.files[c]), units=self.spec.units, material=self.spec.material, pose=self.spec.pose)
+            PartSpec(name=self._names[c], file=str(self.files[c]), units=self.spec.units, material=self.spec.material, pose=self.spec.pose,
+                     grasp_type="external")  # as the procedural sets: v0 shows external grasp sets only
             for c in chosen
         ]
         return DesignConfig(

@@ -194,9 +194,9 @@ def contact_nodes(design, name: str, jaw: str) -> np.ndarray:
     from gafd.fingertip import cast_part, part_in_gripper_frame
     from gafd.multifunction import touch_mask
 
-    tip = design.merged.fingertip(jaw)
+    tip = design.merged.fingertip_of(name, jaw)  # an internal part's, in a mixed design, is on the outer face
     pd = design.parts[name]
-    ps = cast_part(part_in_gripper_frame(design.prepared.parts[name].part.mesh, pd.grasp), tip.jaw, tip.y, tip.z)
+    ps = cast_part(part_in_gripper_frame(design.prepared.parts[name].part.mesh, pd.grasp), tip.jaw, tip.y, tip.z, tip.internal)
     touch = touch_mask(tip.surface, ps.u_hit, tip.contact_tol_mm)
     return np.zeros(tip.surface.shape, bool) if touch is None else touch[0]
 
@@ -230,6 +230,8 @@ def render_contact_maps(designs: Mapping[str, object], path: Path | str, title: 
             Y, Z = np.meshgrid(tip.y, tip.z, indexing="ij")
             lines = []
             for i, n in enumerate(names):
+                if d.merged.fingertip_of(n, jaw) is not tip:  # a part on the finger's other face
+                    continue
                 m = contact_nodes(d, n, jaw)
                 col = PART_COLORS[i % len(PART_COLORS)]
                 ax.scatter(Y[m], Z[m], s=3, c=col, marker="s", linewidths=0, label=n)
