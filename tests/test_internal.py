@@ -274,3 +274,33 @@ def test_ring_and_a_small_external_part_on_one_finger_pair() -> None:
     for n in ("ring", "ball"):
         assert sim[n]["success"] is True, (n, sim[n]["failure"])
         assert sim[n]["holding_force_N"] > 0
+
+
+def test_mixed_merge_keeps_each_group_on_its_own_face() -> None:
+    from gafd.fingertip import FingertipParams, build_fingertip
+    from gafd.multifunction import MergeParams, merge
+
+    ring, ball = _part("ring"), _part("ball", diameter=16.0)
+    g_ring = rank_grasps(ring, YUMI, MATS).grasps[0]
+    g_ball = rank_grasps(ball, YUMI, MATS).grasps[0]
+    assert g_ring.internal and not g_ball.internal
+    # the design config's 22 mm face (a 30 mm face would reach past the 40 mm bore's walls at its edges)
+    mp = MergeParams(fingertip=FingertipParams(face_width_mm=22.0, face_height_mm=22.0))
+    res = merge({"ring": ring.mesh, "ball": ball.mesh}, {"ring": g_ring, "ball": g_ball}, params=mp)
+    assert res.internal_parts == ("ring",)
+    for jaw in ("left", "right"):
+        ext, inn = res.fingertips(jaw)
+        assert not ext.internal and inn.internal
+        assert res.fingertip_of("ring", jaw) is inn and res.fingertip_of("ball", jaw) is ext
+        # nothing is subtracted between the two faces: the ring (the lower grasp, so its own table
+        # clip) keeps its contact whole; the ball's face is its own fingertip on the shared grid
+        pr = res.parts["ring"]
+        assert pr.after[jaw].ap_mm2 == pytest.approx(pr.ap_before[jaw], rel=1e-9)
+        assert pr.after[jaw].advance_mm == pytest.approx(0.0, abs=1e-6)
+        own = build_fingertip(ball.mesh, g_ball, jaw, mp.fingertip, grid=(ext.y, ext.z, ext.center_index))
+        np.testing.assert_array_equal(own.surface, ext.surface)
+        assert res.parts["ball"].after[jaw].ap_mm2 > 0
+        # the faces point opposite ways: the external one toward the centre, the internal one out
+        sign = -1 if jaw == "left" else 1
+        assert float(ext.x_of(ext.u_front) - ext.x_of(ext.u_base)) * sign < 0
+        assert float(inn.x_of(inn.u_front) - inn.x_of(inn.u_base)) * sign > 0
