@@ -8,6 +8,8 @@ import sys
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from pydantic import ValidationError
 
 from gafd import shapes
@@ -304,3 +306,16 @@ def test_mixed_merge_keeps_each_group_on_its_own_face() -> None:
         sign = -1 if jaw == "left" else 1
         assert float(ext.x_of(ext.u_front) - ext.x_of(ext.u_base)) * sign < 0
         assert float(inn.x_of(inn.u_front) - inn.x_of(inn.u_base)) * sign > 0
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(bore=st.sampled_from([14.0, 18.0, 21.0, 28.0, 34.0, 40.0, 46.0]), wall=st.sampled_from([4.0, 8.0]))
+def test_internal_sets_exist_exactly_when_the_closed_fingers_fit_the_bore(bore: float, wall: float) -> None:
+    res = rank_grasps(_part("ring", outer_diameter=bore + 2 * wall, bore=bore), YUMI, MATS, n_points=200)
+    inner = [g for g in res.grasps if g.internal]
+    assert bool(inner) == (bore > 2 * (10.0 + 2.0))  # 10 mm fingers, 2 mm clearance, 0 mm closed opening
+    for g in inner:
+        assert YUMI.min_opening_mm <= g.opening_mm <= YUMI.max_opening_mm
+        assert np.all(np.linalg.norm(g.contacts[:, :2] - g.center[:2], axis=1) <= bore / 2 + 1.0)
+    if not inner:
+        assert "internal_bore" in res.reasons
