@@ -67,6 +67,10 @@ class InternalFinger(Finger):
 
     tips: tuple[Fingertip, ...] = ()
 
+    def to_dict(self) -> dict:
+        """JSON-ready summary (:meth:`gafd.body.Finger.to_dict` plus the grasp type of each contact face)."""
+        return super().to_dict() | {"contact_faces": ["internal" if t.internal else "external" for t in self.tips]}
+
     def tip_for(self, internal: bool) -> Fingertip | None:
         """The fingertip that holds the parts of a grasp type (None if the finger has none)."""
         return next((t for t in self.tips if t.internal == bool(internal)), None)

@@ -186,6 +186,7 @@ def test_ring_design_is_feasible_with_fingers_inside_the_bore(ring_design) -> No
         assert np.all(np.linalg.norm(low[:, :2] - axis_xy, axis=1) <= 20.0 + 1e-3)
     rep = d.report()
     assert rep["parts"][0]["grasp"]["internal"] is True
+    assert rep["fingers"]["left"]["contact_faces"] == ["internal"]
 
 
 def test_clash_check_with_closing_jaws_refuses_the_internal_fingers(ring_design) -> None:
