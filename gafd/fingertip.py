@@ -57,6 +57,7 @@ __all__ = [
     "Fingertip",
     "FingertipParams",
     "PartSurface",
+    "bore_columns",
     "build_fingertip",
     "cast_part",
     "face_grid",
@@ -466,6 +467,31 @@ class Fingertip:
         )
 
 
+def bore_columns(u_hit: np.ndarray, u_base: float, params: FingertipParams, center_i: int) -> tuple[int, int]:
+    """The run of face columns (y) an internal fingertip may span: where no part surface comes
+    closer than the floor (``u_base + min_floor_mm``), i.e. where the face still fits the bore.
+
+    An internal fingertip sits on a concave inner surface; a face wider than the bore's chord at
+    the blank's base would reach through the wall at its edges. Returns ``(lo, hi)`` (a slice of
+    the y nodes) around ``center_i``; the whole face when the centre column itself is too close
+    (the floor rule then counts the nodes, as for an external fingertip).
+    """
+    lo_u = u_base + params.min_floor_mm
+    with np.errstate(invalid="ignore"):
+        ok = np.all(~np.isfinite(u_hit) | (u_hit >= lo_u - 1e-9), axis=1)
+    if not ok[center_i]:
+        return 0, len(ok)
+    lo = center_i - int(np.argmin(ok[center_i::-1])) + 1 if not ok[: center_i + 1].all() else 0
+    hi = center_i + int(np.argmin(ok[center_i:])) if not ok[center_i:].all() else len(ok)
+    if hi - lo < 2:
+        return 0, len(ok)
+    return lo, hi
+
+
+def _trim(ps: PartSurface, lo: int, hi: int) -> PartSurface:
+    return PartSurface(ps.jaw, ps.u_hit[lo:hi], ps.normals[lo:hi], ps.cos[lo:hi])
+
+
 def floor_surface(surface: np.ndarray, u_base: float, params: FingertipParams) -> tuple[np.ndarray, int]:
     """The floor rule: no node of a fingertip surface below ``u_base + params.min_floor_mm``.
 
@@ -543,6 +569,7 @@ def build_fingertip(
     params = params or FingertipParams()
     j = jaw_sign(jaw)
     center_yz, u_c = jaw_contact(grasp, j)
+    own_grid = grid is None
     if grid is None:
         grid = face_grid(center_yz, params, table_z(grasp) + params.min_height_above_table_mm)
     y, z, ci = grid
@@ -551,6 +578,9 @@ def build_fingertip(
     ps = cast_part(mesh_g, j, y, z, internal)
     u_front = u_c + params.imprint_mm
     u_base = u_front - params.tip_thickness_mm
+    if internal and own_grid:  # a face no wider than the bore allows (bore_columns)
+        lo, hi = bore_columns(ps.u_hit, u_base, params, ci[0])
+        y, ci, ps = y[lo:hi], (ci[0] - lo, ci[1]), _trim(ps, lo, hi)
     surface, n_floor = floor_surface(carve_surface(ps.u_hit, u_front, params.res_mm), u_base, params)
     return Fingertip(
         jaw=j, y=y, z=z, surface=surface, u_front=u_front, u_base=u_base, res_mm=params.res_mm,

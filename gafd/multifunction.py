@@ -51,6 +51,7 @@ import trimesh
 from gafd.errors import ConfigError, InfeasibleDesign
 from gafd.fingertip import (
     MIN_COS,
+    bore_columns,
     Fingertip,
     FingertipParams,
     PartSurface,
@@ -513,6 +514,10 @@ def _merged_fingertip(
     ps = {n: cast_part(meshes_g[n], j, y, z, internal) for n in names}
     u_front = u_c + fp.imprint_mm
     u_base = u_front - fp.tip_thickness_mm
+    if internal:  # the face no wider than the main part's bore allows
+        lo, hi = bore_columns(ps[main].u_hit, u_base, fp, ci[0])
+        y, ci = y[lo:hi], (ci[0] - lo, ci[1])
+        ps = {n: PartSurface(v.jaw, v.u_hit[lo:hi], v.normals[lo:hi], v.cos[lo:hi]) for n, v in ps.items()}
     s, sh = merged_surface(
         {n: ps[n].u_hit for n in names}, {n: jaw_contact(grasps[n], j)[1] for n in order}, order,
         ci, u_front, fp.res_mm, params.delta_mm,

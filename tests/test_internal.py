@@ -320,3 +320,16 @@ def test_internal_sets_exist_exactly_when_the_closed_fingers_fit_the_bore(bore: 
         assert np.all(np.linalg.norm(g.contacts[:, :2] - g.center[:2], axis=1) <= bore / 2 + 1.0)
     if not inner:
         assert "internal_bore" in res.reasons
+
+
+def test_internal_fingertip_wider_than_the_bore_is_trimmed_to_it(ring_rank) -> None:
+    from gafd.fingertip import FingertipParams, build_fingertip
+
+    part = _part("ring")
+    g = ring_rank.grasps[0]
+    wide = FingertipParams(face_width_mm=36.0, face_height_mm=22.0)  # wider than the 40 mm bore's chord at the base
+    tip = build_fingertip(part.mesh, g, -1, wide)
+    assert tip.y[-1] - tip.y[0] < 36.0 - 1.0  # trimmed to where the wall stays in front of the floor
+    hit = np.isfinite(tip.part.u_hit)
+    assert np.all(tip.part.u_hit[hit] >= tip.u_base + wide.min_floor_mm - 1e-9)
+    assert tip.n_floor == 0 and tip.to_mesh().is_volume
