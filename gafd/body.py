@@ -70,6 +70,7 @@ __all__ = [
     "BodyParams",
     "Finger",
     "Guideline",
+    "body_boxes",
     "body_solid",
     "build_finger",
     "choose_guideline",
@@ -714,30 +715,44 @@ def _mount_faces(
 # ----------------------------------------------------------------------------- solid
 
 
-def _ubox(jaw: int, ua: float, ub: float, y: tuple[float, float], z: tuple[float, float]) -> manifold3d.Manifold:
-    """A box given in jaw-local u (converted to gripper x)."""
+def _ubounds(jaw: int, ua: float, ub: float, y: tuple[float, float], z: tuple[float, float]) -> np.ndarray:
+    """(2, 3) [lo, hi] corners of a box given in jaw-local u (converted to gripper x), mm."""
     xa, xb = (ua, ub) if jaw < 0 else (-ub, -ua)
-    return _box([xa, y[0], z[0]], [xb, y[1], z[1]])
+    return np.array([[xa, y[0], z[0]], [xb, y[1], z[1]]], dtype=np.float64)
 
 
-def body_solid(g: Guideline, tip: Fingertip, gripper: Gripper, params: BodyParams) -> tuple[manifold3d.Manifold, manifold3d.Manifold]:
-    """(body without holes, hole cylinders) as manifolds, gripper frame."""
+def body_boxes(g: Guideline, tip: Fingertip) -> list[np.ndarray]:
+    """The boxes whose union is the finger's body and plate (no holes, no fingertip).
+
+    Each is a (2, 3) array ``[lo, hi]`` of gripper-frame corners, mm. They are the convex pieces
+    the body is built from (:func:`body_solid` unites them), so the pick's collision geometry
+    can use them directly (:func:`gafd.sim.geometry.construction_pieces`).
+    """
     j, t = g.jaw, g.thickness_mm
     yr = (g.y_min_mm, g.y_max_mm)
     z0, z1 = g.z_bottom_mm, g.z_tip_top_mm
-    pieces = []
+    boxes = []
     top_lower = g.z_mount_mm if g.straight else g.z_step_mm + t
-    pieces.append(_ubox(j, g.u_back_mm - t, g.u_back_mm, yr, (z0, max(top_lower, z1))))
+    boxes.append(_ubounds(j, g.u_back_mm - t, g.u_back_mm, yr, (z0, max(top_lower, z1))))
     if g.u_back_mm < g.u_base_mm - 1e-9:
-        pieces.append(_ubox(j, g.u_back_mm - 1e-3, g.u_base_mm, (float(tip.y[0]), float(tip.y[-1])), (z0, z1)))
+        boxes.append(_ubounds(j, g.u_back_mm - 1e-3, g.u_base_mm, (float(tip.y[0]), float(tip.y[-1])), (z0, z1)))
     if not g.straight:
         lo = min(g.u_back_mm - t, g.u_mount_mm)
         hi = max(g.u_back_mm, g.u_mount_mm + t)
-        pieces.append(_ubox(j, lo, hi, yr, (g.z_step_mm, g.z_step_mm + t)))
-        pieces.append(_ubox(j, g.u_mount_mm, g.u_mount_mm + t, yr, (g.z_step_mm, g.z_mount_mm)))
+        boxes.append(_ubounds(j, lo, hi, yr, (g.z_step_mm, g.z_step_mm + t)))
+        boxes.append(_ubounds(j, g.u_mount_mm, g.u_mount_mm + t, yr, (g.z_step_mm, g.z_mount_mm)))
     W, H, p = g.plate_width_mm, g.plate_height_mm, g.plate_thickness_mm
     zm = g.z_mount_mm
-    pieces.append(_ubox(j, g.u_mount_mm, g.u_mount_mm + p, (-0.5 * W, 0.5 * W), (zm, zm + H)))
+    boxes.append(_ubounds(j, g.u_mount_mm, g.u_mount_mm + p, (-0.5 * W, 0.5 * W), (zm, zm + H)))
+    return boxes
+
+
+def body_solid(g: Guideline, tip: Fingertip, gripper: Gripper, params: BodyParams) -> tuple[manifold3d.Manifold, manifold3d.Manifold]:
+    """(body without holes, hole cylinders) as manifolds, gripper frame (the union of :func:`body_boxes`)."""
+    j, t = g.jaw, g.thickness_mm
+    pieces = [_box(b[0], b[1]) for b in body_boxes(g, tip)]
+    W, H, p = g.plate_width_mm, g.plate_height_mm, g.plate_thickness_mm
+    zm = g.z_mount_mm
     body = manifold3d.Manifold.batch_boolean(pieces, manifold3d.OpType.Add)
     holes = []
     length = max(p, t) + 2.0

@@ -20,8 +20,22 @@ from gafd.grasp_set import JAWS
 
 if TYPE_CHECKING:
     from gafd.sim import PickSetup
+    from gafd.sim.decomposition import ConvexPieces
 
-__all__ = ["PickPart", "pick_setups"]
+__all__ = ["PickPart", "finger_pieces", "pick_setups"]
+
+
+def finger_pieces(finger) -> ConvexPieces | None:
+    """A designed :class:`gafd.body.Finger`'s collision pieces from its construction (design
+    position, gripper frame, mm): its body boxes and its fingertip's height-field prisms
+    (:func:`gafd.sim.geometry.construction_pieces`; memoised by content); ``None`` for a finger
+    without its fingertip (its mesh is then decomposed)."""
+    from gafd.body import body_boxes
+    from gafd.sim.geometry import construction_pieces
+
+    if finger.fingertip is None:
+        return None
+    return construction_pieces(body_boxes(finger.params, finger.fingertip), finger.fingertip)
 
 
 @dataclass(frozen=True)
@@ -57,6 +71,7 @@ def pick_setups(
     stroke_mm: float,
     contact_margin_mm: float = 4.0,
     names: Collection[str] | None = None,
+    pieces: Mapping[str, ConvexPieces | None] | None = None,
 ) -> dict[str, PickSetup]:
     """The :class:`gafd.sim.PickSetup` of each part (or of ``names`` only).
 
@@ -69,6 +84,10 @@ def pick_setups(
         stroke_mm: the gripper's stroke, mm.
         contact_margin_mm: how far beyond the parts the fine region reaches, mm.
         names: the parts to build setups for (default all), in ``parts`` order.
+        pieces: jaw name -> the finger's convex pieces from its construction (design position;
+            :func:`gafd.sim.geometry.construction_pieces`); given, they are the fingers' collision
+            geometry and nothing is decomposed (a design folder read back has only meshes: then
+            the meshes are decomposed, see :func:`gafd.sim.geometry.finger_geometry`).
 
     Returns:
         part name -> PickSetup, in ``parts`` order.
@@ -94,7 +113,8 @@ def pick_setups(
             f = fingers[jaw].copy()
             f.apply_translation([shift, 0.0, 0.0])
             placed[jaw] = f
-            coll[jaw] = FingerCollision(fingers[jaw], sgn, shift, *zones[jaw])
+            coll[jaw] = FingerCollision(fingers[jaw], sgn, shift, *zones[jaw],
+                                        pieces=None if pieces is None else pieces.get(jaw))
         out[p.name] = PickSetup(
             part_mesh=p.mesh, part_mass_kg=p.mass_kg,
             finger_left=placed["left"], finger_right=placed["right"], grasp_frame=p.grasp_frame,

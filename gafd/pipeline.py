@@ -37,7 +37,7 @@ from gafd.fingertip import FingertipParams, part_in_gripper_frame, table_z
 from gafd.grasp import GraspParams, RankResult, rank_grasps
 from gafd.grasp_set import JAWS, GraspSet
 from gafd.multifunction import MergeParams, MergeResult, merge, paper_order
-from gafd.pick_setup import PickPart, pick_setups
+from gafd.pick_setup import PickPart, finger_pieces, pick_setups
 from gafd.workpiece import Part, load_mesh, make_part, mesh_hash
 
 __all__ = [
@@ -531,6 +531,7 @@ def pick_setup(design: Design, name: str, *, contact_margin_mm: float = 4.0) -> 
         {jaw: f.mesh for jaw, f in design.fingers.items()}, parts,
         open_clearance_mm=design.prepared.config.body.open_clearance_mm, grip_force_N=g.grip_force.default_N,
         stroke_mm=g.stroke_mm, contact_margin_mm=contact_margin_mm, names=(name,),
+        pieces={jaw: finger_pieces(f) for jaw, f in design.fingers.items()},
     )[name]
 
 

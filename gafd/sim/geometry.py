@@ -53,6 +53,7 @@ from gafd.sim.diskcache import (
 )
 from gafd.sim.pieces import (
     convex_pieces_of_hull,
+    grid_heightfield_pieces,
     heightfield_pieces,
     is_convex,
     merge_pieces,
@@ -72,9 +73,11 @@ __all__ = [
     "coacd_fallbacks",
     "coacd_timeout_s",
     "collision_geometry",
+    "construction_pieces",
     "convex_pieces_of_hull",
     "default_geometry_cache",
     "finger_geometry",
+    "grid_heightfield_pieces",
     "heightfield_pieces",
     "is_convex",
     "merge_pieces",
@@ -455,3 +458,68 @@ def _build_part(
         counts[name] = len(got)
         pieces.extend(np.asarray(p, dtype=float) @ T[:3, :3].T + T[:3, 3] for p in got)
     return ConvexPieces(pieces, "split", _NAN, time.perf_counter() - t0, False, "", None, counts)
+
+
+#: the default tolerance of a fingertip's construction pieces, mm (see :func:`construction_pieces`;
+#: the same as the fine decomposition's default, :class:`DecompositionSettings`)
+FINGERTIP_TOLERANCE_MM = 0.4
+
+
+#: patches of a fingertip no larger than this (mm, both sides) are one piece, the hull of their nodes
+MIN_PATCH_MM = 1.0
+
+
+def construction_pieces(
+    boxes: list[np.ndarray],
+    fingertip,
+    tolerance_mm: float = FINGERTIP_TOLERANCE_MM,
+    *,
+    cache: GeometryCache | None = None,
+) -> ConvexPieces:
+    """A designed finger's collision pieces from its construction, with no decomposition.
+
+    The body and plate are the boxes they were built from (:func:`gafd.body.body_boxes`; the
+    bolt holes, in the plate where no part reaches, are left solid); the fingertip is its height
+    field ``u in [u_base, surface(y, z)]`` cut into convex pieces by
+    :func:`grid_heightfield_pieces` (each within ``tolerance_mm`` of the solid, except patches of
+    at most :data:`MIN_PATCH_MM` on a side, taken whole: the cavity is kept). Memoised by
+    content in ``cache``'s memo.
+
+    Args:
+        boxes: (2, 3) ``[lo, hi]`` gripper-frame corners of the body's boxes, mm.
+        fingertip: the :class:`gafd.fingertip.Fingertip` the finger was built on (its ``jaw``,
+            ``y``, ``z``, ``surface``, ``u_base``).
+        tolerance_mm: how far a fingertip piece may lie above the surface, mm.
+        cache: the memo to use (default :func:`default_geometry_cache`).
+
+    Returns:
+        :class:`ConvexPieces` (gripper frame at the design position, mm), ``method ==
+        "construction"``, ``regions`` = ``{"front": fingertip pieces, "back": body boxes}`` (the
+        names of :func:`finger_geometry`'s regions).
+    """
+    cache = cache or default_geometry_cache()
+    t0 = time.perf_counter()
+    surface = np.ascontiguousarray(fingertip.surface, dtype=np.float64)
+    y = np.ascontiguousarray(fingertip.y, dtype=np.float64)
+    z = np.ascontiguousarray(fingertip.z, dtype=np.float64)
+    B = np.ascontiguousarray(np.asarray(boxes, dtype=np.float64).reshape(-1, 2, 3))
+    h = hashlib.sha256()
+    for a in (surface, y, z, B, np.array([fingertip.u_base, fingertip.jaw, tolerance_mm], dtype=np.float64)):
+        h.update(a.tobytes())
+        h.update(str(a.shape).encode())
+    key = "construction-" + h.hexdigest()
+    memo = cache.memo.get(key)
+    if memo is not None:
+        method, pieces, regions = memo
+        assert pieces is not None
+        return ConvexPieces(_copies(pieces), method, _NAN, time.perf_counter() - t0, True, key, None, dict(regions))
+    corner = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    body = [b[corner, [0, 1, 2]] for b in B]
+    tip = grid_heightfield_pieces(surface, y, z, float(fingertip.u_base), tolerance_mm, cell_hull=True,
+                                 min_patch_mm=MIN_PATCH_MM)
+    s = -float(fingertip.jaw)  # gripper x = -jaw * u
+    tip = [np.column_stack([s * P[:, 0], P[:, 1], P[:, 2]]) for P in tip]
+    pieces = body + tip
+    regions = {"front": len(tip), "back": len(body)}
+    cache.memo.put(key, ("construction", _copies(pieces), dict(regions)))
+    return ConvexPieces(pieces, "construction", _NAN, time.perf_counter() - t0, False, key, None, regions)

@@ -23,6 +23,7 @@ from gafd.grasp_set import JAWS
 
 __all__ = [
     "convex_pieces_of_hull",
+    "grid_heightfield_pieces",
     "heightfield_pieces",
     "is_convex",
     "merge_pieces",
@@ -538,3 +539,211 @@ def split_finger(
     return out
 
 
+
+
+def grid_heightfield_pieces(
+    surface: np.ndarray,
+    y: np.ndarray,
+    z: np.ndarray,
+    base: float,
+    tolerance_mm: float,
+    *,
+    valid: np.ndarray | None = None,
+    cell_hull: bool = False,
+    min_patch_mm: float = 0.0,
+) -> list[np.ndarray]:
+    """Convex pieces of a gridded height field ``{(h, y, z): base <= h <= s(y, z)}`` (no search).
+
+    ``s`` is the piecewise-linear surface through the nodes ``surface[i, j]`` at ``(y[i], z[j])``
+    (each cell cut along its ``(i, j)-(i+1, j+1)`` diagonal, as :meth:`gafd.fingertip.Fingertip.to_mesh`
+    does). The node rectangle is split in half along its longer side, recursively, until a plane
+    over the rectangle fitted by least squares and raised onto the highest node lies at most
+    ``tolerance_mm`` above the surface (the plane minus ``s`` is linear on each triangle, so its
+    largest value over the rectangle is at a node: the test is exact, not sampled). Each accepted
+    rectangle is one prism (base rectangle at ``h = base``, top on the plane; a flat rectangle is a
+    box); a single cell that still fails becomes its two exact triangular prisms. The pieces tile
+    the footprint, contain the solid and lie at most ``tolerance_mm`` above it (measured along h,
+    which bounds the distance).
+
+    Args:
+        surface: (ny, nz) heights ``h`` of the nodes, mm (>= ``base`` where valid).
+        y: (ny,) increasing node y, mm; z: (nz,) increasing node z, mm.
+        base: the base plane's height, mm.
+        tolerance_mm: largest allowed height of a piece above the surface, mm (> 0).
+        valid: optional (ny, nz) bool, the nodes where the solid exists; a cell with an invalid
+            corner is left out, except its triangles whose three corners are valid.
+
+    Returns:
+        List of (V_i, 3) vertex arrays in (h, y, z), mm.
+    """
+    S = np.asarray(surface, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    z = np.asarray(z, dtype=np.float64)
+    ny, nz = S.shape
+    ok = np.ones(S.shape, dtype=bool) if valid is None else np.asarray(valid, dtype=bool) & np.isfinite(S)
+    # prefix counts of invalid nodes (a rectangle is usable only when it has none)
+    bad = np.zeros((ny + 1, nz + 1), dtype=np.int64)
+    bad[1:, 1:] = np.cumsum(np.cumsum(~ok, axis=0), axis=1)
+    Y, Z = np.meshgrid(y, z, indexing="ij")
+    Sf = np.where(ok, S, base)
+    pieces: list[np.ndarray] = []
+    tol = float(tolerance_mm)
+
+    # the highest column within ``tolerance_mm`` of each node (sideways): a piece point above a
+    # node is within the tolerance of the solid when such a column reaches its height
+    reach = None
+    if len(y) > 1 and len(z) > 1:
+        k = int(np.floor(tol / max(float(np.min(np.diff(y))), float(np.min(np.diff(z))), 1e-12) + 1e-9))
+        if k >= 1:
+            from scipy.ndimage import maximum_filter
+
+            dy, dz = np.meshgrid(np.arange(-k, k + 1) * float(np.min(np.diff(y))),
+                                 np.arange(-k, k + 1) * float(np.min(np.diff(z))), indexing="ij")
+            reach = maximum_filter(np.where(ok, S, -np.inf), footprint=np.hypot(dy, dz) <= tol + 1e-9,
+                                   mode="constant", cval=-np.inf)
+
+    def n_bad(i0: int, i1: int, j0: int, j1: int) -> int:
+        return int(bad[i1 + 1, j1 + 1] - bad[i0, j1 + 1] - bad[i1 + 1, j0] + bad[i0, j0])
+
+    def prism(corners_yz: np.ndarray, top: np.ndarray) -> np.ndarray:
+        k = len(corners_yz)
+        return np.concatenate([np.column_stack([top, corners_yz]), np.column_stack([np.full(k, base), corners_yz])])
+
+    def cell_triangles(i: int, j: int) -> None:
+        a, b, c, d = (i, j), (i + 1, j), (i + 1, j + 1), (i, j + 1)
+        for tri in ((a, b, c), (a, c, d)):
+            if all(ok[t] for t in tri):
+                yz = np.array([[y[t[0]], z[t[1]]] for t in tri])
+                pieces.append(prism(yz, np.array([S[t] for t in tri])))
+
+    def cell_piece(i: int, j: int) -> np.ndarray:
+        yz = np.array([[y[i], z[j]], [y[i + 1], z[j]], [y[i + 1], z[j + 1]], [y[i], z[j + 1]]])
+        return prism(yz, np.array([S[i, j], S[i + 1, j], S[i + 1, j + 1], S[i, j + 1]]))
+
+    def rect_hull(i0: int, i1: int, j0: int, j1: int) -> np.ndarray:
+        yz = np.column_stack([Y[i0:i1 + 1, j0:j1 + 1].ravel(), Z[i0:i1 + 1, j0:j1 + 1].ravel()])
+        top = np.column_stack([S[i0:i1 + 1, j0:j1 + 1].ravel(), yz])
+        c = np.array([[base, y[i0], z[j0]], [base, y[i1], z[j0]], [base, y[i1], z[j1]], [base, y[i0], z[j1]]])
+        return np.concatenate([top, c])
+
+    def envelope(i0: int, i1: int, j0: int, j1: int) -> tuple[np.ndarray, np.ndarray]:
+        """(the hull of a rectangle's nodes and base corners, its height above each node)."""
+        from scipy.spatial import ConvexHull, QhullError
+
+        pts = rect_hull(i0, i1, j0, j1)
+        n = (i1 - i0 + 1) * (j1 - j0 + 1)
+        try:
+            hull = ConvexHull(pts)
+        except (QhullError, ValueError):
+            return pts, np.zeros(n)
+        eq = hull.equations
+        upper = eq[eq[:, 0] > 1e-9]
+        q = pts[:n]
+        env = np.min(-(q[:, 1:] @ upper[:, 1:3].T + upper[:, 3]) / upper[:, 0], axis=1)
+        return pts[hull.vertices], np.maximum(env - q[:, 0], 0.0)
+
+    stack = [(0, ny - 1, 0, nz - 1)]
+    while stack:
+        i0, i1, j0, j1 = stack.pop()
+        nb = n_bad(i0, i1, j0, j1)
+        if nb == (i1 - i0 + 1) * (j1 - j0 + 1):
+            continue  # nothing there
+        if nb == 0:
+            s = Sf[i0:i1 + 1, j0:j1 + 1]
+            smin, smax = float(s.min()), float(s.max())
+            if smax - smin <= tol:  # flat (within tolerance): a box
+                plane = None
+                err = smax - smin
+            else:
+                P, gap = envelope(i0, i1, j0, j1)
+                far = gap > tol
+                if reach is not None and np.any(far):
+                    # beside a cliff: a column within the tolerance's reach rises to the hull
+                    top = (s.ravel() + gap)[far]
+                    far[far] = reach[i0:i1 + 1, j0:j1 + 1].ravel()[far] < top - tol
+                err = 0.0 if not np.any(far) else float("inf")
+                plane = P
+            if err <= tol:
+                yz = np.array([[y[i0], z[j0]], [y[i1], z[j0]], [y[i1], z[j1]], [y[i0], z[j1]]])
+                pieces.append(prism(yz, np.full(4, smax)) if plane is None else plane)
+                continue
+        if nb == 0 and y[i1] - y[i0] <= min_patch_mm + 1e-9 and z[j1] - z[j0] <= min_patch_mm + 1e-9:
+            pieces.append(rect_hull(i0, i1, j0, j1))
+            continue
+        if i1 - i0 <= 1 and j1 - j0 <= 1:
+            if nb == 0 and cell_hull:
+                pieces.append(cell_piece(i0, j0))
+            else:
+                cell_triangles(i0, j0)
+            continue
+        axis, m = _best_cut(Sf[i0:i1 + 1, j0:j1 + 1], ok[i0:i1 + 1, j0:j1 + 1], Y[i0:i1 + 1, j0:j1 + 1],
+                            Z[i0:i1 + 1, j0:j1 + 1])
+        if axis == 0:
+            stack.extend([(i0, i0 + m, j0, j1), (i0 + m, i1, j0, j1)])
+        else:
+            stack.extend([(i0, i1, j0, j0 + m), (i0, i1, j0 + m, j1)])
+    return pieces
+
+
+def _plane_waste(s: np.ndarray, Y: np.ndarray, Z: np.ndarray) -> float:
+    """Volume between the surface of a node rectangle and a plane fitted to it, raised onto it (mm^3)."""
+    A = np.column_stack([np.ones(s.size), Y.ravel() - Y.flat[0], Z.ravel() - Z.flat[0]])
+    coef, *_ = np.linalg.lstsq(A, s.ravel(), rcond=None)
+    r = s.ravel() - A @ coef
+    return float(np.mean(r.max() - r)) * float(np.ptp(Y) * np.ptp(Z))
+
+
+def _best_cut(s: np.ndarray, ok: np.ndarray, Y: np.ndarray, Z: np.ndarray) -> tuple[int, int]:
+    """Where to cut a node rectangle of a height field: ``(axis, local node index)``.
+
+    Among the cuts at 1/4, 1/2, 3/4 of either side and the grid line where the surface bends
+    most (:func:`_kink_cut`), the one whose halves lie least far below planes fitted to them
+    (the volume a plane piece would waste); a rectangle with missing nodes is cut at its bend.
+    """
+    n0, n1 = s.shape
+    kink = _kink_cut(s, ok, float(np.ptp(Y)), float(np.ptp(Z)))
+    if not ok.all():
+        return kink
+    cands = {kink}
+    for axis, n in ((0, n0), (1, n1)):
+        for f in (0.25, 0.5, 0.75):
+            m = int(round(f * (n - 1)))
+            if 0 < m < n - 1:
+                cands.add((axis, m))
+    best, cost = kink, float("inf")
+    for axis, m in sorted(cands):
+        if axis == 0:
+            halves = ((s[:m + 1], Y[:m + 1], Z[:m + 1]), (s[m:], Y[m:], Z[m:]))
+        else:
+            halves = ((s[:, :m + 1], Y[:, :m + 1], Z[:, :m + 1]), (s[:, m:], Y[:, m:], Z[:, m:]))
+        c = sum(_plane_waste(*h) for h in halves)
+        if c < cost - 1e-12:
+            best, cost = (axis, m), c
+    return best
+
+
+def _kink_cut(s: np.ndarray, ok: np.ndarray, len_y: float, len_z: float) -> tuple[int, int]:
+    """Where to cut a node rectangle of a height field: ``(axis, local node index)``.
+
+    Along the grid line where the surface bends most (the largest summed second difference
+    across the rectangle: a cliff's edge or a crease, where no plane fits both sides), or where
+    the solid starts or stops (``ok`` changes); the middle of the longer side when the surface
+    has no bend (a twisted cell).
+    """
+    n0, n1 = s.shape
+    best = (-1.0, 0, 0)
+    for axis, n in ((0, n0), (1, n1)):
+        if n < 3:
+            continue
+        a = s if axis == 0 else s.T
+        o = (ok if axis == 0 else ok.T).astype(np.float64)
+        d2 = np.abs(a[2:] - 2.0 * a[1:-1] + a[:-2]).sum(axis=1)
+        d2 += 1e6 * np.abs(o[2:] - 2.0 * o[1:-1] + o[:-2]).sum(axis=1)
+        k = int(np.argmax(d2))
+        if d2[k] > best[0] + 1e-12:
+            best = (float(d2[k]), axis, k + 1)
+    if best[0] > 1e-9:
+        return best[1], best[2]
+    if n1 < 3 or (n0 >= 3 and len_y >= len_z):
+        return 0, (n0 - 1) // 2
+    return 1, (n1 - 1) // 2

@@ -25,6 +25,7 @@ Collision filter: part-table, part-finger and finger-table collide; finger-finge
 from __future__ import annotations
 
 import math
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -174,6 +175,10 @@ def _finger_pieces(setup: PickSetup, side: str, protocol: PickProtocol, cache: G
     c = getattr(setup, f"collision_{side}")
     if c is None:
         return collision_geometry(getattr(setup, f"finger_{side}"), protocol.decomposition, cache=cache)
+    if c.pieces is not None:  # built from the construction: no decomposition
+        shift = np.array([float(c.shift_mm), 0.0, 0.0])
+        return dataclasses.replace(c.pieces, pieces=[np.asarray(p) + shift for p in c.pieces.pieces],
+                                   regions=dict(c.pieces.regions))
     g = finger_geometry(c.mesh, c.jaw, c.contact_x_mm, c.top_z_mm, protocol.decomposition,
                         protocol.body_decomposition, cache=cache)
     shift = np.array([float(c.shift_mm), 0.0, 0.0])

@@ -15,7 +15,7 @@ import trimesh
 
 from gafd.errors import ConfigError, WorkpieceError
 from gafd.grasp_set import JAWS
-from gafd.sim.decomposition import DecompositionSettings
+from gafd.sim.decomposition import ConvexPieces, DecompositionSettings
 
 __all__ = ["FingerCollision", "PickProtocol", "PickSetup", "G", "contact_zone"]
 
@@ -48,6 +48,9 @@ class FingerCollision:
             finely.
         top_z_mm: above ``z = top_z_mm`` no part reaches; the finger above it is decomposed
             coarsely (``None``: no such cut).
+        pieces: the finger's convex pieces from its construction (design position, gripper
+            frame, mm; :func:`gafd.sim.geometry.construction_pieces`); when given they are the
+            collision geometry and nothing is decomposed (``None``: decompose ``mesh``).
     """
 
     mesh: trimesh.Trimesh
@@ -55,6 +58,7 @@ class FingerCollision:
     shift_mm: float
     contact_x_mm: float
     top_z_mm: float | None = None
+    pieces: ConvexPieces | None = None
 
 
 def contact_zone(jaw: int, part_bounds: list[np.ndarray], margin_mm: float = 4.0) -> tuple[float, float]:
