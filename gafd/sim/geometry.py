@@ -460,9 +460,8 @@ def _build_part(
     return ConvexPieces(pieces, "split", _NAN, time.perf_counter() - t0, False, "", None, counts)
 
 
-#: the default tolerance of a fingertip's construction pieces, mm (see :func:`construction_pieces`;
-#: the same as the fine decomposition's default, :class:`DecompositionSettings`)
-FINGERTIP_TOLERANCE_MM = 0.4
+#: the default tolerance of a fingertip's construction pieces, mm (see :func:`construction_pieces`):
+FINGERTIP_TOLERANCE_MM = 0.3
 
 
 #: patches of a fingertip no larger than this (mm, both sides) are one piece, the hull of their nodes
@@ -474,6 +473,7 @@ def construction_pieces(
     fingertip,
     tolerance_mm: float = FINGERTIP_TOLERANCE_MM,
     *,
+    max_pieces: int | None = 48,
     cache: GeometryCache | None = None,
 ) -> ConvexPieces:
     """A designed finger's collision pieces from its construction, with no decomposition.
@@ -490,6 +490,10 @@ def construction_pieces(
         fingertip: the :class:`gafd.fingertip.Fingertip` the finger was built on (its ``jaw``,
             ``y``, ``z``, ``surface``, ``u_base``).
         tolerance_mm: how far a fingertip piece may lie above the surface, mm.
+        max_pieces: most fingertip pieces (the fine decomposition's cap,
+            :attr:`DecompositionSettings.max_pieces`); above it the tolerance is raised by a
+            quarter, up to 7 times (0.3 mm -> at most 1.4 mm), so the pick's cost stays bounded
+            (``None``: no cap).
         cache: the memo to use (default :func:`default_geometry_cache`).
 
     Returns:
@@ -504,7 +508,8 @@ def construction_pieces(
     z = np.ascontiguousarray(fingertip.z, dtype=np.float64)
     B = np.ascontiguousarray(np.asarray(boxes, dtype=np.float64).reshape(-1, 2, 3))
     h = hashlib.sha256()
-    for a in (surface, y, z, B, np.array([fingertip.u_base, fingertip.jaw, tolerance_mm], dtype=np.float64)):
+    for a in (surface, y, z, B, np.array([fingertip.u_base, fingertip.jaw, tolerance_mm,
+                                          -1 if max_pieces is None else max_pieces], dtype=np.float64)):
         h.update(a.tobytes())
         h.update(str(a.shape).encode())
     key = "construction-" + h.hexdigest()
@@ -515,8 +520,13 @@ def construction_pieces(
         return ConvexPieces(_copies(pieces), method, _NAN, time.perf_counter() - t0, True, key, None, dict(regions))
     corner = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
     body = [b[corner, [0, 1, 2]] for b in B]
-    tip = grid_heightfield_pieces(surface, y, z, float(fingertip.u_base), tolerance_mm, cell_hull=True,
-                                 min_patch_mm=MIN_PATCH_MM)
+    tol = float(tolerance_mm)
+    for _ in range(8):  # at most max_pieces: the tolerance grows by 1/4 per try (bounded work)
+        tip = grid_heightfield_pieces(surface, y, z, float(fingertip.u_base), tol, cell_hull=True,
+                                     min_patch_mm=MIN_PATCH_MM)
+        if max_pieces is None or len(tip) <= max_pieces:
+            break
+        tol *= 1.25
     s = -float(fingertip.jaw)  # gripper x = -jaw * u
     tip = [np.column_stack([s * P[:, 0], P[:, 1], P[:, 2]]) for P in tip]
     pieces = body + tip

@@ -588,6 +588,7 @@ def grid_heightfield_pieces(
     Sf = np.where(ok, S, base)
     pieces: list[np.ndarray] = []
     tol = float(tolerance_mm)
+    sums = _PlaneSums(Sf, Y, Z)
 
     # the highest column within ``tolerance_mm`` of each node (sideways): a piece point above a
     # node is within the tolerance of the solid when such a column reaches its height
@@ -626,21 +627,41 @@ def grid_heightfield_pieces(
         c = np.array([[base, y[i0], z[j0]], [base, y[i1], z[j0]], [base, y[i1], z[j1]], [base, y[i0], z[j1]]])
         return np.concatenate([top, c])
 
-    def envelope(i0: int, i1: int, j0: int, j1: int) -> tuple[np.ndarray, np.ndarray]:
-        """(the hull of a rectangle's nodes and base corners, its height above each node)."""
+    def envelope_piece(i0: int, i1: int, j0: int, j1: int) -> np.ndarray | None:
+        """The hull of a rectangle's nodes and base corners when it lies within the tolerance of
+        the solid over every node (its height above the node, or beside a cliff the reach of a
+        column, see ``reach``), else ``None``. The lowest nodes are checked first (a failing
+        rectangle is usually rejected on them)."""
         from scipy.spatial import ConvexHull, QhullError
 
         pts = rect_hull(i0, i1, j0, j1)
         n = (i1 - i0 + 1) * (j1 - j0 + 1)
+        # a node no higher than the middle of its two neighbours along y or z is not a vertex
+        # of the hull (it lies under their segment): leave it out of qhull's input
+        r = S[i0:i1 + 1, j0:j1 + 1]
+        drop = np.zeros(r.shape, dtype=bool)
+        drop[1:-1, :] |= r[1:-1, :] <= 0.5 * (r[:-2, :] + r[2:, :])
+        drop[:, 1:-1] |= r[:, 1:-1] <= 0.5 * (r[:, :-2] + r[:, 2:])
+        keep = np.concatenate([~drop.ravel(), np.ones(4, dtype=bool)])
         try:
-            hull = ConvexHull(pts)
+            hull = ConvexHull(pts[keep])
         except (QhullError, ValueError):
-            return pts, np.zeros(n)
+            return pts
         eq = hull.equations
         upper = eq[eq[:, 0] > 1e-9]
         q = pts[:n]
-        env = np.min(-(q[:, 1:] @ upper[:, 1:3].T + upper[:, 3]) / upper[:, 0], axis=1)
-        return pts[hull.vertices], np.maximum(env - q[:, 0], 0.0)
+        rch = None if reach is None else reach[i0:i1 + 1, j0:j1 + 1].ravel()
+        order = np.argsort(q[:, 0], kind="stable")
+        for lo in range(0, n, 256):
+            idx = order[lo:lo + 256]
+            env = np.min(-(q[idx, 1:] @ upper[:, 1:3].T + upper[:, 3]) / upper[:, 0], axis=1)
+            far = env - q[idx, 0] > tol
+            if rch is not None and np.any(far):
+                # beside a cliff: a column within the tolerance's reach rises to the hull
+                far[far] = rch[idx][far] < env[far] - tol
+            if np.any(far):
+                return None
+        return pts[keep][hull.vertices]
 
     stack = [(0, ny - 1, 0, nz - 1)]
     while stack:
@@ -655,14 +676,8 @@ def grid_heightfield_pieces(
                 plane = None
                 err = smax - smin
             else:
-                P, gap = envelope(i0, i1, j0, j1)
-                far = gap > tol
-                if reach is not None and np.any(far):
-                    # beside a cliff: a column within the tolerance's reach rises to the hull
-                    top = (s.ravel() + gap)[far]
-                    far[far] = reach[i0:i1 + 1, j0:j1 + 1].ravel()[far] < top - tol
-                err = 0.0 if not np.any(far) else float("inf")
-                plane = P
+                plane = envelope_piece(i0, i1, j0, j1)
+                err = 0.0 if plane is not None else float("inf")
             if err <= tol:
                 yz = np.array([[y[i0], z[j0]], [y[i1], z[j0]], [y[i1], z[j1]], [y[i0], z[j1]]])
                 pieces.append(prism(yz, np.full(4, smax)) if plane is None else plane)
@@ -676,8 +691,8 @@ def grid_heightfield_pieces(
             else:
                 cell_triangles(i0, j0)
             continue
-        axis, m = _best_cut(Sf[i0:i1 + 1, j0:j1 + 1], ok[i0:i1 + 1, j0:j1 + 1], Y[i0:i1 + 1, j0:j1 + 1],
-                            Z[i0:i1 + 1, j0:j1 + 1])
+        axis, m = _best_cut(sums, Sf[i0:i1 + 1, j0:j1 + 1], ok[i0:i1 + 1, j0:j1 + 1], i0, i1, j0, j1,
+                            float(y[i1] - y[i0]), float(z[j1] - z[j0]))
         if axis == 0:
             stack.extend([(i0, i0 + m, j0, j1), (i0 + m, i1, j0, j1)])
         else:
@@ -685,40 +700,79 @@ def grid_heightfield_pieces(
     return pieces
 
 
-def _plane_waste(s: np.ndarray, Y: np.ndarray, Z: np.ndarray) -> float:
-    """Volume between the surface of a node rectangle and a plane fitted to it, raised onto it (mm^3)."""
-    A = np.column_stack([np.ones(s.size), Y.ravel() - Y.flat[0], Z.ravel() - Z.flat[0]])
-    coef, *_ = np.linalg.lstsq(A, s.ravel(), rcond=None)
-    r = s.ravel() - A @ coef
-    return float(np.mean(r.max() - r)) * float(np.ptp(Y) * np.ptp(Z))
+class _PlaneSums:
+    """Summed-area tables of a gridded surface, to fit least-squares planes to node rectangles in O(1).
 
-
-def _best_cut(s: np.ndarray, ok: np.ndarray, Y: np.ndarray, Z: np.ndarray) -> tuple[int, int]:
-    """Where to cut a node rectangle of a height field: ``(axis, local node index)``.
-
-    Among the cuts at 1/4, 1/2, 3/4 of either side and the grid line where the surface bends
-    most (:func:`_kink_cut`), the one whose halves lie least far below planes fitted to them
-    (the volume a plane piece would waste); a rectangle with missing nodes is cut at its bend.
+    For a rectangle of nodes, the plane ``s ~ c0 + c1 y + c2 z`` minimising the squared residuals
+    and that sum (SSR) come from the rectangle's sums of ``1, y, z, y^2, yz, z^2, s, sy, sz, s^2``
+    (coordinates taken about the grid's centre for conditioning).
     """
-    n0, n1 = s.shape
-    kink = _kink_cut(s, ok, float(np.ptp(Y)), float(np.ptp(Z)))
+
+    def __init__(self, S: np.ndarray, Y: np.ndarray, Z: np.ndarray) -> None:
+        y = Y - Y.mean()
+        z = Z - Z.mean()
+        s = S - S.mean()
+        terms = np.stack([np.ones_like(s), y, z, y * y, y * z, z * z, s, s * y, s * z, s * s])
+        T = np.zeros((10, S.shape[0] + 1, S.shape[1] + 1))
+        T[:, 1:, 1:] = terms.cumsum(axis=1).cumsum(axis=2)
+        self.T = T
+
+    def ssr(self, i0, i1, j0, j1) -> np.ndarray:
+        """SSR of the best plane over node rectangles ``[i0, i1] x [j0, j1]`` (inclusive; arrays)."""
+        T = self.T
+        i0, i1, j0, j1 = (np.asarray(v, dtype=np.int64) for v in (i0, i1, j0, j1))
+        t = T[:, i1 + 1, j1 + 1] - T[:, i0, j1 + 1] - T[:, i1 + 1, j0] + T[:, i0, j0]  # (10, K)
+        n, sy, sz, yy, yz, zz, ss, sys_, szs, s2 = t
+        # the symmetric 3x3 normal equations [[n, sy, sz], [sy, yy, yz], [sz, yz, zz]] c = (ss, sys, szs),
+        # solved by cofactors (one vectorised pass over all K rectangles)
+        a00, a01, a02, a11, a12, a22 = n + 1e-9, sy, sz, yy + 1e-9, yz, zz + 1e-9
+        c00 = a11 * a22 - a12 * a12
+        c01 = a02 * a12 - a01 * a22
+        c02 = a01 * a12 - a02 * a11
+        c11 = a00 * a22 - a02 * a02
+        c12 = a01 * a02 - a00 * a12
+        c22 = a00 * a11 - a01 * a01
+        det = a00 * c00 + a01 * c01 + a02 * c02
+        det = np.where(np.abs(det) > 1e-300, det, 1e-300)
+        x0 = (c00 * ss + c01 * sys_ + c02 * szs) / det
+        x1 = (c01 * ss + c11 * sys_ + c12 * szs) / det
+        x2 = (c02 * ss + c12 * sys_ + c22 * szs) / det
+        return np.maximum(s2 - (x0 * ss + x1 * sys_ + x2 * szs), 0.0)
+
+
+def _best_cut(sums: _PlaneSums, s: np.ndarray, ok: np.ndarray, i0: int, i1: int, j0: int, j1: int,
+              len_y: float, len_z: float) -> tuple[int, int]:
+    """Where to cut the node rectangle ``[i0, i1] x [j0, j1]``: ``(axis, local node index)``.
+
+    Of every grid line across it, the one whose two halves are fitted best by a plane each
+    (least summed squared residuals, :class:`_PlaneSums`): a cliff's edge or a crease is cut
+    along. A rectangle with missing nodes is cut where the solid starts or stops
+    (:func:`_kink_cut`).
+    """
     if not ok.all():
-        return kink
-    cands = {kink}
-    for axis, n in ((0, n0), (1, n1)):
-        for f in (0.25, 0.5, 0.75):
-            m = int(round(f * (n - 1)))
-            if 0 < m < n - 1:
-                cands.add((axis, m))
-    best, cost = kink, float("inf")
-    for axis, m in sorted(cands):
-        if axis == 0:
-            halves = ((s[:m + 1], Y[:m + 1], Z[:m + 1]), (s[m:], Y[m:], Z[m:]))
-        else:
-            halves = ((s[:, :m + 1], Y[:, :m + 1], Z[:, :m + 1]), (s[:, m:], Y[:, m:], Z[:, m:]))
-        c = sum(_plane_waste(*h) for h in halves)
-        if c < cost - 1e-12:
-            best, cost = (axis, m), c
+        return _kink_cut(s, ok, len_y, len_z)
+    mi = np.arange(i0 + 1, i1)  # cuts across y (axis 0), then across z (axis 1)
+    mj = np.arange(j0 + 1, j1)
+    ki, kj = len(mi), len(mj)
+    if ki + kj == 0:
+        return _kink_cut(s, ok, len_y, len_z)
+    fi = np.full(ki, 0)
+    fj = np.full(kj, 0)
+    c = sums.ssr(
+        np.concatenate([fi + i0, mi, fj + i0, fj + i0]), np.concatenate([mi, fi + i1, fj + i1, fj + i1]),
+        np.concatenate([fi + j0, fi + j0, fj + j0, mj]), np.concatenate([fi + j1, fi + j1, mj, fj + j1]))
+    cost_i = c[:ki] + c[ki:2 * ki]
+    cost_j = c[2 * ki:2 * ki + kj] + c[2 * ki + kj:]
+    best, cost = None, np.inf
+    if ki:
+        k = int(np.argmin(cost_i))
+        best, cost = (0, int(mi[k] - i0)), float(cost_i[k])
+    if kj:
+        k = int(np.argmin(cost_j))
+        if best is None or float(cost_j[k]) < cost - 1e-12:
+            best, cost = (1, int(mj[k] - j0)), float(cost_j[k])
+    if best is None or cost <= 1e-12:
+        return _kink_cut(s, ok, len_y, len_z)
     return best
 
 
