@@ -177,6 +177,101 @@ def test_cavity_kept_by_split_heightfield_geometry(cavity_setup):
         simulate_pick(dataclasses.replace(setup, collision_left=FingerCollision(left, -1, 5.0, cx, tz)))
 
 
+def _cavity_fingertip(jaw: int, res: float = 0.5):
+    """The left (jaw -1) or right (+1) cavity finger of :func:`_cavity_fingers` as a
+    :class:`~gafd.fingertip.Fingertip` height field: ``u = -jaw x`` from the block's back
+    (u = -32 mm) to the block's face (u = -18 mm) or the ball, whichever is nearer."""
+    from gafd.fingertip import Fingertip
+
+    y = np.linspace(-10.0, 10.0, int(round(20.0 / res)) + 1)
+    z = np.linspace(-15.0, 15.0, int(round(30.0 / res)) + 1)
+    Y, Z = np.meshgrid(y, z, indexing="ij")
+    ball = -np.sqrt(np.maximum(R_BALL**2 - Y**2 - Z**2, 0.0))  # the ball's surface seen from the jaw
+    surface = np.minimum(-18.0, np.where(Y**2 + Z**2 < R_BALL**2, ball, np.inf))
+    c = (len(y) // 2, len(z) // 2)
+    return Fingertip(jaw=jaw, y=y, z=z, surface=surface, u_front=-18.0, u_base=-32.0, res_mm=res,
+                     center_index=c, u_contact=-20.0)
+
+
+def _inside_any(pieces: list[np.ndarray], pts: np.ndarray, eps: float = 1e-6) -> np.ndarray:
+    """(n,) bool: points inside (or on) at least one convex piece."""
+    from scipy.spatial import ConvexHull
+
+    inside = np.zeros(len(pts), dtype=bool)
+    for p in pieces:
+        eq = ConvexHull(p).equations
+        inside |= np.all(pts @ eq[:, :3].T + eq[:, 3] <= eps, axis=1)
+    return inside
+
+
+def test_grid_heightfield_flat_is_one_box():
+    from gafd.sim.pieces import grid_heightfield_pieces
+
+    y, z = np.linspace(0.0, 10.0, 21), np.linspace(-3.0, 3.0, 13)
+    pieces = grid_heightfield_pieces(np.full((21, 13), 4.0), y, z, 1.0, 0.2)
+    assert len(pieces) == 1
+    hull = trimesh.Trimesh(vertices=pieces[0]).convex_hull
+    assert hull.volume == pytest.approx(10.0 * 6.0 * 3.0)
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.floats(0.5, 3.0), st.floats(-0.3, 0.3), st.floats(-3.0, 3.0), st.floats(-2.0, 2.0),
+       st.floats(0.05, 0.3))
+def test_grid_heightfield_pieces_cover_the_solid_within_the_tolerance(depth, tilt, cy, cz, tol):
+    """The pieces contain every surface node (nothing of the solid is lost) and no point of
+    them lies more than ``tol`` above the surface (a point ``tol + 0.02`` mm above a node is in
+    no piece): a bowl (a cavity: not convex) on a tilted plane, grid 0.5 mm."""
+    from gafd.sim.pieces import grid_heightfield_pieces
+
+    y, z = np.linspace(-6.0, 6.0, 25), np.linspace(-4.0, 4.0, 17)
+    Y, Z = np.meshgrid(y, z, indexing="ij")
+    S = 10.0 + tilt * Y - depth * np.exp(-((Y - cy) ** 2 + (Z - cz) ** 2) / 8.0)
+    pieces = grid_heightfield_pieces(S, y, z, 0.0, tol)
+    assert 1 < len(pieces) < S.size
+    top = np.column_stack([S.ravel(), Y.ravel(), Z.ravel()])
+    assert _inside_any(pieces, top - np.array([1e-6, 0.0, 0.0])).all()
+    assert not _inside_any(pieces, top + np.array([tol + 0.02, 0.0, 0.0])).any()
+    assert _inside_any(pieces, np.column_stack([np.full(S.size, 0.01), Y.ravel(), Z.ravel()])).all()
+
+
+def test_construction_pieces_keep_the_cavity():
+    """A fingertip's construction pieces (no decomposition): the ball rests in the cavity as on
+    the exact mesh (centre at z = 32 mm), not on the hull (34 mm); built in milliseconds."""
+    from gafd.sim.geometry import construction_pieces
+
+    tip = _cavity_fingertip(-1)
+    t0 = time.process_time()
+    g = construction_pieces([], tip, cache=GeometryCache())
+    cpu = time.process_time() - t0
+    assert g.method == "construction" and 1 < g.regions["front"] <= 48 and g.regions["back"] == 0
+    assert abs(_rest_height(g.pieces) - 32.0) < 0.5
+    assert abs(_rest_height([np.concatenate(g.pieces)]) - 34.0) < 0.5  # their hull: the control
+    assert cpu < 0.5, cpu  # ~10 ms; generous for a loaded CI
+    again = construction_pieces([], tip, cache=GeometryCache())
+    assert all(np.array_equal(a, b) for a, b in zip(g.pieces, again.pieces))  # deterministic
+
+
+def test_construction_fingers_hold_the_ball_where_flat_fingers_lose_it(cavity_setup, flat_setup):
+    """The negative control with the fingers' collision pieces from their construction: in the
+    weak regime the cavity holds what the flat fingers drop in the shakes."""
+    from gafd.sim.geometry import construction_pieces
+
+    cache = GeometryCache()
+    coll = {}
+    for side, jaw in (("left", -1), ("right", 1)):
+        mesh = getattr(cavity_setup, f"finger_{side}")
+        cx, tz = contact_zone(jaw, [cavity_setup.part_mesh.bounds - np.array([0.0, 0.0, R_BALL])])
+        coll[f"collision_{side}"] = FingerCollision(mesh, jaw, 0.0, cx, tz,
+                                                    pieces=construction_pieces([], _cavity_fingertip(jaw), cache=cache))
+    setup = dataclasses.replace(cavity_setup, **coll, **WEAK)
+    scene = build_scene(setup)
+    assert scene.geometry.left.method == "construction" and scene.geometry.right.method == "construction"
+    cav = run_pick(scene)
+    flat = simulate_pick(dataclasses.replace(flat_setup, **WEAK))
+    assert cav.success, cav.phases
+    assert not flat.success
+
+
 def test_merge_pieces_caps_the_count():
     cubes = []
     for i in range(6):
