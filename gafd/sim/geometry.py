@@ -80,6 +80,7 @@ __all__ = [
     "grid_heightfield_pieces",
     "heightfield_pieces",
     "is_convex",
+    "jaw_view_pieces",
     "merge_pieces",
     "part_geometry",
     "prism_pieces",
@@ -402,14 +403,16 @@ def part_geometry(
 
     A convex part is its hull and an extrusion its exact :func:`prism_pieces`, whatever the
     fingers. Otherwise the part is cut by the planes ``x = x_left_mm`` and ``x = x_right_mm`` of
-    the gripper frame (``grasp_frame``: gripper -> world): the two outer slabs (``"left"``:
-    ``x < x_left_mm``, ``"right"``: ``x > x_right_mm``), where the fingers reach, are
-    decomposed finely: as a height field over the cut plane when they are one
-    (:func:`heightfield_pieces`, ``fine.tolerance_for`` the slab), else by CoACD with ``fine``;
-    the middle slab with ``coarse`` (its hulls stay between the planes, so they never fill what
-    the fingers touch). The part's rest on the table does not depend on any of this: a body on a
-    plane rests on its convex hull. When the slabs overlap the part is decomposed whole with
-    ``fine``.
+    the gripper frame (``grasp_frame``: gripper -> world): each outer slab (``"left"``:
+    ``x < x_left_mm``, ``"right"``: ``x > x_right_mm``), where its finger reaches, becomes the
+    pieces of what that jaw sees of it (:func:`jaw_view_pieces`: ray cast on a grid, within
+    :data:`PART_TOLERANCE_MM`, at most ``fine.max_pieces``); the middle slab, which no finger
+    reaches, its hull (it stays between the planes, so it never fills what the fingers touch).
+    No decomposition search runs, so the time is bounded on any part (ray casting and a grid
+    split). The part's rest on the table does not depend on any of this: a body on a plane rests
+    on its convex hull. When the slabs overlap, each jaw's slab is cut at their middle.
+    ``coarse`` is kept in the cache key for compatibility; only ``fine``'s ``convex_rtol``,
+    ``tolerance_for`` (the convexity test), ``prism`` and ``max_pieces`` are used.
 
     Returns:
         :class:`ConvexPieces`; ``method`` is ``"hull"``, ``"prism"``, ``"coacd"`` (whole) or
@@ -421,9 +424,76 @@ def part_geometry(
     T = np.asarray(grasp_frame, dtype=float)
     key = composite_key("part", mesh, {
         "frame": [round(float(v), 12) for v in T.ravel()], "x_left_mm": float(x_left_mm),
-        "x_right_mm": float(x_right_mm), "fine": settings_dict(fine), "coarse": settings_dict(coarse)})
+        "x_right_mm": float(x_right_mm), "fine": settings_dict(fine), "coarse": settings_dict(coarse),
+        "jaw_view": [PART_TOLERANCE_MM, PART_GRID_MM, PART_GRID_NODES]})
     return _composite_cached(
         cache, key, lambda: _build_part(cache, mesh, T, x_left_mm, x_right_mm, fine, coarse, use_cache), use_cache)
+
+
+#: the part's collision pieces where a finger reaches: their tolerance (mm) and grid (mm, at most
+#: :data:`PART_GRID_NODES` nodes a side), see :func:`jaw_view_pieces`
+PART_TOLERANCE_MM = 0.2
+PART_GRID_MM = 0.4
+PART_GRID_NODES = 160
+
+
+def jaw_view_pieces(
+    mesh_g: trimesh.Trimesh,
+    jaw: int,
+    x_cut_mm: float,
+    yz_bounds: np.ndarray,
+    tolerance_mm: float = PART_TOLERANCE_MM,
+    *,
+    max_pieces: int | None = 24,
+) -> tuple[list[np.ndarray], float]:
+    """Convex pieces of a part's slab beyond ``x = x_cut_mm`` as the jaw ``jaw`` sees it (no search).
+
+    One ray per node of a grid over ``yz_bounds`` (spacing :data:`PART_GRID_MM`, coarser so that
+    no side has more than :data:`PART_GRID_NODES` nodes) is cast along the jaw's closing direction
+    (:func:`gafd.fingertip.cast_part`); the solid between the first hit and the cut plane is a
+    height field over that plane (zero where the ray misses the slab) and is cut into pieces by
+    :func:`grid_heightfield_pieces` (each within ``tolerance_mm`` of it, except patches of two
+    grid steps or less, taken whole: the outline is kept to two grid steps). What the jaw sees
+    is kept; an undercut behind the first hit, which no finger moving along the closing axis
+    reaches, is filled. At most ``max_pieces``: the tolerance grows by a quarter per try (at most
+    7 tries) until they fit.
+
+    Args:
+        mesh_g: the part in the gripper frame, mm.
+        jaw: ``JAWS["left"]`` (-1: the slab ``x < x_cut_mm``, seen from -x) or ``JAWS["right"]``
+            (+1: ``x > x_cut_mm``, seen from +x).
+        x_cut_mm: the cut plane, gripper frame, mm.
+        yz_bounds: (2, 2) ``[[y_lo, z_lo], [y_hi, z_hi]]`` of the slab, mm.
+        tolerance_mm: the pieces' tolerance, mm.
+        max_pieces: cap on the number of pieces (``None``: none).
+
+    Returns:
+        (pieces, gripper frame, mm; the tolerance reached, mm).
+    """
+    from gafd.fingertip import cast_part
+
+    lo, hi = np.asarray(yz_bounds, dtype=float)
+    ext = np.maximum(hi - lo, 1e-6)
+    res = max(PART_GRID_MM, float(ext.max()) / (PART_GRID_NODES - 1))
+    n = np.maximum(np.ceil(ext / res).astype(int) + 1, 2)
+    inset = 1e-3 * res  # rays exactly on the outline may miss it
+    y = np.linspace(lo[0] + inset, hi[0] - inset, n[0])
+    z = np.linspace(lo[1] + inset, hi[1] - inset, n[1])
+    u_hit = cast_part(mesh_g, int(jaw), y, z).u_hit  # u = -jaw x
+    u_cut = -float(jaw) * float(x_cut_mm)
+    valid = np.isfinite(u_hit) & (u_hit < u_cut)
+    h = np.where(valid, -u_hit, -u_cut)  # the height h = -u rises toward the jaw, from h = -u_cut
+    if not valid.any():
+        return [], float(tolerance_mm)
+    tol = float(tolerance_mm)
+    for _ in range(8):
+        got = grid_heightfield_pieces(h, y, z, -u_cut, tol, cell_hull=True, min_patch_mm=2.0 * res)
+        got = [P for P in got if float(P[:, 0].max()) > -u_cut + 1e-6]  # not the empty columns
+        if max_pieces is None or len(got) <= max_pieces:
+            break
+        tol *= 1.25
+    s = float(jaw)  # gripper x = -jaw u = jaw h
+    return [np.column_stack([s * P[:, 0], P[:, 1], P[:, 2]]) for P in got], tol
 
 
 def _build_part(
@@ -432,12 +502,14 @@ def _build_part(
 ) -> ConvexPieces:
     t0 = time.perf_counter()
     whole = dataclasses.replace(fine, max_pieces=None if fine.max_pieces is None else 2 * fine.max_pieces)
-    if x_left_mm >= x_right_mm or is_convex(mesh, fine.convex_rtol, fine.tolerance_for(mesh)):
+    if is_convex(mesh, fine.convex_rtol, fine.tolerance_for(mesh)):
         return collision_geometry(mesh, whole, use_cache=use_cache, cache=cache)
     if fine.prism and prism_pieces(mesh) is not None:  # exact; collision_geometry memoises it
         return collision_geometry(mesh, whole, use_cache=use_cache, cache=cache)
     from gafd.body import manifold_to_trimesh, trimesh_to_manifold
 
+    if x_left_mm >= x_right_mm:  # the fingers' reach overlaps: each jaw sees its half
+        x_left_mm = x_right_mm = 0.5 * (x_left_mm + x_right_mm)
     mesh_g = mesh.copy()
     mesh_g.apply_transform(np.linalg.inv(T))  # gripper frame: the cuts are x planes
     m = trimesh_to_manifold(mesh_g)
@@ -445,16 +517,16 @@ def _build_part(
     right, middle = upper.split_by_plane((1.0, 0.0, 0.0), float(x_right_mm))
     pieces: list[np.ndarray] = []
     counts: dict[str, int] = {}
-    # the outer slabs rise away from the middle: the left one toward -x, the right one toward +x
-    for name, reg, sign, base in (("left", left, float(JAWS["left"]), x_left_mm), ("middle", middle, 0.0, 0.0),
-                                  ("right", right, float(JAWS["right"]), x_right_mm)):
+    for name, reg, jaw, cut in (("left", left, JAWS["left"], x_left_mm), ("middle", middle, 0, 0.0),
+                                ("right", right, JAWS["right"], x_right_mm)):
         if reg.is_empty():
             continue
         region = manifold_to_trimesh(reg)
-        if name == "middle":
-            got = collision_geometry(region, coarse, use_cache=use_cache, cache=cache).pieces
+        if name == "middle":  # no finger reaches it: its hull stays between the planes
+            got = convex_pieces_of_hull(region)
         else:
-            got, _, _ = _contact_region(cache, region, sign, base, fine, fine.tolerance_for, use_cache)
+            b = np.asarray(region.bounds)[:, 1:]
+            got, _ = jaw_view_pieces(mesh_g, jaw, cut, b, PART_TOLERANCE_MM, max_pieces=fine.max_pieces)
         counts[name] = len(got)
         pieces.extend(np.asarray(p, dtype=float) @ T[:3, :3].T + T[:3, 3] for p in got)
     return ConvexPieces(pieces, "split", _NAN, time.perf_counter() - t0, False, "", None, counts)
