@@ -272,6 +272,104 @@ def test_construction_fingers_hold_the_ball_where_flat_fingers_lose_it(cavity_se
     assert not flat.success
 
 
+def _ray_entry(pieces: list[np.ndarray], jaw: int, Y: np.ndarray, Z: np.ndarray) -> np.ndarray:
+    """Jaw-local depth ``u = -jaw x`` where rays along +u at (Y, Z) first enter the union of
+    convex pieces (``inf`` where they miss)."""
+    from scipy.spatial import ConvexHull
+
+    d = np.array([-float(jaw), 0.0, 0.0])
+    O = np.column_stack([np.full(Y.size, -jaw * 1e4), Y.ravel(), Z.ravel()])
+    best = np.full(Y.size, np.inf)
+    for p in pieces:
+        eq = ConvexHull(p).equations
+        nd = eq[:, :3] @ d
+        no = O @ eq[:, :3].T + eq[:, 3]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = -no / nd
+        enter = np.where(nd < 0, t, -np.inf).max(axis=1)
+        leave = np.where(nd > 0, t, np.inf).min(axis=1)
+        ok = (enter <= leave) & ~np.any((np.abs(nd) < 1e-12) & (no > 0), axis=1)
+        best = np.where(ok, np.minimum(best, -jaw * (O[:, 0] + enter * d[0])), best)
+    return best.reshape(Y.shape)
+
+
+def _contact_deviation(mesh_g: trimesh.Trimesh, jaw: int, max_pieces: int = 24):
+    """(pieces, tolerance reached, deviation (mm) of the pieces from the mesh at probe rays (a
+    95 x 95 grid offset from the pieces' own) where the jaw sees the slab 8 mm deep at that jaw,
+    1 mm or more inside the outline, CPU seconds of the build). Deviation > 0: the pieces stand
+    proud of the mesh, by this distance to it; < 0: sunk into it, along the closing axis."""
+    from scipy.ndimage import binary_erosion
+
+    from gafd.fingertip import cast_part
+    from gafd.sim.geometry import jaw_view_pieces
+
+    xc = (mesh_g.bounds[0, 0] + 8.0) if jaw < 0 else (mesh_g.bounds[1, 0] - 8.0)
+    b = np.asarray(mesh_g.bounds)[:, 1:]
+    t0 = time.process_time()
+    pieces, tol = jaw_view_pieces(mesh_g, jaw, xc, b, max_pieces=max_pieces)
+    cpu = time.process_time() - t0
+    y = np.linspace(b[0, 0], b[1, 0], 97)[1:-1]
+    z = np.linspace(b[0, 1], b[1, 1], 97)[1:-1]
+    Y, Z = np.meshgrid(y, z, indexing="ij")
+    u_mesh = cast_part(mesh_g, jaw, y, z).u_hit
+    seen = np.isfinite(u_mesh) & (u_mesh < -jaw * xc - 0.5)
+    k = int(np.ceil(1.0 / min(y[1] - y[0], z[1] - z[0])))
+    core = binary_erosion(seen, structure=np.ones((2 * k + 1, 2 * k + 1)))
+    assert core.sum() > 50
+    u_p = _ray_entry(pieces, jaw, Y, Z)[core]
+    dev = u_mesh[core] - u_p  # along the closing axis
+    # where the pieces stand proud, their distance to the mesh (the tolerance is a distance)
+    proud = np.nonzero(dev > 1e-6)[0]
+    proud = proud[::max(1, len(proud) // 2000)]  # at most ~2000 distance queries
+    sunk = dev[dev <= 1e-6]
+    pts = np.column_stack([-jaw * u_p[proud], Y[core][proud], Z[core][proud]])
+    dist = trimesh.proximity.closest_point(mesh_g, pts)[1] if len(proud) else np.zeros(0)
+    return pieces, tol, np.concatenate([sunk, dist]), cpu
+
+
+def test_part_jaw_view_pieces_follow_the_surface_the_fingers_touch():
+    """A non-convex part (a block with a spherical dimple facing each jaw and a notch): the
+    pieces where the fingers reach follow the mesh within the stated tolerance (0.2 mm, not
+    raised here), and hollowing the dimple out of the pieces' reach is seen (the control: the
+    part's hull stands 2 mm proud of it)."""
+    box = trimesh.creation.box((40.0, 30.0, 30.0))
+    dimples = [trimesh.creation.icosphere(4, 10.0).apply_translation((s * 28.0, 0.0, 0.0)) for s in (-1, 1)]
+    notch = trimesh.creation.box((10.0, 40.0, 6.0)).apply_translation((0.0, 0.0, 15.0))
+    part = box.difference(trimesh.boolean.union(dimples + [notch], engine="manifold"), engine="manifold")
+    assert part.is_volume
+    for jaw in (-1, 1):
+        pieces, tol, dev, cpu = _contact_deviation(part, jaw, max_pieces=None)
+        assert tol == pytest.approx(0.2)
+        assert dev.max() <= tol + 1e-6 and dev.min() >= -0.1, (dev.max(), dev.min())
+        hull_dev = _ray_entry([np.asarray(part.convex_hull.vertices)], jaw, *np.meshgrid([0.0], [0.0], indexing="ij"))
+        u_mesh = cast_part_u = -jaw * (jaw * 18.0)  # the dimple's bottom: 10 - (28 - 20) = 2 mm deep
+        assert u_mesh - hull_dev[0, 0] == pytest.approx(2.0, abs=0.05)  # the hull loses the dimple
+        assert cpu < 5.0
+
+
+@pytest.mark.parametrize("name", ["ycb_tomato_soup_can.obj", "pb_fr12_h103.stl", "gripperz_rotorcap.stl"])
+def test_real_part_jaw_view_within_its_tolerance(name):
+    """Real parts (../shared): the part's collision surface where each jaw reaches lies within
+    the tolerance the piece cap allowed (<= 1.2 mm from 0.2 mm) of the mesh, never sunk into it
+    by more than 0.15 mm (grid interpolation), and is built in bounded time (cold, CPU)."""
+    import csv
+
+    from conftest import workpiece
+
+    from gafd.workpiece import load_mesh
+
+    path = workpiece(name)
+    rows = {r["file"]: r for r in csv.DictReader(open(path.parent / "MANIFEST.tsv"), delimiter="\t")}
+    mesh = load_mesh(path, rows[name]["unit_in_file"], allow_multiple_bodies=True)
+    mesh.apply_translation(-mesh.bounds.mean(axis=0))
+    for jaw in (-1, 1):
+        pieces, tol, dev, cpu = _contact_deviation(mesh, jaw)
+        assert len(pieces) <= 64 and tol <= 1.2
+        assert dev.max() <= tol + 1e-6, (jaw, dev.max(), tol)
+        assert dev.min() >= -0.15, (jaw, dev.min())
+        assert cpu < 5.0, cpu
+
+
 def test_merge_pieces_caps_the_count():
     cubes = []
     for i in range(6):

@@ -658,7 +658,7 @@ def grid_heightfield_pieces(
             far = env - q[idx, 0] > tol
             if rch is not None and np.any(far):
                 # beside a cliff: a column within the tolerance's reach rises to the hull
-                far[far] = rch[idx][far] < env[far] - tol
+                far[far] = rch[idx][far] < env[far] - 1e-9
             if np.any(far):
                 return None
         return pts[keep][hull.vertices]
