@@ -5,7 +5,10 @@ the design cache for the others' timings) it records the reward and its terms. `
 
 * ``policies[name]``: ``mean_reward``, ``ci95`` (bootstrap of the mean, 2000 resamples),
   ``success_rate``, ``collision_free_rate``, ``mean_epsilon_final``, ``designs_evaluated`` (mean
-  per task), ``seconds_per_task``, ``n_tasks``;
+  per task), ``seconds_per_task``, ``seconds_split_per_task`` (what the env spent on the designs
+  it built afresh: ``build_s`` design builds, ``sim_geometry_s`` / ``sim_compile_s`` /
+  ``sim_trial_s`` the MuJoCo pick's collision geometry, compile and trials, ``designs_built``),
+  ``n_tasks``;
 * ``tasks[i]``: index, name, parts, ``rewards`` (every policy's), the oracle's exactness;
 * ``gap``: on the tasks the oracle searched exhaustively, baseline / ppo / oracle means and the
   fraction of the baseline-to-oracle gap the PPO closes.
@@ -48,8 +51,13 @@ def bootstrap_ci(x, seed: int = 0, n: int = 2000) -> list[float]:
     return [float(np.percentile(m, 2.5)), float(np.percentile(m, 97.5))]
 
 
+#: the env's time totals (``MultiFunctionFingerEnv.timing_totals``) reported per episode
+TIMING_KEYS = ("build_s", "sim_geometry_s", "sim_compile_s", "sim_trial_s", "designs_built")
+
+
 def _episode(env, policy, index: int, save: str | None = None) -> dict[str, Any]:
     t0 = time.perf_counter()
+    before = dict(getattr(env.unwrapped, "timing_totals", {}))
     opts: dict[str, Any] = {"task_index": index}
     if save is not None:
         opts["save_design"] = save
@@ -77,7 +85,13 @@ def _episode(env, policy, index: int, save: str | None = None) -> dict[str, Any]
         "decisions": {"grasp_ranks": choice, "left": left, "right": right},
         "parts": {n: dict(p) for n, p in parts.items()}, "reasons": list(info.get("reasons", [])),
         "seconds": time.perf_counter() - t0, "saved_design": info.get("saved_design"),
+        "seconds_split": _timing_diff(before, getattr(env.unwrapped, "timing_totals", {})),
     }
+
+
+def _timing_diff(before: dict, after: dict) -> dict[str, float]:
+    """What an episode added to the env's time totals: design builds, pick geometry, compile, trials (s)."""
+    return {k: float(after.get(k, 0.0)) - float(before.get(k, 0.0)) for k in TIMING_KEYS}
 
 
 def _run_task(env, pols: dict, names: list[str], i: int) -> tuple[dict[str, Any], dict[str, dict]]:
@@ -387,6 +401,7 @@ def _policy_summary(n: str, es: list[dict], seed: int) -> dict[str, Any]:
         "designs_evaluated": float(np.mean([e["designs_evaluated"] for e in es])),
         "designs_evaluated_total": int(sum(e["designs_evaluated"] for e in es)),
         "seconds_per_task": float(np.mean([e["seconds"] for e in es])),
+        "seconds_split_per_task": {k: float(np.mean([e.get("seconds_split", {}).get(k, 0.0) for e in es])) for k in TIMING_KEYS},
         "n_tasks": len(es),
     }
     if n == "oracle":
@@ -605,6 +620,12 @@ def _markdown(res: dict, names: list[str]) -> str:
         p = s[n]
         lines.append(f"| {n} | {_fmt(p['mean_reward'])} | [{_fmt(p['ci95'][0])}, {_fmt(p['ci95'][1])}] | {_fmt(p['collision_free_rate'])} | "
                      f"{p['mean_epsilon_final']:.4f} | {_fmt(p['success_rate'])} | {_fmt(p['built_rate'])} | {p['designs_evaluated']:.1f} | {p['seconds_per_task']:.2f} |")
+    lines += ["", "Time per task, s (designs built afresh; the pick split into collision geometry, MJCF compile and the trials):", "",
+              "| policy | designs built | design build | pick geometry | compile | trials |", "|---|---|---|---|---|---|"]
+    for n in names:
+        t = s[n].get("seconds_split_per_task", {})
+        lines.append(f"| {n} | {t.get('designs_built', 0.0):.1f} | {t.get('build_s', 0.0):.2f} | {t.get('sim_geometry_s', 0.0):.2f} | "
+                     f"{t.get('sim_compile_s', 0.0):.2f} | {t.get('sim_trial_s', 0.0):.2f} |")
     g = res.get("gap") or {}
     if g:
         lines += ["", "## Baseline to oracle gap", ""]

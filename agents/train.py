@@ -4,7 +4,8 @@ The run writes, under ``out_dir/<timestamp>/``: TensorBoard logs (``tb/``), one 
 worker (``monitor/``), the periodic evaluation on the validation pool (``eval/evaluations.npz``
 and ``eval/best_model.zip``), checkpoints (``checkpoints/``), the final policy ``ppo_gafd.pt``
 (the safe format of :mod:`agents.checkpoint`: tensors and JSON) with its metadata
-``ppo_gafd.json`` (config, seeds, library versions, wall time, steps) and ``learning_curve.csv``
+``ppo_gafd.json`` (config, seeds, library versions, wall time, steps, ``workers_time_split_s``: the
+workers' design builds, pick geometry, compile and trials, s) and ``learning_curve.csv``
 (what ``gafd compare`` plots). ``ppo_gafd_sb3.zip`` is the whole final model in
 stable-baselines3's format (optimizer state included) for resuming training; it and the other
 SB3 zips of the run (``eval/best_model.zip``, ``checkpoints/``) are pickles, read by GAFD's
@@ -327,11 +328,16 @@ def train(config: str | Path | None = None, *, out_dir: str | Path | None = None
 
     save_policy(model.policy, run / "ppo_gafd.pt", env=env_d)
     model.save(str(run / "ppo_gafd_sb3.zip"))  # for resuming only: a pickle (see the module docstring)
+    # where the workers' time went (designs they built: build, pick geometry, compile, trials)
+    totals: dict[str, float] = {}
+    for t in venv.env_method("get_wrapper_attr", "timing_totals"):
+        for k, v in t.items():
+            totals[k] = totals.get(k, 0.0) + float(v)
     venv.close()
     write_run_files(
         run, model, cfg, cfg_path, env=env_d, stopped_by_wall_clock=prog.stopped_by_time,
         learn_wall_s=learn_s, total_wall_s=time.perf_counter() - t_start,
-        pick_in_reward_from_step=prog.pick_from_step,
+        pick_in_reward_from_step=prog.pick_from_step, workers_time_split_s=totals,
     )
     print(f"trained {model.num_timesteps} steps in {learn_s / 60:.1f} min; wrote {run}", file=sys.stderr)
     return run

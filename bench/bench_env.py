@@ -1,6 +1,6 @@
 """Benchmark of ``gafd/MultiFunctionFinger-v0``: decision steps/s, episode times, cold reset.
 
-Run: ``python bench/bench_env.py [--episodes 200] [--sim] [--json out.json]``. Threads are pinned to
+Run: ``python bench/bench_env.py [--episodes 200] [--sim [--baseline]] [--json out.json]``. Threads are pinned to
 one (``OMP_NUM_THREADS=1``, ``torch.set_num_threads(1)`` where torch is loaded) so the figures
 are those of one core, as when the env shares a 2-core machine with a learner.
 
@@ -11,8 +11,10 @@ Figures (all wall-clock, this process):
 * ``episode_ms``: a whole 2-part case-study episode (reset + 4 steps) with every cache warm
   (stage 1-2, candidate features and the built design), simulation off; ``episode_build_ms``:
   the same with the design built afresh (build_design + clash check: the design cache cleared);
-* ``episode_sim_ms``: with the MuJoCo pick (``--sim``; needs ``gafd.pipeline.simulate_design``),
-  design cache cleared, so build + pick;
+* ``episode_sim_ms``: with the MuJoCo pick (``--sim``), each design built afresh (design cache
+  and the fingers' construction pieces forgotten), the parts' collision geometry cached; split
+  into the design build and the pick (geometry + compile + trials); ``--baseline`` adds the old
+  path (finger meshes decomposed, cold) in the same run and the ratio;
 * ``reset_cold_s``: reset on a procedural task never seen (stage 1-2 and candidate features);
 * ``pair_shares_ms_per_pair``: the pairwise merge shares behind ``action_features`` (case study
   1, every two candidates of the two parts, both orders), per ordered candidate pair, against
@@ -74,12 +76,71 @@ def bench_steps(env, n: int = 20000) -> float:
     return count / t_steps
 
 
+def bench_sim_episodes(n: int, baseline: bool) -> dict[str, float]:
+    """2-part case-study episodes with the MuJoCo pick, each design built afresh (the env's design
+    cache and the fingers' construction pieces forgotten), the parts' collision geometry cached
+    (two warm-up episodes): wall time and the env's split of it (design build, pick = finger
+    and part geometry + compile + trials). With ``baseline``: the same with the finger meshes
+    decomposed as before (``gafd.pipeline.finger_pieces`` disabled; their memo and disk entries
+    are cold: a temporary cache folder)."""
+    import tempfile
+
+    os.environ["GAFD_CACHE"] = tempfile.mkdtemp(prefix="gafd-bench-env-")
+    from envs.multifunction_finger import MultiFunctionFingerEnv
+    from gafd.sim.geometry import default_geometry_cache
+
+    memo = default_geometry_cache().memo
+
+    def forget_fingers() -> None:
+        for k in memo.keys():
+            if str(k).startswith("construction-"):
+                memo.pop(k)
+
+    out: dict[str, float] = {}
+    sim = MultiFunctionFingerEnv("case_studies", simulate=True)
+    for i in range(2):  # the parts' geometry (and every stage-1 cache) warm
+        _episode(sim, {"task_index": i})
+    times, build, pick = [], [], []
+    for i in range(n):
+        sim.cache.designs.clear()
+        forget_fingers()
+        t = time.perf_counter()
+        _, _, info = _episode(sim, {"task_index": i % 2})
+        times.append(time.perf_counter() - t)
+        build.append(sim.last_timing.get("build_s", float("nan")))
+        pick.append(sim.last_timing.get("sim_s", float("nan")))
+    out["episode_sim_ms_median"] = 1000 * statistics.median(times)
+    out["episode_sim_ms_max"] = 1000 * max(times)
+    out["episode_sim_build_ms_median"] = 1000 * statistics.median(build)
+    out["episode_sim_pick_ms_median"] = 1000 * statistics.median(pick)
+    if baseline:
+        import gafd.pipeline as pipeline
+
+        keep = pipeline.finger_pieces
+        pipeline.finger_pieces = lambda finger: None  # the finger meshes are decomposed
+        try:
+            times = []
+            for i in range(2):
+                sim.cache.designs.clear()
+                t = time.perf_counter()
+                _episode(sim, {"task_index": i % 2})
+                times.append(time.perf_counter() - t)
+        finally:
+            pipeline.finger_pieces = keep
+        out["episode_sim_old_finger_geometry_ms_median"] = 1000 * statistics.median(times)
+        out["episode_sim_old_over_new"] = out["episode_sim_old_finger_geometry_ms_median"] / out["episode_sim_ms_median"]
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--cold", type=int, default=3, help="procedural cold resets to time")
     ap.add_argument("--sim", action="store_true", help="also time episodes with the MuJoCo pick")
+    ap.add_argument("--sim-episodes", type=int, default=6, help="episodes with the pick to time")
+    ap.add_argument("--baseline", action="store_true",
+                    help="with --sim: also time the old finger geometry (the finger meshes decomposed, cold)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     _pin_threads()
@@ -122,14 +183,7 @@ def main(argv=None) -> int:
     out["random_episode_ms_median (design cache fills)"] = 1000 * statistics.median(times)
 
     if args.sim:
-        sim = MultiFunctionFingerEnv("case_studies", simulate=True)
-        times = []
-        for i in range(2):
-            sim.cache.designs.clear()
-            t = time.perf_counter()
-            _, _, info = _episode(sim, {"task_index": i % 2})
-            times.append(time.perf_counter() - t)
-        out["episode_sim_ms_median"] = 1000 * statistics.median(times)
+        out.update(bench_sim_episodes(args.sim_episodes, args.baseline))
 
     proc = MultiFunctionFingerEnv("procedural:train")
     times, parts = [], []

@@ -9,7 +9,12 @@ in-memory, and the trial wall time (median), simulated time and real-time factor
 ``--coacd``: CoACD's pieces, error and time per threshold on a 14 x 20 x 30 mm block with a 2 mm
 deep spherical cavity (the figures :mod:`gafd.sim.decomposition` quotes without their times).
 
-    python bench/bench_sim.py [--trials 5] [--sdf] [--no-case-studies] [--coacd]
+    python bench/bench_sim.py [--trials 5] [--sdf] [--no-case-studies] [--coacd] [--parts]
+
+Per case-study design it also times the fingers' collision pieces from their construction
+(:func:`gafd.sim.geometry.construction_pieces`) against the old decomposition of the finger
+meshes (:func:`gafd.sim.geometry.finger_geometry`, cold) in the same process; ``--parts`` times
+the part collision geometry cold on every dev part and reports the worst.
 
 Runs on one core (MuJoCo steps single-threaded); the cache goes to a temporary folder.
 """
@@ -53,6 +58,8 @@ def main() -> None:
     ap.add_argument("--sdf", action="store_true", help="also time collision='sdf' (slow)")
     ap.add_argument("--no-case-studies", action="store_true", help="only the ball fixture")
     ap.add_argument("--coacd", action="store_true", help="also time CoACD per threshold on a cavity block")
+    ap.add_argument("--parts", action="store_true",
+                    help="part collision geometry cold on every dev part (../shared/data/workpieces)")
     args = ap.parse_args()
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -117,6 +124,8 @@ def main() -> None:
             coacd_thresholds()
         if not args.no_case_studies:
             case_studies(args.trials)
+        if args.parts:
+            dev_parts()
 
 
 def coacd_thresholds() -> None:
@@ -137,6 +146,67 @@ def coacd_thresholds() -> None:
         print(f"  {label}: threshold {g.threshold:.3g}, {g.n_pieces} pieces, {time.perf_counter() - t0:.2f} s")
 
 
+def finger_construction_vs_decomposition(design) -> None:
+    """Per finger of ``design``: its collision pieces from the construction (body boxes + fingertip
+    height field, a fresh memo: a new design) against the old path in the same process
+    (:func:`gafd.sim.geometry.finger_geometry` on the finger mesh, memo and disk cold)."""
+    from gafd.pick_setup import finger_pieces
+    from gafd.pipeline import pick_setup
+    from gafd.sim.geometry import GeometryCache, construction_pieces, finger_geometry
+    from gafd.body import body_boxes
+
+    setup = pick_setup(design, next(iter(design.parts)))
+    tot_new = tot_cpu = tot_old = 0.0
+    for side, f in design.fingers.items():
+        c = getattr(setup, f"collision_{side}")
+        t0, c0 = time.perf_counter(), time.process_time()
+        new = construction_pieces(body_boxes(f.params, f.fingertip), f.fingertip, cache=GeometryCache())
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        t0 = time.perf_counter()
+        old = finger_geometry(c.mesh, c.jaw, c.contact_x_mm, c.top_z_mm, cache=GeometryCache(), use_cache=False)
+        t_old = time.perf_counter() - t0
+        tot_new, tot_cpu, tot_old = tot_new + wall, tot_cpu + cpu, tot_old + t_old
+        print(f"  finger {side:<5} construction {new.n_pieces} pieces {new.regions}: {wall * 1e3:.1f} ms "
+              f"(cpu {cpu * 1e3:.1f} ms); old split decomposition {old.n_pieces} pieces {old.regions}: "
+              f"{t_old:.2f} s")
+    assert finger_pieces(design.fingers["left"]) is not None
+    print(f"  finger geometry per new design: construction {tot_new * 1e3:.1f} ms (cpu {tot_cpu * 1e3:.1f} ms) "
+          f"vs decomposition {tot_old:.2f} s: {tot_old / max(tot_new, 1e-9):.0f}x")
+
+
+def dev_parts() -> None:
+    """Part collision geometry, cold (a fresh memo, no disk cache), for every dev part: method,
+    pieces per slab and time, the grasp frame at the part's box centre, the fingers' reach 8 mm
+    deep at each side; the worst reported."""
+    import csv
+
+    from gafd.sim.geometry import GeometryCache, part_geometry
+    from gafd.workpiece import load_mesh
+
+    folder = Path(__file__).resolve().parents[2] / "shared" / "data" / "workpieces"
+    if not (folder / "MANIFEST.tsv").is_file():
+        print(f"\ndev parts: {folder} not found, skipped")
+        return
+    print("\ndev parts: part collision geometry cold (jaw view where the fingers reach, hull between)")
+    worst = (0.0, "")
+    with open(folder / "MANIFEST.tsv") as fh:
+        rows = list(csv.DictReader(fh, delimiter="\t"))
+    for r in rows:
+        mesh = load_mesh(folder / r["file"], r["unit_in_file"], allow_multiple_bodies=True)
+        mesh.apply_translation([0.0, 0.0, -mesh.bounds[0, 2]])
+        c = mesh.bounds.mean(axis=0)
+        T = np.eye(4)
+        T[:3, 3] = c
+        xl, xr = mesh.bounds[0, 0] - c[0] + 8.0, mesh.bounds[1, 0] - c[0] - 8.0
+        t0, c0 = time.perf_counter(), time.process_time()
+        g = part_geometry(mesh, T, xl, xr, cache=GeometryCache(), use_cache=False)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        worst = max(worst, (wall, r["file"]))
+        print(f"  {r['file']:<26} {len(mesh.faces):>6} faces: {g.method:<6} {g.n_pieces:>3} pieces "
+              f"{g.regions}; {wall:.2f} s (cpu {cpu:.2f} s)")
+    print(f"  worst: {worst[1]} {worst[0]:.2f} s")
+
+
 def case_studies(trials: int) -> None:
     """Trial time, real-time factor and geometry build cold/warm for the case-study parts."""
     from gafd.design_config import load_design_config
@@ -149,6 +219,7 @@ def case_studies(trials: int) -> None:
         t0 = time.perf_counter()
         design = run_design(load_design_config(cs))
         print(f"{cs}: design {time.perf_counter() - t0:.2f} s, feasible {design.feasible}")
+        finger_construction_vs_decomposition(design)
         for name in design.parts:
             setup = pick_setup(design, name)
             t0 = time.perf_counter()

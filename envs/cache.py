@@ -52,6 +52,9 @@ class Outcome:
     build_s: float
     sim_s: float = 0.0
     extra: dict = field(default_factory=dict)
+    #: the picks' time split, s: ``sim_geometry_s`` (collision geometry), ``sim_compile_s`` (MJCF
+    #: compile), ``sim_trial_s`` (the simulated trials); empty when not simulated
+    sim_split_s: dict = field(default_factory=dict)
 
 
 class EnvCache:

@@ -288,6 +288,10 @@ class MultiFunctionFingerEnv(gym.Env):
             for key, shape in self.observation_shapes.items()
         })
         self.action_space = spaces.Discrete(self.n_actions)
+        #: wall time summed over the designs this env built (not those from its cache), s:
+        #: ``build_s``, ``sim_s`` and its split (``sim_geometry_s``, ``sim_compile_s``,
+        #: ``sim_trial_s``), and ``designs_built``
+        self.timing_totals: dict[str, float] = {}
         self._task: LoadedTask | None = None
         self._reset_state()
 
@@ -610,6 +614,8 @@ class MultiFunctionFingerEnv(gym.Env):
         cached = out is not None
         if out is None:
             out = build_outcome(t, choice, left, right, clash=self.clash, simulate=simulate_design if self.simulate else None)
+            for k, v in {"build_s": out.build_s, "sim_s": out.sim_s, "designs_built": 1.0, **out.sim_split_s}.items():
+                self.timing_totals[k] = self.timing_totals.get(k, 0.0) + float(v)
             self.cache.designs.put(key, dataclasses.replace(out, design=None))
             if out.design is not None:
                 self.cache.full_designs.put(key, out.design)
@@ -642,7 +648,8 @@ class MultiFunctionFingerEnv(gym.Env):
         if self._save_dir is not None:
             self._saved = str(self._export(self.design, self._save_dir))
             info["saved_design"] = self._saved
-        self.last_timing.update({"final_s": time.perf_counter() - t0, "build_s": out.build_s, "sim_s": out.sim_s, "cached": float(cached)})
+        self.last_timing.update({"final_s": time.perf_counter() - t0, "build_s": out.build_s, "sim_s": out.sim_s, "cached": float(cached),
+                                 **out.sim_split_s})
         return self._obs(), reward, True, False, info
 
     def _export(self, design: Design, out_dir: Path) -> Path:

@@ -15,7 +15,7 @@ from gafd.pipeline import Design, build_design
 
 from envs.cache import LoadedTask, Outcome
 
-__all__ = ["build_outcome", "clean_info"]
+__all__ = ["build_outcome", "clean_info", "sim_split"]
 
 #: wall-clock figures dropped from infos (they differ run to run; infos must be deterministic)
 _TIMING_KEYS = frozenset({"timing_s", "time_s", "wall_time_s", "build_time_s", "wall_s"})
@@ -72,7 +72,7 @@ def build_outcome(
             cf.append(float(pd.clash.collision_free))
         per_part[n] = d
     n = max(len(t.features.names), 1)
-    sim_out, sim_s, success = None, 0.0, 0.0
+    sim_out, sim_s, success, split = None, 0.0, 0.0, {}
     simulated = False
     if simulate is not None and built:
         ts = time.perf_counter()
@@ -84,6 +84,7 @@ def build_outcome(
                 warnings.warn(f"{t.cfg.name}: the MuJoCo pick of {name!r} could not be simulated ({e}); counted as not picked", stacklevel=2)
                 sims[name] = {"success": False, "error": str(e)}
         sim_s = time.perf_counter() - ts
+        split = sim_split(sims)
         design.sim = sims
         sim_out = {}
         for name, res in dict(sims).items():
@@ -102,5 +103,21 @@ def build_outcome(
         epsilon_score=float(sum(eps_scores) / n) if built else 0.0,
         collision_free_rate=float(sum(cf) / n) if built else 0.0,
         success_rate=float(success), simulated=simulated, per_part=clean_info(per_part),
-        report=clean_info(report), sim=sim_out, build_s=build_s, sim_s=sim_s,
+        report=clean_info(report), sim=sim_out, build_s=build_s, sim_s=sim_s, sim_split_s=split,
     )
+
+
+def sim_split(sims: Mapping[str, Any]) -> dict[str, float]:
+    """The picks' time split, s, summed over parts (``gafd.sim.pick_report`` dicts): collision
+    geometry (``geometry.build_time_s``), MJCF compile (``geometry.compile_time_s``) and the
+    simulated trial (``wall_time_s``)."""
+    out = {"sim_geometry_s": 0.0, "sim_compile_s": 0.0, "sim_trial_s": 0.0}
+    for res in sims.values():
+        if not isinstance(res, Mapping):
+            continue
+        g = res.get("geometry")
+        if isinstance(g, Mapping):
+            out["sim_geometry_s"] += float(g.get("build_time_s", 0.0))
+            out["sim_compile_s"] += float(g.get("compile_time_s", 0.0))
+        out["sim_trial_s"] += float(res.get("wall_time_s", 0.0))
+    return out

@@ -6,7 +6,7 @@ env:
   k: 4                 # grasp slots per part: 4^n grasp choices x (n!)^2 orders (oracle: 64 designs for 2 parts)
   max_parts: 3
   distinct_mm: 6.0
-  simulate: true       # MuJoCo pick of every part in the reward (~2-3 s per 2-3 part episode, cold)
+  simulate: true       # MuJoCo pick of every part in the reward (fingers' collision geometry from their construction)
   clash: true
   reward: null         # null: configs/env/reward.yaml
 design_cache_size: 8192  # per worker; a cached design keeps only its reward figures (~7 kB), the last 8 built keep their meshes
@@ -14,7 +14,7 @@ n_envs: 8            # more workers than cores: the costly last step of one epis
 shard_tasks: true    # worker i gets tasks i, i+8, ... (each task's grasp stage runs in one process)
 total_timesteps: 200000
 max_wall_minutes: 55     # training stops here even if total_timesteps is not reached (<= 60 min in all)
-pick_after_minutes: 22   # designs scored without the MuJoCo pick for the first 22 min (~8x faster), then with it
+pick_after_minutes: 0    # the pick is in the reward from the first step
 eval_freq_steps: 3072    # total steps between evaluations on val_tasks
 eval_episodes: 12
 checkpoint_freq_steps: 4096

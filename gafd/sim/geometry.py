@@ -430,6 +430,13 @@ def part_geometry(
         cache, key, lambda: _build_part(cache, mesh, T, x_left_mm, x_right_mm, fine, coarse, use_cache), use_cache)
 
 
+def _tolerance_step(n: int, cap: int) -> float:
+    """Factor to raise a height field's tolerance by when it gave ``n > cap`` pieces: the pieces
+    of a curved surface cover about ``sqrt(8 R tol)`` each, so their number goes as ``1 / tol``
+    (at least 1.25, at most 2 per try)."""
+    return float(np.clip(n / max(cap, 1), 1.25, 2.0))
+
+
 #: the part's collision pieces where a finger reaches: their tolerance (mm) and grid (mm, at most
 #: :data:`PART_GRID_NODES` nodes a side), see :func:`jaw_view_pieces`
 PART_TOLERANCE_MM = 0.2
@@ -455,8 +462,8 @@ def jaw_view_pieces(
     :func:`grid_heightfield_pieces` (each within ``tolerance_mm`` of it, except patches of two
     grid steps or less, taken whole: the outline is kept to two grid steps). What the jaw sees
     is kept; an undercut behind the first hit, which no finger moving along the closing axis
-    reaches, is filled. At most ``max_pieces``: the tolerance grows by a quarter per try (at most
-    7 tries) until they fit.
+    reaches, is filled. At most ``max_pieces``: the tolerance grows with the excess (x1.25 to x2
+    per try, at most 7 tries) until they fit.
 
     Args:
         mesh_g: the part in the gripper frame, mm.
@@ -491,7 +498,7 @@ def jaw_view_pieces(
         got = [P for P in got if float(P[:, 0].max()) > -u_cut + 1e-6]  # not the empty columns
         if max_pieces is None or len(got) <= max_pieces:
             break
-        tol *= 1.25
+        tol *= _tolerance_step(len(got), max_pieces)
     s = float(jaw)  # gripper x = -jaw u = jaw h
     return [np.column_stack([s * P[:, 0], P[:, 1], P[:, 2]]) for P in got], tol
 
@@ -563,8 +570,8 @@ def construction_pieces(
             ``y``, ``z``, ``surface``, ``u_base``).
         tolerance_mm: how far a fingertip piece may lie above the surface, mm.
         max_pieces: most fingertip pieces (the fine decomposition's cap,
-            :attr:`DecompositionSettings.max_pieces`); above it the tolerance is raised by a
-            quarter, up to 7 times (0.3 mm -> at most 1.4 mm), so the pick's cost stays bounded
+            :attr:`DecompositionSettings.max_pieces`); above it the tolerance is raised by the
+            excess (x1.25 to x2 per try, at most 7 tries), so the pick's cost stays bounded
             (``None``: no cap).
         cache: the memo to use (default :func:`default_geometry_cache`).
 
@@ -593,12 +600,12 @@ def construction_pieces(
     corner = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
     body = [b[corner, [0, 1, 2]] for b in B]
     tol = float(tolerance_mm)
-    for _ in range(8):  # at most max_pieces: the tolerance grows by 1/4 per try (bounded work)
+    for _ in range(8):  # at most max_pieces: the tolerance grows with the excess (bounded work)
         tip = grid_heightfield_pieces(surface, y, z, float(fingertip.u_base), tol, cell_hull=True,
                                      min_patch_mm=MIN_PATCH_MM)
         if max_pieces is None or len(tip) <= max_pieces:
             break
-        tol *= 1.25
+        tol *= _tolerance_step(len(tip), max_pieces)
     s = -float(fingertip.jaw)  # gripper x = -jaw * u
     tip = [np.column_stack([s * P[:, 0], P[:, 1], P[:, 2]]) for P in tip]
     pieces = body + tip

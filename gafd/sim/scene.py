@@ -142,7 +142,8 @@ class SceneGeometry:
         left, right: convex pieces of the fingers (gripper frame); for ``collision == "sdf"``
             these are unused and the full meshes are collided as SDFs.
         collision: ``"coacd"``, ``"sdf"`` or ``"hull"``.
-        build_time_s: wall time of building all of it (decomposition, or cache reads), s.
+        build_time_s: wall time of building all of it (decomposition, or cache reads; with the
+            fingers' construction pieces made with the setup), s.
         cache_hits: how many of the decomposed meshes came from the cache.
     """
 
@@ -214,7 +215,10 @@ def build_geometry(setup: PickSetup, protocol: PickProtocol | None = None, *,
         left = ConvexPieces(convex_pieces_of_hull(setup.finger_left), "hull", float("nan"), 0.0, False, "")
         right = ConvexPieces(convex_pieces_of_hull(setup.finger_right), "hull", float("nan"), 0.0, False, "")
     hits = sum(int(g.cache_hit) for g in (part, left, right))
-    return SceneGeometry(part, left, right, protocol.collision, time.perf_counter() - t0, hits)
+    # fingers' construction pieces are built with the setup (gafd.pick_setup): their time counts here
+    made = sum(c.pieces.build_time_s for c in (setup.collision_left, setup.collision_right)
+               if protocol.collision == "coacd" and c is not None and c.pieces is not None)
+    return SceneGeometry(part, left, right, protocol.collision, time.perf_counter() - t0 + made, hits)
 
 
 @dataclass
