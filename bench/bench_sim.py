@@ -167,11 +167,11 @@ def finger_construction_vs_decomposition(design) -> None:
         t_old = time.perf_counter() - t0
         tot_new, tot_cpu, tot_old = tot_new + wall, tot_cpu + cpu, tot_old + t_old
         print(f"  finger {side:<5} construction {new.n_pieces} pieces {new.regions}: {wall * 1e3:.1f} ms "
-              f"(cpu {cpu * 1e3:.1f} ms); old split decomposition {old.n_pieces} pieces {old.regions}: "
+              f"(cpu {cpu * 1e3:.1f} ms); mesh path (finger_geometry, as for a design folder) {old.n_pieces} pieces {old.regions}: "
               f"{t_old:.2f} s")
     assert finger_pieces(design.fingers["left"]) is not None
     print(f"  finger geometry per new design: construction {tot_new * 1e3:.1f} ms (cpu {tot_cpu * 1e3:.1f} ms) "
-          f"vs decomposition {tot_old:.2f} s: {tot_old / max(tot_new, 1e-9):.0f}x")
+          f"vs the mesh path {tot_old:.2f} s: {tot_old / max(tot_new, 1e-9):.0f}x")
 
 
 def dev_parts() -> None:

@@ -37,3 +37,31 @@ def test_training_config_has_the_pick_in_the_reward_from_the_first_step():
 
     cfg, _ = load_train_config()
     assert cfg.env.simulate and cfg.pick_after_minutes == 0
+
+
+@pytest.mark.slow
+def test_case_study_pick_same_with_construction_and_mesh_geometry():
+    """Case study 1: the pick with the fingers' pieces from their construction (the in-memory
+    path) and with the finger meshes' pieces (the path of a design folder read back, ``gafd
+    validate``) agree: same success, slip within 0.5 mm, holding force within 10 %."""
+    import dataclasses
+
+    from gafd.design_config import load_design_config
+    from gafd.pipeline import pick_setup, run_design
+    from gafd.sim import build_scene, run_pick
+
+    design = run_design(load_design_config("case_study_1"))
+    for name in design.parts:
+        s = pick_setup(design, name)
+        assert s.collision_left.pieces is not None
+        mesh_path = dataclasses.replace(
+            s, collision_left=dataclasses.replace(s.collision_left, pieces=None),
+            collision_right=dataclasses.replace(s.collision_right, pieces=None))
+        a = run_pick(build_scene(s))
+        sa = build_scene(mesh_path)
+        sa_geo = sa.geometry
+        b = run_pick(sa)
+        assert sa_geo.left.method == "split"  # the control: really the other geometry
+        assert a.success and b.success, (name, a.failure, b.failure)
+        assert abs(a.slip_mm - b.slip_mm) <= 0.5, (name, a.slip_mm, b.slip_mm)
+        assert abs(a.holding_force_N - b.holding_force_N) <= 0.1 * b.holding_force_N, (name, a.holding_force_N, b.holding_force_N)

@@ -334,12 +334,14 @@ def finger_geometry(
 ) -> ConvexPieces:
     """Collision pieces of a finger: its contact region finely, the rest coarsely.
 
-    The finger is cut by :func:`split_finger`. Each connected component of the ``front`` region
-    becomes its hull if convex, else its :func:`heightfield_pieces` (tolerance
-    ``fine.tolerance_mm``; a fingertip is a height field over the cut plane), else a CoACD
-    decomposition with ``fine``; the front is then capped at ``fine.max_pieces``
-    (:func:`merge_pieces`). ``back`` and ``top`` go through :func:`collision_geometry` with
-    ``coarse`` (default 1.5 mm, at most 8 pieces each). Everything is cached (memo + disk).
+    For a finger known only as a mesh (a design folder read back); a designed finger's pieces come
+    from its construction instead (:func:`construction_pieces`). The finger is cut by
+    :func:`split_finger`. The ``front`` region (what a part can reach) becomes its hull if
+    convex, else what the part sees of it (:func:`jaw_view_pieces` from the part's side:
+    ray-cast grid height field, :data:`FINGERTIP_TOLERANCE_MM`, at most ``fine.max_pieces``);
+    ``back`` and ``top`` their hulls (they stay behind / above what any part reaches, so they
+    never fill a cavity). No decomposition search runs. Everything is cached (memo + disk).
+    ``coarse`` is kept in the cache key for compatibility.
 
     Returns:
         :class:`ConvexPieces` with ``method == "split"``, ``regions`` = pieces per region,
@@ -351,7 +353,8 @@ def finger_geometry(
     key = composite_key("finger", mesh, {
         "jaw": int(jaw), "contact_x_mm": float(contact_x_mm),
         "top_z_mm": None if top_z_mm is None else float(top_z_mm),
-        "fine": settings_dict(fine), "coarse": settings_dict(coarse)})
+        "fine": settings_dict(fine), "coarse": settings_dict(coarse),
+        "jaw_view": [FINGERTIP_TOLERANCE_MM, PART_GRID_MM, PART_GRID_NODES]})
     return _composite_cached(
         cache, key, lambda: _build_finger(cache, mesh, jaw, contact_x_mm, top_z_mm, fine, coarse, use_cache), use_cache)
 
@@ -364,28 +367,22 @@ def _build_finger(
     regions = split_finger(mesh, jaw, contact_x_mm, top_z_mm)
     pieces: list[np.ndarray] = []
     counts: dict[str, int] = {}
-    keys: list[str] = []
-    hits: list[bool] = []
-    axis_sign = -1.0 if jaw == JAWS["right"] else 1.0  # the front rises toward the part
     for name in ("front", "back", "top"):
         if name not in regions:
             continue
-        if name == "front":
-            got, k, h = _contact_region(cache, regions[name], axis_sign, contact_x_mm, fine,
-                                        lambda _comp: fine.tolerance_mm, use_cache)
-            keys.extend(k)
-            hits.extend(h)
-        else:
-            g = collision_geometry(regions[name], coarse, use_cache=use_cache, cache=cache)
-            got = g.pieces
-            keys.append(g.key)
-            hits.append(g.cache_hit)
+        reg = regions[name]
+        if name == "front" and not is_convex(reg, fine.convex_rtol, fine.tolerance_mm):
+            # what the part sees of the finger: rays from the part's side (the opposite jaw's view)
+            b = np.asarray(reg.bounds)[:, 1:]
+            got, _ = jaw_view_pieces(reg, -int(jaw), contact_x_mm, b, FINGERTIP_TOLERANCE_MM,
+                                     max_pieces=fine.max_pieces)
+        else:  # convex, or behind / above what any part reaches: its hull stays in its half-space
+            got = convex_pieces_of_hull(reg)
         pieces.extend(got)
         counts[name] = len(got)
     if not pieces:
         raise WorkpieceError("finger_geometry: the finger is empty after the split; check the mesh and the planes.")
-    key = hashlib.sha256("|".join(keys).encode()).hexdigest()
-    return ConvexPieces(pieces, "split", _NAN, time.perf_counter() - t0, bool(hits) and all(hits), key, None, counts)
+    return ConvexPieces(pieces, "split", _NAN, time.perf_counter() - t0, False, "", None, counts)
 
 
 def part_geometry(
@@ -462,8 +459,8 @@ def jaw_view_pieces(
     :func:`grid_heightfield_pieces` (each within ``tolerance_mm`` of it, except patches of two
     grid steps or less, taken whole: the outline is kept to two grid steps). What the jaw sees
     is kept; an undercut behind the first hit, which no finger moving along the closing axis
-    reaches, is filled. At most ``max_pieces``: the tolerance grows with the excess (x1.25 to x2
-    per try, at most 7 tries) until they fit.
+    reaches, is filled. At most ``max_pieces``: the tolerance grows by a quarter per try (at most
+    7 tries, 4.8x in all) until they fit.
 
     Args:
         mesh_g: the part in the gripper frame, mm.
@@ -498,7 +495,7 @@ def jaw_view_pieces(
         got = [P for P in got if float(P[:, 0].max()) > -u_cut + 1e-6]  # not the empty columns
         if max_pieces is None or len(got) <= max_pieces:
             break
-        tol *= _tolerance_step(len(got), max_pieces)
+        tol *= 1.25
     s = float(jaw)  # gripper x = -jaw u = jaw h
     return [np.column_stack([s * P[:, 0], P[:, 1], P[:, 2]]) for P in got], tol
 
