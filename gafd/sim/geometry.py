@@ -2,21 +2,24 @@
 
 MuJoCo collides a mesh geom as its convex hull, so a finger with a conformal cavity loaded as one
 mesh loses its cavity (the part would rest on the hull, ~cavity depth higher). This module turns a
-mesh into a list of convex pieces that MuJoCo can collide exactly as pieces. The choice:
+body into a list of convex pieces that MuJoCo can collide exactly as pieces. No decomposition
+search runs on the per-design path; the choice:
 
-* a whole mesh (:func:`collision_geometry`): convex (:func:`~gafd.sim.pieces.is_convex`) -> its
-  hull, one piece; an extrusion -> its exact :func:`~gafd.sim.pieces.prism_pieces`; anything
-  else -> CoACD (:mod:`gafd.sim.coacd_runner`), written to the disk cache (:mod:`gafd.sim.diskcache`);
-* a designed finger (:func:`finger_geometry`): cut by two planes
-  (:func:`~gafd.sim.pieces.split_finger`); each component of the ``front`` region (what a part
-  can reach) -> hull if convex, else a height field
-  (:func:`~gafd.sim.pieces.heightfield_pieces`, 0.4 mm), else CoACD finely; ``back`` and ``top``
-  -> :func:`collision_geometry` coarsely (1.5 mm, <= 8 pieces; their hulls cannot leave their
-  half-spaces, so they never fill a cavity);
-* a part (:func:`part_geometry`): convex -> hull, extrusion -> prism; else cut by planes beside
-  the fingers, the outer slabs as the finger's front (height field or CoACD, finely), the middle
-  slab coarsely;
-* every decomposition is capped at ``max_pieces`` (:func:`~gafd.sim.pieces.merge_pieces`).
+* a designed finger (:func:`construction_pieces`): its construction, the body's boxes
+  (:func:`gafd.body.body_boxes`) and its fingertip's height field cut into prisms
+  (:func:`~gafd.sim.pieces.grid_heightfield_pieces`, 0.3 mm, at most 48 pieces: the tolerance
+  is raised until they fit); milliseconds, memoised by content;
+* a finger known only as a mesh (:func:`finger_geometry`, a design folder read back): cut by two
+  planes (:func:`~gafd.sim.pieces.split_finger`); the ``front`` region (what a part can reach) as
+  the part sees it (:func:`jaw_view_pieces`), ``back`` and ``top`` their hulls (they cannot
+  leave their half-spaces, so they never fill a cavity);
+* a part (:func:`part_geometry`): convex -> hull, extrusion -> exact prism; else cut by planes
+  beside the fingers, each outer slab as its jaw sees it (:func:`jaw_view_pieces`: a ray-cast
+  grid height field, 0.2 mm, at most 24 pieces a side), the middle slab its hull;
+* a whole mesh (:func:`collision_geometry`, e.g. a :class:`~gafd.sim.PickSetup` without
+  collision recipes): convex -> hull; extrusion -> prism; anything else -> CoACD
+  (:mod:`gafd.sim.coacd_runner`), written to the disk cache (:mod:`gafd.sim.diskcache`), capped
+  at ``max_pieces`` (:func:`~gafd.sim.pieces.merge_pieces`).
 
 Results are memoised in memory by content hash in a :class:`GeometryCache` (a bounded
 :class:`~gafd.cache.LRUCache`, with the disk cache and the CoACD runner it uses) and, for CoACD,
@@ -47,7 +50,6 @@ from gafd.sim.diskcache import (
     cache_dir,
     cache_key,
     composite_key,
-    heightfield_key,
     read_entry,
     settings_dict,
 )
@@ -236,58 +238,6 @@ def _whole_cached(cache: GeometryCache, key: str, threshold: float, t0: float) -
         cache.memo.put(key, ("coacd", loaded, {}))
         return ConvexPieces(_copies(loaded), "coacd", threshold, time.perf_counter() - t0, True, key, path)
     return None
-
-
-def _heightfield_cached(
-    cache: GeometryCache, mesh: trimesh.Trimesh, axis_sign: float, base: float, tolerance_mm: float, use_cache: bool
-) -> tuple[list[np.ndarray] | None, bool, str]:
-    """:func:`~gafd.sim.pieces.heightfield_pieces` through the memo and the disk: (pieces, hit, key)."""
-    key = heightfield_key(mesh, axis_sign, base, tolerance_mm)
-    if use_cache:
-        memo = cache.memo.get(key)
-        if memo is not None:
-            return (_copies(memo[1]) if memo[1] is not None else None), True, key
-        entry = cache.disk.read(key)
-        if entry is not None and isinstance(entry[1].get("heightfield"), bool):
-            loaded = entry[0]
-            cache.memo.put(key, ("heightfield", loaded or None, {}))
-            return (_copies(loaded) or None), True, key
-    pieces = heightfield_pieces(mesh, axis_sign, base, tolerance_mm)
-    if use_cache:
-        # an empty file records "not a height field"
-        cache.disk.write(key, pieces or [], {"heightfield": pieces is not None})
-        cache.memo.put(key, ("heightfield", _copies(pieces) if pieces is not None else None, {}))
-    return pieces, False, key
-
-
-def _contact_region(cache: GeometryCache, region: trimesh.Trimesh, axis_sign: float, base: float,
-                    settings: DecompositionSettings, tolerance: Callable[[trimesh.Trimesh], float],
-                    use_cache: bool) -> tuple[list[np.ndarray], list[str], list[bool]]:
-    """A region a body touches, finely: per component hull, else height field, else CoACD.
-
-    Returns:
-        (pieces capped at ``settings.max_pieces``, cache keys used, their hit flags).
-    """
-    got: list[np.ndarray] = []
-    keys: list[str] = []
-    hits: list[bool] = []
-    for comp in region.split(only_watertight=False):
-        tol = tolerance(comp)
-        if is_convex(comp, settings.convex_rtol, tol):
-            got.extend(convex_pieces_of_hull(comp))
-            continue
-        hf, hit, key = _heightfield_cached(cache, comp, axis_sign, base, tol, use_cache)
-        if hf is not None:
-            got.extend(hf)
-        else:
-            g = collision_geometry(comp, settings, use_cache=use_cache, cache=cache)
-            got.extend(g.pieces)
-            key, hit = g.key, g.cache_hit
-        keys.append(key)
-        hits.append(hit)
-    if settings.max_pieces is not None:
-        got = merge_pieces(got, settings.max_pieces)
-    return got, keys, hits
 
 
 def _composite_cached(
