@@ -6,8 +6,9 @@ The builders here are exact or bounded by a tolerance and need no cache:
 
 * :func:`is_convex` / :func:`convex_pieces_of_hull`: a convex mesh is one piece, its hull;
 * :func:`prism_pieces`: the exact decomposition of an extrusion (gear, rack, bracket);
-* :func:`heightfield_pieces`: a solid that is a height field over a plane (a fingertip cut
-  behind its deepest imprint), within a tolerance;
+* :func:`heightfield_pieces`: a solid mesh that is a height field over a plane, within a tolerance;
+* :func:`grid_heightfield_pieces`: a height field given on a grid (a fingertip, or a part as a
+  jaw sees it), within a tolerance, with no search and no mesh;
 * :func:`merge_pieces`: caps the number of pieces of any decomposition;
 * :func:`split_finger`: cuts a finger into its contact region and the rest.
 
@@ -556,22 +557,29 @@ def grid_heightfield_pieces(
 
     ``s`` is the piecewise-linear surface through the nodes ``surface[i, j]`` at ``(y[i], z[j])``
     (each cell cut along its ``(i, j)-(i+1, j+1)`` diagonal, as :meth:`gafd.fingertip.Fingertip.to_mesh`
-    does). The node rectangle is split in half along its longer side, recursively, until a plane
-    over the rectangle fitted by least squares and raised onto the highest node lies at most
-    ``tolerance_mm`` above the surface (the plane minus ``s`` is linear on each triangle, so its
-    largest value over the rectangle is at a node: the test is exact, not sampled). Each accepted
-    rectangle is one prism (base rectangle at ``h = base``, top on the plane; a flat rectangle is a
-    box); a single cell that still fails becomes its two exact triangular prisms. The pieces tile
-    the footprint, contain the solid and lie at most ``tolerance_mm`` above it (measured along h,
-    which bounds the distance).
+    does). A node rectangle becomes one piece, the convex hull of its nodes and its base corners
+    (a box when it is flat within the tolerance), when that hull lies within ``tolerance_mm`` of
+    the solid at every node: its height above the node, or, beside a cliff, a column within
+    ``tolerance_mm`` sideways that rises to the hull's height (a distance bound; only when the
+    tolerance is at least the grid step). Otherwise it is cut along the grid line whose two
+    halves are fitted best by a plane each (least squares from summed-area tables: cliffs and
+    creases are cut along), recursively. A rectangle no larger than ``min_patch_mm`` on both
+    sides is taken whole; a single cell that still fails is its hull (``cell_hull``) or its two
+    exact triangular prisms. The pieces tile the footprint and contain the solid; the tolerance
+    is checked at the nodes (between nodes a hull can rise above the surface where the surface
+    bends within a cell). A spherical cavity of radius R needs patches of about
+    ``sqrt(8 R tolerance)``; the case-study fingertips (57 x 37-47 nodes, 0.4 mm) take 7-90
+    pieces at 0.3 mm in 5-40 ms.
 
     Args:
         surface: (ny, nz) heights ``h`` of the nodes, mm (>= ``base`` where valid).
         y: (ny,) increasing node y, mm; z: (nz,) increasing node z, mm.
         base: the base plane's height, mm.
-        tolerance_mm: largest allowed height of a piece above the surface, mm (> 0).
+        tolerance_mm: largest allowed distance of a piece from the solid, mm (> 0).
         valid: optional (ny, nz) bool, the nodes where the solid exists; a cell with an invalid
             corner is left out, except its triangles whose three corners are valid.
+        cell_hull: a single cell that fails the tolerance is one piece (its hull), not two.
+        min_patch_mm: rectangles at most this large (mm, both sides) are taken whole.
 
     Returns:
         List of (V_i, 3) vertex arrays in (h, y, z), mm.
