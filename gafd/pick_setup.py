@@ -29,11 +29,14 @@ def finger_pieces(finger) -> ConvexPieces | None:
     """A designed :class:`gafd.body.Finger`'s collision pieces from its construction (design
     position, gripper frame, mm): its body boxes and its fingertip's height-field prisms
     (:func:`gafd.sim.geometry.construction_pieces`; memoised by content); ``None`` for a finger
-    without its fingertip (its mesh is then decomposed)."""
-    from gafd.body import body_boxes
+    without its fingertip or of another kind than :func:`gafd.body.build_finger` makes (its mesh
+    is then decomposed)."""
+    from gafd.body import Finger, body_boxes
     from gafd.sim.geometry import construction_pieces
 
-    if finger.fingertip is None:
+    # only a finger built by gafd.body.build_finger is the union of body_boxes and its fingertip;
+    # any other kind (a subclass with another body) is decomposed from its mesh
+    if type(finger) is not Finger or finger.fingertip is None:
         return None
     return construction_pieces(body_boxes(finger.params, finger.fingertip), finger.fingertip)
 
