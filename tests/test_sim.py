@@ -177,6 +177,199 @@ def test_cavity_kept_by_split_heightfield_geometry(cavity_setup):
         simulate_pick(dataclasses.replace(setup, collision_left=FingerCollision(left, -1, 5.0, cx, tz)))
 
 
+def _cavity_fingertip(jaw: int, res: float = 0.5):
+    """The left (jaw -1) or right (+1) cavity finger of :func:`_cavity_fingers` as a
+    :class:`~gafd.fingertip.Fingertip` height field: ``u = -jaw x`` from the block's back
+    (u = -32 mm) to the block's face (u = -18 mm) or the ball, whichever is nearer."""
+    from gafd.fingertip import Fingertip
+
+    y = np.linspace(-10.0, 10.0, int(round(20.0 / res)) + 1)
+    z = np.linspace(-15.0, 15.0, int(round(30.0 / res)) + 1)
+    Y, Z = np.meshgrid(y, z, indexing="ij")
+    ball = -np.sqrt(np.maximum(R_BALL**2 - Y**2 - Z**2, 0.0))  # the ball's surface seen from the jaw
+    surface = np.minimum(-18.0, np.where(Y**2 + Z**2 < R_BALL**2, ball, np.inf))
+    c = (len(y) // 2, len(z) // 2)
+    return Fingertip(jaw=jaw, y=y, z=z, surface=surface, u_front=-18.0, u_base=-32.0, res_mm=res,
+                     center_index=c, u_contact=-20.0)
+
+
+def _inside_any(pieces: list[np.ndarray], pts: np.ndarray, eps: float = 1e-6) -> np.ndarray:
+    """(n,) bool: points inside (or on) at least one convex piece."""
+    from scipy.spatial import ConvexHull
+
+    inside = np.zeros(len(pts), dtype=bool)
+    for p in pieces:
+        eq = ConvexHull(p).equations
+        inside |= np.all(pts @ eq[:, :3].T + eq[:, 3] <= eps, axis=1)
+    return inside
+
+
+def test_grid_heightfield_flat_is_one_box():
+    from gafd.sim.pieces import grid_heightfield_pieces
+
+    y, z = np.linspace(0.0, 10.0, 21), np.linspace(-3.0, 3.0, 13)
+    pieces = grid_heightfield_pieces(np.full((21, 13), 4.0), y, z, 1.0, 0.2)
+    assert len(pieces) == 1
+    hull = trimesh.Trimesh(vertices=pieces[0]).convex_hull
+    assert hull.volume == pytest.approx(10.0 * 6.0 * 3.0)
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.floats(0.5, 3.0), st.floats(-0.3, 0.3), st.floats(-3.0, 3.0), st.floats(-2.0, 2.0),
+       st.floats(0.05, 0.3))
+def test_grid_heightfield_pieces_cover_the_solid_within_the_tolerance(depth, tilt, cy, cz, tol):
+    """The pieces contain every surface node (nothing of the solid is lost) and no point of
+    them lies more than ``tol`` above the surface (a point ``tol + 0.02`` mm above a node is in
+    no piece): a bowl (a cavity: not convex) on a tilted plane, grid 0.5 mm."""
+    from gafd.sim.pieces import grid_heightfield_pieces
+
+    y, z = np.linspace(-6.0, 6.0, 25), np.linspace(-4.0, 4.0, 17)
+    Y, Z = np.meshgrid(y, z, indexing="ij")
+    S = 10.0 + tilt * Y - depth * np.exp(-((Y - cy) ** 2 + (Z - cz) ** 2) / 8.0)
+    pieces = grid_heightfield_pieces(S, y, z, 0.0, tol)
+    assert 1 < len(pieces) < S.size
+    top = np.column_stack([S.ravel(), Y.ravel(), Z.ravel()])
+    assert _inside_any(pieces, top - np.array([1e-6, 0.0, 0.0])).all()
+    assert not _inside_any(pieces, top + np.array([tol + 0.02, 0.0, 0.0])).any()
+    assert _inside_any(pieces, np.column_stack([np.full(S.size, 0.01), Y.ravel(), Z.ravel()])).all()
+
+
+def test_construction_pieces_keep_the_cavity():
+    """A fingertip's construction pieces (no decomposition): the ball rests in the cavity as on
+    the exact mesh (centre at z = 32 mm), not on the hull (34 mm); built in milliseconds."""
+    from gafd.sim.geometry import construction_pieces
+
+    tip = _cavity_fingertip(-1)
+    t0 = time.process_time()
+    g = construction_pieces([], tip, cache=GeometryCache())
+    cpu = time.process_time() - t0
+    assert g.method == "construction" and 1 < g.regions["front"] <= 48 and g.regions["back"] == 0
+    assert abs(_rest_height(g.pieces) - 32.0) < 0.5
+    assert abs(_rest_height([np.concatenate(g.pieces)]) - 34.0) < 0.5  # their hull: the control
+    assert cpu < 0.5, cpu  # ~10 ms; generous for a loaded CI
+    again = construction_pieces([], tip, cache=GeometryCache())
+    assert all(np.array_equal(a, b) for a, b in zip(g.pieces, again.pieces))  # deterministic
+
+
+def test_construction_fingers_hold_the_ball_where_flat_fingers_lose_it(cavity_setup, flat_setup):
+    """The negative control with the fingers' collision pieces from their construction: in the
+    weak regime the cavity holds what the flat fingers drop in the shakes."""
+    from gafd.sim.geometry import construction_pieces
+
+    cache = GeometryCache()
+    coll = {}
+    for side, jaw in (("left", -1), ("right", 1)):
+        mesh = getattr(cavity_setup, f"finger_{side}")
+        cx, tz = contact_zone(jaw, [cavity_setup.part_mesh.bounds - np.array([0.0, 0.0, R_BALL])])
+        coll[f"collision_{side}"] = FingerCollision(mesh, jaw, 0.0, cx, tz,
+                                                    pieces=construction_pieces([], _cavity_fingertip(jaw), cache=cache))
+    setup = dataclasses.replace(cavity_setup, **coll, **WEAK)
+    scene = build_scene(setup)
+    assert scene.geometry.left.method == "construction" and scene.geometry.right.method == "construction"
+    cav = run_pick(scene)
+    flat = simulate_pick(dataclasses.replace(flat_setup, **WEAK))
+    assert cav.success, cav.phases
+    assert not flat.success
+
+
+def _ray_entry(pieces: list[np.ndarray], jaw: int, Y: np.ndarray, Z: np.ndarray) -> np.ndarray:
+    """Jaw-local depth ``u = -jaw x`` where rays along +u at (Y, Z) first enter the union of
+    convex pieces (``inf`` where they miss)."""
+    from scipy.spatial import ConvexHull
+
+    d = np.array([-float(jaw), 0.0, 0.0])
+    O = np.column_stack([np.full(Y.size, -jaw * 1e4), Y.ravel(), Z.ravel()])
+    best = np.full(Y.size, np.inf)
+    for p in pieces:
+        eq = ConvexHull(p).equations
+        nd = eq[:, :3] @ d
+        no = O @ eq[:, :3].T + eq[:, 3]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = -no / nd
+        enter = np.where(nd < 0, t, -np.inf).max(axis=1)
+        leave = np.where(nd > 0, t, np.inf).min(axis=1)
+        ok = (enter <= leave) & ~np.any((np.abs(nd) < 1e-12) & (no > 0), axis=1)
+        best = np.where(ok, np.minimum(best, -jaw * (O[:, 0] + enter * d[0])), best)
+    return best.reshape(Y.shape)
+
+
+def _contact_deviation(mesh_g: trimesh.Trimesh, jaw: int, max_pieces: int = 24):
+    """(pieces, tolerance reached, deviation (mm) of the pieces from the mesh at probe rays (a
+    95 x 95 grid offset from the pieces' own) where the jaw sees the slab 8 mm deep at that jaw,
+    1 mm or more inside the outline, CPU seconds of the build). Deviation > 0: the pieces stand
+    proud of the mesh, by this distance to it; < 0: sunk into it, along the closing axis."""
+    from scipy.ndimage import binary_erosion
+
+    from gafd.fingertip import cast_part
+    from gafd.sim.geometry import jaw_view_pieces
+
+    xc = (mesh_g.bounds[0, 0] + 8.0) if jaw < 0 else (mesh_g.bounds[1, 0] - 8.0)
+    b = np.asarray(mesh_g.bounds)[:, 1:]
+    t0 = time.process_time()
+    pieces, tol = jaw_view_pieces(mesh_g, jaw, xc, b, max_pieces=max_pieces)
+    cpu = time.process_time() - t0
+    y = np.linspace(b[0, 0], b[1, 0], 97)[1:-1]
+    z = np.linspace(b[0, 1], b[1, 1], 97)[1:-1]
+    Y, Z = np.meshgrid(y, z, indexing="ij")
+    u_mesh = cast_part(mesh_g, jaw, y, z).u_hit
+    seen = np.isfinite(u_mesh) & (u_mesh < -jaw * xc - 0.5)
+    k = int(np.ceil(1.0 / min(y[1] - y[0], z[1] - z[0])))
+    core = binary_erosion(seen, structure=np.ones((2 * k + 1, 2 * k + 1)))
+    assert core.sum() > 50
+    u_p = _ray_entry(pieces, jaw, Y, Z)[core]
+    dev = u_mesh[core] - u_p  # along the closing axis
+    # where the pieces stand proud, their distance to the mesh (the tolerance is a distance)
+    proud = np.nonzero(dev > 1e-6)[0]
+    proud = proud[::max(1, len(proud) // 2000)]  # at most ~2000 distance queries
+    sunk = dev[dev <= 1e-6]
+    pts = np.column_stack([-jaw * u_p[proud], Y[core][proud], Z[core][proud]])
+    dist = trimesh.proximity.closest_point(mesh_g, pts)[1] if len(proud) else np.zeros(0)
+    return pieces, tol, np.concatenate([sunk, dist]), cpu
+
+
+def test_part_jaw_view_pieces_follow_the_surface_the_fingers_touch():
+    """A non-convex part (a block with a spherical dimple facing each jaw and a notch): the
+    pieces where the fingers reach follow the mesh within the stated tolerance (0.2 mm, not
+    raised here), and hollowing the dimple out of the pieces' reach is seen (the control: the
+    part's hull stands 2 mm proud of it)."""
+    box = trimesh.creation.box((40.0, 30.0, 30.0))
+    dimples = [trimesh.creation.icosphere(4, 10.0).apply_translation((s * 28.0, 0.0, 0.0)) for s in (-1, 1)]
+    notch = trimesh.creation.box((10.0, 40.0, 6.0)).apply_translation((0.0, 0.0, 15.0))
+    part = box.difference(trimesh.boolean.union(dimples + [notch], engine="manifold"), engine="manifold")
+    assert part.is_volume
+    for jaw in (-1, 1):
+        pieces, tol, dev, cpu = _contact_deviation(part, jaw, max_pieces=None)
+        assert tol == pytest.approx(0.2)
+        assert dev.max() <= tol + 1e-6 and dev.min() >= -0.1, (dev.max(), dev.min())
+        hull_dev = _ray_entry([np.asarray(part.convex_hull.vertices)], jaw, *np.meshgrid([0.0], [0.0], indexing="ij"))
+        u_mesh = cast_part_u = -jaw * (jaw * 18.0)  # the dimple's bottom: 10 - (28 - 20) = 2 mm deep
+        assert u_mesh - hull_dev[0, 0] == pytest.approx(2.0, abs=0.05)  # the hull loses the dimple
+        assert cpu < 5.0
+
+
+@pytest.mark.parametrize("name", ["ycb_tomato_soup_can.obj", "pb_fr12_h103.stl", "gripperz_rotorcap.stl"])
+def test_real_part_jaw_view_within_its_tolerance(name):
+    """Real parts (../shared): the part's collision surface where each jaw reaches lies within
+    the tolerance the piece cap allowed (<= 1.2 mm from 0.2 mm) of the mesh, never sunk into it
+    by more than 0.15 mm (grid interpolation), and is built in bounded time (cold, CPU)."""
+    import csv
+
+    from conftest import workpiece
+
+    from gafd.workpiece import load_mesh
+
+    path = workpiece(name)
+    rows = {r["file"]: r for r in csv.DictReader(open(path.parent / "MANIFEST.tsv"), delimiter="\t")}
+    mesh = load_mesh(path, rows[name]["unit_in_file"], allow_multiple_bodies=True)
+    mesh.apply_translation(-mesh.bounds.mean(axis=0))
+    for jaw in (-1, 1):
+        pieces, tol, dev, cpu = _contact_deviation(mesh, jaw)
+        assert len(pieces) <= 64 and tol <= 1.2
+        assert dev.max() <= tol + 1e-6, (jaw, dev.max(), tol)
+        assert dev.min() >= -0.15, (jaw, dev.min())
+        assert cpu < 5.0, cpu
+
+
 def test_merge_pieces_caps_the_count():
     cubes = []
     for i in range(6):

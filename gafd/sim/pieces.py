@@ -6,8 +6,9 @@ The builders here are exact or bounded by a tolerance and need no cache:
 
 * :func:`is_convex` / :func:`convex_pieces_of_hull`: a convex mesh is one piece, its hull;
 * :func:`prism_pieces`: the exact decomposition of an extrusion (gear, rack, bracket);
-* :func:`heightfield_pieces`: a solid that is a height field over a plane (a fingertip cut
-  behind its deepest imprint), within a tolerance;
+* :func:`heightfield_pieces`: a solid mesh that is a height field over a plane, within a tolerance;
+* :func:`grid_heightfield_pieces`: a height field given on a grid (a fingertip, or a part as a
+  jaw sees it), within a tolerance, with no search and no mesh;
 * :func:`merge_pieces`: caps the number of pieces of any decomposition;
 * :func:`split_finger`: cuts a finger into its contact region and the rest.
 
@@ -23,6 +24,7 @@ from gafd.grasp_set import JAWS
 
 __all__ = [
     "convex_pieces_of_hull",
+    "grid_heightfield_pieces",
     "heightfield_pieces",
     "is_convex",
     "merge_pieces",
@@ -538,3 +540,272 @@ def split_finger(
     return out
 
 
+
+
+def grid_heightfield_pieces(
+    surface: np.ndarray,
+    y: np.ndarray,
+    z: np.ndarray,
+    base: float,
+    tolerance_mm: float,
+    *,
+    valid: np.ndarray | None = None,
+    cell_hull: bool = False,
+    min_patch_mm: float = 0.0,
+) -> list[np.ndarray]:
+    """Convex pieces of a gridded height field ``{(h, y, z): base <= h <= s(y, z)}`` (no search).
+
+    ``s`` is the piecewise-linear surface through the nodes ``surface[i, j]`` at ``(y[i], z[j])``
+    (each cell cut along its ``(i, j)-(i+1, j+1)`` diagonal, as :meth:`gafd.fingertip.Fingertip.to_mesh`
+    does). A node rectangle becomes one piece, the convex hull of its nodes and its base corners
+    (a box when it is flat within the tolerance), when that hull lies within ``tolerance_mm`` of
+    the solid at every node: its height above the node, or, beside a cliff, a column within
+    ``tolerance_mm`` sideways that rises to the hull's height (a distance bound; only when the
+    tolerance is at least the grid step). Otherwise it is cut along the grid line whose two
+    halves are fitted best by a plane each (least squares from summed-area tables: cliffs and
+    creases are cut along), recursively. A rectangle no larger than ``min_patch_mm`` on both
+    sides is taken whole; a single cell that still fails is its hull (``cell_hull``) or its two
+    exact triangular prisms. The pieces tile the footprint and contain the solid; the tolerance
+    is checked at the nodes (between nodes a hull can rise above the surface where the surface
+    bends within a cell). A spherical cavity of radius R needs patches of about
+    ``sqrt(8 R tolerance)``; the case-study fingertips (57 x 37-47 nodes, 0.4 mm) take 7-90
+    pieces at 0.3 mm in 5-40 ms.
+
+    Args:
+        surface: (ny, nz) heights ``h`` of the nodes, mm (>= ``base`` where valid).
+        y: (ny,) increasing node y, mm; z: (nz,) increasing node z, mm.
+        base: the base plane's height, mm.
+        tolerance_mm: largest allowed distance of a piece from the solid, mm (> 0).
+        valid: optional (ny, nz) bool, the nodes where the solid exists; a cell with an invalid
+            corner is left out, except its triangles whose three corners are valid.
+        cell_hull: a single cell that fails the tolerance is one piece (its hull), not two.
+        min_patch_mm: rectangles at most this large (mm, both sides) are taken whole.
+
+    Returns:
+        List of (V_i, 3) vertex arrays in (h, y, z), mm.
+    """
+    S = np.asarray(surface, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    z = np.asarray(z, dtype=np.float64)
+    ny, nz = S.shape
+    ok = np.ones(S.shape, dtype=bool) if valid is None else np.asarray(valid, dtype=bool) & np.isfinite(S)
+    # prefix counts of invalid nodes (a rectangle is usable only when it has none)
+    bad = np.zeros((ny + 1, nz + 1), dtype=np.int64)
+    bad[1:, 1:] = np.cumsum(np.cumsum(~ok, axis=0), axis=1)
+    Y, Z = np.meshgrid(y, z, indexing="ij")
+    Sf = np.where(ok, S, base)
+    pieces: list[np.ndarray] = []
+    tol = float(tolerance_mm)
+    sums = _PlaneSums(Sf, Y, Z)
+
+    # the highest column within ``tolerance_mm`` of each node (sideways): a piece point above a
+    # node is within the tolerance of the solid when such a column reaches its height
+    reach = None
+    if len(y) > 1 and len(z) > 1:
+        k = int(np.floor(tol / max(float(np.min(np.diff(y))), float(np.min(np.diff(z))), 1e-12) + 1e-9))
+        if k >= 1:
+            from scipy.ndimage import maximum_filter
+
+            dy, dz = np.meshgrid(np.arange(-k, k + 1) * float(np.min(np.diff(y))),
+                                 np.arange(-k, k + 1) * float(np.min(np.diff(z))), indexing="ij")
+            reach = maximum_filter(np.where(ok, S, -np.inf), footprint=np.hypot(dy, dz) <= tol + 1e-9,
+                                   mode="constant", cval=-np.inf)
+
+    def n_bad(i0: int, i1: int, j0: int, j1: int) -> int:
+        return int(bad[i1 + 1, j1 + 1] - bad[i0, j1 + 1] - bad[i1 + 1, j0] + bad[i0, j0])
+
+    def prism(corners_yz: np.ndarray, top: np.ndarray) -> np.ndarray:
+        k = len(corners_yz)
+        return np.concatenate([np.column_stack([top, corners_yz]), np.column_stack([np.full(k, base), corners_yz])])
+
+    def cell_triangles(i: int, j: int) -> None:
+        a, b, c, d = (i, j), (i + 1, j), (i + 1, j + 1), (i, j + 1)
+        for tri in ((a, b, c), (a, c, d)):
+            if all(ok[t] for t in tri):
+                yz = np.array([[y[t[0]], z[t[1]]] for t in tri])
+                pieces.append(prism(yz, np.array([S[t] for t in tri])))
+
+    def cell_piece(i: int, j: int) -> np.ndarray:
+        yz = np.array([[y[i], z[j]], [y[i + 1], z[j]], [y[i + 1], z[j + 1]], [y[i], z[j + 1]]])
+        return prism(yz, np.array([S[i, j], S[i + 1, j], S[i + 1, j + 1], S[i, j + 1]]))
+
+    def rect_hull(i0: int, i1: int, j0: int, j1: int) -> np.ndarray:
+        yz = np.column_stack([Y[i0:i1 + 1, j0:j1 + 1].ravel(), Z[i0:i1 + 1, j0:j1 + 1].ravel()])
+        top = np.column_stack([S[i0:i1 + 1, j0:j1 + 1].ravel(), yz])
+        c = np.array([[base, y[i0], z[j0]], [base, y[i1], z[j0]], [base, y[i1], z[j1]], [base, y[i0], z[j1]]])
+        return np.concatenate([top, c])
+
+    def envelope_piece(i0: int, i1: int, j0: int, j1: int) -> np.ndarray | None:
+        """The hull of a rectangle's nodes and base corners when it lies within the tolerance of
+        the solid over every node (its height above the node, or beside a cliff the reach of a
+        column, see ``reach``), else ``None``. The lowest nodes are checked first (a failing
+        rectangle is usually rejected on them)."""
+        from scipy.spatial import ConvexHull, QhullError
+
+        pts = rect_hull(i0, i1, j0, j1)
+        n = (i1 - i0 + 1) * (j1 - j0 + 1)
+        # a node no higher than the middle of its two neighbours along y or z is not a vertex
+        # of the hull (it lies under their segment): leave it out of qhull's input
+        r = S[i0:i1 + 1, j0:j1 + 1]
+        drop = np.zeros(r.shape, dtype=bool)
+        drop[1:-1, :] |= r[1:-1, :] <= 0.5 * (r[:-2, :] + r[2:, :])
+        drop[:, 1:-1] |= r[:, 1:-1] <= 0.5 * (r[:, :-2] + r[:, 2:])
+        keep = np.concatenate([~drop.ravel(), np.ones(4, dtype=bool)])
+        try:
+            hull = ConvexHull(pts[keep])
+        except (QhullError, ValueError):
+            return pts
+        eq = hull.equations
+        upper = eq[eq[:, 0] > 1e-9]
+        q = pts[:n]
+        rch = None if reach is None else reach[i0:i1 + 1, j0:j1 + 1].ravel()
+        order = np.argsort(q[:, 0], kind="stable")
+        for lo in range(0, n, 256):
+            idx = order[lo:lo + 256]
+            env = np.min(-(q[idx, 1:] @ upper[:, 1:3].T + upper[:, 3]) / upper[:, 0], axis=1)
+            far = env - q[idx, 0] > tol
+            if rch is not None and np.any(far):
+                # beside a cliff: a column within the tolerance's reach rises to the hull
+                far[far] = rch[idx][far] < env[far] - 1e-9
+            if np.any(far):
+                return None
+        return pts[keep][hull.vertices]
+
+    stack = [(0, ny - 1, 0, nz - 1)]
+    while stack:
+        i0, i1, j0, j1 = stack.pop()
+        nb = n_bad(i0, i1, j0, j1)
+        if nb == (i1 - i0 + 1) * (j1 - j0 + 1):
+            continue  # nothing there
+        if nb == 0:
+            s = Sf[i0:i1 + 1, j0:j1 + 1]
+            smin, smax = float(s.min()), float(s.max())
+            if smax - smin <= tol:  # flat (within tolerance): a box
+                plane = None
+                err = smax - smin
+            else:
+                plane = envelope_piece(i0, i1, j0, j1)
+                err = 0.0 if plane is not None else float("inf")
+            if err <= tol:
+                yz = np.array([[y[i0], z[j0]], [y[i1], z[j0]], [y[i1], z[j1]], [y[i0], z[j1]]])
+                pieces.append(prism(yz, np.full(4, smax)) if plane is None else plane)
+                continue
+        if nb == 0 and y[i1] - y[i0] <= min_patch_mm + 1e-9 and z[j1] - z[j0] <= min_patch_mm + 1e-9:
+            pieces.append(rect_hull(i0, i1, j0, j1))
+            continue
+        if i1 - i0 <= 1 and j1 - j0 <= 1:
+            if nb == 0 and cell_hull:
+                pieces.append(cell_piece(i0, j0))
+            else:
+                cell_triangles(i0, j0)
+            continue
+        axis, m = _best_cut(sums, Sf[i0:i1 + 1, j0:j1 + 1], ok[i0:i1 + 1, j0:j1 + 1], i0, i1, j0, j1,
+                            float(y[i1] - y[i0]), float(z[j1] - z[j0]))
+        if axis == 0:
+            stack.extend([(i0, i0 + m, j0, j1), (i0 + m, i1, j0, j1)])
+        else:
+            stack.extend([(i0, i1, j0, j0 + m), (i0, i1, j0 + m, j1)])
+    return pieces
+
+
+class _PlaneSums:
+    """Summed-area tables of a gridded surface, to fit least-squares planes to node rectangles in O(1).
+
+    For a rectangle of nodes, the plane ``s ~ c0 + c1 y + c2 z`` minimising the squared residuals
+    and that sum (SSR) come from the rectangle's sums of ``1, y, z, y^2, yz, z^2, s, sy, sz, s^2``
+    (coordinates taken about the grid's centre for conditioning).
+    """
+
+    def __init__(self, S: np.ndarray, Y: np.ndarray, Z: np.ndarray) -> None:
+        y = Y - Y.mean()
+        z = Z - Z.mean()
+        s = S - S.mean()
+        terms = np.stack([np.ones_like(s), y, z, y * y, y * z, z * z, s, s * y, s * z, s * s])
+        T = np.zeros((10, S.shape[0] + 1, S.shape[1] + 1))
+        T[:, 1:, 1:] = terms.cumsum(axis=1).cumsum(axis=2)
+        self.T = T
+
+    def ssr(self, i0, i1, j0, j1) -> np.ndarray:
+        """SSR of the best plane over node rectangles ``[i0, i1] x [j0, j1]`` (inclusive; arrays)."""
+        T = self.T
+        i0, i1, j0, j1 = (np.asarray(v, dtype=np.int64) for v in (i0, i1, j0, j1))
+        t = T[:, i1 + 1, j1 + 1] - T[:, i0, j1 + 1] - T[:, i1 + 1, j0] + T[:, i0, j0]  # (10, K)
+        n, sy, sz, yy, yz, zz, ss, sys_, szs, s2 = t
+        # the symmetric 3x3 normal equations [[n, sy, sz], [sy, yy, yz], [sz, yz, zz]] c = (ss, sys, szs),
+        # solved by cofactors (one vectorised pass over all K rectangles)
+        a00, a01, a02, a11, a12, a22 = n + 1e-9, sy, sz, yy + 1e-9, yz, zz + 1e-9
+        c00 = a11 * a22 - a12 * a12
+        c01 = a02 * a12 - a01 * a22
+        c02 = a01 * a12 - a02 * a11
+        c11 = a00 * a22 - a02 * a02
+        c12 = a01 * a02 - a00 * a12
+        c22 = a00 * a11 - a01 * a01
+        det = a00 * c00 + a01 * c01 + a02 * c02
+        det = np.where(np.abs(det) > 1e-300, det, 1e-300)
+        x0 = (c00 * ss + c01 * sys_ + c02 * szs) / det
+        x1 = (c01 * ss + c11 * sys_ + c12 * szs) / det
+        x2 = (c02 * ss + c12 * sys_ + c22 * szs) / det
+        return np.maximum(s2 - (x0 * ss + x1 * sys_ + x2 * szs), 0.0)
+
+
+def _best_cut(sums: _PlaneSums, s: np.ndarray, ok: np.ndarray, i0: int, i1: int, j0: int, j1: int,
+              len_y: float, len_z: float) -> tuple[int, int]:
+    """Where to cut the node rectangle ``[i0, i1] x [j0, j1]``: ``(axis, local node index)``.
+
+    Of every grid line across it, the one whose two halves are fitted best by a plane each
+    (least summed squared residuals, :class:`_PlaneSums`): a cliff's edge or a crease is cut
+    along. A rectangle with missing nodes is cut where the solid starts or stops
+    (:func:`_kink_cut`).
+    """
+    if not ok.all():
+        return _kink_cut(s, ok, len_y, len_z)
+    mi = np.arange(i0 + 1, i1)  # cuts across y (axis 0), then across z (axis 1)
+    mj = np.arange(j0 + 1, j1)
+    ki, kj = len(mi), len(mj)
+    if ki + kj == 0:
+        return _kink_cut(s, ok, len_y, len_z)
+    fi = np.full(ki, 0)
+    fj = np.full(kj, 0)
+    c = sums.ssr(
+        np.concatenate([fi + i0, mi, fj + i0, fj + i0]), np.concatenate([mi, fi + i1, fj + i1, fj + i1]),
+        np.concatenate([fi + j0, fi + j0, fj + j0, mj]), np.concatenate([fi + j1, fi + j1, mj, fj + j1]))
+    cost_i = c[:ki] + c[ki:2 * ki]
+    cost_j = c[2 * ki:2 * ki + kj] + c[2 * ki + kj:]
+    best, cost = None, np.inf
+    if ki:
+        k = int(np.argmin(cost_i))
+        best, cost = (0, int(mi[k] - i0)), float(cost_i[k])
+    if kj:
+        k = int(np.argmin(cost_j))
+        if best is None or float(cost_j[k]) < cost - 1e-12:
+            best, cost = (1, int(mj[k] - j0)), float(cost_j[k])
+    if best is None or cost <= 1e-12:
+        return _kink_cut(s, ok, len_y, len_z)
+    return best
+
+
+def _kink_cut(s: np.ndarray, ok: np.ndarray, len_y: float, len_z: float) -> tuple[int, int]:
+    """Where to cut a node rectangle of a height field: ``(axis, local node index)``.
+
+    Along the grid line where the surface bends most (the largest summed second difference
+    across the rectangle: a cliff's edge or a crease, where no plane fits both sides), or where
+    the solid starts or stops (``ok`` changes); the middle of the longer side when the surface
+    has no bend (a twisted cell).
+    """
+    n0, n1 = s.shape
+    best = (-1.0, 0, 0)
+    for axis, n in ((0, n0), (1, n1)):
+        if n < 3:
+            continue
+        a = s if axis == 0 else s.T
+        o = (ok if axis == 0 else ok.T).astype(np.float64)
+        d2 = np.abs(a[2:] - 2.0 * a[1:-1] + a[:-2]).sum(axis=1)
+        d2 += 1e6 * np.abs(o[2:] - 2.0 * o[1:-1] + o[:-2]).sum(axis=1)
+        k = int(np.argmax(d2))
+        if d2[k] > best[0] + 1e-12:
+            best = (float(d2[k]), axis, k + 1)
+    if best[0] > 1e-9:
+        return best[1], best[2]
+    if n1 < 3 or (n0 >= 3 and len_y >= len_z):
+        return 0, (n0 - 1) // 2
+    return 1, (n1 - 1) // 2
