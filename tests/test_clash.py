@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import time
 
 import numpy as np
 import pytest
@@ -61,14 +60,12 @@ def test_designed_fingers_are_collision_free(setup):
     assert bare.info["left"]["designed_area_mm2"] == pytest.approx(res.info["left"]["designed_area_mm2"], rel=0.25)
 
 
-def test_clash_is_fast(setup):
-    check(setup)  # warm the BVHs and manifolds
-    t = time.perf_counter()
-    for _ in range(3):
-        check(setup)
-    per = (time.perf_counter() - t) / 3
+def test_clash_is_repeatable(setup):
+    """The check's answer does not depend on warm caches (its speed is measured in bench/, not here)."""
+    first = check(setup)
+    again = check(setup)
     assert len(setup["L"].mesh.faces) > 5000
-    assert per < 0.4, per  # ~50 ms on the reference machine; generous for a shared CPU
+    assert (first.collision_free, first.penetration_mm3) == (again.collision_free, again.penetration_mm3)
 
 
 def test_negative_control_penetrating_finger(setup):

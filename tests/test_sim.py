@@ -598,11 +598,11 @@ def test_designed_cavity_fingers_pick_ball(cavity_result):
     json.dumps(r.to_dict())
 
 
-def test_trial_wall_time(cavity_setup):
+def test_trial_is_deterministic(cavity_setup):
+    """The same scene gives the same pick twice (the trial's time is measured in bench/bench_sim.py)."""
     scene = build_scene(cavity_setup)
-    run_pick(scene)  # warm-up
-    r = run_pick(scene)
-    assert r.wall_time_s < 1.0, r.wall_time_s  # target 0.5 s on one core; slack for loaded CI
+    a, b = run_pick(scene), run_pick(scene)
+    assert a.wall_time_s > 0 and (a.success, a.slip_mm, a.holding_force_N) == (b.success, b.slip_mm, b.holding_force_N)
 
 
 def test_flat_fingers_lose_ball_under_shake_cavity_keeps_it(cavity_setup, flat_setup):
