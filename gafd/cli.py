@@ -186,6 +186,12 @@ def _cmd_design(args: argparse.Namespace) -> int:
 
     check_range("--pose", args.pose, 0)
     check_range("--robustness", args.robustness, 0, MAX_ROBUSTNESS)
+    if args.max_attempts is not None:
+        from gafd.design_config import MAX_ATTEMPTS_RANGE
+
+        check_range("--max-attempts", args.max_attempts, *MAX_ATTEMPTS_RANGE)
+        if args.one_shot:
+            raise UsageError("give either --one-shot or --max-attempts, not both (the one-shot rule builds one design)")
     cfg = _design_config_from_args(args)
     if args.out is None and (Path(cfg.name).name != cfg.name or cfg.name in (".", "..")):
         raise UsageError(f"the design name {cfg.name!r} is not a plain folder name, so it cannot name the default output folder: give --out")
@@ -193,7 +199,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
     check_output_dir(out, force=args.force, flag="--out", marker="report.json")
     bar = _Progress(total=len(cfg.parts) + 4, enabled=not args.quiet)
     try:
-        design = run_design(cfg, progress=bar)
+        design = run_design(cfg, progress=bar, policy="paper_greedy" if args.one_shot else None, max_attempts=args.max_attempts)
     finally:
         bar.close()
     report = design.report()
@@ -213,6 +219,13 @@ def _cmd_design(args: argparse.Namespace) -> int:
         if p["name"] in sims:
             p["sim"] = sims[p["name"]]
     t = report["timing_s"]
+    attempts = report.get("attempts", [])
+    if len(attempts) > 1:
+        print(f"the paper's loop built {len(attempts)} designs ({report['loop']['stopped']}):")
+        for a in attempts:
+            choice = ", ".join(f"{n} #{i + 1}" for n, i in a["choices"].items())
+            why = "feasible" if a["feasible"] else "; ".join(a["reasons"])
+            print(f"  attempt {a['index'] + 1}: {choice}: {why}")
     if design.feasible:
         print(f"designed {cfg.name}: {len(cfg.parts)} parts, fingers in {path} ({t.get('total', 0):.2f} s)")
     else:
@@ -267,6 +280,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--force", action="store_true", help="replace an existing output folder (one gafd design wrote: it holds report.json)")
     d.add_argument("--validate", action="store_true", help="also run the MuJoCo pick test of every part")
     d.add_argument("--robustness", type=int, default=8, help="displaced-start pick trials per part with --validate, 0 to 1000 (default 8)")
+    d.add_argument("--one-shot", action="store_true", help="the paper's one-shot rule (policy paper_greedy): build the best-epsilon design only, no retry")
+    d.add_argument("--max-attempts", type=int, default=None, help="most designs the paper's loop builds, 1 to 1000 (default: the config's loop.max_attempts, 20)")
     d.add_argument("--quiet", action="store_true", help="no progress bar")
     d.set_defaults(func=_cmd_design)
 

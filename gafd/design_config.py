@@ -8,7 +8,7 @@ parameters of every stage. Validated with pydantic; errors name the file and the
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -94,6 +94,24 @@ class OrderSpec(_Strict):
     right: list[str] | None = None
 
 
+#: Allowed range of ``loop.max_attempts`` (the most designs the paper's loop builds) and its default.
+MAX_ATTEMPTS_RANGE = (1, 1000)
+DEFAULT_MAX_ATTEMPTS = 20
+#: The decision rules of a design job (``loop.policy``): the paper's loop, or its first pass alone.
+LoopPolicy = Literal["paper_loop", "paper_greedy"]
+LOOP_POLICIES: tuple[str, ...] = get_args(LoopPolicy)
+
+
+class LoopStage(_Strict):
+    """The decision rule of the job (see :mod:`gafd.loop`): ``paper_loop`` (Fig. 2 with its
+    retry: on a collision, a part left without closure or a body that cannot be built, the
+    offending part's grasp set is removed and the next best selected, at most ``max_attempts``
+    designs) or ``paper_greedy`` (the one-shot first pass)."""
+
+    policy: LoopPolicy = "paper_loop"
+    max_attempts: int = Field(default=DEFAULT_MAX_ATTEMPTS, ge=MAX_ATTEMPTS_RANGE[0], le=MAX_ATTEMPTS_RANGE[1])
+
+
 class DesignConfig(_Strict):
     """A whole design job."""
 
@@ -107,6 +125,7 @@ class DesignConfig(_Strict):
     grasp: GraspStage = Field(default_factory=GraspStage)
     fingertip: FingertipStage = Field(default_factory=FingertipStage)
     body: BodyStage = Field(default_factory=BodyStage)
+    loop: LoopStage = Field(default_factory=LoopStage)
 
     @model_validator(mode="after")
     def _names(self) -> "DesignConfig":

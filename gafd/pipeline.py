@@ -255,6 +255,9 @@ class Design:
     timing_s: dict[str, float] = field(default_factory=dict)
     sim: dict[str, dict] = field(default_factory=dict)
     finger_errors: dict[str, str] = field(default_factory=dict)
+    #: the decision loop that chose this design (:meth:`gafd.loop.LoopResult.to_dict`; set by
+    #: :func:`run_design`, None for a design built directly by :func:`build_design`)
+    loop: dict | None = None
 
     def missing_fingers(self) -> dict[str, str]:
         """Jaw -> why its finger was not built, for every jaw without a finger (empty when both are).
@@ -314,6 +317,10 @@ class Design:
         missing = self.missing_fingers()
         if missing:
             rep["missing_fingers"] = missing
+        if self.loop is not None:
+            rep["designs_evaluated"] = int(self.loop["designs_evaluated"])
+            rep["loop"] = {k: v for k, v in self.loop.items() if k not in ("attempts", "designs_evaluated")}
+            rep["attempts"] = self.loop["attempts"]
         return rep
 
 
@@ -492,17 +499,34 @@ def baseline_choices(prepared: Prepared) -> tuple[dict[str, int], None, None]:
 
 
 def run_design(cfg: DesignConfig, *, progress: Progress = _quiet, clash: bool = True,
-               preparer: Preparer | None = None) -> Design:
-    """Prepare (cached in ``preparer``, default :func:`default_preparer`) and build a job with its
-    configured (or the paper's) decisions."""
+               preparer: Preparer | None = None, policy: str | None = None, max_attempts: int | None = None) -> Design:
+    """Prepare (cached in ``preparer``, default :func:`default_preparer`) and design a job with its
+    decision rule (:mod:`gafd.loop`).
+
+    Args:
+        cfg: the job; its ``grasp_choice`` is where each part's list starts, ``order`` fixes the
+            subtraction orders, ``loop`` names the rule and the bound on attempts.
+        policy: ``"paper_loop"`` (Fig. 2 with its retry) or ``"paper_greedy"`` (the one-shot first
+            pass); default ``cfg.loop.policy``.
+        max_attempts: most designs the loop builds (default ``cfg.loop.max_attempts``).
+
+    Returns:
+        The design (the first feasible one, else the first attempt's), with ``loop`` set: every
+        attempt, why the loop stopped, ``designs_evaluated``.
+    """
+    from gafd.loop import run_loop  # gafd.loop builds on this module
+
     t0 = time.perf_counter()
     prepared = prepare(cfg, progress=progress, preparer=preparer)
-    choice = {n: cfg.grasp_choice.get(n, 0) for n in prepared.names}
-    design = build_design(prepared, choice, cfg.order.left, cfg.order.right, clash=clash, progress=progress)
+    res = run_loop(
+        prepared, policy or cfg.loop.policy, max_attempts=cfg.loop.max_attempts if max_attempts is None else max_attempts,
+        start={n: cfg.grasp_choice.get(n, 0) for n in prepared.names}, order_left=cfg.order.left, order_right=cfg.order.right,
+        clash=clash, progress=progress,
+    )
+    design = res.design
+    design.loop = res.to_dict()
     design.timing_s["total"] = time.perf_counter() - t0
     return design
-
-
 
 
 # ----------------------------------------------------------------------------- simulated pick

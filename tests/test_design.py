@@ -171,7 +171,8 @@ def _overhang_column(path: Path) -> Path:
 def test_cli_exports_the_finger_that_exists_when_the_other_cannot_be_built(tmp_path, capsys, pose, missing) -> None:
     part = _overhang_column(tmp_path / "overhang.stl")
     out = tmp_path / "out"
-    assert main(["design", "--part", str(part), "--pose", str(pose), "--out", str(out), "--quiet"]) == 0  # was KeyError: 'right'
+    # the one-shot rule: the paper's loop finds a feasible design for this part (tests/test_loop.py)
+    assert main(["design", "--part", str(part), "--pose", str(pose), "--out", str(out), "--quiet", "--one-shot"]) == 0  # was KeyError: 'right'
     stdout = capsys.readouterr().out
     built = "left" if missing == "right" else "right"
     rep = json.loads((out / "report.json").read_text())

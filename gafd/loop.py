@@ -1,0 +1,281 @@
+"""The paper's design loop (GAFD 2.0, Fig. 2): select, build, check, remove, select again.
+
+Fig. 2 selects "the grasp sets with max epsilon", builds the fingertips, the merge and the finger
+bodies, runs the collision check and, on "Unwanted Collision? Yes", "Remove[s] the Grasp Sets
+from the List" and selects again. :func:`paper_loop` is that loop; :func:`paper_greedy` is its
+first pass alone (the one-shot rule, kept for ablations).
+
+How "the grasp sets" are read (one rule, here):
+
+* Each part has its own list: its ranked grasp sets, best epsilon first (from the configured
+  ``grasp_choice`` on, or the candidate ranks a caller hands over, e.g. the environment's top-K
+  distinct slots). A design uses the head of every part's list.
+* After a design that is not feasible, the **offending parts** (:func:`offending_parts`) lose the
+  head of their list: a part that collides with the fingers; a part the merged fingertips no
+  longer hold (a fingertip misses it, or no force closure is left); every part a finger body's
+  reason names (``'name'``); for a merge that cannot be made, each part whose own fingertips
+  cannot be made alone. A failure that names no part (a body or merge failure of the parts
+  together) blames every part.
+* If no offending part has a next set, every other part that has one advances instead (the
+  offender's only grasp may be blocked by the others' fingertips). If no part has one, the lists
+  are exhausted. Lists only ever shrink from the head, so no combination is built twice.
+* The subtraction order is re-chosen by the paper's rule (Ap, ties to the smaller As) for each new
+  combination, unless the caller fixes the orders.
+* The loop stops at the first feasible design, when the lists are exhausted, or after
+  ``max_attempts`` designs. The design returned is the feasible one, else the first attempt's
+  (the paper's one-shot design), so the loop never reports less than the one-shot rule.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+from gafd.design_config import DEFAULT_MAX_ATTEMPTS, LOOP_POLICIES
+from gafd.errors import ConfigError, InfeasibleDesign
+from gafd.grasp_set import JAWS
+from gafd.multifunction import merge
+from gafd.pipeline import Design, Prepared, Progress, build_design, merge_params
+
+__all__ = ["DEFAULT_MAX_ATTEMPTS", "LOOP_POLICIES", "Attempt", "LoopResult", "offending_parts", "paper_greedy", "paper_loop", "run_loop"]
+
+
+
+def _quiet(_: str) -> None:
+    pass
+
+
+@dataclass
+class Attempt:
+    """One design the loop built.
+
+    Attributes:
+        index: 0 for the first design (the paper's one-shot choice).
+        choices: part -> rank index into its ranked grasp sets.
+        order: ``{"left": [...], "right": [...]}``, main part first (empty when the merge failed).
+        feasible: the design is feasible.
+        reasons: why it is not (empty when feasible).
+        removed: parts whose grasp set was removed from their list after this attempt.
+        seconds: wall time of the build, s.
+    """
+
+    index: int
+    choices: dict[str, int]
+    order: dict[str, list[str]]
+    feasible: bool
+    reasons: list[str]
+    removed: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+
+    def to_dict(self) -> dict:
+        """JSON-ready (the ``attempts`` entries of ``report.json``)."""
+        return {
+            "index": self.index, "choices": dict(self.choices), "order": {k: list(v) for k, v in self.order.items()},
+            "feasible": self.feasible, "reasons": list(self.reasons), "removed": list(self.removed),
+            "seconds": round(float(self.seconds), 4),
+        }
+
+
+@dataclass
+class LoopResult:
+    """What a loop found.
+
+    Attributes:
+        design: the feasible design, else the first attempt's design.
+        attempts: every design built, in order.
+        policy: ``"paper_loop"`` or ``"paper_greedy"``.
+        stopped: ``"feasible"``, ``"exhausted"`` (no grasp set left to try), ``"max_attempts"``
+            or ``"one_shot"`` (paper_greedy's single design was not feasible).
+        max_attempts: the bound in force.
+    """
+
+    design: Design
+    attempts: list[Attempt]
+    policy: str
+    stopped: str
+    max_attempts: int
+
+    @property
+    def feasible(self) -> bool:
+        return self.design.feasible
+
+    @property
+    def designs_evaluated(self) -> int:
+        """Designs built (the number of attempts)."""
+        return len(self.attempts)
+
+    @property
+    def final(self) -> Attempt:
+        """The attempt whose design is :attr:`design`."""
+        return next((a for a in self.attempts if a.feasible), self.attempts[0])
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary (``report.json``'s ``loop``, ``designs_evaluated``, ``attempts``)."""
+        return {
+            "policy": self.policy, "stopped": self.stopped, "max_attempts": self.max_attempts,
+            "designs_evaluated": self.designs_evaluated, "final_attempt": self.final.index,
+            "attempts": [a.to_dict() for a in self.attempts],
+        }
+
+
+def _named(text: str, names: Sequence[str]) -> list[str]:
+    """Part names a reason names: quoted (``'name'``, ``"name"``) or as its ``name:`` prefix."""
+    return [n for n in names if repr(n) in text or f'"{n}"' in text or text.startswith(f"{n}:")]
+
+
+def offending_parts(design: Design) -> list[str]:
+    """The parts whose current grasp set a design that is not feasible blames (task order).
+
+    Structural where the design says it (a collision, a part the merged fingertips do not hold, a
+    part without a grasp set); for a finger body, the parts its reason names; for a merge that
+    fails, each part whose own fingertips cannot be made alone. Every part when nothing names
+    one; empty for a feasible design.
+    """
+    if design.feasible:
+        return []
+    prepared = design.prepared
+    names = prepared.names
+    missing = [n for n in names if n not in design.parts]
+    if missing:
+        return missing
+    if design.merged is None:
+        return _merge_offenders(design) or list(names)
+    if design.finger_errors:
+        blamed = {n for e in design.finger_errors.values() for n in _named(e, names)}
+        return [n for n in names if n in blamed] or list(names)
+    out = []
+    for n in names:
+        pd, pr = design.parts[n], design.merged.parts[n]
+        lost = not all(math.isfinite(float(pr.after[jaw].advance_mm)) for jaw in JAWS) or pr.epsilon_final <= 0
+        if lost or (pd.clash is not None and not pd.clash.collision_free):
+            out.append(n)
+    return out or list(names)
+
+
+def _merge_offenders(design: Design) -> list[str]:
+    """Parts whose own fingertips cannot be made (each part merged alone)."""
+    prepared = design.prepared
+    out = []
+    for n in prepared.names:
+        _, per = merge_params(prepared, [n])
+        try:
+            merge({n: prepared.parts[n].part.mesh}, {n: design.parts[n].grasp}, None, None, per[n], part_params=per)
+        except InfeasibleDesign:
+            out.append(n)
+    return out
+
+
+def _lists(prepared: Prepared, start: Mapping[str, int] | None, candidates: Mapping[str, Sequence[int]] | None) -> dict[str, list[int]]:
+    """Each part's list of rank indices to try, best first."""
+    start = dict(start or {})
+    out: dict[str, list[int]] = {}
+    for n in prepared.names:
+        n_ranked = len(prepared.parts[n].ranking.grasps)
+        if candidates is not None and n in candidates:
+            lst = [int(i) for i in candidates[n]]
+            bad = [i for i in lst if not 0 <= i < n_ranked]
+            if bad:
+                raise ConfigError(f"loop candidates for {n!r} name rank(s) {bad}, but it has {n_ranked} ranked grasp sets")
+        else:
+            s = int(start.get(n, 0))
+            if n_ranked and not 0 <= s < n_ranked:
+                raise ConfigError(f"grasp choice for {n!r} is {s}, but it has {n_ranked} ranked grasp sets (0..{n_ranked - 1})")
+            lst = list(range(s, n_ranked))
+        out[n] = lst
+    return out
+
+
+def paper_loop(
+    prepared: Prepared,
+    *,
+    start: Mapping[str, int] | None = None,
+    candidates: Mapping[str, Sequence[int]] | None = None,
+    order_left: Sequence[str] | None = None,
+    order_right: Sequence[str] | None = None,
+    max_attempts: int = DEFAULT_MAX_ATTEMPTS,
+    clash: bool = True,
+    progress: Progress = _quiet,
+) -> LoopResult:
+    """The paper's loop (Fig. 2) on a prepared job; see the module docstring for the rules.
+
+    Args:
+        prepared: output of :func:`gafd.pipeline.prepare`.
+        start: part -> first rank index to try (default 0, the best epsilon); its list runs from
+            there down the ranking.
+        candidates: part -> the rank indices to try, in order (instead of ``start``; e.g. the
+            environment's distinct slots). A part not named uses its whole ranking.
+        order_left, order_right: fixed subtraction orders (default: the paper's rule, re-chosen
+            for every combination).
+        max_attempts: most designs built (>= 1).
+        clash: run the clash check (without it a collision is never seen).
+        progress: called with each stage's name.
+
+    Returns:
+        A :class:`LoopResult` (the design, every attempt, why the loop stopped).
+
+    Raises:
+        ConfigError: ``max_attempts`` < 1, a start or candidate rank out of range, a bad order.
+    """
+    if not isinstance(max_attempts, int) or isinstance(max_attempts, bool) or max_attempts < 1:
+        raise ConfigError(f"loop max_attempts must be an integer >= 1, got {max_attempts!r}")
+    lists = _lists(prepared, start, candidates)
+    names = prepared.names
+    pos = {n: 0 for n in names}
+    attempts: list[Attempt] = []
+    designs: list[Design] = []
+    stopped = "max_attempts"
+    while len(attempts) < max_attempts:
+        choice = {n: (lists[n][pos[n]] if lists[n] else 0) for n in names}
+        t = time.perf_counter()
+        design = build_design(prepared, choice, order_left, order_right, clash=clash, progress=progress)
+        att = Attempt(len(attempts), choice, dict(design.order), design.feasible, list(design.reasons),
+                      seconds=time.perf_counter() - t)
+        attempts.append(att)
+        designs.append(design)
+        if design.feasible:
+            stopped = "feasible"
+            break
+        if any(not lists[n] for n in names):  # a part without any grasp set: nothing to select
+            stopped = "exhausted"
+            break
+        blamed = offending_parts(design)
+        movable = [n for n in blamed if pos[n] + 1 < len(lists[n])] or [n for n in names if pos[n] + 1 < len(lists[n])]
+        if not movable:
+            stopped = "exhausted"
+            break
+        for n in movable:
+            pos[n] += 1
+        att.removed = movable
+    final = next((d for d in designs if d.feasible), designs[0])
+    return LoopResult(final, attempts, "paper_loop", stopped, max_attempts)
+
+
+def paper_greedy(
+    prepared: Prepared,
+    *,
+    start: Mapping[str, int] | None = None,
+    candidates: Mapping[str, Sequence[int]] | None = None,
+    order_left: Sequence[str] | None = None,
+    order_right: Sequence[str] | None = None,
+    clash: bool = True,
+    progress: Progress = _quiet,
+) -> LoopResult:
+    """The paper's one-shot rule: the first pass of :func:`paper_loop` (one design, no retry)."""
+    res = paper_loop(prepared, start=start, candidates=candidates, order_left=order_left, order_right=order_right,
+                     max_attempts=1, clash=clash, progress=progress)
+    return LoopResult(res.design, res.attempts, "paper_greedy", "feasible" if res.feasible else "one_shot", 1)
+
+
+def run_loop(prepared: Prepared, policy: str = "paper_loop", *, max_attempts: int = DEFAULT_MAX_ATTEMPTS, **kw) -> LoopResult:
+    """:func:`paper_loop` or :func:`paper_greedy` by name (``loop.policy`` of a design config).
+
+    Raises:
+        ConfigError: an unknown policy name.
+    """
+    if policy == "paper_loop":
+        return paper_loop(prepared, max_attempts=max_attempts, **kw)
+    if policy == "paper_greedy":
+        return paper_greedy(prepared, **kw)
+    raise ConfigError(f"unknown design policy {policy!r}: use one of {', '.join(LOOP_POLICIES)}")
