@@ -12,6 +12,30 @@ def _f(x: object, fmt: str = ".3f") -> str:
         return "-"
 
 
+def _attempts_markdown(report: Mapping) -> list[str]:
+    """The decision loop's attempts (one line each: the grasp sets chosen, why it failed); none
+    for a report without a loop (a design built directly)."""
+    attempts = report.get("attempts")
+    if not attempts:
+        return []
+    loop = report.get("loop") or {}
+    policy = {"paper_loop": "the paper's loop (Fig. 2)", "paper_greedy": "the paper's one-shot rule"}.get(loop.get("policy"), loop.get("policy", "-"))
+    stopped = {"feasible": "a feasible design found", "exhausted": "no grasp set left to try",
+               "max_attempts": f"the bound of {loop.get('max_attempts')} attempts reached",
+               "one_shot": "one design only"}.get(loop.get("stopped"), loop.get("stopped", "-"))
+    lines = [f"Designs evaluated: **{report.get('designs_evaluated', len(attempts))}** by {policy}; stopped: {stopped}.", ""]
+    lines += ["| attempt | grasp sets (rank per part) | orders L / R | outcome |", "|---|---|---|---|"]
+    for a in attempts:
+        choice = ", ".join(f"{n} #{int(i) + 1}" for n, i in (a.get("choices") or {}).items())
+        order = a.get("order") or {}
+        orders = f"{' > '.join(order.get('left', []))} / {' > '.join(order.get('right', []))}" if order else "-"
+        outcome = "feasible" if a.get("feasible") else "; ".join(a.get("reasons", [])).replace("|", "/")
+        if a.get("removed"):
+            outcome += f" (removed the grasp set of {', '.join(a['removed'])})"
+        lines.append(f"| {int(a.get('index', 0)) + 1} | {choice} | {orders} | {outcome} |")
+    return lines + [""]
+
+
 def design_markdown(report: Mapping) -> str:
     """Markdown summary of a design: verdict, per-part figures, fingers, timing.
 
@@ -29,6 +53,7 @@ def design_markdown(report: Mapping) -> str:
         lines += ["**Feasible**: both fingers are watertight and every part is held without unwanted collision.", ""]
     else:
         lines += ["**Not feasible.** Reasons:", ""] + [f"- {r}" for r in report.get("reasons", [])] + [""]
+    lines += _attempts_markdown(report)
     order = report.get("order") or {}
     if order:
         lines += [f"Subtraction order (main fingertip first): left {' > '.join(order.get('left', []))}; "

@@ -1,0 +1,162 @@
+"""The paper's loop (gafd.loop, Fig. 2): remove the offending part's grasp set, select again."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from gafd.cli import main
+from gafd.design_config import DesignConfig
+from gafd.errors import ConfigError
+from gafd.io import json_safe
+from gafd.loop import offending_parts, paper_greedy, paper_loop
+from gafd.pipeline import baseline_choices, build_design, prepare, run_design
+from gafd.report import design_markdown
+
+# Two jobs from configs/tasks/procedural_train.yaml (tasks 36 and 4), written out so that they do
+# not move when the task generator changes. On both the paper's first choice is not feasible.
+BODY_JOB = {  # the left finger has no body within max_finger_length_mm for the best-epsilon sets
+    "name": "loop_body", "finger_material": "tpu_95a", "grasp": {"top": 24},
+    "parts": [
+        {"name": "shaft", "shape": {"kind": "stepped_shaft", "params": {"diameters": [18.0, 23.0, 18.0, 29.0], "lengths": [14.0, 24.0, 15.0, 35.0]}}},
+        {"name": "bracket", "shape": {"kind": "l_bracket", "params": {"width": 62.0, "length": 27.0, "height": 58.0, "thickness": 2.5}},
+         "material": "steel", "pose": 2},
+    ],
+}
+CLASH_JOB = {  # the open left finger sweeps through the stepped shaft on its best-epsilon set
+    "name": "loop_clash", "finger_material": "tpu_95a", "grasp": {"top": 24},
+    "parts": [
+        {"name": "cyl", "shape": {"kind": "cylinder", "params": {"diameter": 37.0, "height": 48.0}}, "material": "steel", "pose": 1},
+        {"name": "shaft", "shape": {"kind": "stepped_shaft", "params": {"diameters": [32.0, 17.0, 21.0], "lengths": [36.0, 33.0, 7.0]}},
+         "material": "abs", "pose": 2},
+    ],
+}
+
+
+@pytest.fixture(scope="module")
+def body_job():
+    return prepare(DesignConfig.model_validate(BODY_JOB))
+
+
+@pytest.fixture(scope="module")
+def clash_job():
+    return prepare(DesignConfig.model_validate(CLASH_JOB))
+
+
+def _no_timings(rep: dict) -> dict:
+    rep = json_safe(rep)
+    rep.pop("timing_s", None)
+    for p in rep.get("parts", []):
+        p.get("clash", {}).get("info", {}).pop("time_s", None)
+    return rep
+
+
+def _check_attempts(res, names) -> None:
+    """Every attempt is a new combination; each later one moved exactly the parts the one before removed."""
+    combos = [tuple(a.choices[n] for n in names) for a in res.attempts]
+    assert len(set(combos)) == len(combos)
+    for a, b in zip(res.attempts, res.attempts[1:]):
+        assert a.removed and not a.feasible and a.reasons
+        assert {n for n in names if b.choices[n] != a.choices[n]} == set(a.removed)
+        assert all(b.choices[n] > a.choices[n] for n in a.removed)
+
+
+def test_loop_finds_a_feasible_design_when_the_first_body_cannot_be_built(body_job) -> None:
+    res = paper_loop(body_job)
+    first = res.attempts[0]
+    assert not first.feasible and any(r.startswith("finger body:") for r in first.reasons), first.reasons  # precondition
+    assert first.choices == baseline_choices(body_job)[0]
+    assert res.feasible and res.stopped == "feasible" and res.attempts[-1].feasible
+    assert res.designs_evaluated == len(res.attempts) >= 2
+    assert [a.index for a in res.attempts] == list(range(len(res.attempts)))
+    _check_attempts(res, body_job.names)
+    # the design returned is the last attempt's, as build_design makes it
+    last = res.attempts[-1]
+    again = build_design(body_job, last.choices)
+    assert again.feasible and again.order == res.design.order == last.order
+    assert {n: pd.grasp_index for n, pd in res.design.parts.items()} == last.choices
+
+
+def test_a_collision_removes_only_the_colliding_parts_grasp_set(clash_job) -> None:
+    res = paper_loop(clash_job)
+    first = res.attempts[0]
+    assert not first.feasible and any(r.startswith("shaft: collision") for r in first.reasons), first.reasons
+    assert offending_parts(build_design(clash_job, first.choices)) == ["shaft"]
+    assert first.removed == ["shaft"]
+    assert res.feasible and res.attempts[-1].choices["cyl"] == 0
+    _check_attempts(res, clash_job.names)
+
+
+def test_the_bound_on_attempts_is_respected(body_job) -> None:
+    full = paper_loop(body_job)
+    n = full.designs_evaluated
+    res = paper_loop(body_job, max_attempts=n - 1)
+    assert res.designs_evaluated == n - 1 and res.stopped == "max_attempts" and not res.feasible
+    assert [a.choices for a in res.attempts] == [a.choices for a in full.attempts[: n - 1]]
+    # the design reported is the paper's first choice
+    assert _no_timings(res.design.report()) == _no_timings(build_design(body_job).report())
+    with pytest.raises(ConfigError, match="max_attempts"):
+        paper_loop(body_job, max_attempts=0)
+
+
+def test_exhausted_lists_give_infeasible_with_every_attempts_reason(body_job) -> None:
+    res = paper_loop(body_job, candidates={n: [0, 1] for n in body_job.names})
+    assert res.stopped == "exhausted" and not res.feasible and res.designs_evaluated == 2
+    assert all(not a.feasible and a.reasons for a in res.attempts)
+    rep = run_design(DesignConfig.model_validate({**BODY_JOB, "grasp": {"top": 2}})).report()
+    assert rep["feasible"] is False and rep["loop"]["stopped"] == "exhausted"
+    assert rep["designs_evaluated"] == len(rep["attempts"]) == 2 and all(a["reasons"] for a in rep["attempts"])
+    md = design_markdown(rep)
+    assert "Designs evaluated: **2**" in md and "no grasp set left to try" in md
+    assert md.count("| 1 | shaft #1, bracket #1 |") == 1 and "| 2 | shaft #2, bracket #2 |" in md
+
+
+def test_a_part_without_any_grasp_set_stops_at_once() -> None:
+    cfg = DesignConfig.model_validate({"name": "wide", "parts": [{"name": "wide", "shape": {"kind": "box", "params": {"size_x": 90, "size_y": 90, "size_z": 20}}}]})
+    res = paper_loop(prepare(cfg))
+    assert res.designs_evaluated == 1 and res.stopped == "exhausted" and not res.feasible
+    assert "no feasible grasp set" in res.attempts[0].reasons[0]
+
+
+def test_paper_greedy_is_the_one_shot_design(body_job, clash_job) -> None:
+    for job in (body_job, clash_job):
+        g = paper_greedy(job)
+        assert g.designs_evaluated == 1 and g.policy == "paper_greedy" and g.stopped == "one_shot"
+        old = build_design(job, *baseline_choices(job))
+        assert _no_timings(g.design.report()) == _no_timings(old.report())
+    cfg = DesignConfig.model_validate({**BODY_JOB, "loop": {"policy": "paper_greedy"}})
+    rep = run_design(cfg).report()
+    assert rep["designs_evaluated"] == 1 and rep["loop"]["policy"] == "paper_greedy" and rep["feasible"] is False
+    assert run_design(DesignConfig.model_validate(BODY_JOB), policy="paper_greedy").report()["designs_evaluated"] == 1
+
+
+def test_config_bounds_and_cli_options(tmp_path, capsys) -> None:
+    from pydantic import ValidationError
+
+    with pytest.raises(ValidationError, match="max_attempts"):
+        DesignConfig.model_validate({**BODY_JOB, "loop": {"max_attempts": 0}})
+    with pytest.raises(ValidationError, match="policy"):
+        DesignConfig.model_validate({**BODY_JOB, "loop": {"policy": "best"}})
+    assert main(["design", "--one-shot", "--max-attempts", "3", "--out", str(tmp_path / "o")]) == 2
+    assert "--one-shot or --max-attempts" in capsys.readouterr().err
+    assert main(["design", "--max-attempts", "0", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--max-attempts must be from 1 to 1000" in err[0]
+
+
+def test_cli_design_reports_the_attempts(tmp_path, capsys) -> None:
+    cfg = tmp_path / "job.json"  # YAML is a superset of JSON
+    cfg.write_text(json.dumps(BODY_JOB))
+    out = tmp_path / "out"
+    assert main(["design", str(cfg), "--out", str(out), "--quiet"]) == 0
+    stdout = capsys.readouterr().out
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["feasible"] is True and rep["designs_evaluated"] == len(rep["attempts"]) >= 2
+    assert rep["attempts"][0]["feasible"] is False and rep["attempts"][0]["reasons"]
+    assert f"the paper's loop built {rep['designs_evaluated']} designs (feasible)" in stdout
+    assert "| 1 | shaft #1, bracket #1 |" in (out / "report.md").read_text()
+    # gafd validate's reader takes the report with its attempts
+    from gafd.validate import read_report
+
+    assert read_report(out)["attempts"] == rep["attempts"]
