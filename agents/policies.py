@@ -5,13 +5,16 @@ that read the environment keep ``env.unwrapped``) and ``predict(obs, action_mask
 unmasked action). After an episode, ``designs_evaluated`` says how many complete designs the
 policy built to decide (1 for a policy that just acts; the oracle's enumeration count).
 
-* :class:`BaselinePolicy`: the paper's rules (best-epsilon grasp slot; order by Ap, ties to the
-  smaller As), i.e. the environment's ``baseline_action()``.
+* :class:`BaselinePolicy` (``baseline``): the paper's algorithm, Fig. 2 with its loop
+  (:func:`gafd.loop.paper_loop` over each part's distinct grasp slots, run at ``reset``): it
+  plays the loop's final decisions; ``designs_evaluated`` counts the loop's attempts.
+* :class:`PaperGreedyPolicy` (``paper_greedy``): the paper's one-shot rules (best-epsilon grasp
+  slot; order by Ap, ties to the smaller As), i.e. the environment's ``baseline_action()``.
 * :class:`RandomPolicy`: uniform over the unmasked actions, seeded.
 * :class:`OraclePolicy`: exhaustive search over every grasp-slot choice and both subtraction
   orders of the current task, each complete design scored by the environment's own reward on a
-  second environment with the same settings; falls back to the baseline (and says so in
-  ``too_large``) when the task has more than ``max_designs`` designs.
+  second environment with the same settings; falls back to the paper's one-shot rules (and says
+  so in ``too_large``) when the task has more than ``max_designs`` designs.
 * :class:`PPOPolicy`: a MaskablePPO (sb3-contrib) policy read from a safe policy file
   (:mod:`agents.checkpoint`), deterministic, with masks.
 * :class:`SearchPolicy` (``ppo_search``, ``random_search``): proposes ``n_samples`` complete
@@ -34,7 +37,7 @@ import numpy as np
 
 from gafd.errors import ConfigError, GafdError
 
-__all__ = ["POLICY_NAMES", "BaselinePolicy", "DesignScorer", "OraclePolicy", "PPOPolicy", "Policy", "RandomPolicy", "SearchPolicy", "make_policy", "n_designs"]
+__all__ = ["POLICY_NAMES", "BaselinePolicy", "PaperGreedyPolicy", "DesignScorer", "OraclePolicy", "PPOPolicy", "Policy", "RandomPolicy", "SearchPolicy", "make_policy", "n_designs"]
 
 
 class Policy:
@@ -61,10 +64,11 @@ class Policy:
         return int(a)
 
 
-class BaselinePolicy(Policy):
-    """The paper's decisions (deterministic): grasp slot 0, order by Ap with ties to smaller As."""
+class PaperGreedyPolicy(Policy):
+    """The paper's one-shot decisions (deterministic): grasp slot 0, order by Ap with ties to
+    smaller As (the environment's ``baseline_action()``); one design, no retry."""
 
-    name = "baseline"
+    name = "paper_greedy"
 
     def __init__(self) -> None:
         super().__init__()
@@ -76,8 +80,58 @@ class BaselinePolicy(Policy):
 
     def predict(self, obs, action_masks) -> int:
         if self._env is None:
-            raise GafdError("BaselinePolicy needs reset(env) before predict()")
+            raise GafdError(f"{type(self).__name__} needs reset(env) before predict()")
         return self._check(int(self._env.baseline_action()), action_masks, self.name)
+
+
+class BaselinePolicy(PaperGreedyPolicy):
+    """The paper's algorithm with its loop (Fig. 2): at ``reset`` :func:`gafd.loop.paper_loop`
+    runs on the task's prepared parts, each part's list being its distinct grasp slots (the
+    ranks behind ``slot_ranks``, best epsilon first), with the environment's clash setting; the
+    policy then plays the loop's final decisions (its feasible design, else the paper's first
+    choice): the slot of each chosen grasp set, then the loop design's left and right orders.
+    ``designs_evaluated`` is the number of designs the loop built; ``loop`` its
+    :class:`gafd.loop.LoopResult`.
+
+    Args:
+        max_attempts: the loop's bound on designs per task (>= 1).
+    """
+
+    name = "baseline"
+
+    def __init__(self, max_attempts: int | None = None) -> None:
+        from gafd.design_config import DEFAULT_MAX_ATTEMPTS
+
+        super().__init__()
+        self.max_attempts = DEFAULT_MAX_ATTEMPTS if max_attempts is None else max_attempts
+        if not isinstance(self.max_attempts, int) or isinstance(self.max_attempts, bool) or self.max_attempts < 1:
+            raise ConfigError(f"baseline max_attempts must be an integer >= 1, got {max_attempts!r}")
+        self.loop = None
+        self._slots: list[int] = []
+
+    def reset(self, env) -> None:
+        from gafd.loop import paper_loop
+
+        super().reset(env)
+        u = self._env
+        names = list(u.features.names)
+        ranks = {n: u.slot_ranks(i) for i, n in enumerate(names)}
+        self.loop = paper_loop(u.prepared, candidates=ranks, max_attempts=self.max_attempts, clash=u.clash)
+        choice = self.loop.final.choices
+        self._slots = [ranks[n].index(choice[n]) if ranks[n] else 0 for n in names]
+        self.designs_evaluated = self.loop.designs_evaluated
+
+    def predict(self, obs, action_masks) -> int:
+        if self._env is None or self.loop is None:
+            raise GafdError("BaselinePolicy needs reset(env) before predict()")
+        u = self._env
+        phase = u.phase
+        if phase == "grasp":
+            a = self._slots[u.position]
+        else:
+            order = self.loop.design.order.get(phase) if phase in ("left", "right") else None
+            a = list(u.features.names).index(order[u.position]) if order else int(u.baseline_action())
+        return self._check(int(a), action_masks, self.name)
 
 
 def uniform_action(action_masks: np.ndarray, rng: np.random.Generator) -> int:
@@ -186,8 +240,8 @@ class OraclePolicy(Policy):
     (``k``, ``max_parts``, ``distinct_mm``, ``clash``, ``simulate``, reward weights) through the
     decisions on the same task; its reward is the environment's own. The best decision sequence
     (ties to the one enumerated first; the paper's decisions are enumerated first) is then played.
-    Tasks with more than ``max_designs`` designs are not searched: the oracle plays the baseline
-    and sets ``too_large``.
+    Tasks with more than ``max_designs`` designs are not searched: the oracle plays the paper's
+    one-shot rules (:class:`PaperGreedyPolicy`, no design built) and sets ``too_large``.
 
     With the MuJoCo pick in the reward (``simulate=True``) the search is exact but does not
     simulate every design: all designs are first built and scored without the pick (the pick term
@@ -207,7 +261,7 @@ class OraclePolicy(Policy):
         self.max_designs = int(max_designs)
         self._scorer = DesignScorer()
         self._plan: list[int] = []
-        self._baseline = BaselinePolicy()
+        self._baseline = PaperGreedyPolicy()  # a task too large to search: the one-shot rule, no design built
         self.best_reward: float | None = None
         self.best_decisions: Any = None
         self.designs_simulated = 0
@@ -443,17 +497,20 @@ class SearchPolicy(Policy):
 
 
 #: every policy name make_policy knows
-POLICY_NAMES = ("baseline", "ppo", "ppo_search", "random", "random_search", "oracle")
+POLICY_NAMES = ("baseline", "paper_greedy", "ppo", "ppo_search", "random", "random_search", "oracle")
 
 
 def make_policy(name: str, *, seed: int = 0, checkpoint: str | Path | None = None, max_designs: int = 256,
                 n_samples: int = 8, trust_pickle: bool = False) -> Policy:
-    """A policy by name: baseline, ppo, ppo_search, random, random_search, oracle.
+    """A policy by name: baseline (the paper's loop), paper_greedy (its one-shot rules), ppo,
+    ppo_search, random, random_search, oracle.
 
     ``trust_pickle``: let ``ppo`` / ``ppo_search`` read a stable-baselines3 zip checkpoint (it is
     unpickled, which runs any code it carries; see :mod:`agents.checkpoint`)."""
     if name == "baseline":
         return BaselinePolicy()
+    if name == "paper_greedy":
+        return PaperGreedyPolicy()
     if name == "random":
         return RandomPolicy(seed)
     if name == "oracle":
