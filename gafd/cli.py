@@ -257,6 +257,25 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_doctor(args: argparse.Namespace) -> int:
+    from gafd.doctor import diagnose, doctor_lines
+    from gafd.io import check_output_file, write_json_atomic
+
+    check_range("--pose", args.pose, 0)
+    if args.json is not None:
+        check_output_file(args.json, force=args.force, flag="--json")
+    if not Path(args.part).is_file():
+        raise UsageError(f"{args.part}: no such file (give a part's mesh file)")
+    d = diagnose(args.part, units=args.units, pose=args.pose, gripper=args.gripper, part_material=args.part_material,
+                 finger_material=args.finger_material, allow_multiple_bodies=args.multi_body)
+    for line in doctor_lines(d):
+        print(line)
+    if args.json:
+        write_json_atomic(args.json, d, force=args.force)
+        print(f"wrote {args.json}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``gafd``."""
     ap = _Parser(prog="gafd", description="Automated multi-function finger design for parallel-jaw grippers")
@@ -284,6 +303,13 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--max-attempts", type=int, default=None, help="most designs the paper's loop builds, 1 to 1000 (default: the config's loop.max_attempts, 20)")
     d.add_argument("--quiet", action="store_true", help="no progress bar")
     d.set_defaults(func=_cmd_design)
+
+    dr = sub.add_parser("doctor", help="why one part is easy or hard to grip: stroke, payload, poses, contact, grasp sets, body")
+    dr.add_argument("part", type=Path, help="mesh file (STL, OBJ, PLY, OFF, GLB/GLTF, 3MF; STEP with the step extra)")
+    _add_part_options(dr)
+    dr.add_argument("--json", type=Path, default=None, help="also write the diagnosis as JSON here")
+    dr.add_argument("--force", action="store_true", help="overwrite an existing --json file")
+    dr.set_defaults(func=_cmd_doctor)
 
     v = sub.add_parser("validate", help="MuJoCo pick test of a design folder; adds a sim block per part to its report.json")
     v.add_argument("dir", help="a folder written by gafd design")

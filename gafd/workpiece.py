@@ -786,6 +786,23 @@ def load_part(
     return make_part(mesh, name=name or Path(path).stem, material=material, materials=materials, pose=pose, source=str(path))
 
 
+def horizontal_widths(points: np.ndarray, n_angles: int = 360) -> np.ndarray:
+    """Width of a posed part across each horizontal direction (what the jaws close over), mm.
+
+    Args:
+        points: (N, 2) or (N, 3) points of the part in the world frame (posed on the table; its
+            convex hull's vertices are enough), mm; only x and y are read.
+        n_angles: directions, evenly spaced over [0, 180) deg.
+
+    Returns:
+        (n_angles,) widths, mm: the extent of the points along each direction.
+    """
+    a = np.linspace(0.0, np.pi, int(n_angles), endpoint=False)
+    d = np.stack([np.cos(a), np.sin(a)], axis=1)
+    proj = np.asarray(points, dtype=float)[:, :2] @ d.T
+    return proj.max(axis=0) - proj.min(axis=0)
+
+
 def surface_patches(mesh: trimesh.Trimesh, angle_deg: float = 20.0) -> np.ndarray:
     """Group faces into surface patches: connected regions whose neighbouring faces bend less
     than ``angle_deg`` (coplanar facets and smooth regions).
