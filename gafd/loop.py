@@ -9,25 +9,34 @@ How "the grasp sets" are read (one rule, here):
 
 * Each part has its own list: its ranked grasp sets, best epsilon first (from the configured
   ``grasp_choice`` on, or the candidate ranks a caller hands over, e.g. the environment's top-K
-  distinct slots). A design uses the head of every part's list.
-* After a design that is not feasible, the **offending parts** (:func:`offending_parts`) lose the
-  head of their list: a part that collides with the fingers; a part the merged fingertips no
-  longer hold (a fingertip misses it, or no force closure is left); every part a finger body's
-  reason names (``'name'``); for a merge that cannot be made, each part whose own fingertips
-  cannot be made alone. A failure that names no part (a body or merge failure of the parts
-  together) blames every part.
-* If no offending part has a next set, every other part that has one advances instead (the
-  offender's only grasp may be blocked by the others' fingertips). If no part has one, the lists
-  are exhausted. Lists only ever shrink from the head, so no combination is built twice.
+  distinct slots). The first design uses the head of every list (the paper's one-shot choice).
+* "Select the grasp sets with max epsilon" (the next epsilon rank): the combinations not yet
+  tried and holding no removed set are selected best first, a lazy best-first enumeration, by
+  the sum of their list positions (how many ranks down the lists they go), ties to the smaller
+  epsilon loss (the sum over the parts of 1 - epsilon / epsilon of the part's list head), then
+  to the lower positions of the first parts. A loss-only order was tried and rejected: a part
+  with many near-equal sets then takes every step (14 futile steps on a job the rank order
+  solves in 3).
+* "Remove the grasp sets from the list", after a design that is not feasible:
+  - a set that is at fault on its own is removed from its part's list for good
+    (:func:`own_offenders`): the part collides with the fingers; the part has no buildable
+    fingertips of its own (a failed merge, retried with each part alone); a finger body's reason
+    names it as blocking the body on its own (``'name'``); in a one-part design, any failure;
+  - a failure of the parts together (a body reason naming every part or none, e.g. the finger
+    length; closure lost to another part's fingertip; a merge that only fails with all parts)
+    removes only that combination: each of its sets may still work with other partners.
+  :func:`offending_parts` names the parts a failure concerns (reported as ``blamed``).
 * The subtraction order is re-chosen by the paper's rule (Ap, ties to the smaller As) for each new
   combination, unless the caller fixes the orders.
-* The loop stops at the first feasible design, when the lists are exhausted, or after
-  ``max_attempts`` designs. The design returned is the feasible one, else the first attempt's
-  (the paper's one-shot design), so the loop never reports less than the one-shot rule.
+* The loop stops at the first feasible design, when no combination is left (``exhausted``: a
+  part without a set, or every combination tried or removed), or after ``max_attempts`` designs.
+  No combination is built twice. The design returned is the feasible one, else the first
+  attempt's (the paper's one-shot design), so the loop never reports less than the one-shot rule.
 """
 
 from __future__ import annotations
 
+import heapq
 import math
 import time
 from collections.abc import Mapping, Sequence
@@ -39,8 +48,14 @@ from gafd.grasp_set import JAWS
 from gafd.multifunction import merge
 from gafd.pipeline import Design, Prepared, Progress, build_design, merge_params
 
-__all__ = ["DEFAULT_MAX_ATTEMPTS", "LOOP_POLICIES", "Attempt", "LoopResult", "offending_parts", "paper_greedy", "paper_loop", "run_loop"]
+__all__ = ["DEFAULT_MAX_ATTEMPTS", "LOOP_POLICIES", "MAX_COMBINATIONS", "Attempt", "LoopResult", "offending_parts", "own_offenders", "paper_greedy",
+           "paper_loop", "run_loop"]
 
+
+
+#: Most combinations the loop's best-first enumeration visits (built or skipped as removed), a
+#: guard for long lists with many removals; the attempts are bounded by ``max_attempts``.
+MAX_COMBINATIONS = 100_000
 
 
 def _quiet(_: str) -> None:
@@ -57,7 +72,9 @@ class Attempt:
         order: ``{"left": [...], "right": [...]}``, main part first (empty when the merge failed).
         feasible: the design is feasible.
         reasons: why it is not (empty when feasible).
-        removed: parts whose grasp set was removed from their list after this attempt.
+        blamed: the parts the failure names (:func:`offending_parts`).
+        removed: parts whose grasp set was removed from their list after this attempt
+            (:func:`own_offenders`; empty: only this combination is removed).
         seconds: wall time of the build, s.
     """
 
@@ -66,6 +83,7 @@ class Attempt:
     order: dict[str, list[str]]
     feasible: bool
     reasons: list[str]
+    blamed: list[str] = field(default_factory=list)
     removed: list[str] = field(default_factory=list)
     seconds: float = 0.0
 
@@ -73,7 +91,7 @@ class Attempt:
         """JSON-ready (the ``attempts`` entries of ``report.json``)."""
         return {
             "index": self.index, "choices": dict(self.choices), "order": {k: list(v) for k, v in self.order.items()},
-            "feasible": self.feasible, "reasons": list(self.reasons), "removed": list(self.removed),
+            "feasible": self.feasible, "reasons": list(self.reasons), "blamed": list(self.blamed), "removed": list(self.removed),
             "seconds": round(float(self.seconds), 4),
         }
 
@@ -154,6 +172,31 @@ def offending_parts(design: Design) -> list[str]:
     return out or list(names)
 
 
+def own_offenders(design: Design) -> list[str]:
+    """The parts of a design that is not feasible whose own grasp set is at fault (task order):
+    those :func:`paper_loop` removes from their lists.
+
+    A part without a grasp set; a part whose own fingertips cannot be made (a failed merge); a
+    part that collides with the fingers; a part a finger body's reason names as blocking it on
+    its own. Not a failure of the parts together (a body reason naming every part or none, a
+    merge that only fails with all the parts, closure lost to another part's fingertip): that
+    removes only the combination. In a one-part design every failure is that part's.
+    """
+    if design.feasible:
+        return []
+    names = design.prepared.names
+    blamed = offending_parts(design)
+    if len(names) == 1:
+        return blamed
+    if any(n not in design.parts for n in names):
+        return blamed
+    if design.merged is None:
+        return _merge_offenders(design)
+    if design.finger_errors:
+        return [] if set(blamed) == set(names) else blamed
+    return [n for n in names if design.parts[n].clash is not None and not design.parts[n].clash.collision_free]
+
+
 def _merge_offenders(design: Design) -> list[str]:
     """Parts whose own fingertips cannot be made (each part merged alone)."""
     prepared = design.prepared
@@ -222,12 +265,41 @@ def paper_loop(
         raise ConfigError(f"loop max_attempts must be an integer >= 1, got {max_attempts!r}")
     lists = _lists(prepared, start, candidates)
     names = prepared.names
-    pos = {n: 0 for n in names}
     attempts: list[Attempt] = []
     designs: list[Design] = []
-    stopped = "max_attempts"
-    while len(attempts) < max_attempts:
-        choice = {n: (lists[n][pos[n]] if lists[n] else 0) for n in names}
+    if any(not lists[n] for n in names):  # a part without any grasp set: one design says why
+        design = build_design(prepared, {n: (lists[n][0] if lists[n] else 0) for n in names}, order_left, order_right,
+                              clash=clash, progress=progress)
+        attempts.append(Attempt(0, {n: (lists[n][0] if lists[n] else 0) for n in names}, dict(design.order), design.feasible,
+                                list(design.reasons)))
+        return LoopResult(design, attempts, "paper_loop", "feasible" if design.feasible else "exhausted", max_attempts)
+    # epsilon loss of each list position: 1 - epsilon / the list head's epsilon (0 for the head)
+    loss = {}
+    for n in names:
+        eps = [float(prepared.parts[n].ranking.grasps[i].epsilon) for i in lists[n]]
+        loss[n] = [1.0 - e / eps[0] if eps[0] > 0 else float(k) for k, e in enumerate(eps)]
+    banned: dict[str, set[int]] = {n: set() for n in names}  # list positions removed per part
+
+    def key(c: tuple[int, ...]) -> tuple[int, float, tuple[int, ...]]:
+        return (sum(c), sum(loss[n][i] for n, i in zip(names, c)), c)
+
+    head = tuple(0 for _ in names)
+    heap, seen = [key(head)], {head}
+    stopped, popped = "exhausted", 0
+    while heap and popped < MAX_COMBINATIONS:
+        if len(attempts) >= max_attempts:
+            stopped = "max_attempts"
+            break
+        combo = heapq.heappop(heap)[-1]
+        popped += 1
+        for k in range(len(names)):  # successors: one part one step down its list
+            nxt = combo[:k] + (combo[k] + 1,) + combo[k + 1:]
+            if nxt[k] < len(lists[names[k]]) and nxt not in seen:
+                seen.add(nxt)
+                heapq.heappush(heap, key(nxt))
+        if any(i in banned[n] for n, i in zip(names, combo)):
+            continue  # a removed grasp set: not selected again
+        choice = {n: lists[n][i] for n, i in zip(names, combo)}
         t = time.perf_counter()
         design = build_design(prepared, choice, order_left, order_right, clash=clash, progress=progress)
         att = Attempt(len(attempts), choice, dict(design.order), design.feasible, list(design.reasons),
@@ -237,17 +309,12 @@ def paper_loop(
         if design.feasible:
             stopped = "feasible"
             break
-        if any(not lists[n] for n in names):  # a part without any grasp set: nothing to select
-            stopped = "exhausted"
-            break
-        blamed = offending_parts(design)
-        movable = [n for n in blamed if pos[n] + 1 < len(lists[n])] or [n for n in names if pos[n] + 1 < len(lists[n])]
-        if not movable:
-            stopped = "exhausted"
-            break
-        for n in movable:
-            pos[n] += 1
-        att.removed = movable
+        att.blamed = offending_parts(design)
+        att.removed = own_offenders(design)
+        for n in att.removed:
+            banned[n].add(combo[names.index(n)])
+        if any(len(banned[n]) == len(lists[n]) for n in names):
+            break  # a part has no grasp set left
     final = next((d for d in designs if d.feasible), designs[0])
     return LoopResult(final, attempts, "paper_loop", stopped, max_attempts)
 

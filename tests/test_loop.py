@@ -53,13 +53,16 @@ def _no_timings(rep: dict) -> dict:
 
 
 def _check_attempts(res, names) -> None:
-    """Every attempt is a new combination; each later one moved exactly the parts the one before removed."""
+    """No combination twice, no removed grasp set selected again, combinations best first (by
+    how many ranks down the lists they go), and every attempt but the last failed with reasons."""
     combos = [tuple(a.choices[n] for n in names) for a in res.attempts]
     assert len(set(combos)) == len(combos)
-    for a, b in zip(res.attempts, res.attempts[1:]):
-        assert a.removed and not a.feasible and a.reasons
-        assert {n for n in names if b.choices[n] != a.choices[n]} == set(a.removed)
-        assert all(b.choices[n] > a.choices[n] for n in a.removed)
+    for k, a in enumerate(res.attempts):
+        assert set(a.removed) <= set(a.blamed) <= set(names)
+        for b in res.attempts[k + 1:]:
+            assert all(b.choices[n] != a.choices[n] for n in a.removed)
+    assert all(not a.feasible and a.reasons for a in res.attempts[:-1])
+    assert [sum(c) for c in combos] == sorted(sum(c) for c in combos)
 
 
 def test_loop_finds_a_feasible_design_when_the_first_body_cannot_be_built(body_job) -> None:
@@ -100,16 +103,24 @@ def test_the_bound_on_attempts_is_respected(body_job) -> None:
         paper_loop(body_job, max_attempts=0)
 
 
-def test_exhausted_lists_give_infeasible_with_every_attempts_reason(body_job) -> None:
-    res = paper_loop(body_job, candidates={n: [0, 1] for n in body_job.names})
+def test_exhausted_lists_give_infeasible_with_every_attempts_reason(clash_job) -> None:
+    res = paper_loop(clash_job, candidates={n: [0, 1] for n in clash_job.names})
     assert res.stopped == "exhausted" and not res.feasible and res.designs_evaluated == 2
-    assert all(not a.feasible and a.reasons for a in res.attempts)
-    rep = run_design(DesignConfig.model_validate({**BODY_JOB, "grasp": {"top": 2}})).report()
+    assert all(not a.feasible and a.reasons and a.removed == ["shaft"] for a in res.attempts)
+    rep = run_design(DesignConfig.model_validate({**CLASH_JOB, "grasp": {"top": 2}})).report()
     assert rep["feasible"] is False and rep["loop"]["stopped"] == "exhausted"
     assert rep["designs_evaluated"] == len(rep["attempts"]) == 2 and all(a["reasons"] for a in rep["attempts"])
     md = design_markdown(rep)
     assert "Designs evaluated: **2**" in md and "no grasp set left to try" in md
-    assert md.count("| 1 | shaft #1, bracket #1 |") == 1 and "| 2 | shaft #2, bracket #2 |" in md
+    assert "| 1 | cyl #1, shaft #1 |" in md and "| 2 | cyl #1, shaft #2 |" in md and "removed the grasp set of shaft" in md
+
+
+def test_a_failure_of_the_parts_together_removes_only_the_combination(body_job) -> None:
+    # the finger length fails for both parts together: no set is removed, each may work with another partner
+    res = paper_loop(body_job)
+    first = res.attempts[0]
+    assert set(first.blamed) == set(body_job.names) and first.removed == []
+    assert res.feasible and len({a.choices["shaft"] for a in res.attempts}) >= 2 and len({a.choices["bracket"] for a in res.attempts}) >= 2
 
 
 def test_a_part_without_any_grasp_set_stops_at_once() -> None:
