@@ -217,7 +217,7 @@ def _lists(prepared: Prepared, start: Mapping[str, int] | None, candidates: Mapp
     for n in prepared.names:
         n_ranked = len(prepared.parts[n].ranking.grasps)
         if candidates is not None and n in candidates:
-            lst = [int(i) for i in candidates[n]]
+            lst = list(dict.fromkeys(int(i) for i in candidates[n]))  # a rank named twice is tried once
             bad = [i for i in lst if not 0 <= i < n_ranked]
             if bad:
                 raise ConfigError(f"loop candidates for {n!r} name rank(s) {bad}, but it has {n_ranked} ranked grasp sets")
@@ -271,7 +271,7 @@ def paper_loop(
         design = build_design(prepared, {n: (lists[n][0] if lists[n] else 0) for n in names}, order_left, order_right,
                               clash=clash, progress=progress)
         attempts.append(Attempt(0, {n: (lists[n][0] if lists[n] else 0) for n in names}, dict(design.order), design.feasible,
-                                list(design.reasons)))
+                                list(design.reasons), blamed=offending_parts(design)))
         return LoopResult(design, attempts, "paper_loop", "feasible" if design.feasible else "exhausted", max_attempts)
     # epsilon loss of each list position: 1 - epsilon / the list head's epsilon (0 for the head)
     loss = {}
