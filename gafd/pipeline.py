@@ -41,7 +41,7 @@ from gafd.pick_setup import PickPart, pick_setups
 from gafd.workpiece import Part, load_mesh, make_part, mesh_hash
 
 __all__ = [
-    "Design", "PartDesign", "Prepared", "PreparedPart", "Preparer", "Progress", "baseline_choices", "build_design",
+    "LOOP_REPORT_KEYS", "Design", "PartDesign", "Prepared", "PreparedPart", "Preparer", "Progress", "baseline_choices", "build_design",
     "default_preparer", "grasp_params", "merge_params", "paper_order", "pick_setup", "prepare", "prepare_part",
     "run_design", "simulate_design",
 ]
@@ -50,6 +50,10 @@ if TYPE_CHECKING:
     from gafd.sim import PickSetup
 
 Progress = Callable[[str], None]
+
+#: The keys :meth:`Design.report` adds for a design chosen by a decision loop (:func:`run_design`):
+#: how it was chosen, not what it is (a design built by :func:`build_design` has none of them).
+LOOP_REPORT_KEYS = ("designs_evaluated", "loop", "attempts")
 
 
 def _quiet(_: str) -> None:
@@ -317,9 +321,9 @@ class Design:
         missing = self.missing_fingers()
         if missing:
             rep["missing_fingers"] = missing
-        if self.loop is not None:
+        if self.loop is not None:  # the LOOP_REPORT_KEYS
             rep["designs_evaluated"] = int(self.loop["designs_evaluated"])
-            rep["loop"] = {k: v for k, v in self.loop.items() if k not in ("attempts", "designs_evaluated")}
+            rep["loop"] = {k: v for k, v in self.loop.items() if k not in LOOP_REPORT_KEYS}
             rep["attempts"] = self.loop["attempts"]
         return rep
 

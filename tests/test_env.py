@@ -267,11 +267,12 @@ def test_reward_weights(tmp_path):
 @pytest.mark.parametrize("name", ["case_study_1", "case_study_2"])
 def test_baseline_reproduces_run_design(cs_env, name):
     from envs.outcome import clean_info
-    from gafd.pipeline import run_design
+    from gafd.pipeline import LOOP_REPORT_KEYS, run_design
 
     O, R, I, A = run_episode(cs_env, policy="baseline", options={"task": load_design_config(name)})
     ref = run_design(load_design_config(name))
-    rep = clean_info(ref.report())
+    assert ref.loop["designs_evaluated"] == 1  # the paper's loop needs one design on the case studies
+    rep = clean_info({k: v for k, v in ref.report().items() if k not in LOOP_REPORT_KEYS})  # how it was chosen: not in the env's info
     assert I[-1]["design"] == rep
     assert I[-1]["feasible"] == ref.feasible and I[-1]["reasons"] == ref.reasons
     if ref.merged is not None:
