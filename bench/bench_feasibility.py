@@ -163,6 +163,8 @@ def main(argv: list[str] | None = None) -> dict:
                     row.update(one_shot=False, loop=None if paper_loop is None else False, best=False, error=str(e))
                     reasons.update({reason_key(str(e), names)})
             rows.append(row)
+            if a.json is not None and (len(rows) % 10 == 0):  # partial figures survive an interrupted run
+                write_json_atomic(a.json, {"partial": True, "jobs": rows})
             done = gi * len(jobs) + ji + 1
             el = time.perf_counter() - t0
             print(f"\r[{done}/{n_all}] {g} {'+'.join(names)[:60]:<60} {el:6.0f} s, ~{el / done * (n_all - done):5.0f} s left",

@@ -56,7 +56,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import manifold3d
 import numpy as np
@@ -538,6 +538,40 @@ def _search(prof: _Profiles, *, ub_arr, um_arr, u_base, z0, z1, t, p, H, jd, c, 
     return _Search(best is not None, best, pick(np.ones_like(within)))
 
 
+#: Widened search tried when the configured one finds no body (see :func:`choose_guideline`):
+#: the lower run up to this far behind the fingertip's back, mm ...
+ROUTE_BACK_OFFSET_MM = 30.0
+#: ... guideline steps up to this, mm (routing out around, or in over, a wide part) ...
+ROUTE_MAX_STEP_MM = 150.0
+#: ... and a section no thinner than this, mm (a slimmer neck, see :func:`choose_guideline`).
+MIN_NECK_MM = 4.0
+#: Extra stroke (both jaws together, mm) tried when saying how much more a blocked body needs.
+_STROKE_PROBES_MM = (2.0, 5.0, 10.0, 20.0, 40.0, 80.0, 160.0)
+
+
+class _NoBody(InfeasibleDesign):
+    """No guideline, tagged with the constraint that blocks it (``kind``) and how much it misses."""
+
+    def __init__(self, kind: str, message: str, *, over_mm: float = 0.0, short_mm: float = 0.0) -> None:
+        super().__init__(message)
+        self.kind = kind  # "tip", "spread", "step", "length" or "clearance"
+        self.over_mm = over_mm  # finger length beyond the gripper's limit
+        self.short_mm = short_mm  # one jaw's travel missing
+
+
+def _route_params(params: BodyParams) -> list[BodyParams]:
+    """The widened searches, in the order tried: a wider guideline range at the configured
+    section, then the same with slimmer sections (3/4 and 1/2 of it, never under MIN_NECK_MM)."""
+    wide = replace(params, max_back_offset_mm=max(params.max_back_offset_mm, ROUTE_BACK_OFFSET_MM),
+                   max_step_mm=max(params.max_step_mm, ROUTE_MAX_STEP_MM))
+    out = [wide] if wide != params else []
+    for f in (0.75, 0.5):
+        t = max(MIN_NECK_MM, f * params.thickness_mm)
+        if t < params.thickness_mm - 1e-9 and all(abs(t - q.thickness_mm) > 1e-9 for q in out):
+            out.append(replace(wide, thickness_mm=t))
+    return out
+
+
 def choose_guideline(
     fingertip: Fingertip,
     jaw: int | str,
@@ -547,6 +581,17 @@ def choose_guideline(
     params: BodyParams | None = None,
 ) -> Guideline:
     """Choose the guideline parameters of one finger body (see the module docstring).
+
+    The configured search runs first (so every body it finds is unchanged). When it finds none,
+    the search is widened within the gripper's limits, in this order: the lower run up to
+    :data:`ROUTE_BACK_OFFSET_MM` behind the fingertip with steps up to :data:`ROUTE_MAX_STEP_MM`
+    (routing out around, or in over, a tall or wide part); then slimmer sections (3/4 and 1/2 of
+    ``thickness_mm``, at least :data:`MIN_NECK_MM`), each kept only where its cantilever is no
+    more compliant than a full-length finger of the configured section, i.e. ``t >= thickness_mm
+    * L / max_finger_length_mm`` for its finger length ``L`` (the deflection ``F L^3 / (3 E b t^3
+    / 12)`` of :class:`Finger` is then at most that of the configured section at the gripper's
+    maximum finger length). Only the gripper's limits (opening range, finger length) and the
+    configured clearances are never relaxed.
 
     Args:
         fingertip: the (merged) fingertip of this jaw, gripper frame of the main part's grasp.
@@ -558,14 +603,88 @@ def choose_guideline(
         params: :class:`BodyParams`.
 
     Returns:
-        The :class:`Guideline`.
+        The :class:`Guideline` (its ``thickness_mm`` is the section used).
 
     Raises:
         ConfigError: the jaw does not match the fingertip, or the part and advance names differ.
-        InfeasibleDesign: no guideline meets the constraints; the message names the constraint
-            (jaw opening, finger length or body clearance) and by how much it is missed.
+        InfeasibleDesign: no guideline meets the constraints, even widened; the message (that of
+            the configured search) names the constraint (jaw opening, finger length or body
+            clearance), the part(s) and by how much it is missed, and ends with the nearest
+            feasible change of the gripper ("needs 12.0 mm more stroke", "a finger 18.0 mm
+            longer than the ... allows") where one exists.
     """
     params = params or BodyParams()
+    try:
+        return _choose_once(fingertip, jaw, parts_g, advances, gripper, params)
+    except _NoBody as e:
+        first = e
+    if first.kind == "tip":
+        raise InfeasibleDesign(str(first))
+    last: _NoBody = first
+    Lmax = gripper.max_finger_length_mm
+    for q in _route_params(params):
+        try:
+            g = _choose_once(fingertip, jaw, parts_g, advances, gripper, q)
+        except _NoBody as e:
+            last = e
+            continue
+        if g.thickness_mm >= params.thickness_mm - 1e-9 or g.thickness_mm >= params.thickness_mm * g.finger_length_mm / Lmax - 1e-9:
+            return g
+    raise InfeasibleDesign(f"{first}; {_nearest_change(first, last, fingertip, jaw, parts_g, advances, gripper, params)}")
+
+
+def _nearest_change(
+    first: _NoBody, last: _NoBody, fingertip: Fingertip, jaw: int | str, parts_g: Mapping[str, trimesh.Trimesh],
+    advances: Mapping[str, float], gripper: Gripper, params: BodyParams,
+) -> str:
+    """The smallest changes of the gripper that give a body (text): more stroke (both jaws together,
+    found by probing :data:`_STROKE_PROBES_MM` and bisecting), or a longer finger (``last`` is the
+    widened search's failure: by how much its shortest body misses the finger length limit)."""
+    name, Lmax, stroke = gripper.name, gripper.max_finger_length_mm, gripper.stroke_mm
+    if first.kind == "spread":
+        return f"nearest feasible change: needs {2.0 * first.short_mm:.1f} mm more stroke than the {name}'s {stroke:g} mm"
+    routes = _route_params(params)
+    wide = routes[0] if routes else params
+    longer = (f"a finger {last.over_mm:.1f} mm longer than the {name} allows (max_finger_length_mm = {Lmax:g})"
+              if last.kind == "length" else "")
+
+    def probe(extra: float) -> bool:
+        g2 = gripper.model_copy(update={"stroke_mm": stroke + extra})
+        try:
+            _choose_once(fingertip, jaw, parts_g, advances, g2, wide)
+            return True
+        except _NoBody:
+            return False
+
+    lo, more = 0.0, ""
+    for extra in _STROKE_PROBES_MM:
+        if probe(extra):
+            hi = extra
+            for _ in range(3):  # bisect the bracket to an eighth
+                mid = 0.5 * (lo + hi)
+                lo, hi = (lo, mid) if probe(mid) else (mid, hi)
+            more = f"needs {hi:.1f} mm more stroke than the {name}'s {stroke:g} mm"
+            break
+        lo = extra
+    if more or longer:
+        return "nearest feasible change: " + " or ".join(x for x in (more, longer) if x)
+    return (f"no stroke up to {_STROKE_PROBES_MM[-1]:g} mm more than the {name}'s {stroke:g} mm and no finger up to "
+            f"{params.search_extra_mm:g} mm longer gives a body: move the grasp, reduce the clearance or the fingertip size")
+
+
+def _choose_once(
+    fingertip: Fingertip,
+    jaw: int | str,
+    parts_g: Mapping[str, trimesh.Trimesh],
+    advances: Mapping[str, float],
+    gripper: Gripper,
+    params: BodyParams,
+) -> Guideline:
+    """One guideline search with fixed parameters (see :func:`choose_guideline`).
+
+    Raises:
+        _NoBody: as :func:`choose_guideline`'s InfeasibleDesign, tagged with the constraint.
+    """
     j, jname, adv = _guideline_inputs(fingertip, jaw, parts_g, advances)
     t, c, oc = params.thickness_mm, params.clearance_mm, params.open_clearance_mm
     r, D, jd = params.grid_mm, params.approach_height_mm, params.jaw_depth_mm
@@ -582,7 +701,8 @@ def choose_guideline(
 
     m_lo, m_hi, offs, ub_arr, um_arr = _mount_faces(adv, gripper, params, u_base, jname)
     if z1 - z0 > Lmax + 1e-9:
-        raise InfeasibleDesign(
+        raise _NoBody(
+            "tip",
             f"{jname} finger: finger length: the fingertip alone is {z1 - z0:.2f} mm tall, longer than the "
             f"gripper's max_finger_length_mm = {Lmax} mm by {z1 - z0 - Lmax:.2f} mm: use a smaller face height"
         )
@@ -605,8 +725,7 @@ def choose_guideline(
     res = _search(_Profiles(B, ug0, zg0, r, c, oc, D), **kw)
     if not res.feasible:
         raise _no_guideline(
-            res, {n: _search(_Profiles(rasters[n], ug0, zg0, r, c, oc, D), **kw) for n in parts_g}
-            if res.best_any_length is None else {},
+            res, {n: _search(_Profiles(rasters[n], ug0, zg0, r, c, oc, D), **kw) for n in parts_g},
             jname=jname, z0=z0, Lmax=Lmax, c=c, D=D, u_base=u_base, offs=offs, m_lo=m_lo, m_hi=m_hi, Lsearch=Lsearch,
         )
     b = res.best
@@ -622,27 +741,32 @@ def choose_guideline(
 def _no_guideline(
     res: _Search, alone: Mapping[str, _Search], *, jname: str, z0: float, Lmax: float, c: float, D: float,
     u_base: float, offs: np.ndarray, m_lo: float, m_hi: float, Lsearch: float,
-) -> InfeasibleDesign:
+) -> _NoBody:
     """Why the guideline search found nothing: the finger length, else the body clearance.
 
-    ``res`` is the search with every part, ``alone`` the search with each part alone (needed only
-    when no body of any length clears the parts); lengths in mm.
+    ``res`` is the search with every part, ``alone`` the search with each part alone; lengths in mm.
+    The length reason names the part(s) that alone need a finger longer than ``Lmax`` (else the
+    parts together); the clearance reason the part(s) no body of any length clears alone.
     """
     if res.best_any_length is not None:
         b = res.best_any_length
         L = b["zm"] - z0
-        return InfeasibleDesign(
+        long_alone = [n for n, r in alone.items() if r.best is None]
+        who = f"part(s) {long_alone}" if long_alone else f"the parts {sorted(alone)} together"
+        return _NoBody(
+            "length",
             f"{jname} finger: finger length: the shortest body that clears every part (clearance {c} mm, "
             f"open and closed, descent from {D} mm) needs z_mount = {b['zm']:.2f} mm, a finger length of "
-            f"{L:.2f} mm > max_finger_length_mm = {Lmax} mm (by {L - Lmax:.2f} mm)"
+            f"{L:.2f} mm > max_finger_length_mm = {Lmax} mm (by {L - Lmax:.2f} mm); {who} set the length",
+            over_mm=float(L - Lmax),
         )
     blocked = [n for n, r in alone.items() if not r.best_any_length]
     who = f"part(s) {blocked}" if blocked else f"the parts {sorted(alone)} together"
-    return InfeasibleDesign(
+    return _NoBody(
+        "clearance",
         f"{jname} finger: body clearance: no guideline keeps clearance_mm = {c} mm from {who} (open and closed, "
         f"descent from {D} mm): tried u_back from {u_base:.2f} to {u_base - offs[-1]:.2f} mm, the mount face at "
-        f"u in [{m_lo:.2f}, {m_hi:.2f}] mm (the jaw opening allows no more), finger lengths up to {Lsearch:.0f} mm; "
-        "move the grasp, reduce the clearance or the fingertip size"
+        f"u in [{m_lo:.2f}, {m_hi:.2f}] mm (the jaw opening allows no more), finger lengths up to {Lsearch:.0f} mm",
     )
 
 
@@ -689,11 +813,13 @@ def _mount_faces(
     m_lo = -(0.5 * gripper.max_opening_mm - oc) - a_min
     m_hi = -0.5 * gripper.min_opening_mm - a_max + 0.0  # + 0.0: no "-0.00" in messages
     if m_lo > m_hi + 1e-9:
-        raise InfeasibleDesign(
+        raise _NoBody(
+            "spread",
             f"{jname} finger: jaw opening: the advances of the parts spread over {a_max - a_min:.2f} mm "
             f"but one jaw's travel is only (max_opening - min_opening) / 2 - open_clearance = "
             f"{0.5 * gripper.stroke_mm - oc:.2f} mm (stroke {gripper.stroke_mm} mm, open clearance {oc} mm): "
-            f"short by {m_lo - m_hi:.2f} mm"
+            f"short by {m_lo - m_hi:.2f} mm",
+            short_mm=float(m_lo - m_hi),
         )
     offs = np.arange(0.0, params.max_back_offset_mm + 1e-9, params.back_offset_step_mm)
     ub_arr = u_base - offs
@@ -703,10 +829,11 @@ def _mount_faces(
     steps = (ub_arr[:, None] - t) - um_arr[None, :]
     if np.abs(steps).min() > params.max_step_mm + 1e-9:
         need = float(np.abs(steps).min())
-        raise InfeasibleDesign(
+        raise _NoBody(
+            "step",
             f"{jname} finger: jaw opening: the mount face must lie at u in [{m_lo:.2f}, {m_hi:.2f}] mm "
             f"(gripper opening {gripper.min_opening_mm}-{gripper.max_opening_mm} mm), which needs a guideline "
-            f"step of {need:.2f} mm, more than max_step_mm = {params.max_step_mm} mm by {need - params.max_step_mm:.2f} mm"
+            f"step of {need:.2f} mm, more than max_step_mm = {params.max_step_mm} mm by {need - params.max_step_mm:.2f} mm",
         )
     return m_lo, m_hi, offs, ub_arr, um_arr
 
@@ -811,6 +938,7 @@ def build_finger(
     return Finger(
         mesh=mesh, jaw=g.jaw, params=g, volume_mm3=volume, mass_g=float(mass_g), tip_deflection_mm=float(defl),
         finger_length_mm=float(g.finger_length_mm), mount_x_mm=g.mount_x_mm, fingertip=fingertip,
-        body_mesh=manifold_to_trimesh(body_h), tip_face_mask=tip_mask, half_opening_mm=half, body_params=params,
+        body_mesh=manifold_to_trimesh(body_h), tip_face_mask=tip_mask, half_opening_mm=half,
+        body_params=params if g.thickness_mm == params.thickness_mm else replace(params, thickness_mm=g.thickness_mm),
         _manifold=finger,
     )
