@@ -546,7 +546,7 @@ ROUTE_MAX_STEP_MM = 150.0
 #: ... and a section no thinner than this, mm (a slimmer neck, see :func:`choose_guideline`).
 MIN_NECK_MM = 4.0
 #: Extra stroke (both jaws together, mm) tried when saying how much more a blocked body needs.
-_STROKE_PROBES_MM = (2.0, 5.0, 10.0, 20.0, 40.0, 80.0, 160.0)
+_STROKE_PROBES_MM = (5.0, 10.0, 20.0, 40.0, 80.0)
 
 
 class _NoBody(InfeasibleDesign):
@@ -563,7 +563,8 @@ def _route_params(params: BodyParams) -> list[BodyParams]:
     """The widened searches, in the order tried: a wider guideline range at the configured
     section, then the same with slimmer sections (3/4 and 1/2 of it, never under MIN_NECK_MM)."""
     wide = replace(params, max_back_offset_mm=max(params.max_back_offset_mm, ROUTE_BACK_OFFSET_MM),
-                   max_step_mm=max(params.max_step_mm, ROUTE_MAX_STEP_MM))
+                   max_step_mm=max(params.max_step_mm, ROUTE_MAX_STEP_MM),
+                   back_offset_step_mm=max(params.back_offset_step_mm, 2.0))
     out = [wide] if wide != params else []
     for f in (0.75, 0.5):
         t = max(MIN_NECK_MM, f * params.thickness_mm)
@@ -620,47 +621,58 @@ def choose_guideline(
         first = e
     if first.kind == "tip":
         raise InfeasibleDesign(str(first))
-    last: _NoBody = first
-    Lmax = gripper.max_finger_length_mm
+    Lmax, t0 = gripper.max_finger_length_mm, params.thickness_mm
+    # the shortest finger length limit that would accept a body: a slimmer section t of length L
+    # needs L * t0 / t (its compliance criterion), the configured one L
+    need_L = first.over_mm + Lmax if first.kind == "length" else math.inf
     for q in _route_params(params):
         try:
             g = _choose_once(fingertip, jaw, parts_g, advances, gripper, q)
         except _NoBody as e:
-            last = e
+            if e.kind == "length":
+                need_L = min(need_L, (e.over_mm + Lmax) * max(1.0, t0 / q.thickness_mm))
             continue
-        if g.thickness_mm >= params.thickness_mm - 1e-9 or g.thickness_mm >= params.thickness_mm * g.finger_length_mm / Lmax - 1e-9:
+        if g.thickness_mm >= t0 - 1e-9 or g.thickness_mm >= t0 * g.finger_length_mm / Lmax - 1e-9:
             return g
-    raise InfeasibleDesign(f"{first}; {_nearest_change(first, last, fingertip, jaw, parts_g, advances, gripper, params)}")
+        need_L = min(need_L, g.finger_length_mm * t0 / g.thickness_mm)
+    change = _nearest_change(first, need_L - Lmax, fingertip, jaw, parts_g, advances, gripper, params)
+    raise InfeasibleDesign(f"{first}; {change}")
 
 
 def _nearest_change(
-    first: _NoBody, last: _NoBody, fingertip: Fingertip, jaw: int | str, parts_g: Mapping[str, trimesh.Trimesh],
+    first: _NoBody, longer_mm: float, fingertip: Fingertip, jaw: int | str, parts_g: Mapping[str, trimesh.Trimesh],
     advances: Mapping[str, float], gripper: Gripper, params: BodyParams,
 ) -> str:
     """The smallest changes of the gripper that give a body (text): more stroke (both jaws together,
-    found by probing :data:`_STROKE_PROBES_MM` and bisecting), or a longer finger (``last`` is the
-    widened search's failure: by how much its shortest body misses the finger length limit)."""
+    found by probing :data:`_STROKE_PROBES_MM` and bisecting), or a longer finger (``longer_mm``: how
+    much the finger length limit must grow for the widened search to accept a body; inf: none)."""
     name, Lmax, stroke = gripper.name, gripper.max_finger_length_mm, gripper.stroke_mm
     if first.kind == "spread":
         return f"nearest feasible change: needs {2.0 * first.short_mm:.1f} mm more stroke than the {name}'s {stroke:g} mm"
-    routes = _route_params(params)
-    wide = routes[0] if routes else params
-    longer = (f"a finger {last.over_mm:.1f} mm longer than the {name} allows (max_finger_length_mm = {Lmax:g})"
-              if last.kind == "length" else "")
+    # probes on a 1 mm grid (4x fewer cells than the default 0.5 mm): the figure is an estimate
+    routes = [replace(q, grid_mm=max(q.grid_mm, 1.0)) for q in (_route_params(params) or [params])]
+    longer = (f"a finger {math.ceil(longer_mm * 10) / 10:.1f} mm longer than the {name} allows (max_finger_length_mm = {Lmax:g})"
+              if math.isfinite(longer_mm) else "")
 
     def probe(extra: float) -> bool:
+        """Whether the widened search finds a body with ``extra`` mm more stroke: the slimmest section
+        first (the most room; when it fails, so do the thicker ones), then, where its neck is too
+        compliant for its length, the thicker ones."""
         g2 = gripper.model_copy(update={"stroke_mm": stroke + extra})
-        try:
-            _choose_once(fingertip, jaw, parts_g, advances, g2, wide)
-            return True
-        except _NoBody:
-            return False
+        for q in reversed(routes):
+            try:
+                g = _choose_once(fingertip, jaw, parts_g, advances, g2, q)
+            except _NoBody:
+                return False
+            if g.thickness_mm >= params.thickness_mm * min(1.0, g.finger_length_mm / Lmax) - 1e-9:
+                return True
+        return False
 
     lo, more = 0.0, ""
     for extra in _STROKE_PROBES_MM:
         if probe(extra):
             hi = extra
-            for _ in range(3):  # bisect the bracket to an eighth
+            for _ in range(2):  # bisect the bracket to a quarter
                 mid = 0.5 * (lo + hi)
                 lo, hi = (lo, mid) if probe(mid) else (mid, hi)
             more = f"needs {hi:.1f} mm more stroke than the {name}'s {stroke:g} mm"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -271,3 +272,71 @@ def test_raster_is_conservative():
     from scipy.ndimage import binary_dilation
 
     assert not (B & ~binary_dilation(hit, iterations=1)).any()
+
+
+# ------------------------------------------------------------------------------ bodies for tall and wide parts
+def _tall_cylinder(diameter: float, height: float):
+    """A vertical cylinder on the table gripped across its middle along x (world mesh, grasp, gripper-frame mesh)."""
+    from gafd import shapes
+
+    m = shapes.cylinder(diameter=diameter, height=height)
+    m.apply_translation([0.0, 0.0, -m.bounds[0][2]])
+    g = antipodal_grasp([0.0, 0.0, 0.5 * height], 0.5 * diameter)
+    return m, g, part_in_gripper_frame(m, g)
+
+
+def test_tall_wide_part_gets_a_slim_neck_body_that_clears_it(pla, yumi):
+    # 24 mm across, 300 mm tall, gripped at 150 mm: with the 8 mm section the mount face lies beyond the
+    # YuMi's opening beside the part and no finger reaches over its top (main: "no guideline keeps
+    # clearance_mm = 2.0 mm from part(s) ['tall']"); a 6 mm neck beside it fits the opening
+    m, g, pg = _tall_cylinder(24.0, 300.0)
+    fingers = {}
+    for jaw in (-1, 1):
+        f = build_finger(build_fingertip(m, g, jaw), jaw, {"tall": pg}, {"tall": 0.0}, yumi, pla)
+        t = f.params.thickness_mm
+        assert t < BodyParams().thickness_mm  # only the widened search found it
+        assert t >= BodyParams().thickness_mm * f.finger_length_mm / yumi.max_finger_length_mm - 1e-9
+        assert f.body_params.thickness_mm == t
+        assert f.finger_length_mm <= yumi.max_finger_length_mm and f.mesh.is_volume
+        h = f.half_opening_mm["tall"]
+        assert 0.0 <= h and h + BodyParams().open_clearance_mm <= yumi.max_opening_mm / 2 + 1e-9
+        fingers[jaw] = f
+    res = clash_check(fingers[-1], fingers[1], pg, 0.0, 0.0, table_z(g), open_clearance_mm=BodyParams().open_clearance_mm)
+    assert res.collision_free, res.details
+
+
+def test_unservable_part_names_the_limit_and_the_stroke_it_needs(pla, yumi):
+    # 40 mm across (the YuMi opens 50 mm): no body beside it fits the opening, none over its top fits the length
+    m, g, pg = _tall_cylinder(40.0, 150.0)
+    tip = build_fingertip(m, g, -1)
+    with pytest.raises(InfeasibleDesign) as ei:
+        build_finger(tip, -1, {"wide": pg}, {"wide": 0.0}, yumi, pla)
+    msg = str(ei.value)
+    assert msg.startswith("left finger: finger length:")
+    mt = re.search(r"\['wide'\] set the length; nearest feasible change: needs (\d+\.\d) mm more stroke than the "
+                   r"yumi_smart_gripper's 50 mm", msg)
+    assert mt, msg
+    need = float(mt.group(1))
+    # the figure is the change that works (to the bisection's resolution), and less does not
+    assert build_finger(tip, -1, {"wide": pg}, {"wide": 0.0}, yumi.model_copy(update={"stroke_mm": 50.0 + need}), pla)
+    with pytest.raises(InfeasibleDesign):
+        build_finger(tip, -1, {"wide": pg}, {"wide": 0.0}, yumi.model_copy(update={"stroke_mm": 50.0 + 0.8 * need}), pla)
+
+
+def test_finger_length_reason_says_how_much_longer(ball, ball_grasp, ball_g, pla, yumi):
+    short = yumi.model_copy(update={"max_finger_length_mm": 35.0})
+    tip = build_fingertip(ball, ball_grasp, -1)
+    with pytest.raises(InfeasibleDesign) as ei:
+        build_finger(tip, -1, {"ball": ball_g}, {"ball": 0.0}, short, pla)
+    mt = re.search(r"\['ball'\] set the length; nearest feasible change: .*a finger (\d+\.\d) mm longer than the "
+                   r"yumi_smart_gripper allows \(max_finger_length_mm = 35\)", str(ei.value))
+    assert mt, str(ei.value)
+    longer = short.model_copy(update={"max_finger_length_mm": 35.0 + float(mt.group(1)) + 0.05})
+    assert build_finger(tip, -1, {"ball": ball_g}, {"ball": 0.0}, longer, pla).finger_length_mm <= longer.max_finger_length_mm
+
+
+def test_stroke_spread_reason_says_how_much_more_stroke(ball_g, ball, ball_grasp, pla, yumi):
+    tip = build_fingertip(ball, ball_grasp, -1)
+    with pytest.raises(InfeasibleDesign, match=r"short by 8.00 mm; nearest feasible change: needs 16.0 mm more stroke "
+                                               r"than the yumi_smart_gripper's 50 mm"):
+        build_finger(tip, -1, {"a": ball_g, "b": ball_g.copy()}, {"a": 0.0, "b": 30.0}, yumi, pla)
