@@ -112,6 +112,9 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-best", action="store_true", help="skip (c)")
     ap.add_argument("--json", type=Path, default=None, help="write every job's figures here")
+    ap.add_argument("--rerun-body-failures", type=Path, default=None, metavar="JSON",
+                    help="only the jobs of an earlier --json run (same grippers) that failed on a finger body "
+                         "(the others do not reach the body generator or keep its first search's result)")
     a = ap.parse_args(argv)
     if not (WORKPIECES / "MANIFEST.tsv").exists():
         print(f"no workpieces at {WORKPIECES}", file=sys.stderr)
@@ -125,6 +128,13 @@ def main(argv: list[str] | None = None) -> dict:
     triples = triples if a.triples < 0 else rng.sample(triples, min(a.triples, len(triples)))
     jobs = [list(j) for j in pairs + triples]
     grippers = [g for g in a.grippers.split(",") if g]
+    only: set[tuple[str, tuple[str, ...]]] | None = None
+    if a.rerun_body_failures is not None:
+        import json
+
+        old = json.loads(a.rerun_body_failures.read_text())["jobs"]
+        only = {(r["gripper"], tuple(r["parts"])) for r in old if not r.get("one_shot") and any(
+            "finger body:" in x for x in r.get("one_shot_reasons", []) + r.get("best_reasons", []))}
     preparer = Preparer(ranking_cache_size=4096)
     rows: list[dict] = []
     reasons: Counter[str] = Counter()
@@ -134,6 +144,8 @@ def main(argv: list[str] | None = None) -> dict:
     for gi, g in enumerate(grippers):
         for ji, job in enumerate(jobs):
             names = [n for n, _, _ in job]
+            if only is not None and (g, tuple(names)) not in only:
+                continue
             cfg = DesignConfig(name="bench_" + "_".join(names), gripper=g,
                                parts=[PartSpec(name=n, file=str(p), units=u) for n, p, u in job])
             row: dict = {"gripper": g, "parts": names, "n": len(names)}
