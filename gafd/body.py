@@ -625,16 +625,31 @@ def choose_guideline(
     # the shortest finger length limit that would accept a body: a slimmer section t of length L
     # needs L * t0 / t (its compliance criterion), the configured one L
     need_L = first.over_mm + Lmax if first.kind == "length" else math.inf
-    for q in _route_params(params):
+    routes = _route_params(params)
+    # the slimmest section first: where it finds no body, no thicker one does (a thinner box inside
+    # a thicker one's place is clear wherever that is); then the thicker ones, stiffest first
+    tried: list[tuple[BodyParams, Guideline | _NoBody]] = []
+    for q in ([routes[-1]] + routes[:-1][::1]) if routes else []:
         try:
-            g = _choose_once(fingertip, jaw, parts_g, advances, gripper, q)
+            tried.append((q, _choose_once(fingertip, jaw, parts_g, advances, gripper, q, explain=False)))
         except _NoBody as e:
-            if e.kind == "length":
-                need_L = min(need_L, (e.over_mm + Lmax) * max(1.0, t0 / q.thickness_mm))
-            continue
-        if g.thickness_mm >= t0 - 1e-9 or g.thickness_mm >= t0 * g.finger_length_mm / Lmax - 1e-9:
-            return g
-        need_L = min(need_L, g.finger_length_mm * t0 / g.thickness_mm)
+            tried.append((q, e))
+            if q is routes[-1]:
+                if e.kind == "length" and len(routes) > 1:  # the configured section's length, for the message
+                    try:
+                        _choose_once(fingertip, jaw, parts_g, advances, gripper, routes[0], explain=False)
+                    except _NoBody as e0:
+                        tried.append((routes[0], e0))
+                break
+    ok = [(q, g) for q, g in tried if isinstance(g, Guideline)
+          and (g.thickness_mm >= t0 - 1e-9 or g.thickness_mm >= t0 * g.finger_length_mm / Lmax - 1e-9)]
+    if ok:
+        return max(ok, key=lambda qg: qg[1].thickness_mm)[1]
+    for q, g in tried:
+        if isinstance(g, Guideline):
+            need_L = min(need_L, g.finger_length_mm * t0 / g.thickness_mm)
+        elif g.kind == "length":
+            need_L = min(need_L, (g.over_mm + Lmax) * max(1.0, t0 / q.thickness_mm))
     change = _nearest_change(first, need_L - Lmax, fingertip, jaw, parts_g, advances, gripper, params)
     raise InfeasibleDesign(f"{first}; {change}")
 
@@ -661,7 +676,7 @@ def _nearest_change(
         g2 = gripper.model_copy(update={"stroke_mm": stroke + extra})
         for q in reversed(routes):
             try:
-                g = _choose_once(fingertip, jaw, parts_g, advances, g2, q)
+                g = _choose_once(fingertip, jaw, parts_g, advances, g2, q, explain=False)
             except _NoBody:
                 return False
             if g.thickness_mm >= params.thickness_mm * min(1.0, g.finger_length_mm / Lmax) - 1e-9:
@@ -691,8 +706,10 @@ def _choose_once(
     advances: Mapping[str, float],
     gripper: Gripper,
     params: BodyParams,
+    explain: bool = True,
 ) -> Guideline:
-    """One guideline search with fixed parameters (see :func:`choose_guideline`).
+    """One guideline search with fixed parameters (see :func:`choose_guideline`); ``explain``
+    False skips the per-part searches that name the part in the message (kind and figures stay).
 
     Raises:
         _NoBody: as :func:`choose_guideline`'s InfeasibleDesign, tagged with the constraint.
@@ -736,8 +753,12 @@ def _choose_once(
               Lmax=Lmax, Lsearch=Lsearch, max_step=params.max_step_mm)
     res = _search(_Profiles(B, ug0, zg0, r, c, oc, D), **kw)
     if not res.feasible:
+        if not explain:
+            raise _NoBody("clearance" if res.best_any_length is None else "length", "no guideline",
+                          over_mm=math.inf if res.best_any_length is None else res.best_any_length["zm"] - z0 - Lmax)
         raise _no_guideline(
-            res, {n: _search(_Profiles(rasters[n], ug0, zg0, r, c, oc, D), **kw) for n in parts_g},
+            res, {n: res if len(parts_g) == 1 else _search(_Profiles(rasters[n], ug0, zg0, r, c, oc, D), **kw)
+                  for n in parts_g},
             jname=jname, z0=z0, Lmax=Lmax, c=c, D=D, u_base=u_base, offs=offs, m_lo=m_lo, m_hi=m_hi, Lsearch=Lsearch,
         )
     b = res.best
