@@ -49,6 +49,14 @@ combinations of a grid of ``u_back`` (``u_base`` back to ``u_base - max_back_off
 sums over the raster); for each the lowest feasible ``z_mount`` is taken. The winner is the
 shortest finger, then the smallest ``|step|``, then the smallest back offset, then the highest bar
 (right under the plate, away from the table).
+
+When that search finds nothing, :func:`choose_guideline` widens it within the gripper's limits
+(a lower run up to :data:`ROUTE_BACK_OFFSET_MM` behind the fingertip, steps up to
+:data:`ROUTE_MAX_STEP_MM`, then slimmer necks whose cantilever is no more compliant than a
+full-length finger of the configured section); a body the configured search finds is never
+changed. When no body exists, the reason names the blocking constraint and part(s) and the
+nearest feasible change of the gripper: how much more stroke (probed) or how much longer a finger
+than ``max_finger_length_mm`` would give one.
 """
 
 from __future__ import annotations
