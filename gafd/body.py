@@ -630,8 +630,7 @@ def choose_guideline(
     if first.kind == "tip":
         raise InfeasibleDesign(str(first))
     Lmax, t0 = gripper.max_finger_length_mm, params.thickness_mm
-    # the shortest finger length limit that would accept a body: a slimmer section t of length L
-    # needs L * t0 / t (its compliance criterion), the configured one L
+    # the shortest finger length limit that would accept a body of the configured section
     need_L = first.over_mm + Lmax if first.kind == "length" else math.inf
     routes = _route_params(params)
     # the slimmest section first: where it finds no body, no thicker one does (a thinner box inside
@@ -653,11 +652,9 @@ def choose_guideline(
           and (g.thickness_mm >= t0 - 1e-9 or g.thickness_mm >= t0 * g.finger_length_mm / Lmax - 1e-9)]
     if ok:
         return max(ok, key=lambda qg: qg[1].thickness_mm)[1]
-    for q, g in tried:
-        if isinstance(g, Guideline):
-            need_L = min(need_L, g.finger_length_mm * t0 / g.thickness_mm)
-        elif g.kind == "length":
-            need_L = min(need_L, (g.over_mm + Lmax) * max(1.0, t0 / q.thickness_mm))
+    for q, g in tried:  # the configured section's shortest body (a slim neck's length limit is its compliance)
+        if isinstance(g, _NoBody) and g.kind == "length" and q.thickness_mm >= t0 - 1e-9:
+            need_L = min(need_L, g.over_mm + Lmax)
     change = _nearest_change(first, need_L - Lmax, fingertip, jaw, parts_g, advances, gripper, params)
     raise InfeasibleDesign(f"{first}; {change}")
 
@@ -666,16 +663,18 @@ def _nearest_change(
     first: _NoBody, longer_mm: float, fingertip: Fingertip, jaw: int | str, parts_g: Mapping[str, trimesh.Trimesh],
     advances: Mapping[str, float], gripper: Gripper, params: BodyParams,
 ) -> str:
-    """The smallest changes of the gripper that give a body (text): more stroke (both jaws together,
-    found by probing :data:`_STROKE_PROBES_MM` and bisecting), or a longer finger (``longer_mm``: how
-    much the finger length limit must grow for the widened search to accept a body; inf: none)."""
+    """The nearest change of the gripper that gives a body (text): a longer finger where one exists
+    (``longer_mm``: how much the finger length limit must grow for a body of the configured
+    section; inf: none), else more stroke (both jaws together, found by probing
+    :data:`_STROKE_PROBES_MM` and bisecting; only then, the probes cost a search each)."""
     name, Lmax, stroke = gripper.name, gripper.max_finger_length_mm, gripper.stroke_mm
     if first.kind == "spread":
         return f"nearest feasible change: needs {2.0 * first.short_mm:.1f} mm more stroke than the {name}'s {stroke:g} mm"
+    if math.isfinite(longer_mm):  # a longer finger is printed, more stroke needs another gripper: no probes
+        return (f"nearest feasible change: a finger {math.ceil(longer_mm * 10) / 10:.1f} mm longer than the {name} "
+                f"allows (max_finger_length_mm = {Lmax:g})")
     # probes on a 1 mm grid (4x fewer cells than the default 0.5 mm): the figure is an estimate
     routes = [replace(q, grid_mm=max(q.grid_mm, 1.0)) for q in (_route_params(params) or [params])]
-    longer = (f"a finger {math.ceil(longer_mm * 10) / 10:.1f} mm longer than the {name} allows (max_finger_length_mm = {Lmax:g})"
-              if math.isfinite(longer_mm) else "")
 
     def probe(extra: float) -> bool:
         """Whether the widened search finds a body with ``extra`` mm more stroke: the slimmest section
@@ -701,8 +700,8 @@ def _nearest_change(
             more = f"needs {hi:.1f} mm more stroke than the {name}'s {stroke:g} mm"
             break
         lo = extra
-    if more or longer:
-        return "nearest feasible change: " + " or ".join(x for x in (more, longer) if x)
+    if more:
+        return "nearest feasible change: " + more
     return (f"no stroke up to {_STROKE_PROBES_MM[-1]:g} mm more than the {name}'s {stroke:g} mm and no finger up to "
             f"{params.search_extra_mm:g} mm longer gives a body: move the grasp, reduce the clearance or the fingertip size")
 
@@ -764,8 +763,10 @@ def _choose_once(
         if not explain:
             raise _NoBody("clearance" if res.best_any_length is None else "length", "no guideline",
                           over_mm=math.inf if res.best_any_length is None else res.best_any_length["zm"] - z0 - Lmax)
+        # each part alone: within the length limit only where a longer body exists (cheaper), else any length
+        kw_alone = kw | {"Lsearch": max(Lmax, z1 - z0 + t)} if res.best_any_length is not None else kw
         raise _no_guideline(
-            res, {n: res if len(parts_g) == 1 else _search(_Profiles(rasters[n], ug0, zg0, r, c, oc, D), **kw)
+            res, {n: res if len(parts_g) == 1 else _search(_Profiles(rasters[n], ug0, zg0, r, c, oc, D), **kw_alone)
                   for n in parts_g},
             jname=jname, z0=z0, Lmax=Lmax, c=c, D=D, u_base=u_base, offs=offs, m_lo=m_lo, m_hi=m_hi, Lsearch=Lsearch,
         )

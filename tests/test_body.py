@@ -306,19 +306,20 @@ def test_tall_wide_part_gets_a_slim_neck_body_that_clears_it(pla, yumi):
 
 
 def test_unservable_part_names_the_limit_and_the_stroke_it_needs(pla, yumi):
-    # 40 mm across (the YuMi opens 50 mm): no body beside it fits the opening, none over its top fits the length
-    m, g, pg = _tall_cylinder(40.0, 150.0)
+    # 30 mm across (the YuMi opens 50 mm), 300 mm tall, gripped at 150 mm: no body beside it fits the
+    # opening, even with a slim neck, and none reaches over its top: only more stroke helps
+    m, g, pg = _tall_cylinder(30.0, 300.0)
     tip = build_fingertip(m, g, -1)
     with pytest.raises(InfeasibleDesign) as ei:
         build_finger(tip, -1, {"wide": pg}, {"wide": 0.0}, yumi, pla)
     msg = str(ei.value)
-    assert msg.startswith("left finger: finger length:")
-    mt = re.search(r"\['wide'\] set the length; nearest feasible change: needs (\d+\.\d) mm more stroke than the "
-                   r"yumi_smart_gripper's 50 mm", msg)
+    assert msg.startswith("left finger: body clearance: no guideline keeps clearance_mm = 2.0 mm from part(s) ['wide']")
+    mt = re.search(r"nearest feasible change: needs (\d+\.\d) mm more stroke than the yumi_smart_gripper's 50 mm$", msg)
     assert mt, msg
     need = float(mt.group(1))
-    # the figure is the change that works (to the bisection's resolution), and less does not
-    assert build_finger(tip, -1, {"wide": pg}, {"wide": 0.0}, yumi.model_copy(update={"stroke_mm": 50.0 + need}), pla)
+    # the figure is a change that works, and clearly less does not
+    wider = yumi.model_copy(update={"stroke_mm": 50.0 + need})
+    assert build_finger(tip, -1, {"wide": pg}, {"wide": 0.0}, wider, pla).half_opening_mm["wide"] <= wider.max_opening_mm / 2
     with pytest.raises(InfeasibleDesign):
         build_finger(tip, -1, {"wide": pg}, {"wide": 0.0}, yumi.model_copy(update={"stroke_mm": 50.0 + 0.8 * need}), pla)
 
@@ -328,7 +329,7 @@ def test_finger_length_reason_says_how_much_longer(ball, ball_grasp, ball_g, pla
     tip = build_fingertip(ball, ball_grasp, -1)
     with pytest.raises(InfeasibleDesign) as ei:
         build_finger(tip, -1, {"ball": ball_g}, {"ball": 0.0}, short, pla)
-    mt = re.search(r"\['ball'\] set the length; nearest feasible change: .*a finger (\d+\.\d) mm longer than the "
+    mt = re.search(r"\['ball'\] set the length; nearest feasible change: a finger (\d+\.\d) mm longer than the "
                    r"yumi_smart_gripper allows \(max_finger_length_mm = 35\)", str(ei.value))
     assert mt, str(ei.value)
     longer = short.model_copy(update={"max_finger_length_mm": 35.0 + float(mt.group(1)) + 0.05})
