@@ -630,31 +630,22 @@ def choose_guideline(
     if first.kind == "tip":
         raise InfeasibleDesign(str(first))
     Lmax, t0 = gripper.max_finger_length_mm, params.thickness_mm
-    # the shortest finger length limit that would accept a body of the configured section
+    # the shortest finger length limit that would accept a body of the configured section (configured search)
     need_L = first.over_mm + Lmax if first.kind == "length" else math.inf
-    routes = _route_params(params)
+    # the widened searches look for bodies within the length limit only (search_extra_mm = 0: cheaper);
     # the slimmest section first: where it finds no body, no thicker one does (a thinner box inside
     # a thicker one's place is clear wherever that is); then the thicker ones, stiffest first
-    tried: list[tuple[BodyParams, Guideline | _NoBody]] = []
-    for q in ([routes[-1]] + routes[:-1][::1]) if routes else []:
+    routes = [replace(q, search_extra_mm=0.0) for q in _route_params(params)]
+    tried: list[Guideline] = []
+    for q in ([routes[-1]] + routes[:-1]) if routes else []:
         try:
-            tried.append((q, _choose_once(fingertip, jaw, parts_g, advances, gripper, q, explain=False)))
-        except _NoBody as e:
-            tried.append((q, e))
+            tried.append(_choose_once(fingertip, jaw, parts_g, advances, gripper, q, explain=False))
+        except _NoBody:
             if q is routes[-1]:
-                if e.kind == "length" and len(routes) > 1:  # the configured section's length, for the message
-                    try:
-                        _choose_once(fingertip, jaw, parts_g, advances, gripper, routes[0], explain=False)
-                    except _NoBody as e0:
-                        tried.append((routes[0], e0))
                 break
-    ok = [(q, g) for q, g in tried if isinstance(g, Guideline)
-          and (g.thickness_mm >= t0 - 1e-9 or g.thickness_mm >= t0 * g.finger_length_mm / Lmax - 1e-9)]
+    ok = [g for g in tried if g.thickness_mm >= t0 - 1e-9 or g.thickness_mm >= t0 * g.finger_length_mm / Lmax - 1e-9]
     if ok:
-        return max(ok, key=lambda qg: qg[1].thickness_mm)[1]
-    for q, g in tried:  # the configured section's shortest body (a slim neck's length limit is its compliance)
-        if isinstance(g, _NoBody) and g.kind == "length" and q.thickness_mm >= t0 - 1e-9:
-            need_L = min(need_L, g.over_mm + Lmax)
+        return max(ok, key=lambda g: g.thickness_mm)
     change = _nearest_change(first, need_L - Lmax, fingertip, jaw, parts_g, advances, gripper, params)
     raise InfeasibleDesign(f"{first}; {change}")
 
@@ -673,8 +664,8 @@ def _nearest_change(
     if math.isfinite(longer_mm):  # a longer finger is printed, more stroke needs another gripper: no probes
         return (f"nearest feasible change: a finger {math.ceil(longer_mm * 10) / 10:.1f} mm longer than the {name} "
                 f"allows (max_finger_length_mm = {Lmax:g})")
-    # probes on a 1 mm grid (4x fewer cells than the default 0.5 mm): the figure is an estimate
-    routes = [replace(q, grid_mm=max(q.grid_mm, 1.0)) for q in (_route_params(params) or [params])]
+    # probes on a 1 mm grid (4x fewer cells than the default 0.5 mm), within the length limit: an estimate
+    routes = [replace(q, grid_mm=max(q.grid_mm, 1.0), search_extra_mm=0.0) for q in (_route_params(params) or [params])]
 
     def probe(extra: float) -> bool:
         """Whether the widened search finds a body with ``extra`` mm more stroke: the slimmest section
