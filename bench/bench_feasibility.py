@@ -18,6 +18,12 @@ one-shot designs (and of the last tried combination for jobs (c) cannot serve) a
 their text before the first number, with part names replaced by ``<part>``.
 
     nice -n 10 python bench/bench_feasibility.py [--triples 10] [--k 4] [--max-builds 64] [--json FILE]
+    nice -n 10 python bench/bench_feasibility.py --rerun-body-failures BEFORE.json --json AFTER.json
+
+``--rerun-body-failures`` runs only the jobs an earlier run lost on a finger body: after a change of
+the body generator that keeps every body its configured search finds (gafd/body.py), the other
+jobs cannot change (they fail before the bodies, or keep their bodies), so a before/after table
+is the earlier one with those rows replaced.
 """
 
 from __future__ import annotations
@@ -215,11 +221,11 @@ def print_table(table: list[dict], reasons: Counter, reasons_c: Counter, wall: f
         n = t["jobs"]
         print(f"{t['gripper']:<22}{t['n_parts']:>6}{n:>6}{pct(t['one_shot'], n):>16}{pct(t['loop'], n):>16}"
               f"{pct(t['best'], n):>16}{t['capped']:>8}")
-    print(f"\ncommonest reasons, one-shot (jobs with the reason):")
+    print("\ncommonest reasons, one-shot (jobs with the reason):")
     for k, v in reasons.most_common(12):
         print(f"{v:>5}  {k}")
     if reasons_c:
-        print(f"\ncommonest reasons where (c) found nothing (last combination tried):")
+        print("\ncommonest reasons where (c) found nothing (last combination tried):")
         for k, v in reasons_c.most_common(8):
             print(f"{v:>5}  {k}")
     print(f"\nwall {wall:.0f} s")
