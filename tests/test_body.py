@@ -341,3 +341,23 @@ def test_stroke_spread_reason_says_how_much_more_stroke(ball_g, ball, ball_grasp
     with pytest.raises(InfeasibleDesign, match=r"short by 8.00 mm; nearest feasible change: needs 16.0 mm more stroke "
                                                r"than the yumi_smart_gripper's 50 mm"):
         build_finger(tip, -1, {"a": ball_g, "b": ball_g.copy()}, {"a": 0.0, "b": 30.0}, yumi, pla)
+
+
+def test_slim_neck_finger_collision_pieces_are_its_construction(pla, yumi):
+    """The widened search's bodies (slim necks) stay the union of gafd.body.body_boxes: the pick's
+    construction pieces (gafd.pick_setup.finger_pieces) cover every vertex of the finger."""
+    from scipy.spatial import ConvexHull
+
+    from gafd.pick_setup import finger_pieces
+
+    m, g, pg = _tall_cylinder(24.0, 300.0)
+    f = build_finger(build_fingertip(m, g, -1), -1, {"tall": pg}, {"tall": 0.0}, yumi, pla)
+    assert f.params.thickness_mm < BodyParams().thickness_mm
+    pieces = finger_pieces(f)
+    assert pieces is not None
+    V = np.asarray(f.mesh.vertices)
+    inside = np.zeros(len(V), dtype=bool)
+    for p in pieces.pieces:
+        eq = ConvexHull(p).equations
+        inside |= np.all(V @ eq[:, :3].T + eq[:, 3] <= 1e-6, axis=1)
+    assert inside.all(), int((~inside).sum())
