@@ -1,4 +1,4 @@
-"""``gafd train``, ``gafd compare`` and ``gafd convert-checkpoint`` (registered through the ``gafd.commands`` entry point)."""
+"""``gafd train``, ``gafd compare``, ``gafd convert-checkpoint`` and ``gafd library`` (registered through the ``gafd.commands`` entry point)."""
 
 from __future__ import annotations
 
@@ -61,6 +61,44 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _library(spec: str):
+    from envs.library import LibraryTaskSet
+    from envs.tasks import load_task_set
+
+    lib = load_task_set(spec)
+    if not isinstance(lib, LibraryTaskSet):
+        raise ConfigError(f"{spec!r} is not a part library (give library:train, library:validation, library:test or a kind: library file)")
+    return lib
+
+
+def _cmd_library(args: argparse.Namespace) -> int:
+    import json
+
+    from gafd.cli import check_range
+
+    lib = _library(args.library)
+    if args.action == "info":
+        store = lib.store()
+        stored = lib.prepared_count() if args.count else None
+        out = {"library": lib.name, "parts": lib.n_entries, "distinct_tasks": lib.n_distinct_tasks(),
+               "n_parts": list(lib.spec.n_parts), "store": store.info(), "prepared": stored}
+        print(json.dumps(out, indent=2))
+        return 0
+    check_range("--jobs", args.jobs, 1)
+    from tqdm import tqdm
+
+    from envs.library import build_library
+
+    with tqdm(total=lib.n_entries, desc=f"preparing {lib.name}", unit="part", disable=args.quiet) as bar:
+        res = build_library(lib, jobs=args.jobs, progress=lambda done, total: bar.update(done - bar.n))
+    print(f"{lib.name}: {res['entries']} parts, {res['prepared']} prepared, {res['already']} already stored, "
+          f"{len(res['failed'])} failed, {res['seconds']:.1f} s; store {res['store']['path']} "
+          f"({res['store']['entries']} entries, {res['store']['bytes'] / 1e6:.1f} MB)")
+    for j, err in res["failed"].items():
+        print(f"  part {j}: {err}")
+    return 0
+
+
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Add the agents' subcommands to the ``gafd`` parser."""
     p = sub.add_parser("train", help="train a MaskablePPO policy on the environment (configs/train/ppo.yaml)")
@@ -92,6 +130,14 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--jobs", type=int, default=1, help="worker processes (tasks in parallel; same results for any number)")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(func=_cmd_compare)
+
+    lb = sub.add_parser("library", help="prepare a part library once (grasp stage of every part, stored on disk) or show its state")
+    lb.add_argument("action", choices=["build", "info"], help="build: prepare every part not yet stored; info: sizes and the store")
+    lb.add_argument("library", nargs="?", default="library:train", help="library:train|validation|test or a kind: library YAML file")
+    lb.add_argument("--jobs", type=int, default=1, help="worker processes (build)")
+    lb.add_argument("--count", action="store_true", help="info: count the parts already prepared (draws every part)")
+    lb.add_argument("--quiet", action="store_true", help="no progress bar")
+    lb.set_defaults(func=_cmd_library)
 
     v = sub.add_parser("convert-checkpoint", help="convert a stable-baselines3 MaskablePPO zip into a safe GAFD policy file (.pt)")
     v.add_argument("src", help="the SB3 zip (e.g. a run's eval/best_model.zip); its env settings come from SRC's stem + .json if present")

@@ -374,7 +374,8 @@ class ConfigsSpec(_Spec):
 def available_task_sets() -> list[str]:
     """Names accepted by :func:`load_task_set` (besides files and ``folder:PATH``)."""
     shipped = sorted(p.stem for p in TASKS_DIR.glob("*.yaml")) if TASKS_DIR.is_dir() else []
-    return ["case_studies", "procedural:train", "procedural:validation", "procedural:test", *[s for s in shipped if s != "case_studies"]]
+    return ["case_studies", "procedural:train", "procedural:validation", "procedural:test",
+            "library:train", "library:validation", "library:test", *[s for s in shipped if s != "case_studies"]]
 
 
 def _from_file(path: Path, max_parts: int | None) -> TaskSet:
@@ -396,13 +397,20 @@ def _from_file(path: Path, max_parts: int | None) -> TaskSet:
         return ConfigTaskSet(cfgs, name=spec.name)
     if kind == "procedural":
         return ProceduralTaskSet(validate(ProceduralSpec, data, str(path)), max_parts=max_parts)
+    if kind == "library":
+        from envs.library import LibrarySpec, LibraryTaskSet
+
+        lspec = validate(LibrarySpec, data, str(path))
+        if lspec.store is not None and not Path(lspec.store).expanduser().is_absolute():
+            lspec = lspec.model_copy(update={"store": str((path.parent / lspec.store).resolve())})
+        return LibraryTaskSet(lspec, max_parts=max_parts)
     if kind == "folder":
         spec = validate(FolderSpec, data, str(path))
         p = Path(spec.path).expanduser()
         if not p.is_absolute():
             spec = spec.model_copy(update={"path": str((path.parent / p).resolve())})
         return FolderTaskSet(spec, max_parts=max_parts)
-    raise ConfigError(f"{path}: kind must be 'configs', 'procedural' or 'folder' (or give a design config with 'parts'), got {kind!r}")
+    raise ConfigError(f"{path}: kind must be 'configs', 'procedural', 'library' or 'folder' (or give a design config with 'parts'), got {kind!r}")
 
 
 def load_task_set(spec: str | Path | TaskSet | DesignConfig | Sequence[DesignConfig], *, max_parts: int | None = None) -> TaskSet:
@@ -442,6 +450,16 @@ def load_task_set(spec: str | Path | TaskSet | DesignConfig | Sequence[DesignCon
         if path.exists():
             return _from_file(path, max_parts)
         return ProceduralTaskSet(ProceduralSpec(split=split), max_parts=max_parts)  # type: ignore[arg-type]
+    if s.startswith("library:"):
+        split = s.split(":", 1)[1]
+        if split not in _SPLIT_ID:
+            raise ConfigError(f"unknown task set {s!r}: the library splits are train, validation and test")
+        path = TASKS_DIR / f"library_{split}.yaml"
+        if path.exists():
+            return _from_file(path, max_parts)
+        from envs.library import LibrarySpec, LibraryTaskSet
+
+        return LibraryTaskSet(LibrarySpec(split=split), max_parts=max_parts)  # type: ignore[arg-type]
     if s == "case_studies" and not (TASKS_DIR / "case_studies.yaml").exists():
         return ConfigTaskSet([load_design_config(case_study_path(n)) for n in available_case_studies()], name="case_studies")
     p = Path(s)

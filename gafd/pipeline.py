@@ -48,6 +48,7 @@ __all__ = [
 
 if TYPE_CHECKING:
     from gafd.sim import PickSetup
+    from gafd.prepared_store import PreparedStore
 
 Progress = Callable[[str], None]
 
@@ -100,11 +101,14 @@ class Preparer:
     Args:
         mesh_cache_size: most meshes kept (>= 0).
         ranking_cache_size: most (part, ranking) pairs kept (>= 0).
+        store: a :class:`gafd.prepared_store.PreparedStore` behind the ranking cache (read on a
+            miss, written after a computation), so prepared parts outlive the process; None: none.
     """
 
-    def __init__(self, *, mesh_cache_size: int = 256, ranking_cache_size: int = 256) -> None:
+    def __init__(self, *, mesh_cache_size: int = 256, ranking_cache_size: int = 256, store: "PreparedStore | None" = None) -> None:
         self.meshes: LRUCache[str, trimesh.Trimesh] = LRUCache(mesh_cache_size, name="meshes")
         self.rankings: LRUCache[str, tuple[Part, RankResult]] = LRUCache(ranking_cache_size, name="rankings")
+        self.store = store
 
     def resize(self, *, meshes: int | None = None, rankings: int | None = None) -> None:
         """Change the bound of either cache (entries beyond it are evicted at once)."""
@@ -114,7 +118,8 @@ class Preparer:
             self.rankings.resize(rankings)
 
     def stats(self) -> dict[str, CacheStats]:
-        """``{"meshes": ..., "rankings": ...}``: each cache's counters now."""
+        """``{"meshes": ..., "rankings": ...}``: each cache's counters now (the disk store's are in
+        ``store.stats()``)."""
         return {"meshes": self.meshes.stats(), "rankings": self.rankings.stats()}
 
     def clear(self) -> None:
@@ -134,21 +139,36 @@ class Preparer:
         ))
         return mesh
 
-    def prepare_part(self, spec: PartSpec, gripper: Gripper, materials: MaterialTable, finger_material: str,
-                     params: GraspParams) -> tuple[Part, RankResult, bool]:
-        """Stage 1-2 for one part, cached. Returns (part, ranking, cache_hit); see :func:`prepare_part`."""
+    def part_key(self, spec: PartSpec, gripper: Gripper, materials: MaterialTable, finger_material: str,
+                 params: GraspParams) -> str:
+        """Content key of a prepared part: the mesh, the pose, the name, the part material and its
+        friction with the finger material, the whole gripper record and every grasp parameter."""
         mesh = self.mesh(spec)
         mu = materials.mu(finger_material, spec.material)
-        key = hashlib.sha256(
+        return hashlib.sha256(
             "|".join([
                 mesh_hash(mesh), str(spec.pose), spec.name, spec.material, finger_material, repr(mu),
                 repr(materials.material(spec.material)), gripper.model_dump_json(), params.key(),
             ]).encode()
         ).hexdigest()
 
+    def prepare_part(self, spec: PartSpec, gripper: Gripper, materials: MaterialTable, finger_material: str,
+                     params: GraspParams) -> tuple[Part, RankResult, bool]:
+        """Stage 1-2 for one part, cached (in memory, then in :attr:`store`). Returns (part,
+        ranking, cache_hit); see :func:`prepare_part`."""
+        mesh = self.mesh(spec)
+        key = self.part_key(spec, gripper, materials, finger_material, params)
+
         def make() -> tuple[Part, RankResult]:
+            if self.store is not None:
+                stored = self.store.get(key)
+                if stored is not None:
+                    return stored
             part = make_part(mesh, name=spec.name, material=spec.material, materials=materials, pose=spec.pose, source=spec.file)
-            return part, rank_grasps(part, gripper, materials, finger_material=finger_material, params=params)
+            ranking = rank_grasps(part, gripper, materials, finger_material=finger_material, params=params)
+            if self.store is not None:
+                self.store.put(key, part, ranking)
+            return part, ranking
 
         (part, ranking), hit = self.rankings.get_or_create(key, make)
         return part, ranking, hit
