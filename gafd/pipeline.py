@@ -140,10 +140,11 @@ class Preparer:
         return mesh
 
     def part_key(self, spec: PartSpec, gripper: Gripper, materials: MaterialTable, finger_material: str,
-                 params: GraspParams) -> str:
+                 params: GraspParams, mesh: trimesh.Trimesh | None = None) -> str:
         """Content key of a prepared part: the mesh, the pose, the name, the part material and its
-        friction with the finger material, the whole gripper record and every grasp parameter."""
-        mesh = self.mesh(spec)
+        friction with the finger material, the whole gripper record and every grasp parameter
+        (``mesh``: the spec's mesh when the caller has it already)."""
+        mesh = self.mesh(spec) if mesh is None else mesh
         mu = materials.mu(finger_material, spec.material)
         return hashlib.sha256(
             "|".join([
@@ -157,7 +158,7 @@ class Preparer:
         """Stage 1-2 for one part, cached (in memory, then in :attr:`store`). Returns (part,
         ranking, cache_hit); see :func:`prepare_part`."""
         mesh = self.mesh(spec)
-        key = self.part_key(spec, gripper, materials, finger_material, params)
+        key = self.part_key(spec, gripper, materials, finger_material, params, mesh)
 
         def make() -> tuple[Part, RankResult]:
             if self.store is not None:
