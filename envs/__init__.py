@@ -8,10 +8,13 @@ Importing this package registers ``gafd/MultiFunctionFinger-v0`` (entry point
     env = gym.make("gafd/MultiFunctionFinger-v0", task_set="case_studies")
 
 Modules: :mod:`envs.multifunction_finger` (the environment: reset, step, masks, observation,
-reward), :mod:`envs.tasks` (task sets), :mod:`envs.cache` (its caches, one :class:`EnvCache`
-object), :mod:`envs.checks` (reset options and actions), :mod:`envs.outcome` (the final step's
-design and figures), :mod:`envs.render` (pictures), :mod:`envs.errors` (``InvalidAction``); the
-candidate and pair features are the library's (:mod:`gafd.candidates`). The package never imports
+reward), :mod:`envs.observation` (the episode state, observation space, observation and infos),
+:mod:`envs.loading` (a task's stages 1-2 and features; drawing a task), :mod:`envs.tasks` (task
+sets), :mod:`envs.cache` (its caches, one :class:`EnvCache` object), :mod:`envs.checks`
+(constructor arguments, reset options and actions), :mod:`envs.outcome` (the final step's design,
+figures and export), :mod:`envs.reward` (reward weights), :mod:`envs.render` (pictures),
+:mod:`envs.errors` (``InvalidAction``); the candidate and pair features and the paper's order rule
+are the library's (:mod:`gafd.candidates`). See ``docs/env.md``. The package never imports
 ``agents``; ``gafd`` never imports it.
 """
 

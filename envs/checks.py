@@ -1,7 +1,8 @@
-"""Checks of what callers hand the environment: reset options and actions."""
+"""Checks of what callers hand the environment: constructor arguments, reset options and actions."""
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Mapping
 from typing import Any
@@ -14,7 +15,25 @@ from gafd.errors import ConfigError
 from envs.errors import InvalidAction
 from envs.tasks import TaskSet
 
-__all__ = ["action_index", "check_reset_options"]
+__all__ = ["action_index", "check_env_args", "check_reset_options"]
+
+
+def check_env_args(*, max_parts: Any, k: Any, distinct_mm: Any, invalid_action: Any, render_mode: Any,
+                   render_modes: list[str], design_cache_size: Any) -> None:
+    """The environment's constructor arguments, or a ConfigError naming the first bad one and
+    what it accepts (see the ``Arguments`` table of :class:`envs.multifunction_finger.MultiFunctionFingerEnv`)."""
+    if not (isinstance(max_parts, (int, np.integer)) and 1 <= int(max_parts) <= 8):
+        raise ConfigError(f"max_parts must be an integer in 1..8 (a design has at most 8 parts), got {max_parts!r}")
+    if not (isinstance(k, (int, np.integer)) and int(k) >= 1):
+        raise ConfigError(f"k (grasp slots per part) must be an integer >= 1, got {k!r}")
+    if not (isinstance(distinct_mm, (int, float)) and math.isfinite(distinct_mm) and distinct_mm >= 0):
+        raise ConfigError(f"distinct_mm must be a finite number >= 0, got {distinct_mm!r}")
+    if invalid_action not in ("raise", "penalize"):
+        raise ConfigError(f"invalid_action must be 'raise' or 'penalize', got {invalid_action!r}")
+    if render_mode is not None and render_mode not in render_modes:
+        raise ConfigError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+    if design_cache_size is not None and not (isinstance(design_cache_size, (int, np.integer)) and int(design_cache_size) >= 0):
+        raise ConfigError(f"design_cache_size must be an integer >= 0 or None, got {design_cache_size!r}")
 
 
 def check_reset_options(options: Any, task_set: TaskSet) -> tuple[dict[str, Any], DesignConfig | None, int]:

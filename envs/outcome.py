@@ -2,20 +2,27 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 import warnings
 from collections.abc import Callable, Mapping
+from pathlib import Path
 from typing import Any
 
 from gafd.errors import GafdError
+from gafd.export import write_design
 from gafd.grasp_set import JAWS
 from gafd.io import json_safe
 from gafd.pipeline import Design, build_design
+from gafd.report import design_markdown
 
-from envs.cache import LoadedTask, Outcome
+from envs.cache import EnvCache, LoadedTask, Outcome
 
-__all__ = ["build_outcome", "clean_info"]
+__all__ = ["build_outcome", "cached_outcome", "clean_info", "export_design"]
+
+#: what ``simulate`` is handed and returns: (design, [part name]) -> {part name: pick result}
+Simulate = Callable[[Design, list[str]], Mapping[str, Any]]
 
 #: wall-clock figures dropped from infos (they differ run to run; infos must be deterministic)
 _TIMING_KEYS = frozenset({"timing_s", "time_s", "wall_time_s", "build_time_s", "wall_s"})
@@ -45,7 +52,7 @@ def build_outcome(
     right: list[str],
     *,
     clash: bool,
-    simulate: Callable[[Design, list[str]], Mapping[str, Any]] | None,
+    simulate: Simulate | None,
 ) -> Outcome:
     """Build the design of the decisions (grasp rank per part, left and right orders), with the
     clash check when ``clash``, and run ``simulate`` (``gafd.pipeline.simulate_design``) on each
@@ -104,3 +111,29 @@ def build_outcome(
         success_rate=float(success), simulated=simulated, per_part=clean_info(per_part),
         report=clean_info(report), sim=sim_out, build_s=build_s, sim_s=sim_s,
     )
+
+
+def cached_outcome(
+    cache: EnvCache, t: LoadedTask, choice: dict[str, int], left: list[str], right: list[str], *,
+    clash: bool, simulate: Simulate | None,
+) -> tuple[Outcome, bool]:
+    """(:func:`build_outcome` of the decisions through ``cache``, whether it was a cache hit).
+
+    The figures are kept in ``cache.designs`` per (task, ranks, orders, clash, simulated); the
+    Design itself only in the small ``cache.full_designs`` (a hit without it has ``design=None``:
+    :func:`gafd.pipeline.build_design` of the same decisions rebuilds it)."""
+    key = (t.key, tuple(choice[n] for n in t.features.names), tuple(left), tuple(right), clash, simulate is not None)
+    out = cache.designs.get(key)
+    if out is not None:
+        return dataclasses.replace(out, design=cache.full_designs.get(key)), True
+    out = build_outcome(t, choice, left, right, clash=clash, simulate=simulate)
+    cache.designs.put(key, dataclasses.replace(out, design=None))
+    if out.design is not None:
+        cache.full_designs.put(key, out.design)
+    return out, False
+
+
+def export_design(design: Design, out_dir: Path | str) -> Path:
+    """Write the design as ``gafd design`` does (fingers, 3MF, GLB, report.json, report.md); the folder."""
+    report = design.report()
+    return Path(write_design(out_dir, design=design, report=report, report_md=design_markdown(report), force=True))

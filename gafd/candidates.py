@@ -34,14 +34,14 @@ from gafd.errors import GafdError
 from gafd.fingertip import fingertip_pair, part_in_gripper_frame
 from gafd.grasp import distinct_grasps
 from gafd.grasp_set import JAWS, GraspSet
-from gafd.multifunction import MergeParams, contact_epsilon, jaw_contacts_after, pair_retention
+from gafd.multifunction import MergeParams, contact_epsilon, jaw_contacts_after, pair_retention, paper_order
 from gafd.pipeline import Prepared, merge_params
 
 __all__ = [
     "ACTION_FEATURES", "ACTION_INDEX", "CANDIDATE_FEATURES", "CANDIDATE_INDEX", "EPS_SCALE",
     "EPS_SCALE_FINGERTIP", "PART_FEATURES", "PART_INDEX", "ActionFeatures", "Candidate",
     "CandidateFeatures", "PartFeatures", "TaskFeatures", "action_features", "candidate_key",
-    "own_fingertip_figures", "pair_shares", "part_candidates", "task_features",
+    "own_fingertip_figures", "pair_shares", "paper_next", "part_candidates", "task_features",
 ]
 
 #: grasp-stage (point-contact) epsilon values are divided by this before clipping to [0, 1]
@@ -395,3 +395,23 @@ def action_features(
                 f[a, A["order_ap"]] = tf.candidate_obs[a, c[a], C[f"ap_{jaw}"]]
     f[paper_choice, A["paper_choice"]] = 1.0
     return f * mask[:, None]
+
+
+def paper_next(tf: TaskFeatures, choice: Sequence[int], jaw: str, placed: Sequence[int]) -> int:
+    """The paper's next part of ``jaw``'s subtraction order (task index): the first part not yet
+    ``placed`` in :func:`gafd.multifunction.paper_order` of the chosen slots' own-fingertip
+    (Ap, As) on that jaw (a part without a grasp set counts as (0, 0)).
+
+    Args:
+        tf: the task's features.
+        choice: the slot chosen per part (task order).
+        jaw: ``"left"`` or ``"right"``.
+        placed: the part indices already placed in this jaw's order.
+    """
+    j = list(JAWS).index(jaw)
+    ap_as = {}
+    for i, n in enumerate(tf.names):
+        c = tf.candidates[i][choice[i]] if tf.candidates[i] else None
+        ap_as[n] = (c.ap[j], c.as_[j]) if c is not None else (0.0, 0.0)
+    done = set(placed)
+    return next((i for i in map(tf.names.index, paper_order(ap_as)) if i not in done), 0)

@@ -21,7 +21,7 @@ import trimesh
 
 from gafd.grasp_set import JAWS
 
-__all__ = ["COLORS", "VIEWS", "decimate", "render_finger_png", "render_grasp_png", "shaded_polygons"]
+__all__ = ["COLORS", "VIEWS", "decimate", "draw_view", "render_finger_png", "render_grasp_png", "shaded_polygons"]
 
 #: view name -> (right, up, toward the viewer) unit vectors
 VIEWS: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
@@ -85,7 +85,18 @@ def shaded_polygons(mesh: trimesh.Trimesh, view: str, color) -> tuple[np.ndarray
     return P, depth, rgb
 
 
-def _draw(ax, items: Sequence[tuple[trimesh.Trimesh, tuple]], view: str, title: str) -> None:
+def draw_view(ax, items: Sequence[tuple[trimesh.Trimesh, tuple]], view: str, title: str, *,
+              title_size: float = 9, tick_size: float = 7, linewidths: float = 0.15) -> None:
+    """Draw meshes on a matplotlib axis in one of :data:`VIEWS`, flat shaded, back to front,
+    with equal axes fitted to them (5 % margin).
+
+    Args:
+        ax: the axis.
+        items: (mesh, rgb colour) pairs, mm; None or empty meshes are skipped.
+        view: a key of :data:`VIEWS`.
+        title: the axis title (font size ``title_size``); ``tick_size``: tick label size;
+            ``linewidths``: polygon edge width (edges are the face colour x 0.7).
+    """
     from matplotlib.collections import PolyCollection
 
     P, depth, rgb = [], [], []
@@ -96,15 +107,15 @@ def _draw(ax, items: Sequence[tuple[trimesh.Trimesh, tuple]], view: str, title: 
         P.append(p)
         depth.append(d)
         rgb.append(c)
-    ax.set_title(title, fontsize=9)
+    ax.set_title(title, fontsize=title_size)
     ax.set_aspect("equal")
-    ax.tick_params(labelsize=7)
+    ax.tick_params(labelsize=tick_size)
     if not P:
         return
     P, depth, rgb = np.concatenate(P), np.concatenate(depth), np.concatenate(rgb)
     order = np.argsort(depth)  # far (small depth toward the viewer) first
     ax.add_collection(
-        PolyCollection(P[order], facecolors=rgb[order], edgecolors=rgb[order] * 0.7, linewidths=0.15)
+        PolyCollection(P[order], facecolors=rgb[order], edgecolors=rgb[order] * 0.7, linewidths=linewidths)
     )
     lo, hi = P.reshape(-1, 2).min(0), P.reshape(-1, 2).max(0)
     pad = 0.05 * float(np.max(hi - lo) or 1.0)
@@ -147,7 +158,7 @@ def render_finger_png(mesh: trimesh.Trimesh, path: Path | str, title: str = "", 
     fig = _figure(3, title)
     for k, (view, label) in enumerate((("iso", "iso"), ("side", "side (x-z)"), ("top", "top (x-y)"))):
         ax = fig.add_subplot(1, 3, k + 1)
-        _draw(ax, [(m, color)], view, label)
+        draw_view(ax, [(m, color)], view, label)
     return _save(fig, path)
 
 
@@ -179,8 +190,8 @@ def render_grasp_png(
         items = [(decimate(m, max_faces), cols[i % 2]) for i, m in enumerate(fingers)]
     items.append((decimate(part, max_faces), COLORS["part"]))
     fig = _figure(2, title)
-    _draw(fig.add_subplot(1, 2, 1), items, "side", "side (looking along y)")
-    _draw(fig.add_subplot(1, 2, 2), items, "top", "top (from above)")
+    draw_view(fig.add_subplot(1, 2, 1), items, "side", "side (looking along y)")
+    draw_view(fig.add_subplot(1, 2, 2), items, "top", "top (from above)")
     return _save(fig, path)
 
 
