@@ -1,11 +1,17 @@
 """Gymnasium environments of GAFD.
 
-Importing this package registers ``gafd/MultiFunctionFinger-v0`` (entry point
+Importing this package registers ``gafd/MultiFunctionFinger-v1`` and ``-v0`` (entry point
 :class:`envs.multifunction_finger.MultiFunctionFingerEnv`), so that::
 
     import gymnasium as gym
     import envs  # noqa: F401  (or rely on the ``gymnasium.envs`` entry point of the package)
+    env = gym.make("gafd/MultiFunctionFinger-v1")   # part library, up to 6 parts, K = 4
     env = gym.make("gafd/MultiFunctionFinger-v0", task_set="case_studies")
+
+v1 differs from v0 in its defaults (:data:`V1_DEFAULTS`): tasks of 2-6 parts from the part
+library (``library:train``, prepared once by ``gafd library build``), K = 4 slots, and pair
+features from the batched lattice merge (``pair_res_mm=1.0``), so the observation's pair-based
+``action_features`` differ slightly from v0's exact ones. v0 keeps its published behaviour.
 
 Modules: :mod:`envs.multifunction_finger` (the environment: reset, step, masks, observation,
 reward), :mod:`envs.observation` (the episode state, observation space, observation and infos),
@@ -21,8 +27,11 @@ are the library's (:mod:`gafd.candidates`). See ``docs/env.md``. The package nev
 from __future__ import annotations
 
 ENV_ID = "gafd/MultiFunctionFinger-v0"
+ENV_ID_V1 = "gafd/MultiFunctionFinger-v1"
+#: the constructor arguments that ``gafd/MultiFunctionFinger-v1`` sets (any can be overridden in ``gym.make``)
+V1_DEFAULTS: dict = {"task_set": "library:train", "max_parts": 6, "k": 4, "pair_res_mm": 1.0}
 
-__all__ = ["ENV_ID", "MultiFunctionFingerEnv", "register_envs"]
+__all__ = ["ENV_ID", "ENV_ID_V1", "V1_DEFAULTS", "MultiFunctionFingerEnv", "register_envs"]
 
 
 def register_envs() -> None:
@@ -35,6 +44,8 @@ def register_envs() -> None:
             entry_point="envs.multifunction_finger:MultiFunctionFingerEnv",
             # no max_episode_steps: an episode has at most 3 * max_parts - 2 steps and ends itself
         )
+    if ENV_ID_V1 not in registry:
+        register(id=ENV_ID_V1, entry_point="envs.multifunction_finger:MultiFunctionFingerEnv", kwargs=dict(V1_DEFAULTS))
 
 
 def __getattr__(name: str):  # lazy: registering must not import the pipeline

@@ -68,11 +68,14 @@ class EnvCache:
     def __init__(self, *, task_size: int = 256, candidate_size: int = 1024, design_size: int = 1024, full_design_size: int = 8) -> None:
         self.tasks: LRUCache[str, LoadedTask] = LRUCache(task_size, name="env tasks")
         self.candidates: LRUCache[str, list[Candidate]] = LRUCache(candidate_size, name="env candidates")
+        #: per part and lattice spacing, each slot's :class:`gafd.pair_shares.CandidateCasts` (v1 pair features)
+        self.casts: LRUCache[str, list] = LRUCache(candidate_size, name="env candidate casts")
         self.designs: LRUCache[tuple, Outcome] = LRUCache(design_size, name="env designs")
         self.full_designs: LRUCache[tuple, Design] = LRUCache(full_design_size, name="env full designs")
 
     def _all(self) -> dict[str, LRUCache]:
-        return {"tasks": self.tasks, "candidates": self.candidates, "designs": self.designs, "full_designs": self.full_designs}
+        return {"tasks": self.tasks, "candidates": self.candidates, "casts": self.casts, "designs": self.designs,
+                "full_designs": self.full_designs}
 
     def ensure_design_size(self, size: int) -> None:
         """Keep at least ``size`` reward figures (never shrinks: the cache may be shared)."""

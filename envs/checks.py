@@ -19,7 +19,7 @@ __all__ = ["action_index", "check_env_args", "check_reset_options"]
 
 
 def check_env_args(*, max_parts: Any, k: Any, distinct_mm: Any, invalid_action: Any, render_mode: Any,
-                   render_modes: list[str], design_cache_size: Any) -> None:
+                   render_modes: list[str], design_cache_size: Any, pair_res_mm: Any = None, relative_reward: Any = False) -> None:
     """The environment's constructor arguments, or a ConfigError naming the first bad one and
     what it accepts (see the ``Arguments`` table of :class:`envs.multifunction_finger.MultiFunctionFingerEnv`)."""
     if not (isinstance(max_parts, (int, np.integer)) and 1 <= int(max_parts) <= 8):
@@ -34,6 +34,11 @@ def check_env_args(*, max_parts: Any, k: Any, distinct_mm: Any, invalid_action: 
         raise ConfigError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
     if design_cache_size is not None and not (isinstance(design_cache_size, (int, np.integer)) and int(design_cache_size) >= 0):
         raise ConfigError(f"design_cache_size must be an integer >= 0 or None, got {design_cache_size!r}")
+    if pair_res_mm is not None and not (isinstance(pair_res_mm, (int, float)) and not isinstance(pair_res_mm, bool)
+                                        and math.isfinite(pair_res_mm) and 0.1 <= pair_res_mm <= 5.0):
+        raise ConfigError(f"pair_res_mm must be None (exact pair shares) or a spacing in 0.1..5 mm, got {pair_res_mm!r}")
+    if not isinstance(relative_reward, (bool, np.bool_)):
+        raise ConfigError(f"relative_reward must be True or False, got {relative_reward!r}")
 
 
 def check_reset_options(options: Any, task_set: TaskSet) -> tuple[dict[str, Any], DesignConfig | None, int]:

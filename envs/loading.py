@@ -3,48 +3,101 @@
 
 from __future__ import annotations
 
+import hashlib
 import time
 from collections.abc import Callable
 
 import numpy as np
 
-from gafd.candidates import candidate_key, part_candidates, task_features
+from gafd.candidates import Candidate, candidate_key, part_candidates, task_features
 from gafd.design_config import DesignConfig
 from gafd.errors import ConfigError, GafdError
-from gafd.pipeline import Preparer, prepare
+from gafd.pair_shares import candidate_casts, pair_shares_batched
+from gafd.pipeline import Prepared, Preparer, default_preparer, grasp_params, merge_params, prepare
+from gafd.prepared_store import SCHEMA
 
 from envs.cache import EnvCache, LoadedTask
 from envs.tasks import TaskSet, task_key
 
-__all__ = ["draw_task", "load_task"]
+__all__ = ["draw_task", "lattice_pairs", "load_task"]
+
+
+def _stored_key(preparer: Preparer, prepared: Prepared, name: str, what: str) -> str:
+    """Disk-store key of a per-part figure: the prepared part's content key, what, the schema."""
+    cfg, pp = prepared.config, prepared.parts[name]
+    part_key = preparer.part_key(pp.spec, prepared.gripper, prepared.materials, cfg.finger_material, grasp_params(cfg, prepared.gripper))
+    return hashlib.sha256(f"{part_key}|{what}|{cfg.fingertip.model_dump_json()}|{SCHEMA}".encode()).hexdigest()
+
+
+def _through_store(preparer: Preparer, prepared: Prepared, name: str, what: str, make: Callable[[], object]):
+    """``make()``, read from / written to the preparer's disk store when it has one."""
+    store = preparer.store
+    if store is None:
+        return make()
+    key = _stored_key(preparer, prepared, name, what)
+    value = store.get_value(key)
+    if value is None:
+        value = make()
+        store.put_value(key, value)
+    return value
+
+
+def _candidates(cache: EnvCache, preparer: Preparer, cfg: DesignConfig, prepared: Prepared, n: str, k: int, distinct_mm: float) -> list[Candidate]:
+    what = f"candidates|k={k}|d={distinct_mm}"
+    return cache.candidates.get_or_create(
+        candidate_key(cfg, n, k=k, distinct_mm=distinct_mm),
+        lambda: _through_store(preparer, prepared, n, what, lambda: part_candidates(prepared, n, k=k, distinct_mm=distinct_mm)),
+    )[0]
+
+
+def lattice_pairs(cache: EnvCache, preparer: Preparer, prepared: Prepared, cands: list[list[Candidate]], *,
+                  max_parts: int, k: int, distinct_mm: float, res_mm: float) -> np.ndarray:
+    """(2, N, K, N, K, 2) pair shares of the batched lattice method (:mod:`gafd.pair_shares`), each
+    slot's casts cached per part (and in the preparer's disk store)."""
+    base, _ = merge_params(prepared, prepared.names)
+    casts = []
+    for n, row in zip(prepared.names, cands):
+        pp = prepared.parts[n]
+
+        def make(pp=pp, row=row):
+            return [candidate_casts(pp.part.mesh, pp.ranking.grasps[c.rank], base.fingertip, res_mm) if c.fingertip_ok else None for c in row]
+
+        what = f"casts|k={k}|d={distinct_mm}|res={res_mm}"
+        key = candidate_key(prepared.config, n, k=k, distinct_mm=distinct_mm) + f"|casts|{res_mm}"
+        casts.append(cache.casts.get_or_create(key, lambda n=n, make=make, what=what: _through_store(preparer, prepared, n, what, make))[0])
+    return pair_shares_batched(casts, base.fingertip, base.delta_mm, max_parts=max_parts, k=k)
 
 
 def load_task(cache: EnvCache, cfg: DesignConfig, *, max_parts: int, k: int, distinct_mm: float,
-              preparer: Preparer | None) -> LoadedTask:
-    """The :class:`LoadedTask` of ``cfg`` (cached per task key, ``k`` and ``distinct_mm``): the
-    pipeline's stages 1-2 (:func:`gafd.pipeline.prepare` with ``preparer``), each part's top-``k``
-    distinct slots and the task's feature tables padded to ``max_parts``.
+              preparer: Preparer | None, pair_res_mm: float | None = None) -> LoadedTask:
+    """The :class:`LoadedTask` of ``cfg`` (cached per task key, ``k``, ``distinct_mm`` and the pair
+    method): the pipeline's stages 1-2 (:func:`gafd.pipeline.prepare` with ``preparer``), each
+    part's top-``k`` distinct slots and the task's feature tables padded to ``max_parts``. With a
+    preparer that has a disk store (:class:`gafd.prepared_store.PreparedStore`), the slots and
+    their casts are read from it too.
+
+    Args:
+        pair_res_mm: None: exact pair shares (:func:`gafd.candidates.pair_shares`, v0); a spacing
+            in mm: the batched lattice shares at that spacing (:func:`lattice_pairs`, v1).
 
     Raises:
         ConfigError: the task has more than ``max_parts`` parts.
     """
     if len(cfg.parts) > max_parts:
         raise ConfigError(f"task {cfg.name!r} has {len(cfg.parts)} parts, more than this environment's max_parts={max_parts}")
-    key = task_key(cfg) + f"|k={k}|d={distinct_mm}"
+    key = task_key(cfg) + f"|k={k}|d={distinct_mm}" + ("" if pair_res_mm is None else f"|lattice={pair_res_mm}")
     hit = cache.tasks.get(key)
     if hit is not None:
         return hit
+    preparer = preparer if preparer is not None else default_preparer()
     t0 = time.perf_counter()
     prepared = prepare(cfg, preparer=preparer)
     t1 = time.perf_counter()
-    cands = [
-        cache.candidates.get_or_create(
-            candidate_key(cfg, n, k=k, distinct_mm=distinct_mm),
-            lambda n=n: part_candidates(prepared, n, k=k, distinct_mm=distinct_mm),
-        )[0]
-        for n in prepared.names
-    ]
-    features = task_features(prepared, cands, max_parts=max_parts, k=k)
+    cands = [_candidates(cache, preparer, cfg, prepared, n, k, distinct_mm) for n in prepared.names]
+    pairs = None
+    if pair_res_mm is not None:
+        pairs = lattice_pairs(cache, preparer, prepared, cands, max_parts=max_parts, k=k, distinct_mm=distinct_mm, res_mm=pair_res_mm)
+    features = task_features(prepared, cands, max_parts=max_parts, k=k, pairs=pairs)
     return cache.tasks.put(key, LoadedTask(key, cfg, prepared, features, t1 - t0, time.perf_counter() - t1))
 
 

@@ -1,4 +1,4 @@
-"""``gafd/MultiFunctionFinger-v0``: the GAFD pipeline's design decisions as a Gymnasium episode.
+"""``gafd/MultiFunctionFinger-v1`` (and ``-v0``): the GAFD pipeline's design decisions as a Gymnasium episode.
 
 See :class:`MultiFunctionFingerEnv` (its docstring is the manual; the long notes are
 ``docs/env.md``). The candidate, part and action features come from :mod:`gafd.candidates`, the
@@ -126,13 +126,18 @@ class MultiFunctionFingerEnv(gym.Env):
     | ``invalid_action`` | ``"penalize"`` | or ``"raise"`` (debugging) |
     | ``render_mode`` | None | ``"rgb_array"``: a side view per part with its grasp, and the fingers once built |
     | ``cache``, ``design_cache_size`` | None | an :class:`envs.cache.EnvCache` (None: the process-wide one); keep at least this many designs' figures in it |
-    | ``preparer`` | None | the ``gafd.pipeline.Preparer`` of stages 1-2 (None: the pipeline's default) |
+    | ``preparer`` | None | the ``gafd.pipeline.Preparer`` of stages 1-2 (None: a part library's store-backed one, else the pipeline's default) |
+    | ``pair_res_mm`` | None (v1: 1.0) | None: exact pair merge shares; a spacing (mm): the batched lattice shares of :mod:`gafd.pair_shares` |
+    | ``relative_reward`` | False | pay the reward minus that of the paper's one-shot design on the same task (cached per task; ``info["reward_absolute"]``, ``info["reward_paper"]``) |
 
     ## Version History
 
     * v0: grasp slot per part, then left and right orders; reward from the merged epsilon, the
       clash check and optionally the pick. Within v0 (``docs/env.md``): ``action_features`` added;
       every action inside the space accepted; the module split (observation, reward unchanged).
+    * v1: the defaults ``task_set="library:train"`` (2-6 parts from the prepared part library),
+      ``max_parts=6``, ``k=4``, ``pair_res_mm=1.0`` (batched lattice pair shares: the pair-based
+      action features differ from v0's by ~0.03 on average); the ``relative_reward`` option.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 1}
@@ -152,10 +157,14 @@ class MultiFunctionFingerEnv(gym.Env):
         cache: EnvCache | None = None,
         design_cache_size: int | None = None,
         preparer: Preparer | None = None,
+        pair_res_mm: float | None = None,
+        relative_reward: bool = False,
     ) -> None:
         check_env_args(max_parts=max_parts, k=k, distinct_mm=distinct_mm, invalid_action=invalid_action,
                        render_mode=render_mode, render_modes=self.metadata["render_modes"],
-                       design_cache_size=design_cache_size)
+                       design_cache_size=design_cache_size, pair_res_mm=pair_res_mm, relative_reward=relative_reward)
+        self.pair_res_mm = None if pair_res_mm is None else float(pair_res_mm)
+        self.relative_reward = bool(relative_reward)
         self.max_parts, self.k, self.distinct_mm = int(max_parts), int(k), float(distinct_mm)
         self.simulate, self.clash = bool(simulate), bool(clash)
         self.invalid_action = invalid_action
@@ -165,7 +174,8 @@ class MultiFunctionFingerEnv(gym.Env):
         self.cache = cache if cache is not None else default_env_cache()
         if design_cache_size is not None:
             self.cache.ensure_design_size(int(design_cache_size))
-        self.preparer = preparer
+        # a part library hands its store-backed preparer (prepared parts read from disk)
+        self.preparer = preparer if preparer is not None else getattr(self.task_set, "preparer", lambda: None)()
         self.n_actions = max(self.k, self.max_parts)
         #: structured shape of each observation entry (the entries are flat 1-D vectors, row-major)
         self.observation_shapes: dict[str, tuple[int, ...]] = ob.observation_shapes(self.max_parts, self.k, self.n_actions)
@@ -262,7 +272,7 @@ class MultiFunctionFingerEnv(gym.Env):
 
     def _load_task(self, cfg: DesignConfig) -> LoadedTask:
         return load_task(self.cache, cfg, max_parts=self.max_parts, k=self.k, distinct_mm=self.distinct_mm,
-                         preparer=self.preparer)
+                         preparer=self.preparer, pair_res_mm=self.pair_res_mm)
 
     # ------------------------------------------------------------------ gymnasium API
 
@@ -359,12 +369,38 @@ class MultiFunctionFingerEnv(gym.Env):
         terms = self._reward(out)
         reward = float(sum(terms.values()))
         info = ob.final_info(self._info(), out, terms)
+        if self.relative_reward:
+            paper = float(sum(self._reward(self._paper_outcome(t)).values()))
+            info.update({"reward_absolute": reward, "reward_paper": paper})
+            reward -= paper
         if self._save_dir is not None:
             info["saved_design"] = str(export_design(self.design, self._save_dir))
         self.last_timing.update({"final_s": time.perf_counter() - t0, "build_s": out.build_s, "sim_s": out.sim_s, "cached": float(cached)})
         return self._obs(), reward, True, False, info
 
     # ------------------------------------------------------------------ baseline, rendering
+
+    def paper_decisions(self) -> tuple[dict[str, int], list[str], list[str]]:
+        """The paper's one-shot decisions on the current task (grasp rank of slot 0 per part, the
+        paper's order per jaw): what ``relative_reward`` measures against."""
+        t = self._require_task()
+        tf = t.features
+        choice = [0] * len(tf.names)
+        s = EpisodeState(self.max_parts, self.k)
+        s.choice = choice
+        orders = {}
+        for jaw in ("left", "right"):
+            placed: list[int] = []
+            while len(placed) < len(tf.names):
+                placed.append(paper_next(tf, choice, jaw, placed))
+            orders[jaw] = placed
+        s.orders = orders
+        return ob.decisions(tf, s)
+
+    def _paper_outcome(self, t: LoadedTask) -> Outcome:
+        out, _ = cached_outcome(self.cache, t, *self.paper_decisions(), clash=self.clash,
+                                simulate=simulate_design if self.simulate else None)
+        return out
 
     def baseline_action(self) -> int:
         """The paper's decision now: grasp slot 0 (best epsilon); order by own-fingertip Ap, ties

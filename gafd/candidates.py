@@ -302,9 +302,14 @@ def pair_shares(prepared: Prepared, names: list[str], cands: list[list[Candidate
     return out
 
 
-def task_features(prepared: Prepared, cands: list[list[Candidate]], *, max_parts: int, k: int) -> TaskFeatures:
+def task_features(prepared: Prepared, cands: list[list[Candidate]], *, max_parts: int, k: int,
+                  pairs: np.ndarray | None = None) -> TaskFeatures:
     """The :class:`TaskFeatures` of a prepared job from its parts' candidates
-    (:func:`part_candidates`, one list per part in ``prepared.names`` order)."""
+    (:func:`part_candidates`, one list per part in ``prepared.names`` order).
+
+    ``pairs``: the (2, N, K, N, K, 2) pair shares when the caller has them (e.g. the batched
+    lattice figures of :func:`gafd.pair_shares.pair_shares_batched`); None computes the exact
+    ones (:func:`pair_shares`)."""
     names = list(prepared.names)
     N, K = max_parts, k
     cand_obs = np.zeros((N, K, len(CANDIDATE_FEATURES)), np.float32)
@@ -327,7 +332,10 @@ def task_features(prepared: Prepared, cands: list[list[Candidate]], *, max_parts
             mu=pp.ranking.contact.mu / 2.0, epsilon_best=best0 / EPS_SCALE_FINGERTIP,
         )
         part_obs[i] = _clipped(f, PART_FEATURES)
-    pairs = pair_shares(prepared, names, cands, max_parts=N, k=K)
+    if pairs is None:
+        pairs = pair_shares(prepared, names, cands, max_parts=N, k=K)
+    elif pairs.shape != (2, N, K, N, K, 2):
+        raise ValueError(f"pairs has shape {pairs.shape}, expected {(2, N, K, N, K, 2)}")
     keep = 0.5 * (pairs[..., 0] + pairs[..., 1])  # (2, N, K, N, K)
     pair_best = np.maximum(keep, keep.transpose(0, 3, 4, 1, 2))  # either order
     return TaskFeatures(names, cands, eps_best, cand_obs, part_obs, pairs, pair_best)

@@ -49,7 +49,7 @@ STORED_TYPES: dict[str, type] = {
 
 def _schema() -> str:
     text = "|".join(f"{n}:{','.join(f.name for f in dataclasses.fields(c))}" for n, c in sorted(STORED_TYPES.items()))
-    return hashlib.sha256(("prepared-store-1|" + text).encode()).hexdigest()[:12]
+    return hashlib.sha256(("prepared-store-2|" + text).encode()).hexdigest()[:12]
 
 
 #: Version of the entry format: a hash of every stored class's field names.
@@ -67,14 +67,22 @@ class _Encoder:
     """Turns a tree of stored objects into (JSON document, arrays)."""
 
     def __init__(self) -> None:
-        self.arrays: dict[str, np.ndarray] = {}
+        #: dtype name -> the flat arrays of that dtype, in order (packed into one buffer each)
+        self.parts: dict[str, list[np.ndarray]] = {}
+        self.sizes: dict[str, int] = {}
 
-    def array(self, a: np.ndarray) -> dict[str, str]:
-        name = f"a{len(self.arrays)}"
-        if a.dtype == object:
-            raise TypeError("object arrays cannot be stored")
-        self.arrays[name] = a
-        return {"__array__": name}
+    def array(self, a: np.ndarray) -> dict[str, Any]:
+        if a.dtype.kind not in "biuf":
+            raise TypeError(f"arrays of dtype {a.dtype} cannot be stored")
+        dt = a.dtype.newbyteorder("<").str
+        off = self.sizes.get(dt, 0)
+        self.parts.setdefault(dt, []).append(np.ascontiguousarray(a, dtype=dt).ravel())
+        self.sizes[dt] = off + a.size
+        return {"__array__": [dt, off, list(a.shape)]}
+
+    def buffers(self) -> dict[str, np.ndarray]:
+        """One flat array per dtype (npz entry names ``b0``, ``b1``, ... listed in the document)."""
+        return {dt: np.concatenate(v) if v else np.zeros(0, dt) for dt, v in self.parts.items()}
 
     def __call__(self, x: Any) -> Any:
         if x is None or isinstance(x, (bool, str)):
@@ -103,9 +111,12 @@ class _Encoder:
 def encode(obj: Any) -> bytes:
     """``obj`` (a tree of :data:`STORED_TYPES`, arrays, meshes and JSON values) as npz bytes."""
     enc = _Encoder()
-    doc = {"schema": SCHEMA, "root": enc(obj)}
+    root = enc(obj)
+    bufs = enc.buffers()
+    names = {dt: f"b{i}" for i, dt in enumerate(bufs)}
+    doc = {"schema": SCHEMA, "buffers": names, "root": root}
     buf = io.BytesIO()
-    np.savez(buf, __doc__=np.frombuffer(json.dumps(doc).encode(), dtype=np.uint8), **enc.arrays)
+    np.savez(buf, __doc__=np.frombuffer(json.dumps(doc).encode(), dtype=np.uint8), **{names[dt]: b for dt, b in bufs.items()})
     return buf.getvalue()
 
 
@@ -115,7 +126,12 @@ def _decode(x: Any, arrays: Any) -> Any:
     if not isinstance(x, dict):
         return x
     if "__array__" in x:
-        return np.asarray(arrays[x["__array__"]])
+        dt, off, shape = x["__array__"]
+        n = int(np.prod(shape, dtype=np.int64))
+        flat = arrays[dt]
+        if not (0 <= off and off + n <= len(flat)):
+            raise ValueError("array reference out of its buffer")
+        return flat[off: off + n].reshape(shape).copy()
     if "__float__" in x:
         return float(x["__float__"])
     if "__tuple__" in x:
@@ -149,7 +165,10 @@ def decode(data: bytes) -> Any:
             doc = json.loads(bytes(z["__doc__"]).decode())
             if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
                 raise ValueError("entry of another schema")
-            arrays = {k: z[k] for k in z.files if k != "__doc__"}
+            arrays = {dt: z[name] for dt, name in doc["buffers"].items()}
+            for dt, a in arrays.items():
+                if a.dtype.str != dt or a.ndim != 1:
+                    raise ValueError("buffer of the wrong dtype")
         return _decode(doc["root"], arrays)
     except (KeyError, TypeError, OSError, EOFError, zipfile.BadZipFile, zlib.error, UnicodeDecodeError) as e:
         raise ValueError(f"damaged entry: {type(e).__name__}: {e}") from e
