@@ -106,7 +106,9 @@ class LibraryTaskSet(ProceduralTaskSet):
                 break
         else:
             raise ConfigError(f"task set {self.name!r}: could not draw a {kind} that fits {self._gripper.name} (stroke, payload) in 100 tries")
-        spec = PartSpec(name=f"{kind}_{j}", shape=ShapeSpec(kind=kind, params=params), material=material, pose=pose)
+        # external grasp sets only, as the procedural sets (the observation has no internal flag yet)
+        spec = PartSpec(name=f"{kind}_{j}", shape=ShapeSpec(kind=kind, params=params), material=material, pose=pose,
+                        grasp_type="external")
         e = LibraryEntry(j, spec, f"{shapes.describe_params(kind, params)} ({material}, pose {pose})")
         self._entries[j] = e
         return e

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -92,7 +93,7 @@ def _cmd_rank(args: argparse.Namespace) -> int:
         args.part, materials=mats, units=args.units, pose=args.pose,
         material=args.part_material or DEFAULT_PART_MATERIAL, allow_multiple_bodies=args.multi_body,
     )
-    params = GraspParams(n_points=args.points, top=args.top, seed=args.seed)
+    params = GraspParams(n_points=args.points, top=args.top, seed=args.seed, grasp_type=args.grasp_type)
     res = rank_grasps(part, gripper, mats, finger_material=args.finger_material or DEFAULT_FINGER_MATERIAL, params=params)
     data = res.to_dict()
     data["gripper"] = gripper.name
@@ -102,12 +103,14 @@ def _cmd_rank(args: argparse.Namespace) -> int:
         data["load_notes"] = part.notes
     print(
         f"{part.name}: {res.contact.model} contacts (mu {res.contact.mu:g}, k = {res.contact.k}), "
-        f"{res.n_candidates} candidates, {res.n_feasible} feasible, {len(res.grasps)} ranked "
-        f"in {res.timing_s['total']:.3f} s"
+        f"{res.n_candidates} candidates, {res.n_feasible} feasible"
+        + (f" (internal: {res.n_internal_candidates} candidates, {res.n_internal_feasible} feasible)" if res.n_internal_candidates else "")
+        + f", {len(res.grasps)} ranked in {res.timing_s['total']:.3f} s"
     )
     for i, g in enumerate(res.grasps):
-        print(f"  #{i + 1:<2d} epsilon {g.epsilon:.5f}  opening {g.opening_mm:6.1f} mm  axis ({g.axis[0]:+.3f}, {g.axis[1]:+.3f})")
-    if res.n_feasible == 0 or not res.grasps:
+        kind = "internal" if g.internal else "external"
+        print(f"  #{i + 1:<2d} {kind}  epsilon {g.epsilon:.5f}  opening {g.opening_mm:6.1f} mm  axis ({g.axis[0]:+.3f}, {g.axis[1]:+.3f})")
+    if not res.grasps:
         for why in res.reasons.values():
             print(f"  - {why}")
     if args.json:
@@ -197,6 +200,12 @@ def _cmd_design(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     report = design.report()
+    if design.fingers:
+        from gafd.printcheck import check_design
+
+        t0 = time.perf_counter()
+        report["print_check"] = check_design(design)
+        report["print_check"]["time_s"] = round(time.perf_counter() - t0, 4)
     sims: dict = {}
     validate = None
     if args.validate and design.feasible:
@@ -208,7 +217,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
             sims.update(validate_folder(folder, robustness_trials=args.robustness, render=True))
 
     path = write_design(out, report=report, report_md=design_markdown(report), force=args.force, design=design,
-                        finalize=validate)
+                        finalize=validate, step=not args.no_step)
     for p in report["parts"]:
         if p["name"] in sims:
             p["sim"] = sims[p["name"]]
@@ -244,6 +253,55 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_view(args: argparse.Namespace) -> int:
+    folder = Path(args.dir)
+    page = folder / "report.html"
+    if not folder.is_dir():
+        raise UsageError(f"{folder} is not a folder: give a design folder written by gafd design")
+    if not page.is_file():
+        raise UsageError(f"{folder} has no report.html: give a folder written by gafd design (or run gafd validate {folder})")
+    if args.serve is None:
+        import webbrowser
+
+        url = page.resolve().as_uri()
+        if not webbrowser.open(url):
+            print(f"no web browser found here; open {url} in one, or serve the folder with: gafd view {folder} --serve")
+        else:
+            print(f"opened {url}")
+        return 0
+    check_range("--serve", args.serve, 1, 65535)
+    import functools
+    import http.server
+
+    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(folder))
+    with http.server.ThreadingHTTPServer((args.host, int(args.serve)), handler) as srv:
+        host, port = srv.server_address[:2]
+        print(f"serving {folder} at http://{host}:{port}/report.html (Ctrl-C stops)", flush=True)
+        try:
+            srv.serve_forever()
+        except KeyboardInterrupt:
+            print("stopped")
+    return 0
+
+
+def _cmd_cache(args: argparse.Namespace) -> int:
+    from gafd.sim.diskcache import DiskCache
+
+    mb = lambda b: f"{b / 2**20:.1f} MB"  # noqa: E731
+    cache = DiskCache()
+    if args.action == "info":
+        st = cache.stats()
+        print(f"path: {st.path}\nentries: {st.entries}\nsize: {mb(st.bytes)}\n"
+              f"limit: {mb(st.limit_bytes)} (GAFD_CACHE_MAX_MB; least recently used entries are removed past it)")
+        return 0
+    if not args.yes:
+        st = cache.stats()
+        raise UsageError(f"clear removes {st.entries} entries ({mb(st.bytes)}) from {st.path}; pass --yes to do it")
+    st = cache.clear()
+    print(f"removed {st.entries} entries ({mb(st.bytes)}) from {st.path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``gafd``."""
     ap = _Parser(prog="gafd", description="Automated multi-function finger design for parallel-jaw grippers")
@@ -255,6 +313,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--points", type=int, default=300, help="points in the surface cloud, 10 to 5000 (default 300)")
     r.add_argument("--top", type=int, default=10, help="grasp sets to return, 1 to 100 (default 10)")
     r.add_argument("--seed", type=int, default=0, help="seed of the point cloud and the sampling, 0 to 2**32-1 (default 0)")
+    r.add_argument("--grasp-type", default="auto", choices=("auto", "external", "internal"),
+                   help="grasp sets to rank: both types in one list (auto, default), or external / internal only")
     r.add_argument("--json", type=Path, default=None, help="write the ranking as JSON here")
     r.add_argument("--force", action="store_true", help="overwrite an existing --json file")
     r.set_defaults(func=_cmd_rank)
@@ -268,6 +328,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--validate", action="store_true", help="also run the MuJoCo pick test of every part")
     d.add_argument("--robustness", type=int, default=8, help="displaced-start pick trials per part with --validate, 0 to 1000 (default 8)")
     d.add_argument("--quiet", action="store_true", help="no progress bar")
+    d.add_argument("--no-step", action="store_true", help="do not write fingers.step (written when the step extra is installed)")
     d.set_defaults(func=_cmd_design)
 
     v = sub.add_parser("validate", help="MuJoCo pick test of a design folder; adds a sim block per part to its report.json")
@@ -276,14 +337,39 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--no-render", action="store_true", help="no PNG frames")
     v.set_defaults(func=_cmd_validate)
 
-    # Commands of packages built on gafd (the agents' train/compare): entry points in the group
-    # "gafd.commands", each a function taking the subparsers object. gafd itself never imports them.
+    w = sub.add_parser("view", help="open a design folder's report.html in a web browser, or serve the folder")
+    w.add_argument("dir", help="a folder written by gafd design")
+    w.add_argument("--serve", type=int, nargs="?", const=8000, default=None, metavar="PORT",
+                   help="serve the folder over HTTP instead (default port 8000), e.g. for a browser on another machine")
+    w.add_argument("--host", default="127.0.0.1",
+                   help="address to serve on (default 127.0.0.1: this machine only, reach it through an SSH tunnel; "
+                        "0.0.0.0 serves every network the machine is on)")
+    w.set_defaults(func=_cmd_view)
+
+
+    c = sub.add_parser("cache", help="the collision-geometry cache on disk ($GAFD_CACHE, default ~/.cache/gafd): info, clear")
+    c.add_argument("action", choices=("info", "clear"), help="info: folder, entries, size, limit; clear: remove every entry")
+    c.add_argument("--yes", action="store_true", help="with clear: really remove the entries")
+    c.set_defaults(func=_cmd_cache)
+
+    _add_plugin_commands(sub)
+    return ap
+
+
+def _add_plugin_commands(sub: argparse._SubParsersAction) -> None:
+    """Commands of packages built on gafd (the agents' train/compare): entry points in the group
+    "gafd.commands", each a function taking the subparsers object. gafd itself never imports them.
+    A plugin that cannot be loaded or fails to add its commands is one warning line on stderr;
+    the other commands still work."""
     from importlib.metadata import entry_points
 
     for ep in entry_points(group="gafd.commands"):
-        ep.load()(sub)
-
-    return ap
+        try:
+            ep.load()(sub)
+        except Exception as e:  # a broken plugin must not break `gafd design`
+            why = _one_line(f"{type(e).__name__}: {e}")[:300]
+            print(f"gafd: warning: the command plugin {ep.name} ({ep.value}) cannot be loaded, its commands are "
+                  f"unavailable: {why}", file=sys.stderr)
 
 
 def _one_line(text: str) -> str:

@@ -65,10 +65,20 @@ class Gripper(_Strict):
     min_opening_mm: float = Field(ge=0, default=0.0)
     synchronous: bool = True
     grip_force: GripForce
+    opening_force: GripForce | None = Field(
+        default=None,
+        description="force range of the jaws opening (internal grasps), N; default: the closing force range",
+    )
     payload_kg: float = Field(gt=0)
     max_finger_length_mm: float = Field(gt=0, description="from the jaw face to the fingertip's end")
     jaw: JawInterface
     finger_clearance_mm: float = Field(ge=0, default=2.0, description="lowest fingertip height above the table")
+
+    @property
+    def open_force(self) -> GripForce:
+        """The force range of the jaws opening (an internal grasp's grip force), N: ``opening_force``
+        where the record gives it, else the closing force range ``grip_force``."""
+        return self.opening_force if self.opening_force is not None else self.grip_force
 
     @property
     def max_opening_mm(self) -> float:
@@ -84,6 +94,14 @@ class Material(_Strict):
     kind: Literal["finger", "part", "both"] = "both"
     printable: bool = False
     source: str = ""
+    #: print rules of a printable finger material (:mod:`gafd.printcheck`): the nozzle diameter,
+    #: the thinnest wall that prints solid (two perimeters of that nozzle, or more), the steepest
+    #: overhang from the vertical that prints without support, and the tensile strength of a
+    #: printed part (the weaker, across-layer figure), MPa; None where the material is not printed
+    nozzle_mm: float | None = Field(default=None, gt=0)
+    min_wall_mm: float | None = Field(default=None, gt=0)
+    max_overhang_deg: float | None = Field(default=None, gt=0, lt=90)
+    tensile_strength_MPa: float | None = Field(default=None, gt=0)
 
     @property
     def density_kg_mm3(self) -> float:

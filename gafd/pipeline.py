@@ -14,6 +14,7 @@ exports the result.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import time
@@ -27,6 +28,7 @@ import trimesh
 
 from gafd import shapes
 from gafd.body import BodyParams, Finger, build_finger
+from gafd.body_internal import build_internal_finger
 from gafd.cache import CacheStats, LRUCache, file_fingerprint
 from gafd.clash import ClashResult, clash_check
 from gafd.config import Gripper, MaterialTable, load_gripper, load_materials
@@ -146,6 +148,7 @@ class Preparer:
         (``mesh``: the spec's mesh when the caller has it already)."""
         mesh = self.mesh(spec) if mesh is None else mesh
         mu = materials.mu(finger_material, spec.material)
+        params = _own_grasp_type(spec, params)
         return hashlib.sha256(
             "|".join([
                 mesh_hash(mesh), str(spec.pose), spec.name, spec.material, finger_material, repr(mu),
@@ -166,13 +169,18 @@ class Preparer:
                 if stored is not None:
                     return stored
             part = make_part(mesh, name=spec.name, material=spec.material, materials=materials, pose=spec.pose, source=spec.file)
-            ranking = rank_grasps(part, gripper, materials, finger_material=finger_material, params=params)
+            ranking = rank_grasps(part, gripper, materials, finger_material=finger_material, params=_own_grasp_type(spec, params))
             if self.store is not None:
                 self.store.put(key, part, ranking)
             return part, ranking
 
         (part, ranking), hit = self.rankings.get_or_create(key, make)
         return part, ranking, hit
+
+
+def _own_grasp_type(spec: PartSpec, params: GraspParams) -> GraspParams:
+    """``params`` with the part's own grasp type (:attr:`gafd.design_config.PartSpec.grasp_type`)."""
+    return params if spec.grasp_type == params.grasp_type else dataclasses.replace(params, grasp_type=spec.grasp_type)
 
 
 @functools.cache
@@ -187,6 +195,7 @@ def grasp_params(cfg: DesignConfig, gripper: Gripper) -> GraspParams:
     return GraspParams(
         n_points=g.n_points, top=g.top, max_facing_angle_deg=g.max_facing_angle_deg,
         clearance_mm=g.clearance_mm, tolerance=g.tolerance, dedup_mm=g.dedup_mm, seed=g.seed,
+        internal_finger_mm=cfg.fingertip.tip_thickness_mm,
     )
 
 
@@ -427,7 +436,11 @@ def _bodies_phase(design: Design, progress: Progress) -> tuple[dict[str, trimesh
     for jaw in JAWS:
         advances = {n: float(merged.parts[n].after[jaw].advance_mm) for n in prepared.names}
         try:
-            design.fingers[jaw] = build_finger(merged.fingertip(jaw), jaw, parts_g, advances, prepared.gripper, mat, bp)
+            if merged.internal_parts:  # a finger that enters a bore (gafd.body_internal)
+                design.fingers[jaw] = build_internal_finger(
+                    merged.fingertips(jaw), jaw, parts_g, advances, merged.internal_parts, prepared.gripper, mat, bp)
+            else:
+                design.fingers[jaw] = build_finger(merged.fingertip(jaw), jaw, parts_g, advances, prepared.gripper, mat, bp)
         except InfeasibleDesign as e:
             design.finger_errors[jaw] = str(e)
             design.reasons.append(f"finger body: {e}")
@@ -446,7 +459,7 @@ def _clash_phase(design: Design, parts_g: Mapping[str, trimesh.Trimesh], bp: Bod
         pd.clash = clash_check(
             design.fingers["left"], design.fingers["right"], parts_g[n],
             float(pr.after["left"].advance_mm), float(pr.after["right"].advance_mm), table_z(pd.grasp),
-            open_clearance_mm=bp.open_clearance_mm,
+            open_clearance_mm=bp.open_clearance_mm, internal=pd.grasp.internal,
         )
         if not pd.clash.collision_free:
             design.reasons.append(f"{n}: collision ({'; '.join(pd.clash.details) or 'see clash'})")
@@ -543,7 +556,7 @@ def pick_setup(design: Design, name: str, *, contact_margin_mm: float = 4.0) -> 
             name=n, mesh=design.prepared.parts[n].part.mesh, mass_kg=design.prepared.parts[n].part.mass_kg,
             grasp_frame=pd.grasp.gripper_frame(), mesh_gripper=part_in_gripper_frame(design.prepared.parts[n].part.mesh, pd.grasp),
             advance_mm={jaw: float(design.merged.parts[n].after[jaw].advance_mm) for jaw in JAWS},
-            friction=design.prepared.parts[n].ranking.contact.mu,
+            friction=design.prepared.parts[n].ranking.contact.mu, internal=pd.grasp.internal,
         )
         for n, pd in design.parts.items()
     ]
@@ -551,7 +564,7 @@ def pick_setup(design: Design, name: str, *, contact_margin_mm: float = 4.0) -> 
     return pick_setups(
         {jaw: f.mesh for jaw, f in design.fingers.items()}, parts,
         open_clearance_mm=design.prepared.config.body.open_clearance_mm, grip_force_N=g.grip_force.default_N,
-        stroke_mm=g.stroke_mm, contact_margin_mm=contact_margin_mm, names=(name,),
+        stroke_mm=g.stroke_mm, contact_margin_mm=contact_margin_mm, names=(name,), open_force_N=g.open_force.default_N,
     )[name]
 
 
