@@ -16,7 +16,7 @@ from envs.library import LibrarySpec, LibraryTaskSet, build_library
 from envs.tasks import load_task_set
 from gafd.candidates import pair_shares, part_candidates
 from gafd.design_config import DesignConfig, PartSpec, ShapeSpec
-from gafd.io import to_json
+from gafd.io import json_text as to_json
 from gafd.pair_shares import candidate_casts, pair_shares_batched
 from gafd.pipeline import Preparer, build_design, merge_params, prepare
 from gafd.prepared_store import SCHEMA, PreparedStore, decode, encode
