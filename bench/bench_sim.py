@@ -8,8 +8,10 @@ geometry (pieces per finger region, part method) and its build time cold / warm 
 in-memory, and the trial wall time (median), simulated time and real-time factor. With
 ``--coacd``: CoACD's pieces, error and time per threshold on a 14 x 20 x 30 mm block with a 2 mm
 deep spherical cavity (the figures :mod:`gafd.sim.decomposition` quotes without their times).
+With ``--scene-build REV``: only the scene building time (``build_scene`` with the geometry
+given) of this tree against ``gafd/sim/scene.py`` at git revision ``REV``, in the same process.
 
-    python bench/bench_sim.py [--trials 5] [--sdf] [--no-case-studies] [--coacd]
+    python bench/bench_sim.py [--trials 5] [--sdf] [--no-case-studies] [--coacd] [--scene-build REV]
 
 Runs on one core (MuJoCo steps single-threaded); the cache goes to a temporary folder.
 """
@@ -53,7 +55,11 @@ def main() -> None:
     ap.add_argument("--sdf", action="store_true", help="also time collision='sdf' (slow)")
     ap.add_argument("--no-case-studies", action="store_true", help="only the ball fixture")
     ap.add_argument("--coacd", action="store_true", help="also time CoACD per threshold on a cavity block")
+    ap.add_argument("--scene-build", metavar="REV", help="only time build_scene against scene.py at git REV")
     args = ap.parse_args()
+    if args.scene_build:
+        scene_build(args.scene_build, max(args.trials, 3), not args.no_case_studies)
+        return
 
     with tempfile.TemporaryDirectory() as tmp:
         os.environ["GAFD_CACHE"] = tmp
@@ -177,6 +183,57 @@ def case_studies(trials: int) -> None:
                   f"{r.rotation_deg:.2f} deg, holding {r.holding_force_N:.1f} N; wall median "
                   f"{wall:.3f} s (min {min(walls):.3f}, max {max(walls):.3f}), simulated "
                   f"{r.sim_time_s:.2f} s, real-time factor {r.sim_time_s / wall:.1f}x")
+
+
+def _scene_module_at(rev: str):
+    """``gafd/sim/scene.py`` as it was at git revision ``rev``, loaded as a module of its own."""
+    import importlib.util
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    src = subprocess.run(["git", "-C", str(root), "show", f"{rev}:gafd/sim/scene.py"], capture_output=True,
+                         text=True, check=True).stdout
+    path = Path(tempfile.mkdtemp()) / "scene_at_rev.py"
+    path.write_text(src)
+    spec = importlib.util.spec_from_file_location("scene_at_rev", path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["scene_at_rev"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def scene_build(rev: str, reps: int, with_case_studies: bool) -> None:
+    """Median ``build_scene`` time (geometry given: the scene and its compile only) of this tree
+    and of ``scene.py`` at ``rev``, alternating, for the cavity-ball fixture and the case-study
+    parts; and the ratio."""
+    from gafd.sim import PickProtocol, PickSetup, build_geometry
+    from gafd.sim import scene as now
+
+    then = _scene_module_at(rev)
+    protocol = PickProtocol()
+    ball, left, right, T = fixtures()
+    cases = [("cavity ball", PickSetup(part_mesh=ball, part_mass_kg=0.05, finger_left=left, finger_right=right, grasp_frame=T))]
+    if with_case_studies:
+        from gafd.design_config import load_design_config
+        from gafd.pipeline import pick_setup, run_design
+
+        for cs in ("case_study_1", "case_study_2"):
+            d = run_design(load_design_config(cs))
+            cases += [(f"{cs} {n}", pick_setup(d, n)) for n in d.parts]
+    print(f"scene build (geometry given), median of {reps}: this tree (MjSpec) vs scene.py at {rev}")
+    total_now = total_then = 0.0
+    for label, setup in cases:
+        geo = build_geometry(setup, protocol)
+        t_now, t_then = [], []
+        for _ in range(reps):
+            for mod, times in ((now, t_now), (then, t_then)):
+                t0 = time.perf_counter()
+                sc = mod.build_scene(setup, protocol, geo)
+                times.append(time.perf_counter() - t0)
+        a, b = statistics.median(t_now), statistics.median(t_then)
+        total_now, total_then = total_now + a, total_then + b
+        print(f"  {label:<26} ngeom {sc.model.ngeom:>3}: {a * 1e3:7.1f} ms vs {b * 1e3:7.1f} ms, ratio {a / b:.2f}")
+    print(f"  {'all':<26}            {total_now * 1e3:7.1f} ms vs {total_then * 1e3:7.1f} ms, ratio {total_now / total_then:.2f}")
 
 
 if __name__ == "__main__":

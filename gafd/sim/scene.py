@@ -1,6 +1,8 @@
-"""MJCF scene of the simulated pick: table, free part, gripper base and two force-limited jaws.
+"""The simulated pick's MuJoCo scene: table, free part, gripper base and two force-limited jaws.
 
-The library's lengths are mm; MuJoCo's are metres: everything is converted here (``MM = 1e-3``).
+Built as a ``mujoco.MjSpec`` (bodies, geoms, meshes from vertex arrays, actuators, equality) and
+compiled; the MJCF text is ``spec.to_xml()`` (:attr:`PickScene.xml`). The library's lengths are
+mm; MuJoCo's are metres: everything is converted here (``MM = 1e-3``).
 
 Scene (all bodies named):
 
@@ -71,32 +73,25 @@ def quat_from_matrix(R: np.ndarray) -> np.ndarray:
     return q
 
 
-def _f(x) -> str:
-    return " ".join(f"{float(v):.9g}" for v in np.atleast_1d(x))
-
-
-def _stl_bytes(vertices: np.ndarray, faces: np.ndarray | None = None) -> bytes:
-    mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False) if faces is not None \
-        else trimesh.Trimesh(vertices=vertices).convex_hull
-    return mesh.export(file_type="stl")
-
-
 #: convex pieces smaller than this are left out of a scene (slivers a decomposition can leave;
 #: MuJoCo rejects a mesh whose volume is below its minimum, ~1e-6 mm^3), mm^3
 MIN_PIECE_VOLUME_MM3 = 1e-3
 
 
-def _hull_volume_mm3(v: np.ndarray) -> float:
-    """Volume of the convex hull of (n, 3) points, mm^3 (0 for degenerate sets)."""
+def _convex_vertices(v: np.ndarray) -> np.ndarray | None:
+    """The hull vertices of a (n, 3) piece, mm, in their input order; None when its hull volume
+    is below :data:`MIN_PIECE_VOLUME_MM3` (or it has none). The one qhull run of a piece here
+    (MuJoCo builds the collision hull itself)."""
     from scipy.spatial import ConvexHull, QhullError
 
     v = np.asarray(v, dtype=float)
     if len(v) < 4:
-        return 0.0
+        return None
     try:
-        return float(ConvexHull(v).volume)
+        hull = ConvexHull(v)
     except (QhullError, ValueError):
-        return 0.0
+        return None
+    return v[np.sort(hull.vertices)] if hull.volume >= MIN_PIECE_VOLUME_MM3 else None
 
 
 def mesh_geoms_xml(
@@ -107,7 +102,8 @@ def mesh_geoms_xml(
     attrs: str = "",
     max_hull_vertices: int | None = None,
 ) -> tuple[str, str, dict[str, bytes]]:
-    """MJCF for a list of convex pieces: asset lines, geom lines and the mesh asset bytes.
+    """MJCF snippets for a list of convex pieces, for hand-written test scenes (the pick scene
+    itself is an ``MjSpec``: :func:`build_scene`).
 
     Args:
         prefix: name prefix; geoms and meshes are named ``{prefix}_{i}``.
@@ -119,17 +115,18 @@ def mesh_geoms_xml(
         max_hull_vertices: MuJoCo's ``maxhullvert`` per mesh (``None``: unlimited).
 
     Returns:
-        ``(asset_xml, geom_xml, assets)`` where ``assets`` maps file names to binary STL bytes (m).
+        ``(asset_xml, geom_xml, assets)``: the meshes' vertices (m) are inline in ``asset_xml``,
+        so ``assets`` (file name -> bytes, for ``from_xml_string``) is empty.
     """
     off = np.zeros(3) if offset_mm is None else np.asarray(offset_mm, dtype=float)
-    asset_lines, geom_lines, assets = [], [], {}
+    asset_lines, geom_lines = [], []
     mhv = "" if max_hull_vertices is None else f' maxhullvert="{int(max_hull_vertices)}"'
-    for i, v in enumerate(p for p in pieces if _hull_volume_mm3(p) >= MIN_PIECE_VOLUME_MM3):
+    for i, v in enumerate(h for h in map(_convex_vertices, pieces) if h is not None):
         name = f"{prefix}_{i}"
-        assets[f"{name}.stl"] = _stl_bytes((np.asarray(v, dtype=float) - off) * MM)
-        asset_lines.append(f'<mesh name="{name}" file="{name}.stl" inertia="convex"{mhv}/>')
+        vert = " ".join(f"{x:.9g}" for x in ((v - off) * MM).ravel())
+        asset_lines.append(f'<mesh name="{name}" vertex="{vert}" inertia="convex"{mhv}/>')
         geom_lines.append(f'<geom name="{name}" type="mesh" mesh="{name}" {attrs}/>')
-    return "\n".join(asset_lines), "\n".join(geom_lines), assets
+    return "\n".join(asset_lines), "\n".join(geom_lines), {}
 
 
 @dataclass
@@ -218,8 +215,7 @@ class PickScene:
 
     Attributes:
         model: the compiled ``mujoco.MjModel``.
-        xml: the MJCF text (meshes referenced by file name; see ``assets``).
-        assets: mesh file name -> STL bytes (metres).
+        spec: the ``mujoco.MjSpec`` it was compiled from (:attr:`xml`: its MJCF text).
         geometry: the collision geometry used.
         setup: the setup it was built from.
         protocol: the protocol it was built for (contact and actuator parameters).
@@ -234,8 +230,7 @@ class PickScene:
     """
 
     model: object
-    xml: str
-    assets: dict[str, bytes]
+    spec: object
     geometry: SceneGeometry
     setup: PickSetup
     protocol: PickProtocol
@@ -247,6 +242,12 @@ class PickScene:
     finger_geom: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     part_geom: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     table_geom: int = 0
+
+    @property
+    def xml(self) -> str:
+        """The scene as MJCF text (``spec.to_xml()``; meshes inline as vertex lists, metres): what
+        to save, and what ``mujoco.MjModel.from_xml_string`` reloads to the same model."""
+        return self.spec.to_xml()
 
     @property
     def build_time_s(self) -> float:
@@ -267,10 +268,10 @@ def build_scene(
     protocol: PickProtocol | None = None,
     geometry: SceneGeometry | None = None,
 ) -> PickScene:
-    """Build and compile the MJCF pick scene of ``setup`` (see the module doc for its layout).
+    """Build and compile the pick scene of ``setup`` (see the module doc for its layout).
 
-    Phases: the collision geometry (:func:`build_geometry`, unless given), the mesh assets and
-    geoms, the MJCF text, the compile, the named indices.
+    Phases: the collision geometry (:func:`build_geometry`, unless given), the ``MjSpec`` (options,
+    bodies, mesh geoms, equality, actuators), the compile, the named indices.
 
     Args:
         setup: the part, fingers, grasp and gripper parameters (mm, kg, N).
@@ -291,145 +292,133 @@ def build_scene(
     T = np.asarray(setup.grasp_frame, dtype=float)
     R, tcp = T[:3, :3], T[:3, 3]
     com, inertia = _part_inertia(setup.part_mesh, setup.part_mass_kg)
-    attrs = _contact_attrs(setup, protocol)
-    assets, geoms = _scene_geoms(setup, protocol, geometry, com, attrs)
-    xml = _scene_xml(setup, protocol, attrs, geoms, com, inertia, R, tcp)
-    model, compile_time = _compile(setup, xml, assets)
+    spec = _scene_spec(setup, protocol, geometry, com, inertia, R, tcp)
+    model, compile_time = _compile(setup, spec)
     ids, finger, part, table = _scene_ids(model)
-    return PickScene(model, xml, assets, geometry, setup, protocol, com, tcp.copy(), R.copy(),
+    return PickScene(model, spec, geometry, setup, protocol, com, tcp.copy(), R.copy(),
                      compile_time, ids, finger, part, table)
 
 
-def _contact_attrs(setup: PickSetup, p: PickProtocol) -> dict[str, str]:
-    """MJCF attribute strings of the contacts: ``sol``, ``table_friction``, ``part``, ``finger``."""
-    mu = float(setup.friction)
-    fr = f"{mu:.6g} {p.torsional_friction_mm * MM:.6g} {p.rolling_friction_mm * MM:.6g}"
-    frt = f"{p.table_friction:.6g} {p.torsional_friction_mm * MM:.6g} {p.rolling_friction_mm * MM:.6g}"
-    sol = f'solref="{_f(p.solref)}" solimp="{_f(p.solimp)}" condim="{p.condim}"'
-    part_attrs = (f'contype="{_PART_BITS[0]}" conaffinity="{_PART_BITS[1]}" friction="{fr}" {sol} '
-                  'group="0" rgba="0.85 0.55 0.2 1"')
-    finger_attrs = (f'contype="{_FINGER_BITS[0]}" conaffinity="{_FINGER_BITS[1]}" friction="{fr}" '
-                    f'{sol} group="1" rgba="0.3 0.5 0.85 1"')
-    return {"sol": sol, "table_friction": frt, "part": part_attrs, "finger": finger_attrs}
+def _contacts(setup: PickSetup, p: PickProtocol) -> dict[str, dict]:
+    """Geom attributes of the part, the fingers and the table (collision bits, friction, solver)."""
+    tors, roll = p.torsional_friction_mm * MM, p.rolling_friction_mm * MM
+    solimp = [*p.solimp, 0.5, 2.0][:5]  # MuJoCo's defaults for width midpoint and power
+    sol = {"solref": list(p.solref), "solimp": solimp, "condim": int(p.condim)}
+    fr = [float(setup.friction), tors, roll]
+    return {
+        "part": dict(contype=_PART_BITS[0], conaffinity=_PART_BITS[1], friction=fr, group=0, rgba=[0.85, 0.55, 0.2, 1], **sol),
+        "finger": dict(contype=_FINGER_BITS[0], conaffinity=_FINGER_BITS[1], friction=fr, group=1, rgba=[0.3, 0.5, 0.85, 1], **sol),
+        "table": dict(contype=_TABLE_BITS[0], conaffinity=_TABLE_BITS[1], friction=[p.table_friction, tors, roll],
+                      group=2, rgba=[0.8, 0.8, 0.8, 1], **sol),
+    }
 
 
-def _scene_geoms(setup: PickSetup, p: PickProtocol, geometry: SceneGeometry, com: np.ndarray,
-                 attrs: dict[str, str]) -> tuple[dict[str, bytes], dict[str, str]]:
-    """(mesh file name -> STL bytes, MJCF snippets ``a_part, g_part, a_left, g_left, a_right, g_right``)."""
-    assets: dict[str, bytes] = {}
-    a_part, g_part, b = mesh_geoms_xml("part", geometry.part.pieces, offset_mm=com, attrs=attrs["part"],
-                                       max_hull_vertices=p.max_hull_vertices)
-    assets.update(b)
-    geoms = {"a_part": a_part, "g_part": g_part}
-    for side in JAWS:
-        name = f"finger_{side}"
-        if p.collision == "sdf":
-            mesh = getattr(setup, name)
-            assets[f"{name}_0.stl"] = _stl_bytes(np.asarray(mesh.vertices) * MM, np.asarray(mesh.faces))
-            a = f'<mesh name="{name}_0" file="{name}_0.stl" inertia="shell"/>'
-            g = f'<geom name="{name}_0" type="sdf" mesh="{name}_0" {attrs["finger"]}/>'
-        else:
-            a, g, b = mesh_geoms_xml(name, getattr(geometry, side).pieces, attrs=attrs["finger"],
-                                     max_hull_vertices=p.max_hull_vertices)
-            assets.update(b)
-        geoms[f"a_{side}"], geoms[f"g_{side}"] = a, g
-    return assets, geoms
+def _add_pieces(spec, body, prefix: str, pieces: list[np.ndarray], attrs: dict, p: PickProtocol,
+                offset_mm: np.ndarray | None = None) -> None:
+    """One convex mesh geom ``{prefix}_{i}`` per piece of volume (numbered without gaps), in metres
+    relative to ``offset_mm``; MuJoCo builds each hull (``maxhullvert`` from the protocol)."""
+    import mujoco
+
+    off = np.zeros(3) if offset_mm is None else np.asarray(offset_mm, dtype=float)
+    hulls = [h for h in map(_convex_vertices, pieces) if h is not None]
+    for i, v in enumerate(hulls):
+        name = f"{prefix}_{i}"
+        spec.add_mesh(name=name, uservert=((v - off) * MM).ravel().tolist(), inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_CONVEX,
+                      maxhullvert=-1 if p.max_hull_vertices is None else int(p.max_hull_vertices))
+        body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name, **attrs)
 
 
-def _scene_xml(setup: PickSetup, p: PickProtocol, attrs: dict[str, str], geoms: dict[str, str],
-               com: np.ndarray, inertia: np.ndarray, R: np.ndarray, tcp: np.ndarray) -> str:
-    """The MJCF text: gains from the protocol, the part's inertia (kg m^2), poses in metres."""
-    sol, frt = attrs["sol"], attrs["table_friction"]
-    a_part, g_part = geoms["a_part"], geoms["g_part"]
-    a_left, g_left, a_right, g_right = geoms["a_left"], geoms["g_left"], geoms["a_right"], geoms["g_right"]
-    F = float(setup.grip_force_N)
+def _add_jaw(spec, base, side: str, setup: PickSetup, p: PickProtocol, geometry: SceneGeometry, attrs: dict) -> None:
+    """Body and slide joint ``jaw_{side}`` (positive = closing, range +-stroke/4) with its finger geoms."""
+    import mujoco
+
     jaw_range = setup.stroke_mm / 4.0 * MM
+    jI = p.jaw_mass_kg * 1e-4  # ~ (1 cm)^2 radius of gyration, kg m^2
+    jaw = base.add_body(name=f"jaw_{side}", mass=p.jaw_mass_kg, ipos=[0, 0, 0], inertia=[jI] * 3, explicitinertial=True)
+    jaw.add_joint(name=f"jaw_{side}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[1 if side == "left" else -1, 0, 0],
+                  range=[-jaw_range, jaw_range])
+    name = f"finger_{side}"
+    if p.collision != "sdf":
+        _add_pieces(spec, jaw, name, getattr(geometry, side).pieces, attrs, p)
+        return
+    mesh = getattr(setup, name)
+    spec.add_mesh(name=f"{name}_0", uservert=(np.asarray(mesh.vertices, dtype=float) * MM).ravel().tolist(),
+                  userface=np.asarray(mesh.faces).ravel().tolist(), inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL)
+    jaw.add_geom(name=f"{name}_0", type=mujoco.mjtGeom.mjGEOM_SDF, meshname=f"{name}_0", **attrs)
+
+
+def _scene_spec(setup: PickSetup, p: PickProtocol, geometry: SceneGeometry, com: np.ndarray,
+                inertia: np.ndarray, R: np.ndarray, tcp: np.ndarray):
+    """The scene's ``mujoco.MjSpec``: gains from the protocol, the part's inertia (kg m^2), poses in metres."""
+    import mujoco
+
+    spec = mujoco.MjSpec()
+    spec.modelname = "gafd_pick"
+    spec.compiler.degree = False
+    spec.compiler.autolimits = True
+    o = spec.option
+    o.timestep, o.integrator, o.impratio = p.timestep_s, mujoco.mjtIntegrator.mjINT_IMPLICITFAST, p.impratio
+    o.cone = mujoco.mjtCone.mjCONE_ELLIPTIC if p.cone == "elliptic" else mujoco.mjtCone.mjCONE_PYRAMIDAL
+    o.noslip_iterations, o.gravity = int(p.noslip_iterations), [0.0, 0.0, -G]
+    if not p.multiccd:
+        o.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_MULTICCD)
+    spec.memory = int(p.arena_mb) * 2**20
+    spec.visual.global_.offwidth, spec.visual.global_.offheight = max(640, p.render_size[0]), max(480, p.render_size[1])
+    attrs = _contacts(setup, p)
+    world = spec.worldbody
+    world.add_light(name="sun", pos=[0, 0, 2], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
+    reach = max(1.0, 4.0 * float(np.max(np.abs(setup.part_mesh.bounds))) * MM)
+    world.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[reach, reach, 0.01], **attrs["table"])
+
+    part = world.add_body(name="part", pos=com * MM, mass=setup.part_mass_kg, ipos=[0, 0, 0], explicitinertial=True,
+                          fullinertia=[inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2], inertia[1, 2]])
+    part.add_freejoint(name="part_free")
+    _add_pieces(spec, part, "part", geometry.part.pieces, attrs["part"], p, offset_mm=com)
+
+    bI = p.base_mass_kg * 1e-2
+    base = world.add_body(name="base", pos=tcp * MM, quat=quat_from_matrix(R), gravcomp=1, mass=p.base_mass_kg,
+                          ipos=[0, 0, 0], inertia=[bI] * 3, explicitinertial=True)
+    for ax, axis in zip("xyz", np.eye(3)):
+        base.add_joint(name=f"base_{ax}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=axis)
+    for side in JAWS:
+        _add_jaw(spec, base, side, setup, p, geometry, attrs["finger"])
+    spec.add_equality(name="jaw_coupling", type=mujoco.mjtEq.mjEQ_JOINT, objtype=mujoco.mjtObj.mjOBJ_JOINT,
+                      name1="jaw_left", name2="jaw_right", data=[0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 1, 0], solref=list(p.solref))
+    _add_actuators(spec, setup, p)
+    return spec
+
+
+def _add_actuators(spec, setup: PickSetup, p: PickProtocol) -> None:
+    """Base: per axis a position servo, a velocity servo and a feed-forward motor (a stiff PD,
+    critically damped at ``base_servo_hz``); jaws: force-limited position servos ``grip_*``."""
+    import mujoco
+
+    joint = mujoco.mjtTrn.mjTRN_JOINT
+    F = float(setup.grip_force_N)
     kp_jaw = F / (p.jaw_servo_band_mm * MM)
     kv_jaw = 2.0 * math.sqrt(kp_jaw * p.jaw_mass_kg)  # critically damped
     m_moving = p.base_mass_kg + 2.0 * p.jaw_mass_kg
     w = 2.0 * math.pi * p.base_servo_hz
-    kp_base = m_moving * w * w
-    kv_base = 2.0 * m_moving * w
-    jI = p.jaw_mass_kg * 1e-4  # ~ (1 cm)^2 radius of gyration, kg m^2
-    bI = p.base_mass_kg * 1e-2
-
-    ixx, iyy, izz = inertia[0, 0], inertia[1, 1], inertia[2, 2]
-    ixy, ixz, iyz = inertia[0, 1], inertia[0, 2], inertia[1, 2]
-    q_grasp = quat_from_matrix(R)
-    reach = max(1.0, 4.0 * float(np.max(np.abs(setup.part_mesh.bounds))) * MM)
-
-    xml = f"""<mujoco model="gafd_pick">
-  <compiler angle="radian" autolimits="true"/>
-  <option timestep="{p.timestep_s:.9g}" integrator="implicitfast" cone="{p.cone}"
-          impratio="{p.impratio:.6g}" noslip_iterations="{int(p.noslip_iterations)}"
-          gravity="0 0 {-G}">
-    <flag multiccd="{'enable' if p.multiccd else 'disable'}"/>
-  </option>
-  <size memory="{int(p.arena_mb)}M"/>
-  <visual><global offwidth="{max(640, p.render_size[0])}" offheight="{max(480, p.render_size[1])}"/></visual>
-  <asset>
-{a_part}
-{a_left}
-{a_right}
-  </asset>
-  <worldbody>
-    <light name="sun" pos="0 0 2" dir="0 0 -1" directional="true"/>
-    <geom name="table" type="plane" size="{reach:.6g} {reach:.6g} 0.01" contype="{_TABLE_BITS[0]}"
-          conaffinity="{_TABLE_BITS[1]}" friction="{frt}" {sol} rgba="0.8 0.8 0.8 1" group="2"/>
-    <body name="part" pos="{_f(com * MM)}">
-      <freejoint name="part_free"/>
-      <inertial pos="0 0 0" mass="{setup.part_mass_kg:.9g}"
-                fullinertia="{ixx:.9g} {iyy:.9g} {izz:.9g} {ixy:.9g} {ixz:.9g} {iyz:.9g}"/>
-{g_part}
-    </body>
-    <body name="base" pos="{_f(tcp * MM)}" quat="{_f(q_grasp)}" gravcomp="1">
-      <inertial pos="0 0 0" mass="{p.base_mass_kg:.9g}" diaginertia="{bI:.6g} {bI:.6g} {bI:.6g}"/>
-      <joint name="base_x" type="slide" axis="1 0 0"/>
-      <joint name="base_y" type="slide" axis="0 1 0"/>
-      <joint name="base_z" type="slide" axis="0 0 1"/>
-      <body name="jaw_left">
-        <inertial pos="0 0 0" mass="{p.jaw_mass_kg:.9g}" diaginertia="{jI:.6g} {jI:.6g} {jI:.6g}"/>
-        <joint name="jaw_left" type="slide" axis="1 0 0" range="{-jaw_range:.9g} {jaw_range:.9g}"/>
-{g_left}
-      </body>
-      <body name="jaw_right">
-        <inertial pos="0 0 0" mass="{p.jaw_mass_kg:.9g}" diaginertia="{jI:.6g} {jI:.6g} {jI:.6g}"/>
-        <joint name="jaw_right" type="slide" axis="-1 0 0" range="{-jaw_range:.9g} {jaw_range:.9g}"/>
-{g_right}
-      </body>
-    </body>
-  </worldbody>
-  <equality>
-    <joint name="jaw_coupling" joint1="jaw_left" joint2="jaw_right" polycoef="0 1 0 0 0"
-           solref="{_f(p.solref)}"/>
-  </equality>
-  <actuator>
-    <position name="base_x_p" joint="base_x" kp="{kp_base:.9g}"/>
-    <position name="base_y_p" joint="base_y" kp="{kp_base:.9g}"/>
-    <position name="base_z_p" joint="base_z" kp="{kp_base:.9g}"/>
-    <velocity name="base_x_v" joint="base_x" kv="{kv_base:.9g}"/>
-    <velocity name="base_y_v" joint="base_y" kv="{kv_base:.9g}"/>
-    <velocity name="base_z_v" joint="base_z" kv="{kv_base:.9g}"/>
-    <motor name="base_x_ff" joint="base_x"/>
-    <motor name="base_y_ff" joint="base_y"/>
-    <motor name="base_z_ff" joint="base_z"/>
-    <position name="grip_left" joint="jaw_left" kp="{kp_jaw:.9g}" kv="{kv_jaw:.9g}"
-              forcerange="{-F:.9g} {F:.9g}"/>
-    <position name="grip_right" joint="jaw_right" kp="{kp_jaw:.9g}" kv="{kv_jaw:.9g}"
-              forcerange="{-F:.9g} {F:.9g}"/>
-  </actuator>
-</mujoco>
-"""
-    return xml
+    kp_base, kv_base = m_moving * w * w, 2.0 * m_moving * w
+    for kind in ("p", "v", "ff"):
+        for ax in "xyz":
+            act = spec.add_actuator(name=f"base_{ax}_{kind}", target=f"base_{ax}", trntype=joint)
+            if kind == "p":
+                act.set_to_position(kp=kp_base)
+            elif kind == "v":
+                act.set_to_velocity(kv=kv_base)
+            else:
+                act.set_to_motor()
+    for side in JAWS:
+        act = spec.add_actuator(name=f"grip_{side}", target=f"jaw_{side}", trntype=joint, forcerange=[-F, F])
+        act.set_to_position(kp=kp_jaw, kv=kv_jaw)
 
 
-def _compile(setup: PickSetup, xml: str, assets: dict[str, bytes]) -> tuple[object, float]:
+def _compile(setup: PickSetup, spec) -> tuple[object, float]:
     """(the compiled ``mujoco.MjModel``, compile time s); MuJoCo's errors as ConfigError."""
-    import mujoco
-
     t0 = time.perf_counter()
     try:
-        model = mujoco.MjModel.from_xml_string(xml, assets=assets)
+        model = spec.compile()
     except ValueError as exc:  # MuJoCo compile errors
         raise ConfigError(
             f"MuJoCo rejected the pick scene of {setup.part_name!r}: {exc}. Check the meshes "
