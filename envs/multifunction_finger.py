@@ -40,6 +40,7 @@ __all__ = [
     "REWARD_FILE", "InvalidAction", "MultiFunctionFingerEnv", "RewardWeights", "clear_caches", "load_reward_weights",
 ]
 
+
 def clear_caches() -> None:
     """Forget the cached tasks, candidate features and built designs of the process-wide
     :func:`envs.cache.default_env_cache` (an environment with its own cache: ``env.clear_caches()``)."""
