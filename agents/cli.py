@@ -94,8 +94,16 @@ def _cmd_library(args: argparse.Namespace) -> int:
 
     from envs.library import build_library
 
+    from envs import V1_DEFAULTS
+
+    features = None if args.no_features else {"k": args.k if args.k is not None else V1_DEFAULTS["k"], "distinct_mm": args.distinct_mm,
+                                               "pair_res_mm": args.pair_res_mm if args.pair_res_mm is not None else V1_DEFAULTS["pair_res_mm"]}
+    if features is not None:
+        check_range("--k", features["k"], 1, 100)
+        check_range("--pair-res-mm", features["pair_res_mm"], 0.1, 5.0)
+        check_range("--distinct-mm", features["distinct_mm"], 0.0)
     with tqdm(total=lib.n_entries, desc=f"preparing {lib.name}", unit="part", disable=args.quiet) as bar:
-        res = build_library(lib, jobs=args.jobs, progress=lambda done, total: bar.update(done - bar.n))
+        res = build_library(lib, jobs=args.jobs, progress=lambda done, total: bar.update(done - bar.n), features=features)
     print(f"{lib.name}: {res['entries']} parts, {res['prepared']} prepared, {res['already']} already stored, "
           f"{len(res['failed'])} failed, {res['seconds']:.1f} s; store {res['store']['path']} "
           f"({res['store']['entries']} entries, {res['store']['bytes'] / 1e6:.1f} MB)")
@@ -141,6 +149,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     lb.add_argument("library", nargs="?", default="library:train", help="library:train|validation|test or a kind: library YAML file")
     lb.add_argument("--jobs", type=int, default=1, help="worker processes (build)")
     lb.add_argument("--count", action="store_true", help="info: count the parts already prepared (draws every part)")
+    lb.add_argument("--k", type=int, default=None, help="build: grasp slots per part of the env features stored too (default: v1's, 4)")
+    lb.add_argument("--distinct-mm", type=float, default=6.0, help="build: the env's distinctness of grasp sets, mm (default 6.0)")
+    lb.add_argument("--pair-res-mm", type=float, default=None, help="build: lattice spacing of the pair features, mm (default: v1's, 1.0)")
+    lb.add_argument("--no-features", action="store_true", help="build: store stages 1-2 only, not the env's per-part features")
     lb.add_argument("--quiet", action="store_true", help="no progress bar")
     lb.set_defaults(func=_cmd_library)
 

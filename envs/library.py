@@ -171,31 +171,42 @@ class LibraryTaskSet(ProceduralTaskSet):
         preparer, store = self.preparer(ranking_cache_size=0), self.store()
         return sum(1 for j in range(self.n_entries) if self.entry_key(j, preparer) in store)
 
-    def prepare_entry(self, j: int, preparer: Preparer) -> bool:
-        """Stage 1-2 of library part ``j`` into ``preparer`` (and its store); True if it was stored already."""
+    def prepare_entry(self, j: int, preparer: Preparer, features: dict[str, Any] | None = None) -> bool:
+        """Stage 1-2 of library part ``j`` into ``preparer`` (and its store); True if it was stored already.
+
+        ``features``: also store the part's environment features, as an env with these arguments
+        reads them (``k``, ``distinct_mm``, ``pair_res_mm``: its slots, their own-fingertip figures
+        and, for lattice pair shares, their casts), so a reset on any task of the library reads
+        everything from disk.
+        """
         spec, cfg = self._entry_job(j)
-        if preparer.store is not None and self.entry_key(j, preparer) in preparer.store:
-            return True
-        preparer.prepare_part(spec, self._gripper, self._materials, cfg.finger_material, grasp_params(cfg, self._gripper))
-        return False
+        was = preparer.store is not None and self.entry_key(j, preparer) in preparer.store
+        if not was:
+            preparer.prepare_part(spec, self._gripper, self._materials, cfg.finger_material, grasp_params(cfg, self._gripper))
+        if features is not None:
+            from envs.cache import EnvCache
+            from envs.loading import load_task
+
+            load_task(EnvCache(task_size=0, candidate_size=0), cfg, max_parts=1, preparer=preparer, **features)
+        return was
 
 
-def _prepare_chunk(args: tuple[dict[str, Any], list[int]]) -> list[tuple[int, bool, str | None]]:
+def _prepare_chunk(args: tuple[dict[str, Any], list[int], dict[str, Any] | None]) -> list[tuple[int, bool, str | None]]:
     """Worker: prepare the library entries ``js`` (returns (j, was stored, error))."""
-    data, js = args
+    data, js, features = args
     lib = LibraryTaskSet(LibrarySpec.model_validate(data))
     preparer = lib.preparer(ranking_cache_size=0)
     out: list[tuple[int, bool, str | None]] = []
     for j in js:
         try:
-            out.append((j, lib.prepare_entry(j, preparer), None))
+            out.append((j, lib.prepare_entry(j, preparer, features), None))
         except Exception as e:  # noqa: BLE001 - reported per entry, the build goes on
             out.append((j, False, f"{type(e).__name__}: {e}"))
     return out
 
 
 def build_library(lib: LibraryTaskSet, *, jobs: int = 1, progress: Callable[[int, int], None] | None = None,
-                  entries: Iterable[int] | None = None) -> dict[str, Any]:
+                  entries: Iterable[int] | None = None, features: dict[str, Any] | None = None) -> dict[str, Any]:
     """Prepare every library part (or ``entries``) into the library's store.
 
     Args:
@@ -203,6 +214,8 @@ def build_library(lib: LibraryTaskSet, *, jobs: int = 1, progress: Callable[[int
         jobs: worker processes (1: in this process).
         progress: called with (done, total) after each part.
         entries: library indices to prepare (default all).
+        features: also store each part's environment features for an env with these arguments
+            (``k``, ``distinct_mm``, ``pair_res_mm``; see :meth:`LibraryTaskSet.prepare_entry`).
 
     Returns:
         ``{"entries", "prepared", "already", "failed": {index: error}, "seconds", "store"}``.
@@ -212,7 +225,7 @@ def build_library(lib: LibraryTaskSet, *, jobs: int = 1, progress: Callable[[int
     done = already = 0
     failed: dict[int, str] = {}
     data = lib.spec.model_dump()
-    chunks = [(data, [j]) for j in js]
+    chunks = [(data, [j], features) for j in js]
 
     def account(rows: list[tuple[int, bool, str | None]]) -> None:
         nonlocal done, already

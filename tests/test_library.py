@@ -171,3 +171,15 @@ def test_batched_pair_shares_follow_the_exact_merge(prepared_pair):
     # padding and a part with itself stay 0
     assert not fast[:, 2].any() and not fast[:, :, :, 2].any()
     assert not fast[:, 0, :, 0].any() and not fast[:, 1, :, 1].any()
+
+
+def test_build_library_with_features_makes_resets_read_only_the_store(tmp_path):
+    from envs.cache import EnvCache
+    from envs.multifunction_finger import MultiFunctionFingerEnv
+
+    lib = load_task_set(str(_tiny(tmp_path)))
+    build_library(lib, features={"k": 4, "distinct_mm": 6.0, "pair_res_mm": 1.0})
+    env = MultiFunctionFingerEnv(lib, max_parts=2, k=4, pair_res_mm=1.0, cache=EnvCache())
+    env.reset(seed=0)
+    st = env.preparer.store.stats()
+    assert st["misses"] == 0 and st["writes"] == 0 and st["hits"] == 3 * env.n_parts
