@@ -13,8 +13,9 @@ features extractor and its keyword arguments, ``share_features_extractor``, ``no
 ``ortho_init``), the observation and action spaces (Box / Discrete / MultiDiscrete / MultiBinary /
 Dict, with shapes, dtypes and bounds; Dict keys in order) and the environment settings the policy
 was trained with (``env``: ``k``, ``max_parts``...). Classes are looked up by name in fixed tables
-(:data:`POLICY_CLASSES`, :data:`ACTIVATIONS`, :data:`FEATURE_EXTRACTORS`); a name outside them is
-refused. Loading rebuilds the policy from the spec, checks that every weight's name and shape is
+(:data:`POLICY_CLASSES`, :data:`ACTIVATIONS`, :data:`FEATURE_EXTRACTORS`; GAFD's own classes, such as
+the permutation-invariant :class:`agents.set_policy.SetActorCriticPolicy`, through the fixed
+:data:`GAFD_CLASSES`); a name outside them is refused. Loading rebuilds the policy from the spec, checks that every weight's name and shape is
 the architecture's, and loads them: it predicts exactly as the policy that was saved.
 
 stable-baselines3's own zip (``MaskablePPO.save``) stores its settings with cloudpickle: loading
@@ -38,10 +39,10 @@ from typing import Any
 
 import numpy as np
 
-from gafd.errors import CheckpointError
+from gafd.errors import CheckpointError, GafdError
 
 __all__ = [
-    "ACTIVATIONS", "FEATURE_EXTRACTORS", "FORMAT", "POLICY_CLASSES", "VERSION", "LoadedPolicy",
+    "ACTIVATIONS", "FEATURE_EXTRACTORS", "FORMAT", "GAFD_CLASSES", "POLICY_CLASSES", "VERSION", "LoadedPolicy",
     "build_policy", "convert_sb3_zip", "is_sb3_zip", "load_policy", "policy_spec", "save_policy",
     "space_from_json", "space_to_json",
 ]
@@ -49,12 +50,15 @@ __all__ = [
 #: the ``format`` marker of a GAFD policy file and the version this code writes and reads
 FORMAT = "gafd-policy"
 VERSION = 1
-#: policy classes a spec may name (sb3_contrib.common.maskable.policies)
-POLICY_CLASSES = ("MaskableActorCriticPolicy", "MaskableMultiInputActorCriticPolicy", "MaskableActorCriticCnnPolicy")
+#: policy classes a spec may name (sb3_contrib.common.maskable.policies, and GAFD's own in :data:`GAFD_CLASSES`)
+POLICY_CLASSES = ("MaskableActorCriticPolicy", "MaskableMultiInputActorCriticPolicy", "MaskableActorCriticCnnPolicy", "SetActorCriticPolicy")
 #: activation functions a spec may name (torch.nn)
 ACTIVATIONS = ("Tanh", "ReLU", "ELU", "LeakyReLU", "GELU", "SiLU", "Sigmoid")
-#: features extractors a spec may name (stable_baselines3.common.torch_layers)
-FEATURE_EXTRACTORS = ("FlattenExtractor", "CombinedExtractor", "NatureCNN")
+#: features extractors a spec may name (stable_baselines3.common.torch_layers, and GAFD's own in :data:`GAFD_CLASSES`)
+FEATURE_EXTRACTORS = ("FlattenExtractor", "CombinedExtractor", "NatureCNN", "SetFeaturesExtractor")
+#: names in the tables above that are GAFD classes: name -> the module that defines it (a fixed
+#: table, like the others: a spec names a class, it never names a module)
+GAFD_CLASSES = {"SetActorCriticPolicy": "agents.set_policy", "SetFeaturesExtractor": "agents.set_policy"}
 #: SB3 zip entries that mark stable-baselines3's format (``data`` is JSON with cloudpickled values)
 _SB3_ENTRIES = frozenset({"data", "policy.pth"})
 
@@ -220,6 +224,15 @@ def _zero_schedule(_: float) -> float:
     return 0.0
 
 
+def _lookup(name: str, module: Any) -> Any:
+    """The class ``name`` of a fixed table: GAFD's own (:data:`GAFD_CLASSES`) or an attribute of ``module``."""
+    if name in GAFD_CLASSES:
+        import importlib
+
+        return getattr(importlib.import_module(GAFD_CLASSES[name]), name)
+    return getattr(module, name)
+
+
 def build_policy(spec: dict[str, Any], where: str = "policy spec"):
     """A fresh (untrained) policy with the architecture and spaces of ``spec``, in eval mode."""
     import torch
@@ -248,13 +261,13 @@ def build_policy(spec: dict[str, Any], where: str = "policy spec"):
     obs_space = space_from_json(obs_d, "observation_space")
     act_space = space_from_json(act_d, "action_space")
     try:
-        policy = getattr(mp, cls_name)(
+        policy = _lookup(cls_name, mp)(
             obs_space, act_space, _zero_schedule, net_arch=arch, activation_fn=getattr(torch.nn, act),
-            ortho_init=bool(p.get("ortho_init", True)), features_extractor_class=getattr(tl, fe_name),
+            ortho_init=bool(p.get("ortho_init", True)), features_extractor_class=_lookup(fe_name, tl),
             features_extractor_kwargs=dict(fe_kwargs), share_features_extractor=bool(p.get("share_features_extractor", True)),
             normalize_images=bool(p.get("normalize_images", True)),
         )
-    except (TypeError, ValueError, AssertionError, KeyError) as e:
+    except (TypeError, ValueError, AssertionError, KeyError, GafdError) as e:
         raise CheckpointError(f"{where}: cannot build a {cls_name} from it ({type(e).__name__}: {_line(e)})"[:400]) from None
     policy.set_training_mode(False)
     return policy
