@@ -443,21 +443,32 @@ class SearchPolicy(Policy):
 
 
 #: every policy name make_policy knows
-POLICY_NAMES = ("baseline", "ppo", "ppo_search", "random", "random_search", "oracle")
+POLICY_NAMES = ("baseline", "ppo", "ppo_search", "random", "random_search", "oracle", "oracle_enum", "beam_search", "best_known")
 
 
 def make_policy(name: str, *, seed: int = 0, checkpoint: str | Path | None = None, max_designs: int = 256,
                 n_samples: int = 8, trust_pickle: bool = False) -> Policy:
-    """A policy by name: baseline, ppo, ppo_search, random, random_search, oracle.
+    """A policy by name: baseline, ppo, ppo_search, random, random_search, oracle, oracle_enum,
+    beam_search, best_known.
 
-    ``trust_pickle``: let ``ppo`` / ``ppo_search`` read a stable-baselines3 zip checkpoint (it is
-    unpickled, which runs any code it carries; see :mod:`agents.checkpoint`)."""
+    ``oracle`` is the exact oracle of :mod:`agents.search` (every task of up to 3 parts, and larger
+    ones with at most ``max_designs`` designs); ``oracle_enum`` the enumerating
+    :class:`OraclePolicy` (tasks of at most ``max_designs`` designs); ``beam_search`` a beam of
+    width ``n_samples``; ``best_known`` the exact oracle up to 3 parts, a wide beam and local
+    search above. ``trust_pickle``: let ``ppo`` / ``ppo_search`` read a stable-baselines3 zip
+    checkpoint (it is unpickled, which runs any code it carries; see :mod:`agents.checkpoint`)."""
     if name == "baseline":
         return BaselinePolicy()
     if name == "random":
         return RandomPolicy(seed)
-    if name == "oracle":
+    if name == "oracle_enum":
         return OraclePolicy(max_designs=max_designs)
+    if name in ("oracle", "beam_search", "best_known"):
+        from agents import search
+
+        if name == "oracle":
+            return search.ExactOraclePolicy(max_designs=max_designs)
+        return search.BeamSearchPolicy(n_samples) if name == "beam_search" else search.BestKnownPolicy()
     if name in ("ppo", "ppo_search"):
         from agents import DEFAULT_CHECKPOINT
 

@@ -1,0 +1,479 @@
+"""Reference policies that stay honest above two parts: an exact oracle and a beam search.
+
+Both play ``gafd/MultiFunctionFinger-v0`` (any version with its decisions: one grasp slot per
+part, then the left and the right subtraction order) through the interface of
+:mod:`agents.policies` (``reset(env)``, ``predict(obs, action_masks)``, ``designs_evaluated``).
+
+* :class:`ExactOraclePolicy` (``oracle``): the best design of the task under the environment's
+  own reward, found without building every design. For each grasp-slot choice, every
+  subtraction order of the parts is merged once (:func:`gafd.multifunction.merge` with the same
+  order on both jaws gives that order's left *and* right fingertip; each jaw's fingertip depends
+  only on its own order), and the (left order, right order) pairs are combined from those
+  merges: each part's final epsilon from its left contacts under the left order and its right
+  contacts under the right order (:func:`gafd.multifunction.contact_epsilon`, memoised on the
+  contacts). That gives the exact epsilon term of all ``prod(slots) x (n!)^2`` designs from
+  ``prod(slots) x n!`` merges. The rest of the reward is bounded (collision-free term <=
+  ``collision_free``, pick term <= ``success``) and refined best first: a design's finger bodies
+  (one per jaw and order, cached), then its clash check, then (with the pick in the reward) its
+  MuJoCo pick on the environment itself, only while its bound can still beat the best exact
+  reward found. The result is the exact argmax (ties to the paper's decisions, then to the
+  enumeration order, as :class:`agents.policies.OraclePolicy`). Tasks of more than ``max_parts``
+  parts (default 3) play the baseline and set ``too_large``.
+* :class:`BeamSearchPolicy` (``beam_search``): a beam over the decision sequence; each partial
+  sequence is scored by completing it with the paper's rule and building the design (the
+  environment's own reward on a second environment). ``width`` prefixes are kept per step.
+* :class:`BestKnownPolicy` (``best_known``): the exact oracle up to ``exact_parts`` parts; above,
+  a wide beam search followed by a first-improvement local search (change one part's grasp
+  slot, swap two parts in one finger's order) until no neighbour improves or ``budget`` designs
+  have been built. It is a large-budget search, not a proof: its ``designs_evaluated`` is
+  reported with every result.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from gafd.errors import ConfigError, GafdError, InfeasibleDesign
+
+from agents.policies import BaselinePolicy, DesignScorer, Policy, n_designs
+
+__all__ = ["BeamSearchPolicy", "BestKnownPolicy", "ExactOraclePolicy", "FactoredTask", "design_sequence"]
+
+
+def design_sequence(g: tuple[int, ...], lo: tuple[int, ...], ro: tuple[int, ...]) -> list[int]:
+    """The env's action sequence of a design: the grasp slots, then each order without its forced last part."""
+    return list(g) + list(lo[:-1]) + list(ro[:-1])
+
+
+@dataclass
+class _ChoiceData:
+    """The merges of one grasp-slot choice: per order (a tuple of part indices) its MergeResult or None."""
+
+    grasps: dict[str, Any]
+    parts_g: dict[str, Any]
+    merges: dict[tuple[int, ...], Any]
+    fingers: dict[tuple[str, tuple[int, ...]], Any] = field(default_factory=dict)
+
+
+class FactoredTask:
+    """Exact no-pick rewards of the designs of one task, factored per jaw (see the module docstring).
+
+    Args:
+        u: the unwrapped environment, reset on the task.
+
+    The reward figures are the environment's (:func:`envs.outcome.build_outcome` and the env's
+    final step): epsilon score = mean over parts of clip(epsilon_final / max(best own-fingertip
+    epsilon of the part's slots, epsilon_initial), 0, 1); collision-free rate = share of parts
+    whose clash check passes; a design whose merge or finger body cannot be made gets
+    ``-infeasible_penalty``. ``merges``, ``bodies``, ``clash_checks`` and ``epsilons`` count the
+    work done.
+    """
+
+    def __init__(self, u, *, keep_choices: int = 16) -> None:
+        from gafd.body import BodyParams
+        from gafd.pipeline import merge_params
+
+        self.u = u
+        tf = u.features
+        self.names: list[str] = list(tf.names)
+        self.n = len(self.names)
+        self.prepared = u.prepared
+        self.tf = tf
+        self.w = u.weights
+        self.clash = bool(u.clash)
+        self.base, self.per = merge_params(self.prepared, self.names)
+        self.meshes = {nm: self.prepared.parts[nm].part.mesh for nm in self.names}
+        cfg = self.prepared.config
+        self.bp = BodyParams(thickness_mm=cfg.body.thickness_mm, clearance_mm=cfg.body.clearance_mm,
+                             open_clearance_mm=cfg.body.open_clearance_mm)
+        self.mat = self.prepared.materials.material(cfg.finger_material)
+        #: grasp-slot choices whose merges and bodies are kept (least recently used dropped first)
+        self.keep_choices = int(keep_choices)
+        self.perms: list[tuple[int, ...]] = list(itertools.permutations(range(self.n)))
+        self._choices: dict[tuple[int, ...], _ChoiceData] = {}
+        self._eps_memo: list[dict[bytes, float]] = [{} for _ in self.names]
+        self.merges = self.bodies = self.clash_checks = self.epsilons = 0
+
+    # ------------------------------------------------------------------ pieces
+
+    def choice(self, g: tuple[int, ...]) -> _ChoiceData:
+        """The merges of grasp-slot choice ``g`` (one per order, both jaws with that order)."""
+        hit = self._choices.get(g)
+        if hit is not None:
+            self._choices[g] = self._choices.pop(g)  # most recently used last
+            return hit
+        from gafd.fingertip import part_in_gripper_frame
+        from gafd.multifunction import merge
+
+        grasps = {nm: self.prepared.parts[nm].ranking.grasps[self.tf.candidates[i][g[i]].rank] for i, nm in enumerate(self.names)}
+        parts_g = {nm: part_in_gripper_frame(self.meshes[nm], grasps[nm]) for nm in self.names}
+        merges: dict[tuple[int, ...], Any] = {}
+        for p in self.perms:
+            order = [self.names[i] for i in p]
+            try:
+                merges[p] = merge(self.meshes, grasps, order, order, self.base, part_params=self.per)
+            except InfeasibleDesign:
+                merges[p] = None
+            self.merges += 1
+        cd = _ChoiceData(grasps, parts_g, merges)
+        self._choices[g] = cd
+        while len(self._choices) > self.keep_choices:  # a choice's merges and bodies take several MB
+            self._choices.pop(next(iter(self._choices)))
+        return cd
+
+    def exact_choice(self, g: tuple[int, ...]) -> bool:
+        """Whether every order of choice ``g`` merged (else its designs are scored on the env)."""
+        return all(m is not None for m in self.choice(g).merges.values())
+
+    def epsilon_scores(self, g: tuple[int, ...], lo: tuple[int, ...], ro: tuple[int, ...]) -> float:
+        """The epsilon score (mean over parts, as the env's) of design (g, lo, ro); both merges must exist."""
+        from gafd.multifunction import contact_epsilon
+
+        cd = self.choice(g)
+        ml, mr = cd.merges[lo], cd.merges[ro]
+        scores = []
+        for i, nm in enumerate(self.names):
+            a, b = ml.parts[nm].after["left"], mr.parts[nm].after["right"]
+            key = a.points.tobytes() + a.normals.tobytes() + b"|" + b.points.tobytes() + b.normals.tobytes()
+            memo = self._eps_memo[i]
+            ef = memo.get(key)
+            if ef is None:
+                ef = float(contact_epsilon(self.meshes[nm], a, b, self.per[nm]))
+                memo[key] = ef
+                self.epsilons += 1
+            ef = ef if math.isfinite(ef) else 0.0
+            ei = float(ml.parts[nm].epsilon_initial)
+            best = max(self.tf.epsilon_best[i], ei if math.isfinite(ei) else 0.0)
+            scores.append(min(max(ef / best, 0.0), 1.0) if best > 0 else 0.0)
+        return float(sum(scores) / max(self.n, 1))
+
+    def finger(self, g: tuple[int, ...], jaw: str, order: tuple[int, ...]):
+        """The finger body of ``jaw`` for choice ``g`` and that jaw's order (None: cannot be built)."""
+        cd = self.choice(g)
+        key = (jaw, order)
+        if key not in cd.fingers:
+            from gafd.body import build_finger
+
+            m = cd.merges[order]
+            adv = {nm: float(m.parts[nm].after[jaw].advance_mm) for nm in self.names}
+            try:
+                cd.fingers[key] = build_finger(m.fingertip(jaw), jaw, cd.parts_g, adv, self.prepared.gripper, self.mat, self.bp)
+            except InfeasibleDesign:
+                cd.fingers[key] = None
+            self.bodies += 1
+        return cd.fingers[key]
+
+    def reward_no_pick(self, g: tuple[int, ...], lo: tuple[int, ...], ro: tuple[int, ...], eps_score: float) -> tuple[float, bool]:
+        """(the env's reward without the pick term, built) of design (g, lo, ro)."""
+        from gafd.clash import clash_check
+        from gafd.fingertip import table_z
+
+        fl, fr = self.finger(g, "left", lo), self.finger(g, "right", ro)
+        if fl is None or fr is None:
+            return -float(self.w.infeasible_penalty), False
+        r_eps = self.w.epsilon * eps_score
+        r_cf = 0.0
+        if self.clash:
+            cd = self.choice(g)
+            ml, mr = cd.merges[lo], cd.merges[ro]
+            cf = []
+            for nm in self.names:
+                res = clash_check(fl, fr, cd.parts_g[nm], float(ml.parts[nm].after["left"].advance_mm),
+                                  float(mr.parts[nm].after["right"].advance_mm), table_z(cd.grasps[nm]),
+                                  open_clearance_mm=self.bp.open_clearance_mm)
+                self.clash_checks += 1
+                cf.append(float(res.collision_free))
+            r_cf = self.w.collision_free * (sum(cf) / max(self.n, 1))
+        return float(r_eps + 0.0 + r_cf + 0.0), True
+
+
+class ExactOraclePolicy(Policy):
+    """The exact best design of tasks of up to ``max_parts`` parts (see the module docstring).
+
+    Attributes after ``reset``: ``best_reward`` (the env's reward of the design played),
+    ``designs_evaluated`` (designs scored: every design of the task, each at least by its exact
+    epsilon term and a bound on the rest), ``designs_built`` (designs whose whole reward was
+    computed: bodies and clash check, or a full build on the env), ``designs_simulated`` (MuJoCo
+    picks run), ``merges``, ``epsilons``, ``bodies``, ``clash_checks`` (the work done), ``too_large``.
+    """
+
+    name = "oracle"
+
+    def __init__(self, max_parts: int = 3, *, max_designs: int | None = None) -> None:
+        super().__init__()
+        if not (isinstance(max_parts, (int, np.integer)) and max_parts >= 1):
+            raise ConfigError(f"oracle max_parts must be an integer >= 1, got {max_parts!r}")
+        if max_designs is not None and max_designs < 1:
+            raise ConfigError(f"oracle max_designs must be >= 1, got {max_designs}")
+        self.max_parts = int(max_parts)
+        #: tasks of more parts are still searched when they have at most this many designs
+        self.max_designs = max_designs
+        self._scorer = DesignScorer()
+        self._baseline = BaselinePolicy()
+        self._plan: list[int] = []
+        self.best_reward: float | None = None
+        self.best_decisions: Any = None
+        self.designs_built = 0
+        self.designs_simulated = 0
+        self.merges = self.epsilons = self.bodies = self.clash_checks = 0
+
+    def reset(self, env) -> None:
+        super().reset(env)
+        u = env.unwrapped
+        self._plan, self.best_reward, self.best_decisions = [], None, None
+        self.designs_built = self.designs_simulated = 0
+        self.merges = self.epsilons = self.bodies = self.clash_checks = 0
+        n = u.n_parts
+        if n > self.max_parts and (self.max_designs is None or n_designs(env) > self.max_designs):
+            self.too_large = True
+            self.designs_evaluated = 0
+            self._baseline.reset(env)
+            return
+        seq, r = self.search(u)
+        self._plan = seq
+        self.best_reward = r
+
+    def search(self, u) -> tuple[list[int], float]:
+        """(the best action sequence, its reward) of the task of the unwrapped env ``u``."""
+        sc = self._scorer
+        baseline = tuple(sc.baseline_sequence(u))
+        if not all(u.features.candidates):  # a part without a grasp set: every design is infeasible
+            r, self.best_decisions = sc.score(u, list(baseline))
+            self.designs_evaluated = self.designs_built = 1
+            return list(baseline), r
+        ft = FactoredTask(u)
+        w = u.weights
+        sim = bool(u.simulate)
+        ub_rest = (w.collision_free if u.clash else 0.0) + (w.success if sim else 0.0)
+        slots = [range(len(c)) for c in u.features.candidates]
+        # heap items: (-upper bound, enumeration index, state, g, lo, ro); state 0: epsilon known,
+        # 1: no-pick reward known (pick pending), 2: exact
+        heap: list[tuple] = []
+        evaluated = 0
+        idx = 0
+        for g in itertools.product(*slots):
+            exact = ft.exact_choice(g)
+            for lo in ft.perms:
+                for ro in ft.perms:
+                    seq = tuple(design_sequence(g, lo, ro))
+                    i = -1 if seq == baseline else idx
+                    idx += 1
+                    if exact:
+                        es = ft.epsilon_scores(g, lo, ro)
+                        heapq.heappush(heap, (-(w.epsilon * es + ub_rest), i, 0, g, lo, ro, es))
+                    else:  # a merge that fails on one jaw: the env says which designs it spoils
+                        r, _ = sc.score(u, list(seq))
+                        evaluated += 1
+                        heapq.heappush(heap, (-r, i, 2, g, lo, ro, 0.0))
+        self.designs_evaluated = idx
+        while True:
+            _, i, state, g, lo, ro, es = heapq.heappop(heap)
+            seq = design_sequence(g, lo, ro)
+            if state == 2:
+                break
+            if state == 0:
+                r0, built = ft.reward_no_pick(g, lo, ro, es)
+                evaluated += 1
+                if sim and built:
+                    heapq.heappush(heap, (-(r0 + w.success), i, 1, g, lo, ro, es))
+                else:
+                    heapq.heappush(heap, (-r0, i, 2, g, lo, ro, es))
+            else:
+                r, _ = sc.score(u, seq)  # the env's own build and pick
+                self.designs_simulated += 1
+                heapq.heappush(heap, (-r, i, 2, g, lo, ro, es))
+        self.designs_built = evaluated
+        self.merges = ft.merges
+        self.epsilons = ft.epsilons
+        self.bodies = ft.bodies
+        self.clash_checks = ft.clash_checks
+        r, self.best_decisions = sc.score(u, seq)  # the env's reward of the design played (cached when simulated)
+        return seq, r
+
+    def predict(self, obs, action_masks) -> int:
+        if self.too_large:
+            return self._baseline.predict(obs, action_masks)
+        if not self._plan:
+            raise GafdError(f"{self.name}: no plan left (call reset(env) after env.reset())")
+        return self._check(self._plan.pop(0), action_masks, self.name)
+
+
+class _Evaluator:
+    """Complete designs scored on the env (memoised per sequence), prefixes completed by the paper's rule."""
+
+    def __init__(self, scorer: DesignScorer, u) -> None:
+        self.sc, self.u = scorer, u
+        self.memo: dict[tuple[int, ...], float] = {}
+
+    def mask_after(self, prefix: list[int]) -> np.ndarray | None:
+        """The action mask after ``prefix`` (None once it has ended the episode)."""
+        ev = self.sc.env_for(self.u)
+        ev.reset(options={"task": self.u.task})
+        for a in prefix:
+            _, _, done, _, _ = ev.step(int(a))
+            if done:
+                return None
+        return np.asarray(ev.action_masks(), bool)
+
+    def complete(self, prefix: list[int]) -> tuple[tuple[int, ...], float]:
+        """(the full sequence: ``prefix`` then the paper's decisions, its reward)."""
+        ev = self.sc.env_for(self.u)
+        ev.reset(options={"task": self.u.task})
+        seq = list(prefix)
+        done = False
+        r = 0.0
+        for a in prefix:
+            _, r, done, _, _ = ev.step(int(a))
+        while not done:
+            a = int(ev.baseline_action())
+            seq.append(a)
+            _, r, done, _, _ = ev.step(a)
+        t = tuple(seq)
+        self.memo.setdefault(t, float(r))
+        return t, self.memo[t]
+
+    def score(self, seq: tuple[int, ...]) -> float:
+        if seq not in self.memo:
+            self.memo[seq], _ = self.sc.score(self.u, list(seq))
+        return self.memo[seq]
+
+
+def beam_search(ev: _Evaluator, n_steps: int, width: int, budget: int | None = None) -> tuple[tuple[int, ...], float]:
+    """Beam search over the decision sequence; each prefix is scored by its paper-rule completion.
+
+    Returns the best complete sequence seen and its reward (ties: the one seen first; the paper's
+    decisions are seen first). Stops early when ``budget`` distinct designs have been built.
+    """
+    best_seq, best_r = ev.complete([])
+    beam: list[list[int]] = [[]]
+    for _ in range(n_steps):
+        cand: list[tuple[float, int, list[int]]] = []
+        for prefix in beam:
+            mask = ev.mask_after(prefix)
+            if mask is None:
+                continue
+            for a in np.flatnonzero(mask):
+                if budget is not None and len(ev.memo) >= budget:
+                    break
+                p = prefix + [int(a)]
+                seq, r = ev.complete(p)
+                cand.append((r, len(cand), p))
+                if r > best_r:
+                    best_seq, best_r = seq, r
+        if not cand:
+            break
+        cand.sort(key=lambda x: (-x[0], x[1]))
+        beam = [p for _, _, p in cand[:width]]
+    return best_seq, best_r
+
+
+def _decode(seq: tuple[int, ...], n: int) -> tuple[list[int], list[int], list[int]]:
+    g = list(seq[:n])
+    lo = list(seq[n:2 * n - 1])
+    ro = list(seq[2 * n - 1:3 * n - 2])
+    lo.append(next(i for i in range(n) if i not in lo))
+    ro.append(next(i for i in range(n) if i not in ro))
+    return g, lo, ro
+
+
+def local_search(ev: _Evaluator, seq: tuple[int, ...], r: float, n: int, slots: list[int], budget: int) -> tuple[tuple[int, ...], float]:
+    """First-improvement local search from ``seq``: one part's grasp slot changed, or two parts
+    swapped in one finger's order; until no neighbour improves or ``budget`` designs are built."""
+    improved = True
+    while improved and len(ev.memo) < budget:
+        improved = False
+        g, lo, ro = _decode(seq, n)
+        nbrs: list[tuple[int, ...]] = []
+        for i in range(n):
+            for s in range(slots[i]):
+                if s != g[i]:
+                    g2 = list(g)
+                    g2[i] = s
+                    nbrs.append(tuple(design_sequence(tuple(g2), tuple(lo), tuple(ro))))
+        for which in (0, 1):
+            for a, b in itertools.combinations(range(n), 2):
+                o = list(lo if which == 0 else ro)
+                o[a], o[b] = o[b], o[a]
+                nbrs.append(tuple(design_sequence(tuple(g), tuple(o), tuple(ro)) if which == 0 else design_sequence(tuple(g), tuple(lo), tuple(o))))
+        for nb in nbrs:
+            if len(ev.memo) >= budget:
+                break
+            rn = ev.score(nb)
+            if rn > r:
+                seq, r, improved = nb, rn, True
+                break
+    return seq, r
+
+
+class BeamSearchPolicy(Policy):
+    """Beam search of width ``width`` over the decisions (see :func:`beam_search`).
+
+    ``designs_evaluated``: distinct complete designs built; ``budget`` (None: no limit) caps it.
+    """
+
+    name = "beam_search"
+
+    def __init__(self, width: int = 4, *, budget: int | None = None) -> None:
+        super().__init__()
+        if not (isinstance(width, (int, np.integer)) and width >= 1):
+            raise ConfigError(f"beam width must be an integer >= 1, got {width!r}")
+        if budget is not None and not (isinstance(budget, (int, np.integer)) and budget >= 1):
+            raise ConfigError(f"beam budget must be an integer >= 1 or None, got {budget!r}")
+        self.width = int(width)
+        self.budget = None if budget is None else int(budget)
+        self._scorer = DesignScorer()
+        self._plan: list[int] = []
+        self.best_reward: float | None = None
+
+    def _search(self, u) -> tuple[tuple[int, ...], float, _Evaluator]:
+        ev = _Evaluator(self._scorer, u)
+        seq, r = beam_search(ev, 3 * u.n_parts - 2, self.width, self.budget)
+        return seq, r, ev
+
+    def reset(self, env) -> None:
+        super().reset(env)
+        seq, r, ev = self._search(env.unwrapped)
+        self.designs_evaluated = len(ev.memo)
+        self.best_reward = r
+        self._plan = list(seq)
+
+    def predict(self, obs, action_masks) -> int:
+        if not self._plan:
+            raise GafdError(f"{self.name}: no plan left (call reset(env) after env.reset())")
+        return self._check(self._plan.pop(0), action_masks, self.name)
+
+
+class BestKnownPolicy(BeamSearchPolicy):
+    """The exact oracle up to ``exact_parts`` parts; above, a beam search of width ``width`` then a
+    local search, at most ``budget`` designs built. ``exact`` says which one answered."""
+
+    name = "best_known"
+
+    def __init__(self, width: int = 8, *, budget: int = 2000, exact_parts: int = 3) -> None:
+        super().__init__(width, budget=budget)
+        self._oracle = ExactOraclePolicy(max_parts=exact_parts)
+        self.exact = False
+
+    def reset(self, env) -> None:
+        Policy.reset(self, env)
+        u = env.unwrapped
+        if u.n_parts <= self._oracle.max_parts:
+            self._oracle.reset(env)
+            self.exact = True
+            self.designs_evaluated = self._oracle.designs_evaluated
+            self.best_reward = self._oracle.best_reward
+            self._plan = list(self._oracle._plan)
+            return
+        self.exact = False
+        seq, r, ev = self._search(u)
+        slots = [len(c) for c in u.features.candidates]
+        seq, r = local_search(ev, seq, r, u.n_parts, slots, self.budget or 2000)
+        self.designs_evaluated = len(ev.memo)
+        self.best_reward = r
+        self._plan = list(seq)
