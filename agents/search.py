@@ -5,20 +5,19 @@ part, then the left and the right subtraction order) through the interface of
 :mod:`agents.policies` (``reset(env)``, ``predict(obs, action_masks)``, ``designs_evaluated``).
 
 * :class:`ExactOraclePolicy` (``oracle``): the best design of the task under the environment's
-  own reward, found without building every design. For each grasp-slot choice, every
-  subtraction order of the parts is merged once (:func:`gafd.multifunction.merge` with the same
-  order on both jaws gives that order's left *and* right fingertip; each jaw's fingertip depends
-  only on its own order), and the (left order, right order) pairs are combined from those
-  merges: each part's final epsilon from its left contacts under the left order and its right
-  contacts under the right order (:func:`gafd.multifunction.contact_epsilon`, memoised on the
-  contacts). That gives the exact epsilon term of all ``prod(slots) x (n!)^2`` designs from
-  ``prod(slots) x n!`` merges. The rest of the reward is bounded (collision-free term <=
-  ``collision_free``, pick term <= ``success``) and refined best first: a design's finger bodies
-  (one per jaw and order, cached), then its clash check, then (with the pick in the reward) its
-  MuJoCo pick on the environment itself, only while its bound can still beat the best exact
-  reward found. The result is the exact argmax (ties to the paper's decisions, then to the
-  enumeration order, as :class:`agents.policies.OraclePolicy`). Tasks of more than ``max_parts``
-  parts (default 3) play the baseline and set ``too_large``.
+  own reward, found without building every design. Each jaw's fingertip depends only on the
+  grasp-slot choice and that jaw's order, so for each choice every order is merged once per jaw
+  (:func:`gafd.multifunction.merged_jaw`, ``2 x n!`` merges per choice instead of ``(n!)^2``
+  full builds) and the (left order, right order) pairs are combined: a part's final epsilon
+  from its left contacts under the left order and its right contacts under the right order
+  (:func:`gafd.multifunction.contact_epsilon`, memoised on the contacts). The reward is then
+  refined best first under upper bounds (parts whose epsilon is not computed yet count 1, the
+  collision-free term counts ``collision_free``, the pick term ``success``): a design's
+  remaining part epsilons, then its finger bodies (per jaw and order, cached) and clash check,
+  then (with the pick in the reward) its MuJoCo pick on the environment itself, only while its
+  bound can still beat the best exact reward found. The result is the exact argmax (ties to
+  the paper's decisions, then to the enumeration order, as :class:`agents.policies.OraclePolicy`).
+  Tasks of more than ``max_parts`` parts (default 3) play the baseline and set ``too_large``.
 * :class:`BeamSearchPolicy` (``beam_search``): a beam over the decision sequence; each partial
   sequence is scored by completing it with the paper's rule and building the design (the
   environment's own reward on a second environment). ``width`` prefixes are kept per step.
@@ -53,12 +52,14 @@ def design_sequence(g: tuple[int, ...], lo: tuple[int, ...], ro: tuple[int, ...]
 
 @dataclass
 class _ChoiceData:
-    """The merges of one grasp-slot choice: per order (a tuple of part indices) its MergeResult or None."""
+    """One grasp-slot choice: the grasps, the parts in their grippers' frames, the merge floor and,
+    per jaw and order (a tuple of part indices), every part's contacts after that jaw's merge
+    (None: that jaw cannot be merged in that order)."""
 
     grasps: dict[str, Any]
-    parts_g: dict[str, Any]
-    merges: dict[tuple[int, ...], Any]
-    fingers: dict[tuple[str, tuple[int, ...]], Any] = field(default_factory=dict)
+    meshes_g: dict[str, Any]
+    z_min: float
+    contacts: dict[str, dict[tuple[int, ...], list[Any] | None]]
 
 
 class FactoredTask:
@@ -66,16 +67,18 @@ class FactoredTask:
 
     Args:
         u: the unwrapped environment, reset on the task.
+        keep: merged fingertips and finger bodies kept (least recently used dropped first; each
+            takes up to a few MB).
 
     The reward figures are the environment's (:func:`envs.outcome.build_outcome` and the env's
     final step): epsilon score = mean over parts of clip(epsilon_final / max(best own-fingertip
     epsilon of the part's slots, epsilon_initial), 0, 1); collision-free rate = share of parts
     whose clash check passes; a design whose merge or finger body cannot be made gets
-    ``-infeasible_penalty``. ``merges``, ``bodies``, ``clash_checks`` and ``epsilons`` count the
-    work done.
+    ``-infeasible_penalty``. ``jaw_merges`` (one per choice, jaw and order), ``bodies``,
+    ``clash_checks`` and ``epsilons`` count the work done.
     """
 
-    def __init__(self, u, *, keep_choices: int = 16) -> None:
+    def __init__(self, u, *, keep: int = 32) -> None:
         from gafd.body import BodyParams
         from gafd.pipeline import merge_params
 
@@ -93,87 +96,112 @@ class FactoredTask:
         self.bp = BodyParams(thickness_mm=cfg.body.thickness_mm, clearance_mm=cfg.body.clearance_mm,
                              open_clearance_mm=cfg.body.open_clearance_mm)
         self.mat = self.prepared.materials.material(cfg.finger_material)
-        #: grasp-slot choices whose merges and bodies are kept (least recently used dropped first)
-        self.keep_choices = int(keep_choices)
         self.perms: list[tuple[int, ...]] = list(itertools.permutations(range(self.n)))
+        self.keep = int(keep)
         self._choices: dict[tuple[int, ...], _ChoiceData] = {}
+        self._fingers: dict[tuple, Any] = {}
         self._eps_memo: list[dict[bytes, float]] = [{} for _ in self.names]
-        self.merges = self.bodies = self.clash_checks = self.epsilons = 0
+        self.jaw_merges = self.bodies = self.clash_checks = self.epsilons = 0
 
     # ------------------------------------------------------------------ pieces
 
+    def _tip(self, cd: _ChoiceData, jaw: str, p: tuple[int, ...]):
+        from gafd.multifunction import merged_jaw
+
+        return merged_jaw(jaw, [self.names[i] for i in p], cd.meshes_g, cd.grasps, self.base, cd.z_min)
+
     def choice(self, g: tuple[int, ...]) -> _ChoiceData:
-        """The merges of grasp-slot choice ``g`` (one per order, both jaws with that order)."""
+        """Choice ``g``'s contacts: each jaw's orders merged once (:func:`gafd.multifunction.merged_jaw`)."""
         hit = self._choices.get(g)
         if hit is not None:
-            self._choices[g] = self._choices.pop(g)  # most recently used last
             return hit
         from gafd.fingertip import part_in_gripper_frame
-        from gafd.multifunction import merge
+        from gafd.multifunction import jaw_contacts_after, merge_floor_z
 
         grasps = {nm: self.prepared.parts[nm].ranking.grasps[self.tf.candidates[i][g[i]].rank] for i, nm in enumerate(self.names)}
-        parts_g = {nm: part_in_gripper_frame(self.meshes[nm], grasps[nm]) for nm in self.names}
-        merges: dict[tuple[int, ...], Any] = {}
-        for p in self.perms:
-            order = [self.names[i] for i in p]
-            try:
-                merges[p] = merge(self.meshes, grasps, order, order, self.base, part_params=self.per)
-            except InfeasibleDesign:
-                merges[p] = None
-            self.merges += 1
-        cd = _ChoiceData(grasps, parts_g, merges)
+        meshes_g = {nm: part_in_gripper_frame(self.meshes[nm], grasps[nm]) for nm in self.names}
+        fp = self.base.fingertip
+        cd = _ChoiceData(grasps, meshes_g, merge_floor_z(grasps, fp), {"left": {}, "right": {}})
+        tol, npts = fp.contact_tol_mm, int(self.base.n_contacts_per_jaw)
+        for jaw in ("left", "right"):
+            for p in self.perms:
+                self.jaw_merges += 1
+                try:
+                    tip, surf = self._tip(cd, jaw, p)
+                except InfeasibleDesign:
+                    cd.contacts[jaw][p] = None
+                    continue
+                cd.contacts[jaw][p] = [jaw_contacts_after(tip, surf[nm], grasps[nm], tol=tol, n_points=npts) for nm in self.names]
         self._choices[g] = cd
-        while len(self._choices) > self.keep_choices:  # a choice's merges and bodies take several MB
-            self._choices.pop(next(iter(self._choices)))
         return cd
 
-    def exact_choice(self, g: tuple[int, ...]) -> bool:
-        """Whether every order of choice ``g`` merged (else its designs are scored on the env)."""
-        return all(m is not None for m in self.choice(g).merges.values())
+    def feasible_merge(self, g: tuple[int, ...], lo: tuple[int, ...], ro: tuple[int, ...]) -> bool:
+        """Whether both jaws of design (g, lo, ro) merge (else the env's merge refuses the design)."""
+        cd = self.choice(g)
+        return cd.contacts["left"][lo] is not None and cd.contacts["right"][ro] is not None
 
-    def epsilon_scores(self, g: tuple[int, ...], lo: tuple[int, ...], ro: tuple[int, ...]) -> float:
-        """The epsilon score (mean over parts, as the env's) of design (g, lo, ro); both merges must exist."""
+    def _key(self, g: tuple[int, ...], lo: tuple[int, ...], ro: tuple[int, ...], i: int) -> bytes:
+        cd = self.choice(g)
+        a, b = cd.contacts["left"][lo][i], cd.contacts["right"][ro][i]
+        return a.points.tobytes() + a.normals.tobytes() + b"|" + b.points.tobytes() + b.normals.tobytes()
+
+    def next_part(self, g: tuple[int, ...], lo: tuple[int, ...], ro: tuple[int, ...], done: tuple[int, ...]) -> int:
+        """The part to score next in design (g, lo, ro), given the parts ``done``: one whose epsilon
+        is memoised already (its contacts occur in a design scored before), else the first left."""
+        left = [i for i in range(self.n) if i not in done]
+        return next((i for i in left if self._key(g, lo, ro, i) in self._eps_memo[i]), left[0])
+
+    def part_score(self, g: tuple[int, ...], lo: tuple[int, ...], ro: tuple[int, ...], i: int) -> float:
+        """Part ``i``'s epsilon score in design (g, lo, ro) (the env's clip(epsilon_final / best, 0, 1))."""
         from gafd.multifunction import contact_epsilon
 
         cd = self.choice(g)
-        ml, mr = cd.merges[lo], cd.merges[ro]
-        scores = []
-        for i, nm in enumerate(self.names):
-            a, b = ml.parts[nm].after["left"], mr.parts[nm].after["right"]
-            key = a.points.tobytes() + a.normals.tobytes() + b"|" + b.points.tobytes() + b.normals.tobytes()
-            memo = self._eps_memo[i]
-            ef = memo.get(key)
-            if ef is None:
-                ef = float(contact_epsilon(self.meshes[nm], a, b, self.per[nm]))
-                memo[key] = ef
-                self.epsilons += 1
-            ef = ef if math.isfinite(ef) else 0.0
-            ei = float(ml.parts[nm].epsilon_initial)
-            best = max(self.tf.epsilon_best[i], ei if math.isfinite(ei) else 0.0)
-            scores.append(min(max(ef / best, 0.0), 1.0) if best > 0 else 0.0)
-        return float(sum(scores) / max(self.n, 1))
+        nm = self.names[i]
+        a, b = cd.contacts["left"][lo][i], cd.contacts["right"][ro][i]
+        key = self._key(g, lo, ro, i)
+        memo = self._eps_memo[i]
+        ef = memo.get(key)
+        if ef is None:
+            ef = float(contact_epsilon(self.meshes[nm], a, b, self.per[nm]))
+            memo[key] = ef
+            self.epsilons += 1
+        ef = ef if math.isfinite(ef) else 0.0
+        ei = float(self.tf.candidates[i][g[i]].epsilon_initial)  # the merge's epsilon_initial (own fingertips)
+        best = max(self.tf.epsilon_best[i], ei if math.isfinite(ei) else 0.0)
+        return min(max(ef / best, 0.0), 1.0) if best > 0 else 0.0
+
+    def epsilon_score(self, g: tuple[int, ...], lo: tuple[int, ...], ro: tuple[int, ...]) -> float:
+        """The epsilon score of design (g, lo, ro): the mean of :meth:`part_score` (summed in part order, as the env)."""
+        return float(sum(self.part_score(g, lo, ro, i) for i in range(self.n)) / max(self.n, 1))
 
     def finger(self, g: tuple[int, ...], jaw: str, order: tuple[int, ...]):
         """The finger body of ``jaw`` for choice ``g`` and that jaw's order (None: cannot be built)."""
-        cd = self.choice(g)
-        key = (jaw, order)
-        if key not in cd.fingers:
-            from gafd.body import build_finger
+        key = (g, jaw, order)
+        if key in self._fingers:
+            self._fingers[key] = self._fingers.pop(key)  # most recently used last
+            return self._fingers[key]
+        from gafd.body import build_finger
 
-            m = cd.merges[order]
-            adv = {nm: float(m.parts[nm].after[jaw].advance_mm) for nm in self.names}
-            try:
-                cd.fingers[key] = build_finger(m.fingertip(jaw), jaw, cd.parts_g, adv, self.prepared.gripper, self.mat, self.bp)
-            except InfeasibleDesign:
-                cd.fingers[key] = None
-            self.bodies += 1
-        return cd.fingers[key]
+        cd = self.choice(g)
+        tip, _ = self._tip(cd, jaw, order)  # merged again (cheap): the fingertips are not kept with the contacts
+        adv = {nm: float(c.advance_mm) for nm, c in zip(self.names, cd.contacts[jaw][order])}
+        try:
+            f = build_finger(tip, jaw, cd.meshes_g, adv, self.prepared.gripper, self.mat, self.bp)
+        except InfeasibleDesign:
+            f = None
+        self.bodies += 1
+        self._fingers[key] = f
+        while len(self._fingers) > self.keep:
+            self._fingers.pop(next(iter(self._fingers)))
+        return f
 
     def reward_no_pick(self, g: tuple[int, ...], lo: tuple[int, ...], ro: tuple[int, ...], eps_score: float) -> tuple[float, bool]:
-        """(the env's reward without the pick term, built) of design (g, lo, ro)."""
+        """(the env's reward without the pick term, built) of design (g, lo, ro) of epsilon score ``eps_score``."""
         from gafd.clash import clash_check
         from gafd.fingertip import table_z
 
+        if not self.feasible_merge(g, lo, ro):
+            return -float(self.w.infeasible_penalty), False
         fl, fr = self.finger(g, "left", lo), self.finger(g, "right", ro)
         if fl is None or fr is None:
             return -float(self.w.infeasible_penalty), False
@@ -181,12 +209,11 @@ class FactoredTask:
         r_cf = 0.0
         if self.clash:
             cd = self.choice(g)
-            ml, mr = cd.merges[lo], cd.merges[ro]
+            cl, cr = cd.contacts["left"][lo], cd.contacts["right"][ro]
             cf = []
-            for nm in self.names:
-                res = clash_check(fl, fr, cd.parts_g[nm], float(ml.parts[nm].after["left"].advance_mm),
-                                  float(mr.parts[nm].after["right"].advance_mm), table_z(cd.grasps[nm]),
-                                  open_clearance_mm=self.bp.open_clearance_mm)
+            for i, nm in enumerate(self.names):
+                res = clash_check(fl, fr, cd.meshes_g[nm], float(cl[i].advance_mm), float(cr[i].advance_mm),
+                                  table_z(cd.grasps[nm]), open_clearance_mm=self.bp.open_clearance_mm)
                 self.clash_checks += 1
                 cf.append(float(res.collision_free))
             r_cf = self.w.collision_free * (sum(cf) / max(self.n, 1))
@@ -197,10 +224,10 @@ class ExactOraclePolicy(Policy):
     """The exact best design of tasks of up to ``max_parts`` parts (see the module docstring).
 
     Attributes after ``reset``: ``best_reward`` (the env's reward of the design played),
-    ``designs_evaluated`` (designs scored: every design of the task, each at least by its exact
-    epsilon term and a bound on the rest), ``designs_built`` (designs whose whole reward was
-    computed: bodies and clash check, or a full build on the env), ``designs_simulated`` (MuJoCo
-    picks run), ``merges``, ``epsilons``, ``bodies``, ``clash_checks`` (the work done), ``too_large``.
+    ``designs_evaluated`` (designs scored: every design of the task, each exactly or by a bound
+    that cannot beat the best), ``designs_built`` (designs whose whole reward was computed: bodies
+    and clash check), ``designs_simulated`` (MuJoCo picks run), ``merges`` (one-jaw merges),
+    ``epsilons``, ``bodies``, ``clash_checks`` (the work done), ``too_large``.
     """
 
     name = "oracle"
@@ -240,7 +267,15 @@ class ExactOraclePolicy(Policy):
         self.best_reward = r
 
     def search(self, u) -> tuple[list[int], float]:
-        """(the best action sequence, its reward) of the task of the unwrapped env ``u``."""
+        """(the best action sequence, its reward) of the task of the unwrapped env ``u``.
+
+        Best first over upper bounds (heap items ``(-bound, enumeration index, state, g, lo, ro,
+        what is known)``): state 0, the epsilon scores of some parts known (each other part
+        counts 1; parts whose epsilon is memoised are taken first); 1, the epsilon score known (bodies and clash pending; the collision-free
+        and pick terms count their weights); 2, the no-pick reward known (the pick pending); 3,
+        exact. The first exact item popped is the best design (ties: the lower enumeration index;
+        the paper's decisions come first).
+        """
         sc = self._scorer
         baseline = tuple(sc.baseline_sequence(u))
         if not all(u.features.candidates):  # a part without a grasp set: every design is infeasible
@@ -249,47 +284,53 @@ class ExactOraclePolicy(Policy):
             return list(baseline), r
         ft = FactoredTask(u)
         w = u.weights
+        n = ft.n
         sim = bool(u.simulate)
+        slack = 1e-9  # bounds are raised by this: float rounding never puts a bound below its value
         ub_rest = (w.collision_free if u.clash else 0.0) + (w.success if sim else 0.0)
         slots = [range(len(c)) for c in u.features.candidates]
-        # heap items: (-upper bound, enumeration index, state, g, lo, ro); state 0: epsilon known,
-        # 1: no-pick reward known (pick pending), 2: exact
         heap: list[tuple] = []
-        evaluated = 0
         idx = 0
         for g in itertools.product(*slots):
-            exact = ft.exact_choice(g)
             for lo in ft.perms:
                 for ro in ft.perms:
-                    seq = tuple(design_sequence(g, lo, ro))
-                    i = -1 if seq == baseline else idx
+                    i = -1 if tuple(design_sequence(g, lo, ro)) == baseline else idx
                     idx += 1
-                    if exact:
-                        es = ft.epsilon_scores(g, lo, ro)
-                        heapq.heappush(heap, (-(w.epsilon * es + ub_rest), i, 0, g, lo, ro, es))
-                    else:  # a merge that fails on one jaw: the env says which designs it spoils
-                        r, _ = sc.score(u, list(seq))
-                        evaluated += 1
-                        heapq.heappush(heap, (-r, i, 2, g, lo, ro, 0.0))
+                    heap.append((-(w.epsilon + ub_rest + slack), i, 0, g, lo, ro, ()))
+        heapq.heapify(heap)
         self.designs_evaluated = idx
+        built_n = 0
         while True:
-            _, i, state, g, lo, ro, es = heapq.heappop(heap)
-            seq = design_sequence(g, lo, ro)
-            if state == 2:
+            _, i, state, g, lo, ro, known = heapq.heappop(heap)
+            if state == 3:
                 break
             if state == 0:
-                r0, built = ft.reward_no_pick(g, lo, ro, es)
-                evaluated += 1
-                if sim and built:
-                    heapq.heappush(heap, (-(r0 + w.success), i, 1, g, lo, ro, es))
+                if not ft.feasible_merge(g, lo, ro):
+                    heapq.heappush(heap, (float(w.infeasible_penalty), i, 3, g, lo, ro, known))
+                    continue
+                done, part_sum = known or ((), 0.0)
+                j = ft.next_part(g, lo, ro, done)
+                done, part_sum = done + (j,), part_sum + ft.part_score(g, lo, ro, j)
+                if len(done) < n:
+                    ub = w.epsilon * (part_sum + (n - len(done))) / n + ub_rest + slack
+                    heapq.heappush(heap, (-ub, i, 0, g, lo, ro, (done, part_sum)))
                 else:
-                    heapq.heappush(heap, (-r0, i, 2, g, lo, ro, es))
+                    es = ft.epsilon_score(g, lo, ro)  # memoised: the env's sum, in part order
+                    heapq.heappush(heap, (-(w.epsilon * es + ub_rest + slack), i, 1, g, lo, ro, es))
+            elif state == 1:
+                r0, built = ft.reward_no_pick(g, lo, ro, known)
+                built_n += 1
+                if sim and built:
+                    heapq.heappush(heap, (-(r0 + w.success + slack), i, 2, g, lo, ro, known))
+                else:
+                    heapq.heappush(heap, (-r0, i, 3, g, lo, ro, known))
             else:
-                r, _ = sc.score(u, seq)  # the env's own build and pick
+                r, _ = sc.score(u, design_sequence(g, lo, ro))  # the env's own build and pick
                 self.designs_simulated += 1
-                heapq.heappush(heap, (-r, i, 2, g, lo, ro, es))
-        self.designs_built = evaluated
-        self.merges = ft.merges
+                heapq.heappush(heap, (-r, i, 3, g, lo, ro, known))
+        seq = design_sequence(g, lo, ro)
+        self.designs_built = built_n
+        self.merges = ft.jaw_merges
         self.epsilons = ft.epsilons
         self.bodies = ft.bodies
         self.clash_checks = ft.clash_checks

@@ -66,6 +66,8 @@ __all__ = [
     "contact_epsilon",
     "jaw_contacts_after",
     "merge",
+    "merge_floor_z",
+    "merged_jaw",
     "merged_surface",
     "pair_retention",
     "paper_order",
@@ -441,7 +443,7 @@ def merge(
     merged: dict[str, Fingertip] = {}
     surfaces: dict[str, dict[str, PartSurface]] = {}
     shifts: dict[str, dict[str, float | None]] = {n: {} for n in names}
-    z_min = max(table_z(grasps[n]) + fp.min_height_above_table_mm for n in names)
+    z_min = merge_floor_z(grasps, fp)
     for jname, j in JAWS.items():
         k = 0 if j < 0 else 1
         default = paper_order({n: (initial[n][k].projected_area_mm2(), initial[n][k].true_area_mm2()) for n in names})
@@ -460,6 +462,41 @@ def merge(
         left=merged["left"], right=merged["right"], parts=results,
         order_left=orders["left"], order_right=orders["right"], initial=initial,
     )
+
+
+def merge_floor_z(grasps: Mapping[str, GraspSet], fp: FingertipParams) -> float:
+    """The lowest height of every merged fingertip's face grid: above the table for every part
+    (``table_z + min_height_above_table_mm``, gripper frame, mm), the value :func:`merge` uses."""
+    return max(table_z(g) + fp.min_height_above_table_mm for g in grasps.values())
+
+
+def merged_jaw(
+    jaw: int | str, order: Sequence[str], meshes_g: Mapping[str, trimesh.Trimesh], grasps: Mapping[str, GraspSet],
+    params: MergeParams, z_min: float,
+) -> tuple[Fingertip, dict[str, PartSurface]]:
+    """One jaw's merged fingertip and every part's cast on its grid, exactly as :func:`merge`
+    builds them (each jaw depends only on its own order: a search over orders can merge each
+    jaw's orders once and combine them).
+
+    Args:
+        jaw: -1 / ``"left"`` or +1 / ``"right"``.
+        order: subtraction order (part names, main part first).
+        meshes_g: name -> the part in the gripper frame of its own grasp (:func:`part_in_gripper_frame`),
+            in the job's part order.
+        grasps: name -> the part's grasp set.
+        params: the merge parameters (:func:`merge`'s ``params``).
+        z_min: :func:`merge_floor_z` of the grasps.
+
+    The part's contacts after the merge are ``jaw_contacts_after(tip, surfaces[name], grasp,
+    tol=params.fingertip.contact_tol_mm, n_points=params.n_contacts_per_jaw)``.
+
+    Raises:
+        InfeasibleDesign: the main part's grasp has no contact on this jaw, or the face grid does
+            not fit above the table.
+    """
+    j = jaw if isinstance(jaw, int) and not isinstance(jaw, bool) else JAWS[str(jaw)]
+    tip, surfaces, _ = _merged_fingertip(int(j), order, meshes_g, grasps, params, z_min)
+    return tip, surfaces
 
 
 def _merged_fingertip(

@@ -71,10 +71,10 @@ def test_factored_rewards_are_the_envs_on_every_design(small_env):
         seq = design_sequence(g, lo, ro)
         r_env = _play_seq(env, 0, seq)
         env.reset(options={"task_index": 0})
-        r, built = ft.reward_no_pick(g, lo, ro, ft.epsilon_scores(g, lo, ro))
+        r, built = ft.reward_no_pick(g, lo, ro, ft.epsilon_score(g, lo, ro))
         assert r == r_env, (seq, r, r_env)
         brute[tuple(seq)] = r_env
-    assert len(brute) == 16 and ft.merges == 4 * 2  # one merge per choice and order, not per design
+    assert len(brute) == 16 and ft.jaw_merges == 4 * 2 * 2  # one merge per choice, jaw and order, not per design
     assert len(set(brute.values())) > 1  # the task discriminates between designs
     o = ExactOraclePolicy()
     r, _ = _play(env, o, 0)
