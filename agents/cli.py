@@ -73,7 +73,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
     c = sub.add_parser("compare", help="run policies side by side on the same tasks; write results.json, results.md, plots")
     c.add_argument("--policies", default="baseline,ppo,random,oracle",
-                   help="comma-separated: baseline, ppo, ppo_search, random, random_search, oracle")
+                   help="comma-separated: baseline, ppo, ppo_search, random, random_search, oracle (exact up to 3 parts), "
+                        "oracle_enum (enumerates up to --max-designs), beam_search (width --samples), best_known")
     c.add_argument("--tasks", default="configs/train/pool_test.yaml", help="task set (name, YAML file, folder:PATH)")
     c.add_argument("--episodes", type=int, default=20, help="number of tasks (one episode per policy each)")
     c.add_argument("--seed", type=int, default=0, help="seed of the task draw and of the random policy")
@@ -82,7 +83,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--checkpoint", default=None, help="PPO policy file (default agents/checkpoints/ppo_gafd.pt)")
     c.add_argument("--trust-pickle", action="store_true",
                    help="also accept a stable-baselines3 zip as --checkpoint: it is unpickled, which runs any code it holds (trusted files only)")
-    c.add_argument("--max-designs", type=int, default=256, help="the oracle searches tasks with at most this many designs")
+    c.add_argument("--max-designs", type=int, default=256, help="oracle_enum searches tasks with at most this many designs; oracle searches every task of up to 3 parts and larger ones with at most this many")
     c.add_argument("--k", type=int, default=None, help="grasp slots per part (default: the checkpoint's, else 4)")
     c.add_argument("--max-parts", type=int, default=None, help="max parts (default: the checkpoint's, else 3)")
     c.add_argument("--save-designs", type=int, default=0, help="export baseline and oracle designs of the N tasks where the baseline loses most")
