@@ -249,11 +249,13 @@ class ExactOraclePolicy(Policy):
         self.designs_built = 0
         self.designs_simulated = 0
         self.merges = self.epsilons = self.bodies = self.clash_checks = 0
+        #: the best reward as the search computed it (equal to ``best_reward``, the env's, on every task)
+        self.search_reward: float | None = None
 
     def reset(self, env) -> None:
         super().reset(env)
         u = env.unwrapped
-        self._plan, self.best_reward, self.best_decisions = [], None, None
+        self._plan, self.best_reward, self.best_decisions, self.search_reward = [], None, None, None
         self.designs_built = self.designs_simulated = 0
         self.merges = self.epsilons = self.bodies = self.clash_checks = 0
         n = u.n_parts
@@ -281,6 +283,7 @@ class ExactOraclePolicy(Policy):
         if not all(u.features.candidates):  # a part without a grasp set: every design is infeasible
             r, self.best_decisions = sc.score(u, list(baseline))
             self.designs_evaluated = self.designs_built = 1
+            self.search_reward = r
             return list(baseline), r
         ft = FactoredTask(u)
         w = u.weights
@@ -301,8 +304,9 @@ class ExactOraclePolicy(Policy):
         self.designs_evaluated = idx
         built_n = 0
         while True:
-            _, i, state, g, lo, ro, known = heapq.heappop(heap)
+            key, i, state, g, lo, ro, known = heapq.heappop(heap)
             if state == 3:
+                self.search_reward = -float(key)
                 break
             if state == 0:
                 if not ft.feasible_merge(g, lo, ro):

@@ -78,7 +78,7 @@ def test_factored_rewards_are_the_envs_on_every_design(small_env):
     assert len(set(brute.values())) > 1  # the task discriminates between designs
     o = ExactOraclePolicy()
     r, _ = _play(env, o, 0)
-    assert r == max(brute.values()) == o.best_reward
+    assert r == max(brute.values()) == o.best_reward == o.search_reward
     assert o.designs_evaluated == 16 and 1 <= o.designs_built < 16
 
 
@@ -119,7 +119,9 @@ def test_the_oracle_is_never_below_any_policy_on_two_and_three_part_tasks():
         env.reset(options={"task_index": index})
         if spec.startswith("procedural"):
             assert env.unwrapped.n_parts == 3
-        r_o, _ = _play(env, ExactOraclePolicy(), index)
+        o = ExactOraclePolicy()
+        r_o, _ = _play(env, o, index)
+        assert r_o == o.best_reward == o.search_reward  # the factored reward is the env's
         for pol in (BaselinePolicy(), RandomPolicy(0), RandomPolicy(1), BeamSearchPolicy(2)):
             r, _ = _play(env, pol, index)
             assert r_o >= r - 1e-12, (spec, index, pol.name, r, r_o)
