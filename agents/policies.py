@@ -20,6 +20,10 @@ policy built to decide (1 for a policy that just acts; the oracle's enumeration 
   the environment's own reward on a second environment, and plays the best. It evaluates at most
   ``n_samples`` designs per task, a small fraction of the oracle's enumeration; ``random_search``
   is the control that shows what the learned proposal distribution adds over blind sampling.
+
+:func:`make_policy` also builds the references of :mod:`agents.search`: ``oracle`` (the exact
+oracle up to 3 parts; ``oracle_enum`` is :class:`OraclePolicy`), ``beam_search`` and
+``best_known``.
 """
 
 from __future__ import annotations
