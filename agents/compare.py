@@ -291,7 +291,7 @@ def _env_settings(pols: dict, k: int | None, max_parts: int | None, simulate: bo
     ppo_name = next((n for n in ("ppo", "ppo_search") if n in pols), None)
     if ppo_name is not None:
         meta = pols[ppo_name].meta
-        env_kw.update({kk: v for kk, v in meta.get("env", {}).items() if kk in ("k", "max_parts", "distinct_mm", "simulate", "clash", "reward")})
+        env_kw.update({kk: v for kk, v in meta.get("env", {}).items() if kk in ("k", "max_parts", "distinct_mm", "simulate", "clash", "reward", "pair_res_mm")})
         cp = Path(pols[ppo_name].path)
         lc = cp.parent / "learning_curve.csv"
     if simulate is not None:

@@ -142,13 +142,14 @@ class DesignScorer:
         from envs.multifunction_finger import MultiFunctionFingerEnv
 
         sim = u.simulate if simulate is None else bool(simulate)
-        sig = (u.max_parts, u.k, u.distinct_mm, u.clash, u.weights)
+        pair_res = getattr(u, "pair_res_mm", None)  # v1's lattice pair features: the observation a v1 policy reads
+        sig = (u.max_parts, u.k, u.distinct_mm, u.clash, u.weights, pair_res)
         if self._sig != sig:
             self._envs, self._sig = {}, sig
         if sim not in self._envs:
             self._envs[sim] = MultiFunctionFingerEnv(
                 u.task_set, max_parts=u.max_parts, k=u.k, distinct_mm=u.distinct_mm,
-                simulate=sim, clash=u.clash, reward=u.weights,
+                simulate=sim, clash=u.clash, reward=u.weights, pair_res_mm=pair_res,
             )
         return self._envs[sim]
 

@@ -22,14 +22,16 @@ import time
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from gafd.config import read_yaml, validate
 from gafd.errors import ConfigError, GafdError
 from gafd.io import write_bytes_atomic, write_json_atomic
 
 __all__ = [
-    "EnvSettings", "PPOSettings", "TrainConfig", "load_train_config", "make_env", "make_model", "make_vec_env", "shard_task_set",
+    "BCSettings", "EnvSettings", "PPOSettings", "SetPolicySettings", "TrainConfig", "ValidationSettings", "load_train_config", "make_env", "make_model", "make_vec_env", "shard_task_set",
     "single_thread", "train", "versions", "worker_seeds", "write_run_files",
 ]
 
@@ -43,6 +45,45 @@ class EnvSettings(BaseModel):
     simulate: bool = False
     clash: bool = True
     reward: Any = None
+    #: None: exact pair shares (v0); a spacing in mm: the batched lattice shares (v1: 1.0)
+    pair_res_mm: float | None = Field(default=None, ge=0.1, le=5.0)
+    #: pay the reward minus the paper's design's on the same task (``info["reward_absolute"]`` keeps the absolute one)
+    relative_reward: bool = False
+
+
+class SetPolicySettings(BaseModel):
+    """The sizes of :class:`agents.set_policy.SetActorCriticPolicy` (``policy: set``)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    embed_dim: int = Field(default=64, ge=4)
+    pi: list[int] = Field(default_factory=lambda: [64])
+    vf: list[int] = Field(default_factory=lambda: [64])
+
+
+class ValidationSettings(BaseModel):
+    """Paired validation on a fixed task set (:mod:`agents.validation`), on wall-clock intervals."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    tasks: str = "library:validation"
+    n_tasks: int = Field(default=100, ge=1)
+    every_minutes: float = Field(default=10.0, gt=0)
+    #: also evaluate before the first update (the curve's first point: the untrained or warm-started policy)
+    at_start: bool = True
+
+
+class BCSettings(BaseModel):
+    """Behaviour cloning before PPO (``warm_start: bc``; :mod:`agents.warm_start`)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    teacher_tasks: int = Field(default=400, ge=1)
+    teacher_seconds: float = Field(default=600.0, gt=0)
+    n_samples: int = Field(default=8, ge=1)
+    epochs: int = Field(default=20, ge=1)
+    lr: float = Field(default=1e-3, gt=0)
+    batch_size: int = Field(default=256, ge=1)
 
 
 class PPOSettings(BaseModel):
@@ -65,7 +106,16 @@ class TrainConfig(BaseModel):
     seed: int = 0
     train_tasks: str = "pool_train.yaml"
     val_tasks: str = "pool_validation.yaml"
+    #: v1: the env settings not given in ``env`` take ``envs.V1_DEFAULTS`` (max_parts 6, k 4, pair_res_mm 1.0)
+    env_version: Literal["v0", "v1"] = "v0"
     env: EnvSettings = Field(default_factory=EnvSettings)
+    #: mlp: SB3's MultiInputPolicy (``ppo.net_arch``); set: the permutation-invariant SetActorCriticPolicy
+    policy: Literal["mlp", "set"] = "mlp"
+    set_policy: SetPolicySettings = Field(default_factory=SetPolicySettings)
+    #: paired validation (replaces the SB3 evaluation on ``val_tasks`` when given)
+    validation: ValidationSettings | None = None
+    warm_start: Literal["none", "bc"] = "none"
+    bc: BCSettings = Field(default_factory=BCSettings)
     design_cache_size: int = Field(default=8192, ge=16)
     n_envs: int = Field(default=2, ge=1, le=16)
     #: give each worker a disjoint slice of a finite task pool (task i to worker i % n_envs), so that
@@ -83,6 +133,17 @@ class TrainConfig(BaseModel):
     out_dir: str = "runs/ppo"
     ppo: PPOSettings = Field(default_factory=PPOSettings)
 
+    @model_validator(mode="after")
+    def _v1_defaults(self) -> "TrainConfig":
+        if self.env_version == "v1":
+            from envs import V1_DEFAULTS
+
+            given = self.env.model_fields_set
+            upd = {k: V1_DEFAULTS[k] for k in ("max_parts", "k", "pair_res_mm") if k not in given}
+            if upd:
+                object.__setattr__(self, "env", self.env.model_copy(update=upd))
+        return self
+
 
 def _resolve(spec: str, base: Path) -> str:
     p = Path(spec)
@@ -99,7 +160,10 @@ def load_train_config(path: str | Path | None = None) -> tuple[TrainConfig, Path
     if not p.is_file():
         raise ConfigError(f"training config {p} not found")
     cfg = validate(TrainConfig, read_yaml(p), str(p))
-    cfg = cfg.model_copy(update={"train_tasks": _resolve(cfg.train_tasks, p.parent), "val_tasks": _resolve(cfg.val_tasks, p.parent)})
+    upd: dict[str, Any] = {"train_tasks": _resolve(cfg.train_tasks, p.parent), "val_tasks": _resolve(cfg.val_tasks, p.parent)}
+    if cfg.validation is not None:
+        upd["validation"] = cfg.validation.model_copy(update={"tasks": _resolve(cfg.validation.tasks, p.parent)})
+    cfg = cfg.model_copy(update=upd)
     return cfg, p
 
 
@@ -203,14 +267,40 @@ def make_model(cfg: "TrainConfig", venv, tensorboard_log: str | None = None):
     from sb3_contrib import MaskablePPO
 
     p = cfg.ppo
+    if cfg.policy == "set":
+        from agents.set_policy import SetActorCriticPolicy
+
+        sp = cfg.set_policy
+        policy: Any = SetActorCriticPolicy
+        kwargs = {"net_arch": {"pi": list(sp.pi), "vf": list(sp.vf)}, "features_extractor_kwargs": {"embed_dim": sp.embed_dim}}
+    else:
+        policy, kwargs = "MultiInputPolicy", {"net_arch": list(p.net_arch)}
     return MaskablePPO(
-        "MultiInputPolicy", venv, learning_rate=p.learning_rate, n_steps=p.n_steps, batch_size=p.batch_size,
+        policy, venv, learning_rate=p.learning_rate, n_steps=p.n_steps, batch_size=p.batch_size,
         n_epochs=p.n_epochs, gamma=p.gamma, gae_lambda=p.gae_lambda, ent_coef=p.ent_coef, clip_range=p.clip_range,
-        policy_kwargs={"net_arch": list(p.net_arch)}, tensorboard_log=tensorboard_log, seed=cfg.seed, device="cpu", verbose=0,
+        policy_kwargs=kwargs, tensorboard_log=tensorboard_log, seed=cfg.seed, device="cpu", verbose=0,
     )
 
 
-def _callbacks(cfg: TrainConfig, run: Path, eval_env, total: int, t_start: float, t_learn0: float | None = None):
+def _evaluate(val_log, model, t_start: float, phase: str = "ppo") -> dict:
+    """One paired validation of ``model``'s greedy policy, logged (and printed on one line)."""
+    from agents.policies import PPOPolicy
+
+    pol = PPOPolicy(model.policy)
+    was = model.policy.training
+    model.policy.set_training_mode(False)
+    try:
+        row = val_log.add(val_log.val.evaluate(pol), wall_minutes=(time.perf_counter() - t_start) / 60,
+                          timesteps=int(model.num_timesteps), phase=phase)
+    finally:
+        model.policy.set_training_mode(was)
+    print(f"\ngafd train: validation at {row['wall_minutes']:.1f} min, step {row['timesteps']}: policy - baseline "
+          f"{row['diff_mean']:+.4f} [{row['diff_ci_low']:+.4f}, {row['diff_ci_high']:+.4f}] on {row['n_tasks']} tasks "
+          f"({row['seconds']:.0f} s)", file=sys.stderr)
+    return row
+
+
+def _callbacks(cfg: TrainConfig, run: Path, eval_env, total: int, t_start: float, t_learn0: float | None = None, val_log=None):
     from sb3_contrib.common.maskable.callbacks import MaskableEvalCallback
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
     from tqdm import tqdm
@@ -258,13 +348,57 @@ def _callbacks(cfg: TrainConfig, run: Path, eval_env, total: int, t_start: float
                 self.bar.close()
                 self.bar = None
 
+    class Validation(BaseCallback):
+        """Paired validation every ``validation.every_minutes`` of wall time (between rollouts)."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.last = time.perf_counter()
+
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_rollout_end(self) -> None:
+            if time.perf_counter() - self.last >= cfg.validation.every_minutes * 60:
+                _evaluate(val_log, self.model, t_start)
+                self.last = time.perf_counter()
+
     prog = Progress()
-    ev = MaskableEvalCallback(
-        eval_env, n_eval_episodes=cfg.eval_episodes, eval_freq=max(cfg.eval_freq_steps // cfg.n_envs, 1),
-        log_path=str(run / "eval"), best_model_save_path=str(run / "eval"), deterministic=True, verbose=0,
-    )
-    ck = CheckpointCallback(save_freq=max(cfg.checkpoint_freq_steps // cfg.n_envs, 1), save_path=str(run / "checkpoints"), name_prefix="ppo")
-    return CallbackList([prog, ev, ck]), prog
+    cbs: list = [prog]
+    if val_log is not None:
+        cbs.append(Validation())
+    else:
+        cbs.append(MaskableEvalCallback(
+            eval_env, n_eval_episodes=cfg.eval_episodes, eval_freq=max(cfg.eval_freq_steps // cfg.n_envs, 1),
+            log_path=str(run / "eval"), best_model_save_path=str(run / "eval"), deterministic=True, verbose=0,
+        ))
+    cbs.append(CheckpointCallback(save_freq=max(cfg.checkpoint_freq_steps // cfg.n_envs, 1), save_path=str(run / "checkpoints"), name_prefix="ppo"))
+    return CallbackList(cbs), prog
+
+
+def make_validation(cfg: TrainConfig, run: Path):
+    """The run's :class:`agents.validation.ValidationLog` (its baseline rewards computed now)."""
+    from agents.validation import PairedValidation, ValidationLog
+
+    v = cfg.validation
+    env = make_env(v.tasks, cfg.env, design_cache_size=cfg.design_cache_size)
+    return ValidationLog(run, PairedValidation(env, v.n_tasks, seed=cfg.seed), meta={"every_minutes": v.every_minutes, "env": cfg.env.model_dump()})
+
+
+def warm_start_bc(cfg: TrainConfig, model, t_start: float) -> dict:
+    """Behaviour cloning of ``model.policy`` from the teacher on training tasks (:mod:`agents.warm_start`)."""
+    from agents.warm_start import behaviour_clone, teacher_data
+
+    b = cfg.bc
+    env = make_env(cfg.train_tasks, cfg.env, design_cache_size=cfg.design_cache_size)
+    data = teacher_data(env, n_tasks=b.teacher_tasks, max_seconds=b.teacher_seconds, n_samples=b.n_samples, seed=cfg.seed + 7)
+    env.close()
+    fit = behaviour_clone(model.policy, data["steps"], epochs=b.epochs, batch_size=b.batch_size, lr=b.lr, seed=cfg.seed)
+    out = {**{k: v for k, v in data.items() if k != "steps"}, "teacher_steps": len(data["steps"]), "bc": fit}
+    print(f"gafd train: behaviour cloning on {data['tasks']} teacher tasks ({data['seconds']:.0f} s; teacher "
+          f"{data['teacher_mean']:.3f} vs baseline {data['baseline_mean']:.3f}): cross-entropy "
+          f"{fit['ce_before']:.3f} -> {fit['ce_after']:.3f} in {fit['seconds']:.0f} s", file=sys.stderr)
+    return out
 
 
 def _kill(venv) -> None:
@@ -351,10 +485,21 @@ def train(config: str | Path | None = None, *, out_dir: str | Path | None = None
     venv = make_vec_env(cfg, run / "monitor")
     if cfg.env.simulate and cfg.pick_after_minutes > 0:
         venv.env_method("set_simulate", False)
-    eval_env = DummyVecEnv([_env_fn(cfg.val_tasks, env_d, cfg.design_cache_size, None, cfg.seed + 99)])
     model = make_model(cfg, venv, tensorboard_log=str(run / "tb"))
+    val_log, eval_env, extra = None, None, {}
+    if cfg.validation is not None:
+        val_log = make_validation(cfg, run)
+        extra["validation_baseline_s"] = val_log.val.baseline_seconds
+        print(f"gafd train: paired validation on {len(val_log.val.indices)} tasks of {cfg.validation.tasks} "
+              f"(baseline {val_log.val.baseline_seconds:.0f} s)", file=sys.stderr)
+    else:
+        eval_env = DummyVecEnv([_env_fn(cfg.val_tasks, env_d, cfg.design_cache_size, None, cfg.seed + 99)])
+    if cfg.warm_start == "bc":
+        extra["warm_start"] = warm_start_bc(cfg, model, t_start)
+    if val_log is not None and cfg.validation.at_start:
+        _evaluate(val_log, model, t_start, phase="start" if cfg.warm_start == "none" else "after_bc")
     t_learn = time.perf_counter()
-    cbs, prog = _callbacks(cfg, run, eval_env, cfg.total_timesteps, t_start, t_learn)
+    cbs, prog = _callbacks(cfg, run, eval_env, cfg.total_timesteps, t_start, t_learn, val_log)
     try:
         model.learn(total_timesteps=cfg.total_timesteps, callback=cbs, tb_log_name="ppo")
     except (EOFError, BrokenPipeError, ConnectionResetError) as e:
@@ -369,10 +514,14 @@ def train(config: str | Path | None = None, *, out_dir: str | Path | None = None
     save_policy(model.policy, run / "ppo_gafd.pt", env=env_d)
     model.save(str(run / "ppo_gafd_sb3.zip"))  # for resuming only: a pickle (see the module docstring)
     venv.close()
+    if val_log is not None:
+        if not val_log.rows or val_log.rows[-1]["timesteps"] != int(model.num_timesteps):
+            _evaluate(val_log, model, t_start, phase="end")
+        extra["validation_seconds"] = [r["seconds"] for r in val_log.rows]
     write_run_files(
         run, model, cfg, cfg_path, env=env_d, stopped_by_wall_clock=prog.stopped_by_time,
         learn_wall_s=learn_s, total_wall_s=time.perf_counter() - t_start,
-        pick_in_reward_from_step=prog.pick_from_step,
+        pick_in_reward_from_step=prog.pick_from_step, env_version=cfg.env_version, policy=cfg.policy, **extra,
     )
     print(f"trained {model.num_timesteps} steps in {learn_s / 60:.1f} min; wrote {run}", file=sys.stderr)
     return run
