@@ -1,0 +1,118 @@
+"""agents.train on gafd/MultiFunctionFinger-v1: the v1 config, a tiny run with the set policy and
+the paired validation, the paired validation itself, behaviour cloning (no real training)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("sb3_contrib", reason="the RL extra (gafd[rl]) is not installed")
+
+from agents import TRAIN_CONFIG  # noqa: E402
+from agents.train import EnvSettings, TrainConfig, load_train_config, make_env, make_model  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def tiny_library(tmp_path_factory) -> Path:
+    """A 2-part library of 2 parts (one task, 64 designs) with its own prepared-part store."""
+    tmp = tmp_path_factory.mktemp("lib")
+    f = tmp / "tiny.yaml"
+    f.write_text(
+        "kind: library\nname: tiny\nsplit: train\nn_parts: [2, 2]\nshapes_per_family: 1\nkinds: [ball, box]\n"
+        f"part_materials: [abs]\nstore: {tmp / 'store'}\ngrasp: {{n_points: 120, top: 4}}\n"
+    )
+    return f
+
+
+def _env(lib: Path, **kw):
+    return make_env(str(lib), EnvSettings(max_parts=2, k=4, pair_res_mm=1.0, simulate=False, **kw))
+
+
+def test_v1_config_loads_with_the_v1_settings():
+    cfg, _ = load_train_config(TRAIN_CONFIG.parent / "ppo_v1.yaml")
+    assert cfg.env_version == "v1" and cfg.policy == "set"
+    assert (cfg.env.max_parts, cfg.env.k, cfg.env.pair_res_mm, cfg.env.relative_reward) == (6, 4, 1.0, True)
+    assert cfg.env.simulate and cfg.pick_after_minutes == 0
+    assert cfg.validation is not None and cfg.validation.n_tasks >= 100 and cfg.validation.tasks == "library:validation"
+    assert cfg.train_tasks == "library:train"
+    # a 60-minute run: learning stops early enough for the final validation and files
+    assert cfg.max_wall_minutes + cfg.validation.every_minutes <= 60
+
+
+def test_v1_defaults_fill_what_the_config_leaves_out():
+    from envs import V1_DEFAULTS
+
+    c = TrainConfig(env_version="v1", env={"simulate": False})
+    assert (c.env.max_parts, c.env.k, c.env.pair_res_mm) == (V1_DEFAULTS["max_parts"], V1_DEFAULTS["k"], V1_DEFAULTS["pair_res_mm"])
+    assert TrainConfig(env_version="v1", env={"max_parts": 4}).env.max_parts == 4
+    assert TrainConfig().env.pair_res_mm is None  # v0 unchanged
+    with pytest.raises(ValueError):
+        TrainConfig(policy="transformer")
+
+
+def test_paired_validation_of_the_baseline_against_itself_is_zero(tiny_library):
+    from agents.policies import make_policy
+    from agents.validation import PairedValidation, ValidationLog
+
+    env = _env(tiny_library, relative_reward=True)
+    val = PairedValidation(env, 3)
+    assert len(val.indices) == 3 and len(val.baseline_rewards) == 3
+    s = val.evaluate(make_policy("baseline"))
+    assert s["diff_mean"] == 0.0 and s["diff_ci_low"] == 0.0 and s["diff_ci_high"] == 0.0
+    # the absolute reward, not the relative one (which is 0 for the baseline by construction)
+    assert s["policy_mean"] == pytest.approx(s["baseline_mean"]) and abs(s["baseline_mean"]) > 1e-6
+    r = val.evaluate(make_policy("random", seed=1))
+    assert r["n_tasks"] == 3 and r["diff_mean"] == pytest.approx(r["policy_mean"] - r["baseline_mean"])
+
+
+def test_behaviour_cloning_lowers_the_cross_entropy_on_its_teacher_data(tiny_library):
+    from agents.warm_start import behaviour_clone, cross_entropy, teacher_data
+
+    env = _env(tiny_library)
+    data = teacher_data(env, n_tasks=2, n_samples=3, seed=0)
+    assert data["tasks"] == 2 and data["teacher_mean"] >= data["baseline_mean"] - 1e-9
+    assert len(data["steps"]) == 2 * 4  # 3n - 2 decisions per 2-part episode
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    cfg = TrainConfig(policy="set", set_policy={"embed_dim": 16, "pi": [16], "vf": [16]}, n_envs=1)
+    model = make_model(cfg, DummyVecEnv([lambda: _env(tiny_library)]))
+    before = cross_entropy(model.policy, data["steps"])
+    fit = behaviour_clone(model.policy, data["steps"], epochs=30, lr=3e-3)
+    assert fit["ce_before"] == pytest.approx(before)
+    assert fit["ce_after"] < 0.7 * fit["ce_before"]
+    assert cross_entropy(model.policy, data["steps"]) == pytest.approx(fit["ce_after"])
+
+
+@pytest.mark.slow
+def test_tiny_v1_run_writes_a_set_policy_checkpoint_and_the_paired_validation(tiny_library, tmp_path):
+    from agents.checkpoint import load_policy
+    from agents.policies import PPOPolicy
+    from agents.set_policy import SetActorCriticPolicy
+    from agents.train import train
+
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text(
+        f"env_version: v1\ntrain_tasks: {tiny_library}\nval_tasks: {tiny_library}\n"
+        "env: {max_parts: 2, simulate: false, relative_reward: true}\npolicy: set\n"
+        "set_policy: {embed_dim: 16, pi: [16], vf: [16]}\n"
+        f"validation: {{tasks: {tiny_library}, n_tasks: 3, every_minutes: 100}}\nn_envs: 1\ntotal_timesteps: 64\n"
+        f"ppo: {{n_steps: 32, batch_size: 32, n_epochs: 1}}\nout_dir: {tmp_path / 'runs'}\n"
+    )
+    run = train(cfg)
+    lp = load_policy(run / "ppo_gafd.pt")
+    assert isinstance(lp.policy, SetActorCriticPolicy)
+    assert lp.env["pair_res_mm"] == 1.0 and lp.env["max_parts"] == 2
+    assert PPOPolicy.load(run).env_kwargs == lp.env  # what gafd compare reads
+    v = json.loads((run / "validation.json").read_text())
+    assert [e["phase"] for e in v["evaluations"]] == ["start", "end"]
+    last = v["evaluations"][-1]
+    assert last["timesteps"] >= 64 and last["n_tasks"] == 3 and len(v["task_indices"]) == 3
+    assert last["diff_ci_low"] <= last["diff_mean"] <= last["diff_ci_high"]
+    assert last["diff_mean"] == pytest.approx(np.mean(last["rewards"]) - np.mean(v["baseline_rewards"]))
+    assert (run / "validation.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (run / "validation.csv").read_text().splitlines()[0].startswith("wall_minutes,timesteps,phase")
+    meta = json.loads((run / "ppo_gafd.json").read_text())
+    assert meta["policy"] == "set" and meta["env_version"] == "v1" and len(meta["validation_seconds"]) == 2
