@@ -71,6 +71,8 @@ class ValidationSettings(BaseModel):
     every_minutes: float = Field(default=10.0, gt=0)
     #: also evaluate before the first update (the curve's first point: the untrained or warm-started policy)
     at_start: bool = True
+    #: the baseline's episodes on the fixed tasks (once per run) must end within this (a clear error otherwise)
+    max_baseline_minutes: float = Field(default=15.0, gt=0)
 
 
 class BCSettings(BaseModel):
@@ -382,7 +384,7 @@ def make_validation(cfg: TrainConfig, run: Path):
 
     v = cfg.validation
     env = make_env(v.tasks, cfg.env, design_cache_size=cfg.design_cache_size)
-    return ValidationLog(run, PairedValidation(env, v.n_tasks, seed=cfg.seed), meta={"every_minutes": v.every_minutes, "env": cfg.env.model_dump()})
+    return ValidationLog(run, PairedValidation(env, v.n_tasks, seed=cfg.seed, max_seconds=v.max_baseline_minutes * 60), meta={"every_minutes": v.every_minutes, "env": cfg.env.model_dump()})
 
 
 def warm_start_bc(cfg: TrainConfig, model, t_start: float) -> dict:
@@ -444,6 +446,10 @@ def _learning_curve(run: Path) -> list[dict]:
         d = np.load(f)
         for t, r in zip(d["timesteps"], d["results"]):
             rows.append({"timesteps": int(t), "source": "validation", "reward": float(np.mean(r))})
+    vf = run / "validation.json"
+    if vf.exists():  # the paired validation: the greedy policy's mean absolute reward on the fixed tasks
+        for e in json.loads(vf.read_text()).get("evaluations", []):
+            rows.append({"timesteps": int(e["timesteps"]), "source": "validation", "reward": float(e["policy_mean"])})
     eps: list[tuple[float, float, float]] = []
     for m in sorted((run / "monitor").glob("*.monitor.csv")):
         with open(m) as fh:

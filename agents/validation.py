@@ -62,9 +62,12 @@ class PairedValidation:
         n_tasks: how many tasks (>= 1; the training config asks for >= 100).
         baseline: the reference policy (default ``make_policy("baseline")``).
         max_skips: how many infeasible indices may be skipped before giving up.
+        max_seconds: the baseline's episodes must end within this wall time (else a GafdError
+            with the projected time, instead of a run that silently overruns its budget).
     """
 
-    def __init__(self, env, n_tasks: int, *, baseline=None, max_skips: int | None = None, seed: int = 0) -> None:
+    def __init__(self, env, n_tasks: int, *, baseline=None, max_skips: int | None = None, seed: int = 0,
+                 max_seconds: float | None = None) -> None:
         from agents.policies import make_policy
 
         if n_tasks < 1:
@@ -82,6 +85,12 @@ class PairedValidation:
             if i >= limit or i >= len(env.unwrapped.task_set):
                 raise GafdError(f"paired validation: only {len(self.indices)} of {n_tasks} tasks of "
                                 f"{env.unwrapped.task_set.name!r} could be loaded (skipped {len(self.skipped)})")
+            spent = time.perf_counter() - t0
+            if max_seconds is not None and spent > max_seconds:
+                done = max(len(self.indices), 1)
+                raise GafdError(f"paired validation: the baseline took {spent:.0f} s on {len(self.indices)} of {n_tasks} tasks "
+                                f"(~{spent / done * n_tasks / 60:.0f} min for all, limit {max_seconds / 60:.0f} min); lower "
+                                f"validation.n_tasks or make the episodes cheaper (env.simulate: false)")
             try:
                 r, _ = play(env, self.baseline, task_index=i)
             except GafdError:  # a task whose grasp stage fails teaches nothing: take the next index

@@ -116,3 +116,13 @@ def test_tiny_v1_run_writes_a_set_policy_checkpoint_and_the_paired_validation(ti
     assert (run / "validation.csv").read_text().splitlines()[0].startswith("wall_minutes,timesteps,phase")
     meta = json.loads((run / "ppo_gafd.json").read_text())
     assert meta["policy"] == "set" and meta["env_version"] == "v1" and len(meta["validation_seconds"]) == 2
+    lc = (run / "learning_curve.csv").read_text().splitlines()
+    assert lc[1:3] == [f"0,validation,{v['evaluations'][0]['policy_mean']}", f"{last['timesteps']},validation,{last['policy_mean']}"]
+
+
+def test_paired_validation_refuses_a_baseline_over_its_time_limit(tiny_library):
+    from agents.validation import PairedValidation
+    from gafd.errors import GafdError
+
+    with pytest.raises(GafdError, match="paired validation: the baseline took .* lower validation.n_tasks"):
+        PairedValidation(_env(tiny_library), 5, max_seconds=1e-9)
