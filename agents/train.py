@@ -9,6 +9,16 @@ and ``eval/best_model.zip``), checkpoints (``checkpoints/``), the final policy `
 stable-baselines3's format (optimizer state included) for resuming training; it and the other
 SB3 zips of the run (``eval/best_model.zip``, ``checkpoints/``) are pickles, read by GAFD's
 loaders only with ``--trust-pickle`` (``gafd convert-checkpoint`` turns one into a ``.pt``).
+
+``gafd/MultiFunctionFinger-v1`` (``configs/train/ppo_v1.yaml``): ``env_version: v1`` fills the env
+settings the config leaves out from ``envs.V1_DEFAULTS`` (6 parts, K = 4, lattice pair features);
+task sets are named (``library:train``; workers share the library's prepared-part store on disk);
+``policy: set`` trains :class:`agents.set_policy.SetActorCriticPolicy` (sizes in ``set_policy``);
+``validation`` replaces SB3's evaluation by the paired validation of :mod:`agents.validation`
+(greedy policy vs the baseline on fixed tasks, before learning, every ``every_minutes`` of wall
+time between rollouts, and at the end: ``validation.csv`` / ``.json`` / ``.png``); ``warm_start: bc``
+clones a teacher (:mod:`agents.warm_start`) before PPO. ``max_wall_minutes`` counts from the start
+of the run (validation baseline and warm start included); the final validation follows it.
 """
 
 from __future__ import annotations
