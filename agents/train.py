@@ -81,6 +81,9 @@ class ValidationSettings(BaseModel):
     every_minutes: float = Field(default=10.0, gt=0)
     #: also evaluate before the first update (the curve's first point: the untrained or warm-started policy)
     at_start: bool = True
+    #: None: the env's ``simulate`` (the MuJoCo pick in the validation reward as in training); false: no pick
+    #: in the validation episodes (several times cheaper while the pick is slow; the curve then omits the pick term)
+    simulate: bool | None = None
     #: the baseline's episodes on the fixed tasks (once per run) must end within this (a clear error otherwise)
     max_baseline_minutes: float = Field(default=15.0, gt=0)
 
@@ -393,8 +396,10 @@ def make_validation(cfg: TrainConfig, run: Path):
     from agents.validation import PairedValidation, ValidationLog
 
     v = cfg.validation
-    env = make_env(v.tasks, cfg.env, design_cache_size=cfg.design_cache_size)
-    return ValidationLog(run, PairedValidation(env, v.n_tasks, seed=cfg.seed, max_seconds=v.max_baseline_minutes * 60), meta={"every_minutes": v.every_minutes, "env": cfg.env.model_dump()})
+    es = cfg.env if v.simulate is None else cfg.env.model_copy(update={"simulate": v.simulate})
+    env = make_env(v.tasks, es, design_cache_size=cfg.design_cache_size)
+    return ValidationLog(run, PairedValidation(env, v.n_tasks, seed=cfg.seed, max_seconds=v.max_baseline_minutes * 60),
+                         meta={"every_minutes": v.every_minutes, "env": es.model_dump()})
 
 
 def warm_start_bc(cfg: TrainConfig, model, t_start: float) -> dict:

@@ -126,3 +126,13 @@ def test_paired_validation_refuses_a_baseline_over_its_time_limit(tiny_library):
 
     with pytest.raises(GafdError, match="paired validation: the baseline took .* lower validation.n_tasks"):
         PairedValidation(_env(tiny_library), 5, max_seconds=1e-9)
+
+
+def test_validation_simulate_overrides_the_training_env(tiny_library, tmp_path):
+    from agents.train import make_validation
+
+    cfg = TrainConfig(env_version="v1", env={"max_parts": 2, "simulate": True},
+                      validation={"tasks": str(tiny_library), "n_tasks": 1, "simulate": False})
+    log = make_validation(cfg, tmp_path)
+    assert log.val.env.unwrapped.simulate is False and cfg.env.simulate is True
+    assert log.meta["env"]["simulate"] is False and len(log.val.indices) == 1

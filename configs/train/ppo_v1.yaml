@@ -33,6 +33,8 @@ validation:
   n_tasks: 100             # tasks 0..99 of library:validation (an index whose grasp stage fails is skipped)
   every_minutes: 10        # plus one before learning and one at the end
   at_start: true
+  simulate: null           # null: the pick in the validation reward as in training; false: validation without the pick (cheaper)
+  max_baseline_minutes: 15 # the baseline's 100 episodes (once per run) must end by then, else a clear error
 design_cache_size: 8192
 n_envs: 4
 shard_tasks: true          # no effect on the unbounded library (each worker draws its own tasks)
