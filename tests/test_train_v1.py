@@ -55,7 +55,7 @@ def test_v1_defaults_fill_what_the_config_leaves_out():
 
 def test_paired_validation_of_the_baseline_against_itself_is_zero(tiny_library):
     from agents.policies import make_policy
-    from agents.validation import PairedValidation, ValidationLog
+    from agents.validation import PairedValidation
 
     env = _env(tiny_library, relative_reward=True)
     val = PairedValidation(env, 3)
