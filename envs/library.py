@@ -22,8 +22,11 @@ that store, so a reset on a prepared task reads its parts instead of running the
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import multiprocessing as mp
+import sys
 import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -36,7 +39,7 @@ from gafd import shapes
 from gafd.design_config import DesignConfig, PartSpec, ShapeSpec
 from gafd.errors import ConfigError
 from gafd.pipeline import Preparer, grasp_params
-from gafd.prepared_store import PreparedStore
+from gafd.prepared_store import PreparedStore, module_digest
 from envs.tasks import _SPLIT_ID, ProceduralSpec, ProceduralTaskSet
 
 __all__ = ["LibraryEntry", "LibrarySpec", "LibraryTaskSet", "build_library"]
@@ -85,6 +88,9 @@ class LibraryTaskSet(ProceduralTaskSet):
         if self.n_entries < self.spec.n_parts[1]:
             raise ConfigError(f"task set {self.name!r}: {self.n_entries} library parts cannot fill a task of {self.spec.n_parts[1]}")
         self._entries: dict[int, LibraryEntry] = {}
+        #: where the drawn entries are kept (the library's store: drawing one builds the shape and
+        #: its stable poses, ~20-30 ms)
+        self.entry_store: PreparedStore | None = self.store()
 
     # ------------------------------------------------------------------ entries
 
@@ -95,6 +101,18 @@ class LibraryTaskSet(ProceduralTaskSet):
         hit = self._entries.get(j)
         if hit is not None:
             return hit
+        store = self.entry_store
+        key = self._entry_store_key(j) if store is not None else None
+        if store is not None:
+            v = store.get_value(key)  # type: ignore[arg-type]
+            if isinstance(v, dict) and set(v) == {"spec", "label"}:
+                try:
+                    e = LibraryEntry(j, PartSpec.model_validate_json(v["spec"]), str(v["label"]))
+                except ValueError:
+                    e = None
+                if e is not None:
+                    self._entries[j] = e
+                    return e
         sp = self.spec
         kind = str(sp.kinds[j % len(sp.kinds)])
         rng = np.random.default_rng([sp.seed, _SPLIT_ID[sp.split], 1, j])
@@ -111,7 +129,19 @@ class LibraryTaskSet(ProceduralTaskSet):
                         grasp_type="external")
         e = LibraryEntry(j, spec, f"{shapes.describe_params(kind, params)} ({material}, pose {pose})")
         self._entries[j] = e
+        if store is not None:
+            store.put_value(key, {"spec": spec.model_dump_json(), "label": e.label})  # type: ignore[arg-type]
         return e
+
+    def _entry_store_key(self, j: int) -> str:
+        """Store key of entry ``j``'s draw: the library's description (not its name or store), ``j``
+        and the source of the code that draws it (shapes, stable poses, the fit rule)."""
+        import envs.tasks
+        from gafd import workpiece
+
+        d = self.spec.model_dump(exclude={"name", "description", "store"})
+        digests = "|".join(module_digest(m) for m in (shapes, workpiece, envs.tasks, sys.modules[__name__]))
+        return hashlib.sha256(f"library-entry|{json.dumps(d, sort_keys=True)}|{j}|{digests}".encode()).hexdigest()
 
     def entries(self) -> list[LibraryEntry]:
         """Every library part, in index order."""

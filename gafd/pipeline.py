@@ -115,6 +115,8 @@ class Preparer:
         self.meshes: LRUCache[str, trimesh.Trimesh] = LRUCache(mesh_cache_size, name="meshes")
         self.rankings: LRUCache[str, tuple[Part, RankResult]] = LRUCache(ranking_cache_size, name="rankings")
         self.store = store
+        #: a generated shape's mesh hash by its shape key (read from the store once per process)
+        self.mesh_hashes: LRUCache[str, str] = LRUCache(4 * mesh_cache_size, name="mesh hashes")
 
     def resize(self, *, meshes: int | None = None, rankings: int | None = None) -> None:
         """Change the bound of either cache (entries beyond it are evicted at once)."""
@@ -132,11 +134,12 @@ class Preparer:
         """Forget every cached mesh and ranking (and reset the counters)."""
         self.meshes.clear()
         self.rankings.clear()
+        self.mesh_hashes.clear()
 
     def mesh(self, spec: PartSpec) -> trimesh.Trimesh:
         """The mesh of a part spec (a shape made, or a file loaded), cached; mm, unposed."""
         if spec.shape is not None:
-            key = "shape:" + spec.shape.kind + repr(sorted(spec.shape.params.items()))
+            key = self._shape_key(spec)
         else:
             key = f"file:{file_fingerprint(spec.file or '')}:{spec.units}:{spec.allow_multiple_bodies}"
         mesh, _ = self.meshes.get_or_create(key, lambda: (
@@ -145,17 +148,41 @@ class Preparer:
         ))
         return mesh
 
+    def mesh_hash(self, spec: PartSpec) -> str:
+        """:func:`gafd.workpiece.mesh_hash` of a spec's mesh. With a :attr:`store`, a generated
+        shape's hash is kept there (keyed by its kind, parameters and the shapes module's source),
+        so a prepared shape's key needs no mesh: a store hit builds nothing."""
+        if spec.shape is None or self.store is None:
+            return mesh_hash(self.mesh(spec))
+        from gafd.prepared_store import module_digest
+
+        store = self.store
+
+        def make() -> str:
+            key = hashlib.sha256(f"mesh-hash|{self._shape_key(spec)}|{module_digest(shapes)}".encode()).hexdigest()
+            h = store.get_value(key)
+            if not isinstance(h, str):
+                h = mesh_hash(self.mesh(spec))
+                store.put_value(key, h)
+            return h
+
+        return self.mesh_hashes.get_or_create(self._shape_key(spec), make)[0]
+
+    @staticmethod
+    def _shape_key(spec: PartSpec) -> str:
+        return "shape:" + spec.shape.kind + repr(sorted(spec.shape.params.items()))  # type: ignore[union-attr]
+
     def part_key(self, spec: PartSpec, gripper: Gripper, materials: MaterialTable, finger_material: str,
                  params: GraspParams, mesh: trimesh.Trimesh | None = None) -> str:
         """Content key of a prepared part: the mesh, the pose, the name, the part material and its
         friction with the finger material, the whole gripper record and every grasp parameter
         (``mesh``: the spec's mesh when the caller has it already)."""
-        mesh = self.mesh(spec) if mesh is None else mesh
+        mh = mesh_hash(mesh) if mesh is not None else self.mesh_hash(spec)
         mu = materials.mu(finger_material, spec.material)
         params = _own_grasp_type(spec, params)
         return hashlib.sha256(
             "|".join([
-                mesh_hash(mesh), str(spec.pose), spec.name, spec.material, finger_material, repr(mu),
+                mh, str(spec.pose), spec.name, spec.material, finger_material, repr(mu),
                 repr(materials.material(spec.material)), gripper.model_dump_json(), params.key(),
             ]).encode()
         ).hexdigest()
@@ -164,7 +191,7 @@ class Preparer:
                      params: GraspParams) -> tuple[Part, RankResult, bool]:
         """Stage 1-2 for one part, cached (in memory, then in :attr:`store`). Returns (part,
         ranking, cache_hit); see :func:`prepare_part`."""
-        mesh = self.mesh(spec)
+        mesh = self.mesh(spec) if self.store is None else None  # with a store the key needs no mesh
         key = self.part_key(spec, gripper, materials, finger_material, params, mesh)
 
         def make() -> tuple[Part, RankResult]:
@@ -172,7 +199,8 @@ class Preparer:
                 stored = self.store.get(key)
                 if stored is not None:
                     return stored
-            part = make_part(mesh, name=spec.name, material=spec.material, materials=materials, pose=spec.pose, source=spec.file)
+            m = mesh if mesh is not None else self.mesh(spec)
+            part = make_part(m, name=spec.name, material=spec.material, materials=materials, pose=spec.pose, source=spec.file)
             ranking = rank_grasps(part, gripper, materials, finger_material=finger_material, params=_own_grasp_type(spec, params))
             if self.store is not None:
                 self.store.put(key, part, ranking)

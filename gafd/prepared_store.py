@@ -39,12 +39,25 @@ from gafd.io import write_bytes_atomic
 from gafd.pair_shares import CandidateCasts
 from gafd.workpiece import Part, PointCloud
 
-__all__ = ["SCHEMA", "STORED_TYPES", "PreparedStore", "default_store_dir", "decode", "encode"]
+__all__ = ["SCHEMA", "STORED_TYPES", "PreparedStore", "default_store_dir", "decode", "encode", "module_digest"]
 
 #: The types an entry may hold (besides JSON scalars, lists, dicts and numpy arrays).
 STORED_TYPES: dict[str, type] = {
     c.__name__: c for c in (Part, RankResult, GraspSet, ContactSpec, PointCloud, Candidate, CandidateFeatures, CandidateCasts)
 }
+
+
+#: per stored class: (every field name, the names its __init__ takes)
+_FIELDS: dict[type, tuple[frozenset[str], frozenset[str]]] = {
+    c: (frozenset(f.name for f in dataclasses.fields(c)), frozenset(f.name for f in dataclasses.fields(c) if f.init))
+    for c in STORED_TYPES.values()
+}
+
+
+def module_digest(module: Any) -> str:
+    """A short hash of a module's source file (keys of values computed by its code, e.g. a
+    generated shape's mesh hash, change when the code does)."""
+    return hashlib.sha256(Path(module.__file__).read_bytes()).hexdigest()[:12]
 
 
 def _schema() -> str:
@@ -146,10 +159,10 @@ def _decode(x: Any, arrays: Any) -> Any:
         if cls is None:
             raise ValueError(f"type {x['__type__']!r} is not one the store holds")
         fields = {k: _decode(v, arrays) for k, v in x["fields"].items()}
-        names = {f.name for f in dataclasses.fields(cls)}
-        if set(fields) != names:
+        names, init_names = _FIELDS[cls]
+        if fields.keys() != names:
             raise ValueError(f"{cls.__name__}: fields {sorted(fields)} do not match {sorted(names)}")
-        init = {k: v for k, v in fields.items() if next(f for f in dataclasses.fields(cls) if f.name == k).init}
+        init = {k: v for k, v in fields.items() if k in init_names}
         obj = cls(**init)
         for k, v in fields.items():
             if k not in init:

@@ -67,7 +67,7 @@ def test_library_env_reads_its_store_and_gives_the_same_observation(tmp_path):
     again = MultiFunctionFingerEnv(str(f), max_parts=3, k=4, pair_res_mm=1.0, cache=EnvCache())
     obs2, _ = again.reset(seed=1)
     st = again.preparer.store.stats()
-    assert st["misses"] == 0 and st["hits"] == 3 * n_parts  # part+ranking, candidates, casts per part
+    assert st["misses"] == 0 and st["hits"] == 4 * n_parts  # mesh hash, part+ranking, candidates, casts per part
     for key in obs:
         assert np.array_equal(obs[key], obs2[key]), key
 

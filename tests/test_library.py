@@ -42,7 +42,8 @@ def test_store_round_trip_gives_the_same_design(prepared_pair):
     root, first = prepared_pair
     store = PreparedStore(root)
     again = prepare(_job(), preparer=Preparer(store=store))
-    assert store.stats()["hits"] == 2 and store.stats()["misses"] == 0
+    # per part: its mesh hash (a shape's key needs no mesh) and its (part, ranking)
+    assert store.stats()["hits"] == 4 and store.stats()["misses"] == 0
     for n in first.names:
         a, b = first.parts[n], again.parts[n]
         assert np.array_equal(a.part.mesh.vertices, b.part.mesh.vertices) and np.array_equal(a.part.mesh.faces, b.part.mesh.faces)
@@ -133,7 +134,7 @@ def test_build_library_prepares_once(tmp_path):
     # a reset-time prepare now reads the store: no grasp stage
     preparer = lib.preparer()
     prepare(lib.task(0), preparer=preparer)
-    assert preparer.store.stats()["hits"] == 2 and preparer.store.stats()["writes"] == 0
+    assert preparer.store.stats()["hits"] == 4 and preparer.store.stats()["writes"] == 0
 
 
 def test_library_cli(tmp_path):
@@ -182,4 +183,24 @@ def test_build_library_with_features_makes_resets_read_only_the_store(tmp_path):
     env = MultiFunctionFingerEnv(lib, max_parts=2, k=4, pair_res_mm=1.0, cache=EnvCache())
     env.reset(seed=0)
     st = env.preparer.store.stats()
-    assert st["misses"] == 0 and st["writes"] == 0 and st["hits"] == 3 * env.n_parts
+    assert st["misses"] == 0 and st["writes"] == 0 and st["hits"] == 4 * env.n_parts  # mesh hash, part, slots, casts
+
+
+def test_a_prepared_shape_is_not_built_again(tmp_path):
+    """With a store, a prepared shape's key comes from its stored mesh hash: a reset builds no mesh."""
+    root = tmp_path / "s"
+    prepare(_job(), preparer=Preparer(store=PreparedStore(root)))
+    p = Preparer(store=PreparedStore(root))
+    prepare(_job(), preparer=p)
+    assert p.stats()["meshes"].misses == 0 and p.stats()["meshes"].size == 0
+
+
+def test_library_entries_are_drawn_once(tmp_path):
+    f = _tiny(tmp_path)
+    first = load_task_set(str(f))
+    specs = [first.entry(j).spec for j in range(first.n_entries)]
+    again = load_task_set(str(f))
+    assert again.entry_store is not None
+    before = again.entry_store.stats()["hits"]
+    assert [again.entry(j).spec for j in range(again.n_entries)] == specs
+    assert again.entry_store.stats()["hits"] - before == again.n_entries
