@@ -30,7 +30,7 @@ from envs.checks import action_index, check_env_args, check_reset_options
 from envs.errors import InvalidAction
 from envs.loading import draw_task, load_task
 from envs.observation import PHASES, EpisodeState
-from envs.outcome import cached_outcome, export_design
+from envs.outcome import add_timing, cached_outcome, export_design
 from envs.render import render_episode
 from envs.reward import REWARD_FILE, RewardWeights, load_reward_weights
 from envs.tasks import TaskSet, load_task_set
@@ -370,15 +370,16 @@ class MultiFunctionFingerEnv(gym.Env):
         out, cached = cached_outcome(self.cache, t, *self.decisions(), clash=self.clash,
                                      simulate=simulate_design if self.simulate else None)
         if not cached:
-            for k, v in {"build_s": out.build_s, "sim_s": out.sim_s, "designs_built": 1.0, **out.sim_split_s}.items():
-                self.timing_totals[k] = self.timing_totals.get(k, 0.0) + float(v)
+            add_timing(self.timing_totals, out)
         self._outcome = out
         s.done, s.phase = True, 3
         terms = self._reward(out)
         reward = float(sum(terms.values()))
         info = ob.final_info(self._info(), out, terms)
         if self.relative_reward:
-            paper = float(sum(self._reward(self._paper_outcome(t)).values()))
+            paper_out, _ = cached_outcome(self.cache, t, *self.paper_decisions(), clash=self.clash,
+                                          simulate=simulate_design if self.simulate else None)
+            paper = float(sum(self._reward(paper_out).values()))
             info.update({"reward_absolute": reward, "reward_paper": paper})
             reward -= paper
         if self._save_dir is not None:
@@ -390,26 +391,9 @@ class MultiFunctionFingerEnv(gym.Env):
     # ------------------------------------------------------------------ baseline, rendering
 
     def paper_decisions(self) -> tuple[dict[str, int], list[str], list[str]]:
-        """The paper's one-shot decisions on the current task (grasp rank of slot 0 per part, the
-        paper's order per jaw): what ``relative_reward`` measures against."""
-        t = self._require_task()
-        tf = t.features
-        choice = [0] * len(tf.names)
-        s = EpisodeState(self.max_parts, self.k)
-        s.choice = choice
-        orders = {}
-        for jaw in ("left", "right"):
-            placed: list[int] = []
-            while len(placed) < len(tf.names):
-                placed.append(paper_next(tf, choice, jaw, placed))
-            orders[jaw] = placed
-        s.orders = orders
-        return ob.decisions(tf, s)
-
-    def _paper_outcome(self, t: LoadedTask) -> Outcome:
-        out, _ = cached_outcome(self.cache, t, *self.paper_decisions(), clash=self.clash,
-                                simulate=simulate_design if self.simulate else None)
-        return out
+        """The paper's one-shot decisions on the current task (:func:`envs.observation.paper_decisions`):
+        what ``relative_reward`` measures against."""
+        return ob.paper_decisions(self._require_task().features, self.max_parts, self.k)
 
     def baseline_action(self) -> int:
         """The paper's decision now: grasp slot 0 (best epsilon); order by own-fingertip Ap, ties

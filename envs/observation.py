@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from gafd.candidates import ACTION_FEATURES, CANDIDATE_FEATURES, PART_FEATURES, TaskFeatures, action_features
+from gafd.candidates import ACTION_FEATURES, CANDIDATE_FEATURES, PART_FEATURES, TaskFeatures, action_features, paper_next
 
 from envs.cache import LoadedTask, Outcome
 
@@ -192,3 +192,14 @@ def decisions(tf: TaskFeatures, s: EpisodeState) -> tuple[dict[str, int], list[s
         c = s.choice[i] if i < len(s.choice) else -1
         choice[n] = tf.candidates[i][c].rank if c >= 0 and tf.candidates[i] else 0
     return choice, [tf.names[i] for i in s.orders["left"]], [tf.names[i] for i in s.orders["right"]]
+
+
+def paper_decisions(tf: TaskFeatures, max_parts: int, k: int) -> tuple[dict[str, int], list[str], list[str]]:
+    """The paper's one-shot decisions on a task as :func:`decisions` gives them: slot 0 (best
+    epsilon) per part and each jaw's order by :func:`gafd.candidates.paper_next`."""
+    s = EpisodeState(max_parts, k)
+    s.choice = [0] * len(tf.names)
+    for jaw in ("left", "right"):
+        while len(s.orders[jaw]) < len(tf.names):
+            s.orders[jaw].append(paper_next(tf, s.choice, jaw, s.orders[jaw]))
+    return decisions(tf, s)

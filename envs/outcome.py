@@ -19,7 +19,7 @@ from gafd.report import design_markdown
 
 from envs.cache import EnvCache, LoadedTask, Outcome
 
-__all__ = ["build_outcome", "cached_outcome", "clean_info", "export_design", "sim_split"]
+__all__ = ["add_timing", "build_outcome", "cached_outcome", "clean_info", "export_design", "sim_split"]
 
 #: what ``simulate`` is handed and returns: (design, [part name]) -> {part name: pick result}
 Simulate = Callable[[Design, list[str]], Mapping[str, Any]]
@@ -148,6 +148,12 @@ def cached_outcome(
     if out.design is not None:
         cache.full_designs.put(key, out.design)
     return out, False
+
+
+def add_timing(totals: dict[str, float], out: Outcome) -> None:
+    """Add a freshly built design's times to an env's ``timing_totals`` (build, pick and its split, one design)."""
+    for k, v in {"build_s": out.build_s, "sim_s": out.sim_s, "designs_built": 1.0, **out.sim_split_s}.items():
+        totals[k] = totals.get(k, 0.0) + float(v)
 
 
 def export_design(design: Design, out_dir: Path | str) -> Path:
