@@ -234,6 +234,39 @@ def test_grid_heightfield_pieces_cover_the_solid_within_the_tolerance(depth, til
     assert _inside_any(pieces, np.column_stack([np.full(S.size, 0.01), Y.ravel(), Z.ravel()])).all()
 
 
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.floats(0.5, 4.0), st.floats(-0.3, 0.3), st.floats(-3.0, 3.0), st.floats(0.05, 0.6),
+       st.integers(0, 2**31 - 1))
+def test_grid_heightfield_line_prefilter_changes_no_piece(depth, tilt, cy, tol, seed):
+    """The cheap rejection before qhull (a lower bound of the hull's envelope along the grid
+    lines) only rejects rectangles the exact hull test rejects: with it switched off the pieces
+    are the same arrays; and it does reject some (else it would save nothing). A bowl with a
+    cliff and noise, grid 0.5 mm (the reach test beside cliffs is active when tol >= 0.5)."""
+    import gafd.sim.pieces as P
+
+    rng = np.random.default_rng(seed)
+    y, z = np.linspace(-6.0, 6.0, 25), np.linspace(-4.0, 4.0, 17)
+    Y, Z = np.meshgrid(y, z, indexing="ij")
+    S = 10.0 + tilt * Y - depth * np.exp(-((Y - cy) ** 2 + Z ** 2) / 8.0) + 1.5 * (Z > 2.0)
+    S = S + 0.05 * rng.random(S.shape)
+    hits = []
+    real = P._fails_by_lines
+
+    def counting(*a):
+        hits.append(real(*a))
+        return hits[-1]
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(P, "_fails_by_lines", counting)
+        fast = P.grid_heightfield_pieces(S, y, z, 0.0, tol, cell_hull=True, min_patch_mm=1.0)
+        mp.setattr(P, "_fails_by_lines", lambda *a: False)
+        exact = P.grid_heightfield_pieces(S, y, z, 0.0, tol, cell_hull=True, min_patch_mm=1.0)
+    assert any(hits)
+    assert len(fast) == len(exact)
+    for a, b in zip(fast, exact):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_construction_pieces_keep_the_cavity():
     """A fingertip's construction pieces (no decomposition): the ball rests in the cavity as on
     the exact mesh (centre at z = 32 mm), not on the hull (34 mm); built in milliseconds."""

@@ -642,11 +642,14 @@ def grid_heightfield_pieces(
         rectangle is usually rejected on them)."""
         from scipy.spatial import ConvexHull, QhullError
 
+        r = S[i0:i1 + 1, j0:j1 + 1]
+        rch = None if reach is None else reach[i0:i1 + 1, j0:j1 + 1]
+        if _fails_by_lines(r, y[i0:i1 + 1], z[j0:j1 + 1], tol, rch):
+            return None  # the hull surely rises too far above a node: no qhull needed
         pts = rect_hull(i0, i1, j0, j1)
         n = (i1 - i0 + 1) * (j1 - j0 + 1)
         # a node no higher than the middle of its two neighbours along y or z is not a vertex
         # of the hull (it lies under their segment): leave it out of qhull's input
-        r = S[i0:i1 + 1, j0:j1 + 1]
         drop = np.zeros(r.shape, dtype=bool)
         drop[1:-1, :] |= r[1:-1, :] <= 0.5 * (r[:-2, :] + r[2:, :])
         drop[:, 1:-1] |= r[:, 1:-1] <= 0.5 * (r[:, :-2] + r[:, 2:])
@@ -658,7 +661,7 @@ def grid_heightfield_pieces(
         eq = hull.equations
         upper = eq[eq[:, 0] > 1e-9]
         q = pts[:n]
-        rch = None if reach is None else reach[i0:i1 + 1, j0:j1 + 1].ravel()
+        rch = None if rch is None else rch.ravel()
         order = np.argsort(q[:, 0], kind="stable")
         for lo in range(0, n, 256):
             idx = order[lo:lo + 256]
@@ -706,6 +709,42 @@ def grid_heightfield_pieces(
         else:
             stack.extend([(i0, i1, j0, j0 + m), (i0, i1, j0 + m, j1)])
     return pieces
+
+
+def _line_envelope(r: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """A lower bound (m, n) of the upper hull of the nodes ``(r[i, j], c[i])`` along axis 0.
+
+    At each interior node of a line (column of ``r``): the height at its position ``c[i]`` of the
+    segment joining the highest node before it to the highest node after it (two hull points,
+    so the hull's upper envelope passes there no lower); ``-inf`` at the line's two ends.
+    """
+    m = r.shape[0]
+    out = np.full(r.shape, -np.inf)
+    if m < 3:
+        return out
+    k = np.arange(m)[:, None]
+    left = np.maximum.accumulate(np.where(r >= np.maximum.accumulate(r, axis=0), k, 0), axis=0)  # last argmax of r[:i+1]
+    rr = r[::-1]
+    right = (m - 1) - np.maximum.accumulate(np.where(rr >= np.maximum.accumulate(rr, axis=0), k, 0), axis=0)[::-1]
+    a, b = left[:-2], right[2:]  # strictly before / after the interior nodes 1..m-2
+    ha = np.take_along_axis(r, a, axis=0)
+    hb = np.take_along_axis(r, b, axis=0)
+    ca, cb = c[a], c[b]
+    out[1:-1] = ha + (hb - ha) * (c[1:-1, None] - ca) / (cb - ca)
+    return out
+
+
+def _fails_by_lines(r: np.ndarray, cy: np.ndarray, cz: np.ndarray, tol: float, reach: np.ndarray | None) -> bool:
+    """Whether the hull of the node rectangle ``r`` (heights (m, n) at ``cy`` x ``cz``, mm) surely
+    lies more than ``tol`` above a node (beside which no column within the tolerance, ``reach``,
+    rises high enough), from :func:`_line_envelope` along both axes (a lower bound of the hull's
+    envelope, so a ``True`` here is a rejection the exact qhull test would make too; a margin of
+    1e-9 mm keeps rounding on qhull's side)."""
+    low = np.maximum(_line_envelope(r, cy), _line_envelope(r.T, cz).T)
+    far = low - r > tol + 1e-9
+    if reach is not None:
+        far &= reach < low - 2e-9
+    return bool(far.any())
 
 
 class _PlaneSums:
