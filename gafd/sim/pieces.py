@@ -712,26 +712,24 @@ def grid_heightfield_pieces(
 
 
 def _line_envelope(r: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """A lower bound (m, n) of the upper hull of the nodes ``(r[i, j], c[i])`` along axis 0.
+    """A lower bound (m - 2, n) of the upper hull of the nodes ``(r[i, j], c[i])`` along axis 0,
+    at the interior nodes ``i = 1 .. m - 2`` (``m >= 3``).
 
     At each interior node of a line (column of ``r``): the height at its position ``c[i]`` of the
     segment joining the highest node before it to the highest node after it (two hull points,
-    so the hull's upper envelope passes there no lower); ``-inf`` at the line's two ends.
+    so the hull's upper envelope passes there no lower).
     """
-    m = r.shape[0]
-    out = np.full(r.shape, -np.inf)
-    if m < 3:
-        return out
+    m, n = r.shape
     k = np.arange(m)[:, None]
     left = np.maximum.accumulate(np.where(r >= np.maximum.accumulate(r, axis=0), k, 0), axis=0)  # last argmax of r[:i+1]
     rr = r[::-1]
     right = (m - 1) - np.maximum.accumulate(np.where(rr >= np.maximum.accumulate(rr, axis=0), k, 0), axis=0)[::-1]
     a, b = left[:-2], right[2:]  # strictly before / after the interior nodes 1..m-2
-    ha = np.take_along_axis(r, a, axis=0)
-    hb = np.take_along_axis(r, b, axis=0)
-    ca, cb = c[a], c[b]
-    out[1:-1] = ha + (hb - ha) * (c[1:-1, None] - ca) / (cb - ca)
-    return out
+    flat = r.ravel()
+    cols = np.arange(n)
+    ha, hb = flat[a * n + cols], flat[b * n + cols]
+    ca = c[a]
+    return ha + (hb - ha) * (c[1:-1, None] - ca) / (c[b] - ca)
 
 
 def _fails_by_lines(r: np.ndarray, cy: np.ndarray, cz: np.ndarray, tol: float, reach: np.ndarray | None) -> bool:
@@ -740,11 +738,16 @@ def _fails_by_lines(r: np.ndarray, cy: np.ndarray, cz: np.ndarray, tol: float, r
     rises high enough), from :func:`_line_envelope` along both axes (a lower bound of the hull's
     envelope, so a ``True`` here is a rejection the exact qhull test would make too; a margin of
     1e-9 mm keeps rounding on qhull's side)."""
-    low = np.maximum(_line_envelope(r, cy), _line_envelope(r.T, cz).T)
-    far = low - r > tol + 1e-9
-    if reach is not None:
-        far &= reach < low - 2e-9
-    return bool(far.any())
+    for h, c, rch in ((r, cy, reach), (r.T, cz, None if reach is None else reach.T)):
+        if h.shape[0] < 3:
+            continue
+        env = _line_envelope(h, c)
+        far = env - h[1:-1] > tol + 1e-9
+        if rch is not None:
+            far &= rch[1:-1] < env - 2e-9
+        if far.any():
+            return True
+    return False
 
 
 class _PlaneSums:
