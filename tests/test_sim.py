@@ -250,21 +250,64 @@ def test_grid_heightfield_line_prefilter_changes_no_piece(depth, tilt, cy, tol, 
     S = 10.0 + tilt * Y - depth * np.exp(-((Y - cy) ** 2 + Z ** 2) / 8.0) + 1.5 * (Z > 2.0)
     S = S + 0.05 * rng.random(S.shape)
     hits = []
-    real = P._fails_by_lines
+    real = P._line_low
 
-    def counting(*a):
-        hits.append(real(*a))
-        return hits[-1]
+    def counting(r, cy, cz):
+        low = real(r, cy, cz)
+        hits.append(bool((low - r > tol + 1e-9).any()))
+        return low
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(P, "_fails_by_lines", counting)
+        mp.setattr(P, "_line_low", counting)
         fast = P.grid_heightfield_pieces(S, y, z, 0.0, tol, cell_hull=True, min_patch_mm=1.0)
-        mp.setattr(P, "_fails_by_lines", lambda *a: False)
+        mp.setattr(P, "_line_low", lambda r, cy, cz: np.full(r.shape, -np.inf))
         exact = P.grid_heightfield_pieces(S, y, z, 0.0, tol, cell_hull=True, min_patch_mm=1.0)
     assert any(hits)
     assert len(fast) == len(exact)
     for a, b in zip(fast, exact):
         np.testing.assert_array_equal(a, b)
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.floats(1.0, 4.0), st.floats(-3.0, 3.0), st.integers(0, 2**31 - 1))
+def test_grid_heightfield_memo_gives_the_pieces_of_fresh_calls(depth, cy, seed):
+    """A tolerance search sharing one memo (as construction_pieces does) gives at every try the
+    pieces of a call without it, below and above the grid step (where the reach beside cliffs
+    applies), and the later tries reuse the memo (fewer qhull calls than fresh calls)."""
+    import scipy.spatial
+
+    import gafd.sim.pieces as P
+
+    rng = np.random.default_rng(seed)
+    y, z = np.linspace(-6.0, 6.0, 25), np.linspace(-4.0, 4.0, 17)
+    Y, Z = np.meshgrid(y, z, indexing="ij")
+    S = 10.0 - depth * np.exp(-((Y - cy) ** 2 + Z ** 2) / 8.0) + 1.5 * (Z > 2.0) + 0.05 * rng.random(Y.shape)
+    calls = []
+    real = scipy.spatial.ConvexHull
+
+    def counted(*a, **k):
+        calls.append(1)
+        return real(*a, **k)
+
+    memo: dict = {}
+    n_memo = n_fresh = 0
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(scipy.spatial, "ConvexHull", counted)
+        for tol in (0.2, 0.3, 0.45, 0.7, 1.1):
+            calls.clear()
+            shared = P.grid_heightfield_pieces(S, y, z, 0.0, tol, cell_hull=True, min_patch_mm=1.0, memo=memo)
+            n_memo += len(calls)
+            calls.clear()
+            fresh = P.grid_heightfield_pieces(S, y, z, 0.0, tol, cell_hull=True, min_patch_mm=1.0)
+            n_fresh += len(calls)
+            assert len(shared) == len(fresh)
+            for a, b in zip(shared, fresh):
+                np.testing.assert_array_equal(a, b)
+        # a memo of another field is not used
+        other = P.grid_heightfield_pieces(S + 1.0 * (Y > 0), y, z, 0.0, 0.3, cell_hull=True, min_patch_mm=1.0, memo=memo)
+        fresh = P.grid_heightfield_pieces(S + 1.0 * (Y > 0), y, z, 0.0, 0.3, cell_hull=True, min_patch_mm=1.0)
+    assert len(other) == len(fresh) and all(np.array_equal(a, b) for a, b in zip(other, fresh))
+    assert n_memo < n_fresh
 
 
 def test_construction_pieces_keep_the_cavity():

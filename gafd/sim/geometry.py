@@ -440,8 +440,9 @@ def jaw_view_pieces(
     if not valid.any():
         return [], float(tolerance_mm)
     tol = float(tolerance_mm)
+    tries: dict = {}  # the cuts and hulls, shared by the tries (they do not depend on the tolerance)
     for _ in range(8):
-        got = grid_heightfield_pieces(h, y, z, -u_cut, tol, cell_hull=True, min_patch_mm=2.0 * res)
+        got = grid_heightfield_pieces(h, y, z, -u_cut, tol, cell_hull=True, min_patch_mm=2.0 * res, memo=tries)
         got = [P for P in got if float(P[:, 0].max()) > -u_cut + 1e-6]  # not the empty columns
         if max_pieces is None or len(got) <= max_pieces:
             break
@@ -547,9 +548,10 @@ def construction_pieces(
     corner = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
     body = [b[corner, [0, 1, 2]] for b in B]
     tol = float(tolerance_mm)
+    tries: dict = {}  # the cuts and hulls, shared by the tries (they do not depend on the tolerance)
     for _ in range(8):  # at most max_pieces: the tolerance grows with the excess (bounded work)
         tip = grid_heightfield_pieces(surface, y, z, float(fingertip.u_base), tol, cell_hull=True,
-                                     min_patch_mm=MIN_PATCH_MM)
+                                     min_patch_mm=MIN_PATCH_MM, memo=tries)
         if max_pieces is None or len(tip) <= max_pieces:
             break
         tol *= _tolerance_step(len(tip), max_pieces)

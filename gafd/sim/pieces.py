@@ -17,6 +17,8 @@ Which builder serves which mesh is chosen in :mod:`gafd.sim.geometry`. All lengt
 
 from __future__ import annotations
 
+import hashlib
+
 import numpy as np
 import trimesh
 
@@ -552,6 +554,7 @@ def grid_heightfield_pieces(
     valid: np.ndarray | None = None,
     cell_hull: bool = False,
     min_patch_mm: float = 0.0,
+    memo: dict | None = None,
 ) -> list[np.ndarray]:
     """Convex pieces of a gridded height field ``{(h, y, z): base <= h <= s(y, z)}`` (no search).
 
@@ -580,6 +583,11 @@ def grid_heightfield_pieces(
             corner is left out, except its triangles whose three corners are valid.
         cell_hull: a single cell that fails the tolerance is one piece (its hull), not two.
         min_patch_mm: rectangles at most this large (mm, both sides) are taken whole.
+        memo: a dict to pass to every try of a search over the tolerance on ONE height field
+            (same surface, grid, base, valid, cell_hull, min_patch_mm; a dict filled for another
+            field is cleared): the cuts, the hulls and their heights over the nodes do not
+            depend on the tolerance, so a later try reuses them and computes only the
+            rectangles it visits first. The pieces are those of a call without it.
 
     Returns:
         List of (V_i, 3) vertex arrays in (h, y, z), mm.
@@ -596,7 +604,21 @@ def grid_heightfield_pieces(
     Sf = np.where(ok, S, base)
     pieces: list[np.ndarray] = []
     tol = float(tolerance_mm)
-    sums = _PlaneSums(Sf, Y, Z)
+    if memo is not None:
+        h = hashlib.sha256()
+        for a in (S, y, z, ok, np.array([base, float(cell_hull), min_patch_mm])):
+            h.update(np.ascontiguousarray(a).tobytes())
+            h.update(str(a.shape).encode())
+        if memo.get("field") != h.digest():
+            memo.clear()
+            memo["field"] = h.digest()
+        hulls = memo.setdefault("hull", {})  # rect -> (lower bound (m, n), hull heights (m, n) or None, vertices)
+        cuts = memo.setdefault("cut", {})  # rect -> (axis, local index)
+    sums = memo.get("sums") if memo is not None else None
+    if sums is None:
+        sums = _PlaneSums(Sf, Y, Z)
+        if memo is not None:
+            memo["sums"] = sums
 
     # the highest column within ``tolerance_mm`` of each node (sideways): a piece point above a
     # node is within the tolerance of the solid when such a column reaches its height
@@ -638,16 +660,24 @@ def grid_heightfield_pieces(
     def envelope_piece(i0: int, i1: int, j0: int, j1: int) -> np.ndarray | None:
         """The hull of a rectangle's nodes and base corners when it lies within the tolerance of
         the solid over every node (its height above the node, or beside a cliff the reach of a
-        column, see ``reach``), else ``None``. The lowest nodes are checked first (a failing
-        rectangle is usually rejected on them)."""
+        column, see ``reach``), else ``None``. A lower bound of the hull along the grid lines
+        (:func:`_line_low`) rejects most failing rectangles before qhull; with ``memo``, the
+        bound and the hull's height over each node are computed once per rectangle."""
         from scipy.spatial import ConvexHull, QhullError
 
+        key = (i0, i1, j0, j1)
         r = S[i0:i1 + 1, j0:j1 + 1]
         rch = None if reach is None else reach[i0:i1 + 1, j0:j1 + 1]
-        if _fails_by_lines(r, y[i0:i1 + 1], z[j0:j1 + 1], tol, rch):
-            return None  # the hull surely rises too far above a node: no qhull needed
+        got = None if memo is None else hulls.get(key)
+        if got is not None and got[1] is not None:  # the hull's heights are known
+            return got[2] if _within(got[1], r, tol, rch, 1e-9) else None
+        low = _line_low(r, y[i0:i1 + 1], z[j0:j1 + 1]) if got is None else got[0]
+        if not _within(low, r, tol + 1e-9, rch, 2e-9):  # the hull surely rises too far: no qhull
+            if memo is not None:
+                hulls[key] = (low, None, None)
+            return None
         pts = rect_hull(i0, i1, j0, j1)
-        n = (i1 - i0 + 1) * (j1 - j0 + 1)
+        n = r.size
         # a node no higher than the middle of its two neighbours along y or z is not a vertex
         # of the hull (it lies under their segment): leave it out of qhull's input
         drop = np.zeros(r.shape, dtype=bool)
@@ -657,22 +687,17 @@ def grid_heightfield_pieces(
         try:
             hull = ConvexHull(pts[keep])
         except (QhullError, ValueError):
-            return pts
-        eq = hull.equations
-        upper = eq[eq[:, 0] > 1e-9]
-        q = pts[:n]
-        rch = None if rch is None else rch.ravel()
-        order = np.argsort(q[:, 0], kind="stable")
-        for lo in range(0, n, 256):
-            idx = order[lo:lo + 256]
-            env = np.min(-(q[idx, 1:] @ upper[:, 1:3].T + upper[:, 3]) / upper[:, 0], axis=1)
-            far = env - q[idx, 0] > tol
-            if rch is not None and np.any(far):
-                # beside a cliff: a column within the tolerance's reach rises to the hull
-                far[far] = rch[idx][far] < env[far] - 1e-9
-            if np.any(far):
-                return None
-        return pts[keep][hull.vertices]
+            env, verts = np.full(r.shape, -np.inf), pts
+        else:
+            eq = hull.equations
+            upper = eq[eq[:, 0] > 1e-9]
+            q = pts[:n]
+            env = np.concatenate([np.min(-(q[lo:lo + 1024, 1:] @ upper[:, 1:3].T + upper[:, 3]) / upper[:, 0], axis=1)
+                                  for lo in range(0, n, 1024)]).reshape(r.shape)
+            verts = pts[keep][hull.vertices]
+        if memo is not None:
+            hulls[key] = (low, env, verts)
+        return verts if _within(env, r, tol, rch, 1e-9) else None
 
     stack = [(0, ny - 1, 0, nz - 1)]
     while stack:
@@ -702,8 +727,13 @@ def grid_heightfield_pieces(
             else:
                 cell_triangles(i0, j0)
             continue
-        axis, m = _best_cut(sums, Sf[i0:i1 + 1, j0:j1 + 1], ok[i0:i1 + 1, j0:j1 + 1], i0, i1, j0, j1,
+        cut = None if memo is None else cuts.get((i0, i1, j0, j1))
+        if cut is None:
+            cut = _best_cut(sums, Sf[i0:i1 + 1, j0:j1 + 1], ok[i0:i1 + 1, j0:j1 + 1], i0, i1, j0, j1,
                             float(y[i1] - y[i0]), float(z[j1] - z[j0]))
+            if memo is not None:
+                cuts[(i0, i1, j0, j1)] = cut
+        axis, m = cut
         if axis == 0:
             stack.extend([(i0, i0 + m, j0, j1), (i0 + m, i1, j0, j1)])
         else:
@@ -732,22 +762,28 @@ def _line_envelope(r: np.ndarray, c: np.ndarray) -> np.ndarray:
     return ha + (hb - ha) * (c[1:-1, None] - ca) / (c[b] - ca)
 
 
-def _fails_by_lines(r: np.ndarray, cy: np.ndarray, cz: np.ndarray, tol: float, reach: np.ndarray | None) -> bool:
-    """Whether the hull of the node rectangle ``r`` (heights (m, n) at ``cy`` x ``cz``, mm) surely
-    lies more than ``tol`` above a node (beside which no column within the tolerance, ``reach``,
-    rises high enough), from :func:`_line_envelope` along both axes (a lower bound of the hull's
-    envelope, so a ``True`` here is a rejection the exact qhull test would make too; a margin of
-    1e-9 mm keeps rounding on qhull's side)."""
-    for h, c, rch in ((r, cy, reach), (r.T, cz, None if reach is None else reach.T)):
-        if h.shape[0] < 3:
-            continue
-        env = _line_envelope(h, c)
-        far = env - h[1:-1] > tol + 1e-9
-        if rch is not None:
-            far &= rch[1:-1] < env - 2e-9
-        if far.any():
-            return True
-    return False
+def _line_low(r: np.ndarray, cy: np.ndarray, cz: np.ndarray) -> np.ndarray:
+    """A lower bound (m, n) of the upper hull of the node rectangle ``r`` (heights (m, n) at
+    ``cy`` x ``cz``, mm) over each node: :func:`_line_envelope` along both axes, the higher
+    (``-inf`` on the rectangle's border, where neither applies)."""
+    low = np.full(r.shape, -np.inf)
+    m, n = r.shape
+    if m >= 3:
+        low[1:-1] = _line_envelope(r, cy)
+    if n >= 3:
+        low[:, 1:-1] = np.maximum(low[:, 1:-1], _line_envelope(r.T, cz).T)
+    return low
+
+
+def _within(env: np.ndarray, r: np.ndarray, tol: float, reach: np.ndarray | None, eps: float) -> bool:
+    """Whether a hull whose height over each node is ``env`` (or a lower bound of it) lies within
+    ``tol`` of the solid at every node ``r``: no more than ``tol`` above it, or beside a cliff a
+    column within the tolerance (``reach``, the highest column within ``tol`` sideways) rising
+    to within ``eps`` of it (all (m, n), mm)."""
+    far = env - r > tol
+    if reach is not None:
+        far &= reach < env - eps
+    return not bool(far.any())
 
 
 class _PlaneSums:
