@@ -13,7 +13,9 @@ Figures (all wall-clock, this process):
   the same with the design built afresh (build_design + clash check: the design cache cleared);
 * ``episode_sim_ms``: with the MuJoCo pick (``--sim``), each design built afresh (design cache
   and the fingers' construction pieces forgotten), the parts' collision geometry cached; split
-  into the design build and the pick (geometry + compile + trials); ``--baseline`` adds the old
+  into the design build and the pick (geometry + compile + trials), and its CPU time
+  (``episode_sim_cpu_ms``, ``time.process_time``: on a shared machine wall time is mostly
+  waiting); ``--baseline`` adds the old
   path (finger meshes decomposed, cold) in the same run and the ratio;
 * ``reset_cold_s``: reset on a procedural task never seen (stage 1-2 and candidate features);
 * ``pair_shares_ms_per_pair``: the pairwise merge shares behind ``action_features`` (case study
@@ -99,17 +101,19 @@ def bench_sim_episodes(n: int, baseline: bool) -> dict[str, float]:
     sim = MultiFunctionFingerEnv("case_studies", simulate=True)
     for i in range(2):  # the parts' geometry (and every stage-1 cache) warm
         _episode(sim, {"task_index": i})
-    times, build, pick = [], [], []
+    times, build, pick, cpu = [], [], [], []
     for i in range(n):
         sim.cache.designs.clear()
         forget_fingers()
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         _, _, info = _episode(sim, {"task_index": i % 2})
         times.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
         build.append(sim.last_timing.get("build_s", float("nan")))
         pick.append(sim.last_timing.get("sim_s", float("nan")))
     out["episode_sim_ms_median"] = 1000 * statistics.median(times)
     out["episode_sim_ms_max"] = 1000 * max(times)
+    out["episode_sim_cpu_ms_median"] = 1000 * statistics.median(cpu)  # this process's CPU: less load-bound than wall
     out["episode_sim_build_ms_median"] = 1000 * statistics.median(build)
     out["episode_sim_pick_ms_median"] = 1000 * statistics.median(pick)
     if baseline:
