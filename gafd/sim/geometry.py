@@ -345,8 +345,14 @@ def part_geometry(
     *,
     use_cache: bool = True,
     cache: GeometryCache | None = None,
+    internal: bool = False,
 ) -> ConvexPieces:
     """Collision pieces of a part (world frame): fine where the fingers can touch it, coarse between.
+
+    ``internal``: the part is held from inside (the fingers are in its bore). The jaw view below
+    sees the part from outside and fills what lies behind its outer surface, the bore included,
+    so an internally held part is decomposed whole instead (:func:`collision_geometry`, as
+    before the jaw view existed).
 
     A convex part is its hull and an extrusion its exact :func:`prism_pieces`, whatever the
     fingers. Otherwise the part is cut by the planes ``x = x_left_mm`` and ``x = x_right_mm`` of
@@ -369,6 +375,9 @@ def part_geometry(
     fine = fine or DecompositionSettings(rel_tolerance=0.01, max_pieces=24)
     coarse = coarse or DecompositionSettings(rel_tolerance=0.05, max_pieces=8)
     T = np.asarray(grasp_frame, dtype=float)
+    if internal:
+        whole = dataclasses.replace(fine, max_pieces=None if fine.max_pieces is None else 2 * fine.max_pieces)
+        return collision_geometry(mesh, whole, use_cache=use_cache, cache=cache)
     key = composite_key("part", mesh, {
         "frame": [round(float(v), 12) for v in T.ravel()], "x_left_mm": float(x_left_mm),
         "x_right_mm": float(x_right_mm), "fine": settings_dict(fine), "coarse": settings_dict(coarse),

@@ -204,7 +204,7 @@ def build_geometry(setup: PickSetup, protocol: PickProtocol | None = None, *,
     part = part_geometry(
         setup.part_mesh, np.asarray(setup.grasp_frame, dtype=float),
         float(setup.finger_left.bounds[1, 0]) + m, float(setup.finger_right.bounds[0, 0]) - m,
-        protocol.part_decomposition, protocol.part_body_decomposition, cache=cache,
+        protocol.part_decomposition, protocol.part_body_decomposition, cache=cache, internal=bool(setup.internal),
     )
     if protocol.collision == "coacd":
         left, right = (_finger_pieces(setup, side, protocol, cache) for side in JAWS)
