@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from gafd.errors import ConfigError
+from gafd.parallel import add_ray_option
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -37,6 +38,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from gafd.cli import check_range, check_seed
     from gafd.design_config import TOP_RANGE
     from gafd.io import check_output_dir
+    from gafd.parallel import check_parallel_args
 
     names = [s.strip() for s in args.policies.split(",") if s.strip()]
     if not names:
@@ -46,6 +48,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     check_range("--max-designs", args.max_designs, 1)
     check_range("--save-designs", args.save_designs, 0)
     check_range("--jobs", args.jobs, 1)
+    check_parallel_args(args.jobs, args.ray)
     if args.k is not None:  # a part has at most TOP_RANGE[1] ranked grasp sets to fill the slots with
         check_range("--k", args.k, *TOP_RANGE)
     check_seed("--seed", args.seed)
@@ -54,7 +57,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         names, args.tasks, episodes=args.episodes, seed=args.seed, out=args.out, checkpoint=args.checkpoint,
         max_designs=args.max_designs, k=args.k, max_parts=args.max_parts, save_designs=args.save_designs,
         progress=not args.quiet, n_samples=args.samples, simulate=args.simulate, jobs=args.jobs,
-        trust_pickle=args.trust_pickle,
+        trust_pickle=args.trust_pickle, ray=args.ray,
     )
     print(res["markdown"])
     print(f"wrote {args.out}/results.json, results.md and plots")
@@ -90,6 +93,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--simulate", default=None, action=argparse.BooleanOptionalAction,
                    help="MuJoCo pick in the reward (default: the checkpoint's setting)")
     c.add_argument("--jobs", type=int, default=1, help="worker processes (tasks in parallel; same results for any number)")
+    add_ray_option(c)
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(func=_cmd_compare)
 

@@ -340,38 +340,34 @@ def _setup(policies: list[str], tasks: str, *, episodes: int, seed: int, checkpo
     return CompareSetup(pols, [n for n in ORDER if n in pols], env, env_kw, idx, ppo_name, lc)
 
 
-def _run_pool(setup: CompareSetup, spec: WorkerSpec, jobs: int, bar) -> dict[int, tuple[dict, dict]]:
-    """Pool phase: every task, here (``jobs`` 1 or one task) or in ``jobs`` worker processes.
+def _run_pool(setup: CompareSetup, spec: WorkerSpec, jobs: int, bar, ray: str | None = None) -> dict[int, tuple[dict, dict]]:
+    """Pool phase: every task, here (``jobs`` 1 or one task), in ``jobs`` worker processes or as
+    Ray tasks (``ray``: an ADDRESS, see :mod:`gafd.parallel`).
 
     Returns:
         position in ``setup.task_indices`` -> (the task's row, each policy's episode).
     """
     idx = setup.task_indices
     results: dict[int, tuple[dict, dict]] = {}
-    if jobs == 1 or len(idx) == 1:
+    if ray is None and (jobs == 1 or len(idx) == 1):
         runner = TaskRunner(setup.env, setup.pols, setup.names)
         for j, i in enumerate(idx):
             bar.set_postfix_str(f"task {i}")
             results[j] = runner.run(i)
             bar.update(1)
         return results
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    from concurrent.futures.process import BrokenProcessPool
+    from gafd.parallel import WorkerDied, run_tasks
 
     # a worker that dies is a bug, reported, not retried (the embree segfault that killed
     # workers in long runs is fixed at its cause: gafd.raycast)
-    with ProcessPoolExecutor(max_workers=min(jobs, len(idx)), mp_context=mp.get_context("forkserver"),
-                             initializer=_init_worker, initargs=(spec,)) as ex:
-        futs = {ex.submit(_worker_task, spec, i): j for j, i in enumerate(idx)}
-        try:
-            for f in as_completed(futs):
-                results[futs[f]] = f.result()
-                bar.update(1)
-        except BrokenProcessPool as e:
-            left = [idx[j] for j in range(len(idx)) if j not in results]
-            raise GafdError(f"gafd compare: a worker process died; tasks not finished: {left}") from e
+    try:
+        for j, res in run_tasks(_worker_task, [(spec, i) for i in idx], jobs=jobs, ray=ray,
+                                initializer=_init_worker, initargs=(spec,)):
+            results[j] = res
+            bar.update(1)
+    except WorkerDied as e:
+        left = [idx[j] for j in range(len(idx)) if j not in results]
+        raise GafdError(f"gafd compare: a worker died; tasks not finished: {left}") from e
     return results
 
 
@@ -464,7 +460,7 @@ def _baseline_losses(per: dict[str, list[dict]], rows: list[dict]) -> list[dict]
 def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 0, out: str | Path = "compare-out",
             checkpoint: str | Path | None = None, max_designs: int = 256, k: int | None = None, max_parts: int | None = None,
             save_designs: int = 0, progress: bool = True, n_samples: int = 8, simulate: bool | None = None,
-            jobs: int = 1, trust_pickle: bool = False) -> dict[str, Any]:
+            jobs: int = 1, trust_pickle: bool = False, ray: str | None = None) -> dict[str, Any]:
     """Run the policies on the same ``episodes`` tasks of ``tasks``; write results.json/.md and plots.
 
     ``trust_pickle``: accept a stable-baselines3 zip as ``checkpoint`` (unpickled on load: it can
@@ -472,7 +468,9 @@ def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 
 
     ``jobs`` > 1 runs tasks in that many worker processes (each with its own environment and
     policies); every policy's result on a task does not depend on which process ran it (the
-    random policies are seeded per task), so the files are the same for any ``jobs``.
+    random policies are seeded per task), so the files are the same for any ``jobs``. ``ray``
+    (a Ray ADDRESS, ``""`` for a local Ray; see :mod:`gafd.parallel`) runs them as Ray tasks
+    instead, with the same results; ``jobs`` must then be 1.
 
     Phases: setup (:func:`_setup`), the tasks (:func:`_run_pool`), the summary
     (:func:`_policy_summary`, :func:`_gap`, :func:`_baseline_losses`) and the files.
@@ -481,16 +479,17 @@ def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 
 
     from agents.train import single_thread
 
+    from gafd.parallel import check_parallel_args
+
+    check_parallel_args(jobs, ray)
     single_thread()
     setup = _setup(policies, tasks, episodes=episodes, seed=seed, checkpoint=checkpoint, max_designs=max_designs, k=k,
                    max_parts=max_parts, n_samples=n_samples, simulate=simulate, trust_pickle=trust_pickle)
-    if jobs < 1:
-        raise ConfigError(f"--jobs must be >= 1, got {jobs}")
     idx, names = setup.task_indices, setup.names
     spec = WorkerSpec(tuple(policies), tasks, json.dumps(setup.env_kw), seed, None if checkpoint is None else str(checkpoint),
                       max_designs, n_samples, trust_pickle)
     bar = tqdm(total=len(idx), desc="gafd compare", unit="task", file=sys.stderr, disable=not progress)
-    results = _run_pool(setup, spec, jobs, bar)
+    results = _run_pool(setup, spec, jobs, bar, ray)
     bar.close()
 
     per: dict[str, list[dict]] = {n: [] for n in names}

@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from gafd.errors import GafdError
+from gafd.parallel import add_ray_option
 
 #: The units a part's mesh file may be stored in (``--units``, ``--part FILE:UNITS``); the same as
 #: :class:`gafd.design_config.PartSpec`'s ``units`` (a test holds them equal; kept here so that
@@ -282,6 +283,33 @@ def _cmd_view(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_batch(args: argparse.Namespace) -> int:
+    from gafd.batch import run_batch
+
+    check_range("--jobs", args.jobs, 1)
+    bars: list = []  # made at the first finished job, so that an error before any work is the only line
+
+    def progress(done: int, total: int) -> None:
+        if not bars:
+            from tqdm import tqdm
+
+            bars.append(tqdm(total=total, desc="gafd batch", unit="job", file=sys.stderr))
+        bars[0].update(done - bars[0].n)
+
+    try:
+        res = run_batch(args.jobs_file, args.out, jobs=args.jobs, ray=args.ray, force=args.force, step=not args.no_step,
+                        pictures=not args.no_pictures, progress=None if args.quiet else progress)
+    finally:
+        for b in bars:
+            b.close()
+    for r in res["jobs"]:
+        print(f"  {r['name']:<24} " + (f"error: {r['error']}" if r["error"] else f"feasible {r['feasible']}  {len(r['parts'])} parts  "
+                                        f"{r['time_s']:.1f} s  {r['folder']}"))
+    print(f"{res['n_jobs']} jobs ({res['n_feasible']} feasible, {res['n_failed']} failed) in {res['seconds']:.1f} s; "
+          f"summary: {Path(args.out) / 'batch.md'}")
+    return 1 if res["n_failed"] else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``gafd``."""
     ap = _Parser(prog="gafd", description="Automated multi-function finger design for parallel-jaw grippers")
@@ -308,6 +336,17 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--quiet", action="store_true", help="no progress bar")
     d.add_argument("--no-step", action="store_true", help="do not write fingers.step (written when the step extra is installed)")
     d.set_defaults(func=_cmd_design)
+
+    b = sub.add_parser("batch", help="design many jobs (a YAML list of design configs) in parallel or on Ray; batch.json/batch.md")
+    b.add_argument("jobs_file", metavar="JOBS.yaml", help="YAML list: design YAML paths, case-study names or inline design configs")
+    b.add_argument("--out", required=True, help="batch folder: a design folder per job, batch.json, batch.md")
+    b.add_argument("--force", action="store_true", help="replace an earlier batch in --out (a folder holding batch.json)")
+    b.add_argument("--jobs", type=int, default=1, help="worker processes (jobs in parallel; same results for any number)")
+    add_ray_option(b)
+    b.add_argument("--no-step", action="store_true", help="do not write fingers.step")
+    b.add_argument("--no-pictures", action="store_true", help="do not render the PNG pictures")
+    b.add_argument("--quiet", action="store_true", help="no progress bar")
+    b.set_defaults(func=_cmd_batch)
 
     v = sub.add_parser("validate", help="MuJoCo pick test of a design folder; adds a sim block per part to its report.json")
     v.add_argument("dir", help="a folder written by gafd design")

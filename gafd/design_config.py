@@ -146,11 +146,16 @@ def load_design_config(path_or_name: str | Path) -> DesignConfig:
         if not shipped.exists():
             raise ConfigError(f"unknown design config {s!r}: not a file, and not a shipped case study ({', '.join(available_case_studies())})")
         p = shipped
-    data = read_yaml(p)
-    cfg: DesignConfig = validate(DesignConfig, data, str(p))
+    return design_config_from_data(read_yaml(p), str(p), p.parent)
+
+
+def design_config_from_data(data: object, source: str, base: str | Path) -> DesignConfig:
+    """A design config from parsed YAML ``data`` (``source`` names it in errors); relative
+    ``parts[].file`` paths are taken relative to the folder ``base``."""
+    cfg: DesignConfig = validate(DesignConfig, data, source)
     parts = []
     for part in cfg.parts:
         if part.file is not None and not Path(part.file).is_absolute():
-            part = part.model_copy(update={"file": str((p.parent / part.file).resolve())})
+            part = part.model_copy(update={"file": str((Path(base) / part.file).resolve())})
         parts.append(part)
     return cfg.model_copy(update={"parts": parts})
