@@ -1,14 +1,16 @@
-"""``gafd train``, ``gafd compare`` and ``gafd convert-checkpoint`` (registered through the ``gafd.commands`` entry point)."""
+"""``gafd train``, ``gafd compare``, ``gafd convert-checkpoint`` and ``gafd library`` (registered through the ``gafd.commands`` entry point)."""
 
 from __future__ import annotations
 
 import argparse
 
+from agents import require_rl
 from gafd.errors import ConfigError
 from gafd.parallel import add_ray_option
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
+    require_rl("gafd train")
     from agents.train import load_train_config, train
     from gafd.cli import check_range, check_seed
     from gafd.io import check_output_dir
@@ -26,6 +28,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_convert(args: argparse.Namespace) -> int:
+    require_rl("gafd convert-checkpoint", ("torch", "stable_baselines3", "sb3_contrib"))
     from agents.checkpoint import convert_sb3_zip
 
     dst = convert_sb3_zip(args.src, args.dst, trust_pickle=args.trust_pickle, force=args.force)
@@ -43,6 +46,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     names = [s.strip() for s in args.policies.split(",") if s.strip()]
     if not names:
         raise ConfigError("--policies is empty: give e.g. baseline,ppo,random,oracle")
+    if any(n.startswith("ppo") for n in names):  # the other policies need no torch
+        require_rl(f"gafd compare --policies {','.join(n for n in names if n.startswith('ppo'))}", ("torch", "stable_baselines3", "sb3_contrib"))
     check_range("--samples", args.samples, 1)
     check_range("--episodes", args.episodes, 1)
     check_range("--max-designs", args.max_designs, 1)
@@ -61,6 +66,52 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     )
     print(res["markdown"])
     print(f"wrote {args.out}/results.json, results.md and plots")
+    return 0
+
+
+def _library(spec: str):
+    from envs.library import LibraryTaskSet
+    from envs.tasks import load_task_set
+
+    lib = load_task_set(spec)
+    if not isinstance(lib, LibraryTaskSet):
+        raise ConfigError(f"{spec!r} is not a part library (give library:train, library:validation, library:test or a kind: library file)")
+    return lib
+
+
+def _cmd_library(args: argparse.Namespace) -> int:
+    import json
+
+    from gafd.cli import check_range
+
+    lib = _library(args.library)
+    if args.action == "info":
+        store = lib.store()
+        stored = lib.prepared_count() if args.count else None
+        out = {"library": lib.name, "parts": lib.n_entries, "distinct_tasks": lib.n_distinct_tasks(),
+               "n_parts": list(lib.spec.n_parts), "store": store.info(), "prepared": stored}
+        print(json.dumps(out, indent=2))
+        return 0
+    check_range("--jobs", args.jobs, 1)
+    from tqdm import tqdm
+
+    from envs.library import build_library
+
+    from envs import V1_DEFAULTS
+
+    features = None if args.no_features else {"k": args.k if args.k is not None else V1_DEFAULTS["k"], "distinct_mm": args.distinct_mm,
+                                               "pair_res_mm": args.pair_res_mm if args.pair_res_mm is not None else V1_DEFAULTS["pair_res_mm"]}
+    if features is not None:
+        check_range("--k", features["k"], 1, 100)
+        check_range("--pair-res-mm", features["pair_res_mm"], 0.1, 5.0)
+        check_range("--distinct-mm", features["distinct_mm"], 0.0)
+    with tqdm(total=lib.n_entries, desc=f"preparing {lib.name}", unit="part", disable=args.quiet) as bar:
+        res = build_library(lib, jobs=args.jobs, progress=lambda done, total: bar.update(done - bar.n), features=features)
+    print(f"{lib.name}: {res['entries']} parts, {res['prepared']} prepared, {res['already']} already stored, "
+          f"{len(res['failed'])} failed, {res['seconds']:.1f} s; store {res['store']['path']} "
+          f"({res['store']['entries']} entries, {res['store']['bytes'] / 1e6:.1f} MB)")
+    for j, err in res["failed"].items():
+        print(f"  part {j}: {err}")
     return 0
 
 
@@ -96,6 +147,18 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     add_ray_option(c)
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(func=_cmd_compare)
+
+    lb = sub.add_parser("library", help="prepare a part library once (grasp stage of every part, stored on disk) or show its state")
+    lb.add_argument("action", choices=["build", "info"], help="build: prepare every part not yet stored; info: sizes and the store")
+    lb.add_argument("library", nargs="?", default="library:train", help="library:train|validation|test or a kind: library YAML file")
+    lb.add_argument("--jobs", type=int, default=1, help="worker processes (build)")
+    lb.add_argument("--count", action="store_true", help="info: count the parts already prepared (draws every part)")
+    lb.add_argument("--k", type=int, default=None, help="build: grasp slots per part of the env features stored too (default: v1's, 4)")
+    lb.add_argument("--distinct-mm", type=float, default=6.0, help="build: the env's distinctness of grasp sets, mm (default 6.0)")
+    lb.add_argument("--pair-res-mm", type=float, default=None, help="build: lattice spacing of the pair features, mm (default: v1's, 1.0)")
+    lb.add_argument("--no-features", action="store_true", help="build: store stages 1-2 only, not the env's per-part features")
+    lb.add_argument("--quiet", action="store_true", help="no progress bar")
+    lb.set_defaults(func=_cmd_library)
 
     v = sub.add_parser("convert-checkpoint", help="convert a stable-baselines3 MaskablePPO zip into a safe GAFD policy file (.pt)")
     v.add_argument("src", help="the SB3 zip (e.g. a run's eval/best_model.zip); its env settings come from SRC's stem + .json if present")

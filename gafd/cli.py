@@ -94,7 +94,7 @@ def _cmd_rank(args: argparse.Namespace) -> int:
         args.part, materials=mats, units=args.units, pose=args.pose,
         material=args.part_material or DEFAULT_PART_MATERIAL, allow_multiple_bodies=args.multi_body,
     )
-    params = GraspParams(n_points=args.points, top=args.top, seed=args.seed)
+    params = GraspParams(n_points=args.points, top=args.top, seed=args.seed, grasp_type=args.grasp_type)
     res = rank_grasps(part, gripper, mats, finger_material=args.finger_material or DEFAULT_FINGER_MATERIAL, params=params)
     data = res.to_dict()
     data["gripper"] = gripper.name
@@ -104,12 +104,14 @@ def _cmd_rank(args: argparse.Namespace) -> int:
         data["load_notes"] = part.notes
     print(
         f"{part.name}: {res.contact.model} contacts (mu {res.contact.mu:g}, k = {res.contact.k}), "
-        f"{res.n_candidates} candidates, {res.n_feasible} feasible, {len(res.grasps)} ranked "
-        f"in {res.timing_s['total']:.3f} s"
+        f"{res.n_candidates} candidates, {res.n_feasible} feasible"
+        + (f" (internal: {res.n_internal_candidates} candidates, {res.n_internal_feasible} feasible)" if res.n_internal_candidates else "")
+        + f", {len(res.grasps)} ranked in {res.timing_s['total']:.3f} s"
     )
     for i, g in enumerate(res.grasps):
-        print(f"  #{i + 1:<2d} epsilon {g.epsilon:.5f}  opening {g.opening_mm:6.1f} mm  axis ({g.axis[0]:+.3f}, {g.axis[1]:+.3f})")
-    if res.n_feasible == 0 or not res.grasps:
+        kind = "internal" if g.internal else "external"
+        print(f"  #{i + 1:<2d} {kind}  epsilon {g.epsilon:.5f}  opening {g.opening_mm:6.1f} mm  axis ({g.axis[0]:+.3f}, {g.axis[1]:+.3f})")
+    if not res.grasps:
         for why in res.reasons.values():
             print(f"  - {why}")
     if args.json:
@@ -188,6 +190,12 @@ def _cmd_design(args: argparse.Namespace) -> int:
 
     check_range("--pose", args.pose, 0)
     check_range("--robustness", args.robustness, 0, MAX_ROBUSTNESS)
+    if args.max_attempts is not None:
+        from gafd.design_config import MAX_ATTEMPTS_RANGE
+
+        check_range("--max-attempts", args.max_attempts, *MAX_ATTEMPTS_RANGE)
+        if args.one_shot:
+            raise UsageError("give either --one-shot or --max-attempts, not both (the one-shot rule builds one design)")
     cfg = _design_config_from_args(args)
     if args.out is None and (Path(cfg.name).name != cfg.name or cfg.name in (".", "..")):
         raise UsageError(f"the design name {cfg.name!r} is not a plain folder name, so it cannot name the default output folder: give --out")
@@ -195,7 +203,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
     check_output_dir(out, force=args.force, flag="--out", marker="report.json")
     bar = _Progress(total=len(cfg.parts) + 4, enabled=not args.quiet)
     try:
-        design = run_design(cfg, progress=bar)
+        design = run_design(cfg, progress=bar, policy="paper_greedy" if args.one_shot else None, max_attempts=args.max_attempts)
     finally:
         bar.close()
     report = design.report()
@@ -221,6 +229,13 @@ def _cmd_design(args: argparse.Namespace) -> int:
         if p["name"] in sims:
             p["sim"] = sims[p["name"]]
     t = report["timing_s"]
+    attempts = report.get("attempts", [])
+    if len(attempts) > 1:
+        print(f"the paper's loop built {len(attempts)} designs ({report['loop']['stopped']}):")
+        for a in attempts:
+            choice = ", ".join(f"{n} #{i + 1}" for n, i in a["choices"].items())
+            why = "feasible" if a["feasible"] else "; ".join(a["reasons"])
+            print(f"  attempt {a['index'] + 1}: {choice}: {why}")
     if design.feasible:
         print(f"designed {cfg.name}: {len(cfg.parts)} parts, fingers in {path} ({t.get('total', 0):.2f} s)")
     else:
@@ -310,6 +325,43 @@ def _cmd_batch(args: argparse.Namespace) -> int:
     return 1 if res["n_failed"] else 0
 
 
+def _cmd_cache(args: argparse.Namespace) -> int:
+    from gafd.sim.diskcache import DiskCache
+
+    mb = lambda b: f"{b / 2**20:.1f} MB"  # noqa: E731
+    cache = DiskCache()
+    if args.action == "info":
+        st = cache.stats()
+        print(f"path: {st.path}\nentries: {st.entries}\nsize: {mb(st.bytes)}\n"
+              f"limit: {mb(st.limit_bytes)} (GAFD_CACHE_MAX_MB; least recently used entries are removed past it)")
+        return 0
+    if not args.yes:
+        st = cache.stats()
+        raise UsageError(f"clear removes {st.entries} entries ({mb(st.bytes)}) from {st.path}; pass --yes to do it")
+    st = cache.clear()
+    print(f"removed {st.entries} entries ({mb(st.bytes)}) from {st.path}")
+    return 0
+
+
+def _cmd_doctor(args: argparse.Namespace) -> int:
+    from gafd.doctor import diagnose, doctor_lines
+    from gafd.io import check_output_file, write_json_atomic
+
+    check_range("--pose", args.pose, 0)
+    if args.json is not None:
+        check_output_file(args.json, force=args.force, flag="--json")
+    if not Path(args.part).is_file():
+        raise UsageError(f"{args.part}: no such file (give a part's mesh file)")
+    d = diagnose(args.part, units=args.units, pose=args.pose, gripper=args.gripper, part_material=args.part_material,
+                 finger_material=args.finger_material, allow_multiple_bodies=args.multi_body)
+    for line in doctor_lines(d):
+        print(line)
+    if args.json:
+        write_json_atomic(args.json, d, force=args.force)
+        print(f"wrote {args.json}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``gafd``."""
     ap = _Parser(prog="gafd", description="Automated multi-function finger design for parallel-jaw grippers")
@@ -321,6 +373,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--points", type=int, default=300, help="points in the surface cloud, 10 to 5000 (default 300)")
     r.add_argument("--top", type=int, default=10, help="grasp sets to return, 1 to 100 (default 10)")
     r.add_argument("--seed", type=int, default=0, help="seed of the point cloud and the sampling, 0 to 2**32-1 (default 0)")
+    r.add_argument("--grasp-type", default="auto", choices=("auto", "external", "internal"),
+                   help="grasp sets to rank: both types in one list (auto, default), or external / internal only")
     r.add_argument("--json", type=Path, default=None, help="write the ranking as JSON here")
     r.add_argument("--force", action="store_true", help="overwrite an existing --json file")
     r.set_defaults(func=_cmd_rank)
@@ -333,6 +387,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--force", action="store_true", help="replace an existing output folder (one gafd design wrote: it holds report.json)")
     d.add_argument("--validate", action="store_true", help="also run the MuJoCo pick test of every part")
     d.add_argument("--robustness", type=int, default=8, help="displaced-start pick trials per part with --validate, 0 to 1000 (default 8)")
+    d.add_argument("--one-shot", action="store_true", help="the paper's one-shot rule (policy paper_greedy): build the best-epsilon design only, no retry")
+    d.add_argument("--max-attempts", type=int, default=None, help="most designs the paper's loop builds, 1 to 1000 (default: the config's loop.max_attempts, 20)")
     d.add_argument("--quiet", action="store_true", help="no progress bar")
     d.add_argument("--no-step", action="store_true", help="do not write fingers.step (written when the step extra is installed)")
     d.set_defaults(func=_cmd_design)
@@ -347,6 +403,13 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--no-pictures", action="store_true", help="do not render the PNG pictures")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(func=_cmd_batch)
+
+    dr = sub.add_parser("doctor", help="why one part is easy or hard to grip: stroke, payload, poses, contact, grasp sets, body")
+    dr.add_argument("part", type=Path, help="mesh file (STL, OBJ, PLY, OFF, GLB/GLTF, 3MF; STEP with the step extra)")
+    _add_part_options(dr)
+    dr.add_argument("--json", type=Path, default=None, help="also write the diagnosis as JSON here")
+    dr.add_argument("--force", action="store_true", help="overwrite an existing --json file")
+    dr.set_defaults(func=_cmd_doctor)
 
     v = sub.add_parser("validate", help="MuJoCo pick test of a design folder; adds a sim block per part to its report.json")
     v.add_argument("dir", help="a folder written by gafd design")
@@ -363,14 +426,30 @@ def build_parser() -> argparse.ArgumentParser:
                         "0.0.0.0 serves every network the machine is on)")
     w.set_defaults(func=_cmd_view)
 
-    # Commands of packages built on gafd (the agents' train/compare): entry points in the group
-    # "gafd.commands", each a function taking the subparsers object. gafd itself never imports them.
+
+    c = sub.add_parser("cache", help="the collision-geometry cache on disk ($GAFD_CACHE, default ~/.cache/gafd): info, clear")
+    c.add_argument("action", choices=("info", "clear"), help="info: folder, entries, size, limit; clear: remove every entry")
+    c.add_argument("--yes", action="store_true", help="with clear: really remove the entries")
+    c.set_defaults(func=_cmd_cache)
+
+    _add_plugin_commands(sub)
+    return ap
+
+
+def _add_plugin_commands(sub: argparse._SubParsersAction) -> None:
+    """Commands of packages built on gafd (the agents' train/compare): entry points in the group
+    "gafd.commands", each a function taking the subparsers object. gafd itself never imports them.
+    A plugin that cannot be loaded or fails to add its commands is one warning line on stderr;
+    the other commands still work."""
     from importlib.metadata import entry_points
 
     for ep in entry_points(group="gafd.commands"):
-        ep.load()(sub)
-
-    return ap
+        try:
+            ep.load()(sub)
+        except Exception as e:  # a broken plugin must not break `gafd design`
+            why = _one_line(f"{type(e).__name__}: {e}")[:300]
+            print(f"gafd: warning: the command plugin {ep.name} ({ep.value}) cannot be loaded, its commands are "
+                  f"unavailable: {why}", file=sys.stderr)
 
 
 def _one_line(text: str) -> str:

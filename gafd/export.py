@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import json
 import os
 import re
 import shutil
@@ -50,18 +49,13 @@ import trimesh
 
 from gafd.errors import GafdError
 from gafd.grasp_set import JAWS
-from gafd.io import json_safe
+from gafd.io import file_slug, json_text
 
 __all__ = ["STEP_EXTRA_HINT", "mesh_to_brep_solid", "read_step_solids", "remove_stale_temps", "step_available", "write_design", "write_fingers_step", "write_step"]
 
 FINGER_NAMES: tuple[str, ...] = tuple(JAWS)
 _COLORS = {"part": [160, 163, 170, 255], "left": [51, 115, 204, 255], "right": [230, 128, 38, 255]}
 SCENE_GAP_MM = 20.0
-
-
-def _slug(name: str) -> str:
-    s = re.sub(r"[^A-Za-z0-9_.-]+", "_", str(name)).strip("._")
-    return s or "part"
 
 
 def _colored(mesh: trimesh.Trimesh, rgba) -> trimesh.Trimesh:
@@ -141,7 +135,7 @@ def _build(tmp: Path, fingers, scenes, report, report_md, pictures, design=None,
             used: set[str] = set()
             for pname, entry in scenes.items():
                 part, placed = _scene_meshes(entry, jaws)
-                base = f"grasp_{_slug(pname)}"
+                base = f"grasp_{file_slug(pname)}"
                 name, i = f"{base}.png", 1
                 while name in used:
                     i += 1
@@ -174,8 +168,7 @@ def _build(tmp: Path, fingers, scenes, report, report_md, pictures, design=None,
     rep["scene_offsets_mm"] = {k: [0.0, v, 0.0] for k, v in offsets.items()}
     if missing:
         rep["missing_fingers"] = missing
-    text = json.dumps(json_safe(rep), indent=2, allow_nan=False)
-    (tmp / "report.json").write_text(text + "\n")
+    (tmp / "report.json").write_text(json_text(rep))
     md = report_md.rstrip() + "\n"
     if missing:
         md += "\n## Missing fingers\n\n" + "".join(

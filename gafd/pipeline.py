@@ -14,6 +14,7 @@ exports the result.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import time
@@ -27,6 +28,7 @@ import trimesh
 
 from gafd import shapes
 from gafd.body import BodyParams, Finger, build_finger
+from gafd.body_internal import build_internal_finger
 from gafd.cache import CacheStats, LRUCache, file_fingerprint
 from gafd.clash import ClashResult, clash_check
 from gafd.config import Gripper, MaterialTable, load_gripper, load_materials
@@ -37,19 +39,24 @@ from gafd.fingertip import FingertipParams, part_in_gripper_frame, table_z
 from gafd.grasp import GraspParams, RankResult, rank_grasps
 from gafd.grasp_set import JAWS, GraspSet
 from gafd.multifunction import MergeParams, MergeResult, merge, paper_order
-from gafd.pick_setup import PickPart, pick_setups
+from gafd.pick_setup import PickPart, finger_pieces, pick_setups
 from gafd.workpiece import Part, load_mesh, make_part, mesh_hash
 
 __all__ = [
-    "Design", "PartDesign", "Prepared", "PreparedPart", "Preparer", "Progress", "baseline_choices", "build_design",
+    "LOOP_REPORT_KEYS", "Design", "PartDesign", "Prepared", "PreparedPart", "Preparer", "Progress", "baseline_choices", "build_design",
     "default_preparer", "grasp_params", "merge_params", "paper_order", "pick_setup", "prepare", "prepare_part",
     "run_design", "simulate_design",
 ]
 
 if TYPE_CHECKING:
     from gafd.sim import PickSetup
+    from gafd.prepared_store import PreparedStore
 
 Progress = Callable[[str], None]
+
+#: The keys :meth:`Design.report` adds for a design chosen by a decision loop (:func:`run_design`):
+#: how it was chosen, not what it is (a design built by :func:`build_design` has none of them).
+LOOP_REPORT_KEYS = ("designs_evaluated", "loop", "attempts")
 
 
 def _quiet(_: str) -> None:
@@ -100,11 +107,14 @@ class Preparer:
     Args:
         mesh_cache_size: most meshes kept (>= 0).
         ranking_cache_size: most (part, ranking) pairs kept (>= 0).
+        store: a :class:`gafd.prepared_store.PreparedStore` behind the ranking cache (read on a
+            miss, written after a computation), so prepared parts outlive the process; None: none.
     """
 
-    def __init__(self, *, mesh_cache_size: int = 256, ranking_cache_size: int = 256) -> None:
+    def __init__(self, *, mesh_cache_size: int = 256, ranking_cache_size: int = 256, store: "PreparedStore | None" = None) -> None:
         self.meshes: LRUCache[str, trimesh.Trimesh] = LRUCache(mesh_cache_size, name="meshes")
         self.rankings: LRUCache[str, tuple[Part, RankResult]] = LRUCache(ranking_cache_size, name="rankings")
+        self.store = store
 
     def resize(self, *, meshes: int | None = None, rankings: int | None = None) -> None:
         """Change the bound of either cache (entries beyond it are evicted at once)."""
@@ -114,7 +124,8 @@ class Preparer:
             self.rankings.resize(rankings)
 
     def stats(self) -> dict[str, CacheStats]:
-        """``{"meshes": ..., "rankings": ...}``: each cache's counters now."""
+        """``{"meshes": ..., "rankings": ...}``: each cache's counters now (the disk store's are in
+        ``store.stats()``)."""
         return {"meshes": self.meshes.stats(), "rankings": self.rankings.stats()}
 
     def clear(self) -> None:
@@ -134,24 +145,46 @@ class Preparer:
         ))
         return mesh
 
-    def prepare_part(self, spec: PartSpec, gripper: Gripper, materials: MaterialTable, finger_material: str,
-                     params: GraspParams) -> tuple[Part, RankResult, bool]:
-        """Stage 1-2 for one part, cached. Returns (part, ranking, cache_hit); see :func:`prepare_part`."""
-        mesh = self.mesh(spec)
+    def part_key(self, spec: PartSpec, gripper: Gripper, materials: MaterialTable, finger_material: str,
+                 params: GraspParams, mesh: trimesh.Trimesh | None = None) -> str:
+        """Content key of a prepared part: the mesh, the pose, the name, the part material and its
+        friction with the finger material, the whole gripper record and every grasp parameter
+        (``mesh``: the spec's mesh when the caller has it already)."""
+        mesh = self.mesh(spec) if mesh is None else mesh
         mu = materials.mu(finger_material, spec.material)
-        key = hashlib.sha256(
+        params = _own_grasp_type(spec, params)
+        return hashlib.sha256(
             "|".join([
                 mesh_hash(mesh), str(spec.pose), spec.name, spec.material, finger_material, repr(mu),
                 repr(materials.material(spec.material)), gripper.model_dump_json(), params.key(),
             ]).encode()
         ).hexdigest()
 
+    def prepare_part(self, spec: PartSpec, gripper: Gripper, materials: MaterialTable, finger_material: str,
+                     params: GraspParams) -> tuple[Part, RankResult, bool]:
+        """Stage 1-2 for one part, cached (in memory, then in :attr:`store`). Returns (part,
+        ranking, cache_hit); see :func:`prepare_part`."""
+        mesh = self.mesh(spec)
+        key = self.part_key(spec, gripper, materials, finger_material, params, mesh)
+
         def make() -> tuple[Part, RankResult]:
+            if self.store is not None:
+                stored = self.store.get(key)
+                if stored is not None:
+                    return stored
             part = make_part(mesh, name=spec.name, material=spec.material, materials=materials, pose=spec.pose, source=spec.file)
-            return part, rank_grasps(part, gripper, materials, finger_material=finger_material, params=params)
+            ranking = rank_grasps(part, gripper, materials, finger_material=finger_material, params=_own_grasp_type(spec, params))
+            if self.store is not None:
+                self.store.put(key, part, ranking)
+            return part, ranking
 
         (part, ranking), hit = self.rankings.get_or_create(key, make)
         return part, ranking, hit
+
+
+def _own_grasp_type(spec: PartSpec, params: GraspParams) -> GraspParams:
+    """``params`` with the part's own grasp type (:attr:`gafd.design_config.PartSpec.grasp_type`)."""
+    return params if spec.grasp_type == params.grasp_type else dataclasses.replace(params, grasp_type=spec.grasp_type)
 
 
 @functools.cache
@@ -166,6 +199,7 @@ def grasp_params(cfg: DesignConfig, gripper: Gripper) -> GraspParams:
     return GraspParams(
         n_points=g.n_points, top=g.top, max_facing_angle_deg=g.max_facing_angle_deg,
         clearance_mm=g.clearance_mm, tolerance=g.tolerance, dedup_mm=g.dedup_mm, seed=g.seed,
+        internal_finger_mm=cfg.fingertip.tip_thickness_mm,
     )
 
 
@@ -255,6 +289,9 @@ class Design:
     timing_s: dict[str, float] = field(default_factory=dict)
     sim: dict[str, dict] = field(default_factory=dict)
     finger_errors: dict[str, str] = field(default_factory=dict)
+    #: the decision loop that chose this design (:meth:`gafd.loop.LoopResult.to_dict`; set by
+    #: :func:`run_design`, None for a design built directly by :func:`build_design`)
+    loop: dict | None = None
 
     def missing_fingers(self) -> dict[str, str]:
         """Jaw -> why its finger was not built, for every jaw without a finger (empty when both are).
@@ -314,6 +351,10 @@ class Design:
         missing = self.missing_fingers()
         if missing:
             rep["missing_fingers"] = missing
+        if self.loop is not None:  # the LOOP_REPORT_KEYS
+            rep["designs_evaluated"] = int(self.loop["designs_evaluated"])
+            rep["loop"] = {k: v for k, v in self.loop.items() if k not in LOOP_REPORT_KEYS}
+            rep["attempts"] = self.loop["attempts"]
         return rep
 
 
@@ -406,7 +447,11 @@ def _bodies_phase(design: Design, progress: Progress) -> tuple[dict[str, trimesh
     for jaw in JAWS:
         advances = {n: float(merged.parts[n].after[jaw].advance_mm) for n in prepared.names}
         try:
-            design.fingers[jaw] = build_finger(merged.fingertip(jaw), jaw, parts_g, advances, prepared.gripper, mat, bp)
+            if merged.internal_parts:  # a finger that enters a bore (gafd.body_internal)
+                design.fingers[jaw] = build_internal_finger(
+                    merged.fingertips(jaw), jaw, parts_g, advances, merged.internal_parts, prepared.gripper, mat, bp)
+            else:
+                design.fingers[jaw] = build_finger(merged.fingertip(jaw), jaw, parts_g, advances, prepared.gripper, mat, bp)
         except InfeasibleDesign as e:
             design.finger_errors[jaw] = str(e)
             design.reasons.append(f"finger body: {e}")
@@ -425,7 +470,7 @@ def _clash_phase(design: Design, parts_g: Mapping[str, trimesh.Trimesh], bp: Bod
         pd.clash = clash_check(
             design.fingers["left"], design.fingers["right"], parts_g[n],
             float(pr.after["left"].advance_mm), float(pr.after["right"].advance_mm), table_z(pd.grasp),
-            open_clearance_mm=bp.open_clearance_mm,
+            open_clearance_mm=bp.open_clearance_mm, internal=pd.grasp.internal,
         )
         if not pd.clash.collision_free:
             design.reasons.append(f"{n}: collision ({'; '.join(pd.clash.details) or 'see clash'})")
@@ -492,17 +537,34 @@ def baseline_choices(prepared: Prepared) -> tuple[dict[str, int], None, None]:
 
 
 def run_design(cfg: DesignConfig, *, progress: Progress = _quiet, clash: bool = True,
-               preparer: Preparer | None = None) -> Design:
-    """Prepare (cached in ``preparer``, default :func:`default_preparer`) and build a job with its
-    configured (or the paper's) decisions."""
+               preparer: Preparer | None = None, policy: str | None = None, max_attempts: int | None = None) -> Design:
+    """Prepare (cached in ``preparer``, default :func:`default_preparer`) and design a job with its
+    decision rule (:mod:`gafd.loop`).
+
+    Args:
+        cfg: the job; its ``grasp_choice`` is where each part's list starts, ``order`` fixes the
+            subtraction orders, ``loop`` names the rule and the bound on attempts.
+        policy: ``"paper_loop"`` (Fig. 2 with its retry) or ``"paper_greedy"`` (the one-shot first
+            pass); default ``cfg.loop.policy``.
+        max_attempts: most designs the loop builds (default ``cfg.loop.max_attempts``).
+
+    Returns:
+        The design (the first feasible one, else the first attempt's), with ``loop`` set: every
+        attempt, why the loop stopped, ``designs_evaluated``.
+    """
+    from gafd.loop import run_loop  # gafd.loop builds on this module
+
     t0 = time.perf_counter()
     prepared = prepare(cfg, progress=progress, preparer=preparer)
-    choice = {n: cfg.grasp_choice.get(n, 0) for n in prepared.names}
-    design = build_design(prepared, choice, cfg.order.left, cfg.order.right, clash=clash, progress=progress)
+    res = run_loop(
+        prepared, policy or cfg.loop.policy, max_attempts=cfg.loop.max_attempts if max_attempts is None else max_attempts,
+        start={n: cfg.grasp_choice.get(n, 0) for n in prepared.names}, order_left=cfg.order.left, order_right=cfg.order.right,
+        clash=clash, progress=progress,
+    )
+    design = res.design
+    design.loop = res.to_dict()
     design.timing_s["total"] = time.perf_counter() - t0
     return design
-
-
 
 
 # ----------------------------------------------------------------------------- simulated pick
@@ -522,7 +584,7 @@ def pick_setup(design: Design, name: str, *, contact_margin_mm: float = 4.0) -> 
             name=n, mesh=design.prepared.parts[n].part.mesh, mass_kg=design.prepared.parts[n].part.mass_kg,
             grasp_frame=pd.grasp.gripper_frame(), mesh_gripper=part_in_gripper_frame(design.prepared.parts[n].part.mesh, pd.grasp),
             advance_mm={jaw: float(design.merged.parts[n].after[jaw].advance_mm) for jaw in JAWS},
-            friction=design.prepared.parts[n].ranking.contact.mu,
+            friction=design.prepared.parts[n].ranking.contact.mu, internal=pd.grasp.internal,
         )
         for n, pd in design.parts.items()
     ]
@@ -530,7 +592,8 @@ def pick_setup(design: Design, name: str, *, contact_margin_mm: float = 4.0) -> 
     return pick_setups(
         {jaw: f.mesh for jaw, f in design.fingers.items()}, parts,
         open_clearance_mm=design.prepared.config.body.open_clearance_mm, grip_force_N=g.grip_force.default_N,
-        stroke_mm=g.stroke_mm, contact_margin_mm=contact_margin_mm, names=(name,),
+        stroke_mm=g.stroke_mm, contact_margin_mm=contact_margin_mm, names=(name,), open_force_N=g.open_force.default_N,
+        pieces={jaw: finger_pieces(f) for jaw, f in design.fingers.items()},
     )[name]
 
 

@@ -2,21 +2,24 @@
 
 MuJoCo collides a mesh geom as its convex hull, so a finger with a conformal cavity loaded as one
 mesh loses its cavity (the part would rest on the hull, ~cavity depth higher). This module turns a
-mesh into a list of convex pieces that MuJoCo can collide exactly as pieces. The choice:
+body into a list of convex pieces that MuJoCo can collide exactly as pieces. No decomposition
+search runs on the per-design path; the choice:
 
-* a whole mesh (:func:`collision_geometry`): convex (:func:`~gafd.sim.pieces.is_convex`) -> its
-  hull, one piece; an extrusion -> its exact :func:`~gafd.sim.pieces.prism_pieces`; anything
-  else -> CoACD (:mod:`gafd.sim.coacd_runner`), written to the disk cache (:mod:`gafd.sim.diskcache`);
-* a designed finger (:func:`finger_geometry`): cut by two planes
-  (:func:`~gafd.sim.pieces.split_finger`); each component of the ``front`` region (what a part
-  can reach) -> hull if convex, else a height field
-  (:func:`~gafd.sim.pieces.heightfield_pieces`, 0.4 mm), else CoACD finely; ``back`` and ``top``
-  -> :func:`collision_geometry` coarsely (1.5 mm, <= 8 pieces; their hulls cannot leave their
-  half-spaces, so they never fill a cavity);
-* a part (:func:`part_geometry`): convex -> hull, extrusion -> prism; else cut by planes beside
-  the fingers, the outer slabs as the finger's front (height field or CoACD, finely), the middle
-  slab coarsely;
-* every decomposition is capped at ``max_pieces`` (:func:`~gafd.sim.pieces.merge_pieces`).
+* a designed finger (:func:`construction_pieces`): its construction, the body's boxes
+  (:func:`gafd.body.body_boxes`) and its fingertip's height field cut into prisms
+  (:func:`~gafd.sim.pieces.grid_heightfield_pieces`, 0.3 mm, at most 48 pieces: the tolerance
+  is raised until they fit); milliseconds, memoised by content;
+* a finger known only as a mesh (:func:`finger_geometry`, a design folder read back): cut by two
+  planes (:func:`~gafd.sim.pieces.split_finger`); the ``front`` region (what a part can reach) as
+  the part sees it (:func:`jaw_view_pieces`), ``back`` and ``top`` their hulls (they cannot
+  leave their half-spaces, so they never fill a cavity);
+* a part (:func:`part_geometry`): convex -> hull, extrusion -> exact prism; else cut by planes
+  beside the fingers, each outer slab as its jaw sees it (:func:`jaw_view_pieces`: a ray-cast
+  grid height field, 0.2 mm, at most 24 pieces a side), the middle slab its hull;
+* a whole mesh (:func:`collision_geometry`, e.g. a :class:`~gafd.sim.PickSetup` without
+  collision recipes): convex -> hull; extrusion -> prism; anything else -> CoACD
+  (:mod:`gafd.sim.coacd_runner`), written to the disk cache (:mod:`gafd.sim.diskcache`), capped
+  at ``max_pieces`` (:func:`~gafd.sim.pieces.merge_pieces`).
 
 Results are memoised in memory by content hash in a :class:`GeometryCache` (a bounded
 :class:`~gafd.cache.LRUCache`, with the disk cache and the CoACD runner it uses) and, for CoACD,
@@ -47,12 +50,12 @@ from gafd.sim.diskcache import (
     cache_dir,
     cache_key,
     composite_key,
-    heightfield_key,
     read_entry,
     settings_dict,
 )
 from gafd.sim.pieces import (
     convex_pieces_of_hull,
+    grid_heightfield_pieces,
     heightfield_pieces,
     is_convex,
     merge_pieces,
@@ -72,11 +75,14 @@ __all__ = [
     "coacd_fallbacks",
     "coacd_timeout_s",
     "collision_geometry",
+    "construction_pieces",
     "convex_pieces_of_hull",
     "default_geometry_cache",
     "finger_geometry",
+    "grid_heightfield_pieces",
     "heightfield_pieces",
     "is_convex",
+    "jaw_view_pieces",
     "merge_pieces",
     "part_geometry",
     "prism_pieces",
@@ -234,58 +240,6 @@ def _whole_cached(cache: GeometryCache, key: str, threshold: float, t0: float) -
     return None
 
 
-def _heightfield_cached(
-    cache: GeometryCache, mesh: trimesh.Trimesh, axis_sign: float, base: float, tolerance_mm: float, use_cache: bool
-) -> tuple[list[np.ndarray] | None, bool, str]:
-    """:func:`~gafd.sim.pieces.heightfield_pieces` through the memo and the disk: (pieces, hit, key)."""
-    key = heightfield_key(mesh, axis_sign, base, tolerance_mm)
-    if use_cache:
-        memo = cache.memo.get(key)
-        if memo is not None:
-            return (_copies(memo[1]) if memo[1] is not None else None), True, key
-        entry = cache.disk.read(key)
-        if entry is not None and isinstance(entry[1].get("heightfield"), bool):
-            loaded = entry[0]
-            cache.memo.put(key, ("heightfield", loaded or None, {}))
-            return (_copies(loaded) or None), True, key
-    pieces = heightfield_pieces(mesh, axis_sign, base, tolerance_mm)
-    if use_cache:
-        # an empty file records "not a height field"
-        cache.disk.write(key, pieces or [], {"heightfield": pieces is not None})
-        cache.memo.put(key, ("heightfield", _copies(pieces) if pieces is not None else None, {}))
-    return pieces, False, key
-
-
-def _contact_region(cache: GeometryCache, region: trimesh.Trimesh, axis_sign: float, base: float,
-                    settings: DecompositionSettings, tolerance: Callable[[trimesh.Trimesh], float],
-                    use_cache: bool) -> tuple[list[np.ndarray], list[str], list[bool]]:
-    """A region a body touches, finely: per component hull, else height field, else CoACD.
-
-    Returns:
-        (pieces capped at ``settings.max_pieces``, cache keys used, their hit flags).
-    """
-    got: list[np.ndarray] = []
-    keys: list[str] = []
-    hits: list[bool] = []
-    for comp in region.split(only_watertight=False):
-        tol = tolerance(comp)
-        if is_convex(comp, settings.convex_rtol, tol):
-            got.extend(convex_pieces_of_hull(comp))
-            continue
-        hf, hit, key = _heightfield_cached(cache, comp, axis_sign, base, tol, use_cache)
-        if hf is not None:
-            got.extend(hf)
-        else:
-            g = collision_geometry(comp, settings, use_cache=use_cache, cache=cache)
-            got.extend(g.pieces)
-            key, hit = g.key, g.cache_hit
-        keys.append(key)
-        hits.append(hit)
-    if settings.max_pieces is not None:
-        got = merge_pieces(got, settings.max_pieces)
-    return got, keys, hits
-
-
 def _composite_cached(
     cache: GeometryCache, key: str, build: Callable[[], ConvexPieces], use_cache: bool
 ) -> ConvexPieces:
@@ -330,12 +284,14 @@ def finger_geometry(
 ) -> ConvexPieces:
     """Collision pieces of a finger: its contact region finely, the rest coarsely.
 
-    The finger is cut by :func:`split_finger`. Each connected component of the ``front`` region
-    becomes its hull if convex, else its :func:`heightfield_pieces` (tolerance
-    ``fine.tolerance_mm``; a fingertip is a height field over the cut plane), else a CoACD
-    decomposition with ``fine``; the front is then capped at ``fine.max_pieces``
-    (:func:`merge_pieces`). ``back`` and ``top`` go through :func:`collision_geometry` with
-    ``coarse`` (default 1.5 mm, at most 8 pieces each). Everything is cached (memo + disk).
+    For a finger known only as a mesh (a design folder read back); a designed finger's pieces come
+    from its construction instead (:func:`construction_pieces`). The finger is cut by
+    :func:`split_finger`. The ``front`` region (what a part can reach) becomes its hull if
+    convex, else what the part sees of it (:func:`jaw_view_pieces` from the part's side:
+    ray-cast grid height field, :data:`FINGERTIP_TOLERANCE_MM`, at most ``fine.max_pieces``);
+    ``back`` and ``top`` their hulls (they stay behind / above what any part reaches, so they
+    never fill a cavity). No decomposition search runs. Everything is cached (memo + disk).
+    ``coarse`` is kept in the cache key for compatibility.
 
     Returns:
         :class:`ConvexPieces` with ``method == "split"``, ``regions`` = pieces per region,
@@ -347,7 +303,8 @@ def finger_geometry(
     key = composite_key("finger", mesh, {
         "jaw": int(jaw), "contact_x_mm": float(contact_x_mm),
         "top_z_mm": None if top_z_mm is None else float(top_z_mm),
-        "fine": settings_dict(fine), "coarse": settings_dict(coarse)})
+        "fine": settings_dict(fine), "coarse": settings_dict(coarse),
+        "jaw_view": [FINGERTIP_TOLERANCE_MM, PART_GRID_MM, PART_GRID_NODES]})
     return _composite_cached(
         cache, key, lambda: _build_finger(cache, mesh, jaw, contact_x_mm, top_z_mm, fine, coarse, use_cache), use_cache)
 
@@ -360,28 +317,22 @@ def _build_finger(
     regions = split_finger(mesh, jaw, contact_x_mm, top_z_mm)
     pieces: list[np.ndarray] = []
     counts: dict[str, int] = {}
-    keys: list[str] = []
-    hits: list[bool] = []
-    axis_sign = -1.0 if jaw == JAWS["right"] else 1.0  # the front rises toward the part
     for name in ("front", "back", "top"):
         if name not in regions:
             continue
-        if name == "front":
-            got, k, h = _contact_region(cache, regions[name], axis_sign, contact_x_mm, fine,
-                                        lambda _comp: fine.tolerance_mm, use_cache)
-            keys.extend(k)
-            hits.extend(h)
-        else:
-            g = collision_geometry(regions[name], coarse, use_cache=use_cache, cache=cache)
-            got = g.pieces
-            keys.append(g.key)
-            hits.append(g.cache_hit)
+        reg = regions[name]
+        if name == "front" and not is_convex(reg, fine.convex_rtol, fine.tolerance_mm):
+            # what the part sees of the finger: rays from the part's side (the opposite jaw's view)
+            b = np.asarray(reg.bounds)[:, 1:]
+            got, _ = jaw_view_pieces(reg, -int(jaw), contact_x_mm, b, FINGERTIP_TOLERANCE_MM,
+                                     max_pieces=fine.max_pieces)
+        else:  # convex, or behind / above what any part reaches: its hull stays in its half-space
+            got = convex_pieces_of_hull(reg)
         pieces.extend(got)
         counts[name] = len(got)
     if not pieces:
         raise WorkpieceError("finger_geometry: the finger is empty after the split; check the mesh and the planes.")
-    key = hashlib.sha256("|".join(keys).encode()).hexdigest()
-    return ConvexPieces(pieces, "split", _NAN, time.perf_counter() - t0, bool(hits) and all(hits), key, None, counts)
+    return ConvexPieces(pieces, "split", _NAN, time.perf_counter() - t0, False, "", None, counts)
 
 
 def part_geometry(
@@ -399,14 +350,16 @@ def part_geometry(
 
     A convex part is its hull and an extrusion its exact :func:`prism_pieces`, whatever the
     fingers. Otherwise the part is cut by the planes ``x = x_left_mm`` and ``x = x_right_mm`` of
-    the gripper frame (``grasp_frame``: gripper -> world): the two outer slabs (``"left"``:
-    ``x < x_left_mm``, ``"right"``: ``x > x_right_mm``), where the fingers reach, are
-    decomposed finely: as a height field over the cut plane when they are one
-    (:func:`heightfield_pieces`, ``fine.tolerance_for`` the slab), else by CoACD with ``fine``;
-    the middle slab with ``coarse`` (its hulls stay between the planes, so they never fill what
-    the fingers touch). The part's rest on the table does not depend on any of this: a body on a
-    plane rests on its convex hull. When the slabs overlap the part is decomposed whole with
-    ``fine``.
+    the gripper frame (``grasp_frame``: gripper -> world): each outer slab (``"left"``:
+    ``x < x_left_mm``, ``"right"``: ``x > x_right_mm``), where its finger reaches, becomes the
+    pieces of what that jaw sees of it (:func:`jaw_view_pieces`: ray cast on a grid, within
+    :data:`PART_TOLERANCE_MM`, at most ``fine.max_pieces``); the middle slab, which no finger
+    reaches, its hull (it stays between the planes, so it never fills what the fingers touch).
+    No decomposition search runs, so the time is bounded on any part (ray casting and a grid
+    split). The part's rest on the table does not depend on any of this: a body on a plane rests
+    on its convex hull. When the slabs overlap, each jaw's slab is cut at their middle.
+    ``coarse`` is kept in the cache key for compatibility; only ``fine``'s ``convex_rtol``,
+    ``tolerance_for`` (the convexity test), ``prism`` and ``max_pieces`` are used.
 
     Returns:
         :class:`ConvexPieces`; ``method`` is ``"hull"``, ``"prism"``, ``"coacd"`` (whole) or
@@ -418,9 +371,83 @@ def part_geometry(
     T = np.asarray(grasp_frame, dtype=float)
     key = composite_key("part", mesh, {
         "frame": [round(float(v), 12) for v in T.ravel()], "x_left_mm": float(x_left_mm),
-        "x_right_mm": float(x_right_mm), "fine": settings_dict(fine), "coarse": settings_dict(coarse)})
+        "x_right_mm": float(x_right_mm), "fine": settings_dict(fine), "coarse": settings_dict(coarse),
+        "jaw_view": [PART_TOLERANCE_MM, PART_GRID_MM, PART_GRID_NODES]})
     return _composite_cached(
         cache, key, lambda: _build_part(cache, mesh, T, x_left_mm, x_right_mm, fine, coarse, use_cache), use_cache)
+
+
+def _tolerance_step(n: int, cap: int) -> float:
+    """Factor to raise a height field's tolerance by when it gave ``n > cap`` pieces: the pieces
+    of a curved surface cover about ``sqrt(8 R tol)`` each, so their number goes as ``1 / tol``
+    (at least 1.25, at most 2 per try)."""
+    return float(np.clip(n / max(cap, 1), 1.25, 2.0))
+
+
+#: the part's collision pieces where a finger reaches: their tolerance (mm) and grid (mm, at most
+#: :data:`PART_GRID_NODES` nodes a side), see :func:`jaw_view_pieces`
+PART_TOLERANCE_MM = 0.2
+PART_GRID_MM = 0.4
+PART_GRID_NODES = 160
+
+
+def jaw_view_pieces(
+    mesh_g: trimesh.Trimesh,
+    jaw: int,
+    x_cut_mm: float,
+    yz_bounds: np.ndarray,
+    tolerance_mm: float = PART_TOLERANCE_MM,
+    *,
+    max_pieces: int | None = 24,
+) -> tuple[list[np.ndarray], float]:
+    """Convex pieces of a part's slab beyond ``x = x_cut_mm`` as the jaw ``jaw`` sees it (no search).
+
+    One ray per node of a grid over ``yz_bounds`` (spacing :data:`PART_GRID_MM`, coarser so that
+    no side has more than :data:`PART_GRID_NODES` nodes) is cast along the jaw's closing direction
+    (:func:`gafd.fingertip.cast_part`); the solid between the first hit and the cut plane is a
+    height field over that plane (zero where the ray misses the slab) and is cut into pieces by
+    :func:`grid_heightfield_pieces` (each within ``tolerance_mm`` of it, except patches of two
+    grid steps or less, taken whole: the outline is kept to two grid steps). What the jaw sees
+    is kept; an undercut behind the first hit, which no finger moving along the closing axis
+    reaches, is filled. At most ``max_pieces``: the tolerance grows by a quarter per try (at most
+    7 tries, 4.8x in all) until they fit.
+
+    Args:
+        mesh_g: the part in the gripper frame, mm.
+        jaw: ``JAWS["left"]`` (-1: the slab ``x < x_cut_mm``, seen from -x) or ``JAWS["right"]``
+            (+1: ``x > x_cut_mm``, seen from +x).
+        x_cut_mm: the cut plane, gripper frame, mm.
+        yz_bounds: (2, 2) ``[[y_lo, z_lo], [y_hi, z_hi]]`` of the slab, mm.
+        tolerance_mm: the pieces' tolerance, mm.
+        max_pieces: cap on the number of pieces (``None``: none).
+
+    Returns:
+        (pieces, gripper frame, mm; the tolerance reached, mm).
+    """
+    from gafd.fingertip import cast_part
+
+    lo, hi = np.asarray(yz_bounds, dtype=float)
+    ext = np.maximum(hi - lo, 1e-6)
+    res = max(PART_GRID_MM, float(ext.max()) / (PART_GRID_NODES - 1))
+    n = np.maximum(np.ceil(ext / res).astype(int) + 1, 2)
+    inset = 1e-3 * res  # rays exactly on the outline may miss it
+    y = np.linspace(lo[0] + inset, hi[0] - inset, n[0])
+    z = np.linspace(lo[1] + inset, hi[1] - inset, n[1])
+    u_hit = cast_part(mesh_g, int(jaw), y, z).u_hit  # u = -jaw x
+    u_cut = -float(jaw) * float(x_cut_mm)
+    valid = np.isfinite(u_hit) & (u_hit < u_cut)
+    h = np.where(valid, -u_hit, -u_cut)  # the height h = -u rises toward the jaw, from h = -u_cut
+    if not valid.any():
+        return [], float(tolerance_mm)
+    tol = float(tolerance_mm)
+    for _ in range(8):
+        got = grid_heightfield_pieces(h, y, z, -u_cut, tol, cell_hull=True, min_patch_mm=2.0 * res)
+        got = [P for P in got if float(P[:, 0].max()) > -u_cut + 1e-6]  # not the empty columns
+        if max_pieces is None or len(got) <= max_pieces:
+            break
+        tol *= 1.25
+    s = float(jaw)  # gripper x = -jaw u = jaw h
+    return [np.column_stack([s * P[:, 0], P[:, 1], P[:, 2]]) for P in got], tol
 
 
 def _build_part(
@@ -429,12 +456,14 @@ def _build_part(
 ) -> ConvexPieces:
     t0 = time.perf_counter()
     whole = dataclasses.replace(fine, max_pieces=None if fine.max_pieces is None else 2 * fine.max_pieces)
-    if x_left_mm >= x_right_mm or is_convex(mesh, fine.convex_rtol, fine.tolerance_for(mesh)):
+    if is_convex(mesh, fine.convex_rtol, fine.tolerance_for(mesh)):
         return collision_geometry(mesh, whole, use_cache=use_cache, cache=cache)
     if fine.prism and prism_pieces(mesh) is not None:  # exact; collision_geometry memoises it
         return collision_geometry(mesh, whole, use_cache=use_cache, cache=cache)
     from gafd.body import manifold_to_trimesh, trimesh_to_manifold
 
+    if x_left_mm >= x_right_mm:  # the fingers' reach overlaps: each jaw sees its half
+        x_left_mm = x_right_mm = 0.5 * (x_left_mm + x_right_mm)
     mesh_g = mesh.copy()
     mesh_g.apply_transform(np.linalg.inv(T))  # gripper frame: the cuts are x planes
     m = trimesh_to_manifold(mesh_g)
@@ -442,16 +471,91 @@ def _build_part(
     right, middle = upper.split_by_plane((1.0, 0.0, 0.0), float(x_right_mm))
     pieces: list[np.ndarray] = []
     counts: dict[str, int] = {}
-    # the outer slabs rise away from the middle: the left one toward -x, the right one toward +x
-    for name, reg, sign, base in (("left", left, float(JAWS["left"]), x_left_mm), ("middle", middle, 0.0, 0.0),
-                                  ("right", right, float(JAWS["right"]), x_right_mm)):
+    for name, reg, jaw, cut in (("left", left, JAWS["left"], x_left_mm), ("middle", middle, 0, 0.0),
+                                ("right", right, JAWS["right"], x_right_mm)):
         if reg.is_empty():
             continue
         region = manifold_to_trimesh(reg)
-        if name == "middle":
-            got = collision_geometry(region, coarse, use_cache=use_cache, cache=cache).pieces
+        if name == "middle":  # no finger reaches it: its hull stays between the planes
+            got = convex_pieces_of_hull(region)
         else:
-            got, _, _ = _contact_region(cache, region, sign, base, fine, fine.tolerance_for, use_cache)
+            b = np.asarray(region.bounds)[:, 1:]
+            got, _ = jaw_view_pieces(mesh_g, jaw, cut, b, PART_TOLERANCE_MM, max_pieces=fine.max_pieces)
         counts[name] = len(got)
         pieces.extend(np.asarray(p, dtype=float) @ T[:3, :3].T + T[:3, 3] for p in got)
     return ConvexPieces(pieces, "split", _NAN, time.perf_counter() - t0, False, "", None, counts)
+
+
+#: the default tolerance of a fingertip's construction pieces, mm (see :func:`construction_pieces`):
+FINGERTIP_TOLERANCE_MM = 0.3
+
+
+#: patches of a fingertip no larger than this (mm, both sides) are one piece, the hull of their nodes
+MIN_PATCH_MM = 1.0
+
+
+def construction_pieces(
+    boxes: list[np.ndarray],
+    fingertip,
+    tolerance_mm: float = FINGERTIP_TOLERANCE_MM,
+    *,
+    max_pieces: int | None = 48,
+    cache: GeometryCache | None = None,
+) -> ConvexPieces:
+    """A designed finger's collision pieces from its construction, with no decomposition.
+
+    The body and plate are the boxes they were built from (:func:`gafd.body.body_boxes`; the
+    bolt holes, in the plate where no part reaches, are left solid); the fingertip is its height
+    field ``u in [u_base, surface(y, z)]`` cut into convex pieces by
+    :func:`grid_heightfield_pieces` (each within ``tolerance_mm`` of the solid, except patches of
+    at most :data:`MIN_PATCH_MM` on a side, taken whole: the cavity is kept). Memoised by
+    content in ``cache``'s memo.
+
+    Args:
+        boxes: (2, 3) ``[lo, hi]`` gripper-frame corners of the body's boxes, mm.
+        fingertip: the :class:`gafd.fingertip.Fingertip` the finger was built on (its ``jaw``,
+            ``y``, ``z``, ``surface``, ``u_base``).
+        tolerance_mm: how far a fingertip piece may lie above the surface, mm.
+        max_pieces: most fingertip pieces (the fine decomposition's cap,
+            :attr:`DecompositionSettings.max_pieces`); above it the tolerance is raised by the
+            excess (x1.25 to x2 per try, at most 7 tries), so the pick's cost stays bounded
+            (``None``: no cap).
+        cache: the memo to use (default :func:`default_geometry_cache`).
+
+    Returns:
+        :class:`ConvexPieces` (gripper frame at the design position, mm), ``method ==
+        "construction"``, ``regions`` = ``{"front": fingertip pieces, "back": body boxes}`` (the
+        names of :func:`finger_geometry`'s regions).
+    """
+    cache = cache or default_geometry_cache()
+    t0 = time.perf_counter()
+    surface = np.ascontiguousarray(fingertip.surface, dtype=np.float64)
+    y = np.ascontiguousarray(fingertip.y, dtype=np.float64)
+    z = np.ascontiguousarray(fingertip.z, dtype=np.float64)
+    B = np.ascontiguousarray(np.asarray(boxes, dtype=np.float64).reshape(-1, 2, 3))
+    h = hashlib.sha256()
+    for a in (surface, y, z, B, np.array([fingertip.u_base, fingertip.jaw, tolerance_mm,
+                                          -1 if max_pieces is None else max_pieces], dtype=np.float64)):
+        h.update(a.tobytes())
+        h.update(str(a.shape).encode())
+    key = "construction-" + h.hexdigest()
+    memo = cache.memo.get(key)
+    if memo is not None:
+        method, pieces, regions = memo
+        assert pieces is not None
+        return ConvexPieces(_copies(pieces), method, _NAN, time.perf_counter() - t0, True, key, None, dict(regions))
+    corner = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    body = [b[corner, [0, 1, 2]] for b in B]
+    tol = float(tolerance_mm)
+    for _ in range(8):  # at most max_pieces: the tolerance grows with the excess (bounded work)
+        tip = grid_heightfield_pieces(surface, y, z, float(fingertip.u_base), tol, cell_hull=True,
+                                     min_patch_mm=MIN_PATCH_MM)
+        if max_pieces is None or len(tip) <= max_pieces:
+            break
+        tol *= _tolerance_step(len(tip), max_pieces)
+    s = -float(fingertip.jaw)  # gripper x = -jaw * u
+    tip = [np.column_stack([s * P[:, 0], P[:, 1], P[:, 2]]) for P in tip]
+    pieces = body + tip
+    regions = {"front": len(tip), "back": len(body)}
+    cache.memo.put(key, ("construction", _copies(pieces), dict(regions)))
+    return ConvexPieces(pieces, "construction", _NAN, time.perf_counter() - t0, False, key, None, regions)

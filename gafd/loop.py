@@ -1,0 +1,348 @@
+"""The paper's design loop (GAFD 2.0, Fig. 2): select, build, check, remove, select again.
+
+Fig. 2 selects "the grasp sets with max epsilon", builds the fingertips, the merge and the finger
+bodies, runs the collision check and, on "Unwanted Collision? Yes", "Remove[s] the Grasp Sets
+from the List" and selects again. :func:`paper_loop` is that loop; :func:`paper_greedy` is its
+first pass alone (the one-shot rule, kept for ablations).
+
+How "the grasp sets" are read (one rule, here):
+
+* Each part has its own list: its ranked grasp sets, best epsilon first (from the configured
+  ``grasp_choice`` on, or the candidate ranks a caller hands over, e.g. the environment's top-K
+  distinct slots). The first design uses the head of every list (the paper's one-shot choice).
+* "Select the grasp sets with max epsilon" (the next epsilon rank): the combinations not yet
+  tried and holding no removed set are selected best first, a lazy best-first enumeration, by
+  the sum of their list positions (how many ranks down the lists they go), ties to the smaller
+  epsilon loss (the sum over the parts of 1 - epsilon / epsilon of the part's list head), then
+  to the lower positions of the first parts. A loss-only order was tried and rejected: a part
+  with many near-equal sets then takes every step (14 futile steps on a job the rank order
+  solves in 3).
+* "Remove the grasp sets from the list", after a design that is not feasible:
+  - a set that is at fault on its own is removed from its part's list for good
+    (:func:`own_offenders`): the part collides with the fingers; the part has no buildable
+    fingertips of its own (a failed merge, retried with each part alone); a finger body's reason
+    names it as blocking the body on its own (``'name'``); in a one-part design, any failure;
+  - a failure of the parts together (a body reason naming every part or none, e.g. the finger
+    length; closure lost to another part's fingertip; a merge that only fails with all parts)
+    removes only that combination: each of its sets may still work with other partners.
+  :func:`offending_parts` names the parts a failure concerns (reported as ``blamed``).
+* The subtraction order is re-chosen by the paper's rule (Ap, ties to the smaller As) for each new
+  combination, unless the caller fixes the orders.
+* The loop stops at the first feasible design, when no combination is left (``exhausted``: a
+  part without a set, or every combination tried or removed), or after ``max_attempts`` designs.
+  No combination is built twice. The design returned is the feasible one, else the first
+  attempt's (the paper's one-shot design), so the loop never reports less than the one-shot rule.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+from gafd.design_config import DEFAULT_MAX_ATTEMPTS, LOOP_POLICIES
+from gafd.errors import ConfigError, InfeasibleDesign
+from gafd.grasp_set import JAWS
+from gafd.multifunction import merge
+from gafd.pipeline import Design, Prepared, Progress, build_design, merge_params
+
+__all__ = ["DEFAULT_MAX_ATTEMPTS", "LOOP_POLICIES", "MAX_COMBINATIONS", "Attempt", "LoopResult", "offending_parts", "own_offenders", "paper_greedy",
+           "paper_loop", "run_loop"]
+
+
+
+#: Most combinations the loop's best-first enumeration visits (built or skipped as removed), a
+#: guard for long lists with many removals; the attempts are bounded by ``max_attempts``.
+MAX_COMBINATIONS = 100_000
+
+
+def _quiet(_: str) -> None:
+    pass
+
+
+@dataclass
+class Attempt:
+    """One design the loop built.
+
+    Attributes:
+        index: 0 for the first design (the paper's one-shot choice).
+        choices: part -> rank index into its ranked grasp sets.
+        order: ``{"left": [...], "right": [...]}``, main part first (empty when the merge failed).
+        feasible: the design is feasible.
+        reasons: why it is not (empty when feasible).
+        blamed: the parts the failure names (:func:`offending_parts`).
+        removed: parts whose grasp set was removed from their list after this attempt
+            (:func:`own_offenders`; empty: only this combination is removed).
+        seconds: wall time of the build, s.
+    """
+
+    index: int
+    choices: dict[str, int]
+    order: dict[str, list[str]]
+    feasible: bool
+    reasons: list[str]
+    blamed: list[str] = field(default_factory=list)
+    removed: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+
+    def to_dict(self) -> dict:
+        """JSON-ready (the ``attempts`` entries of ``report.json``)."""
+        return {
+            "index": self.index, "choices": dict(self.choices), "order": {k: list(v) for k, v in self.order.items()},
+            "feasible": self.feasible, "reasons": list(self.reasons), "blamed": list(self.blamed), "removed": list(self.removed),
+            "seconds": round(float(self.seconds), 4),
+        }
+
+
+@dataclass
+class LoopResult:
+    """What a loop found.
+
+    Attributes:
+        design: the feasible design, else the first attempt's design.
+        attempts: every design built, in order.
+        policy: ``"paper_loop"`` or ``"paper_greedy"``.
+        stopped: ``"feasible"``, ``"exhausted"`` (no grasp set left to try), ``"max_attempts"``
+            or ``"one_shot"`` (paper_greedy's single design was not feasible).
+        max_attempts: the bound in force.
+    """
+
+    design: Design
+    attempts: list[Attempt]
+    policy: str
+    stopped: str
+    max_attempts: int
+
+    @property
+    def feasible(self) -> bool:
+        return self.design.feasible
+
+    @property
+    def designs_evaluated(self) -> int:
+        """Designs built (the number of attempts)."""
+        return len(self.attempts)
+
+    @property
+    def final(self) -> Attempt:
+        """The attempt whose design is :attr:`design`."""
+        return next((a for a in self.attempts if a.feasible), self.attempts[0])
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary (``report.json``'s ``loop``, ``designs_evaluated``, ``attempts``)."""
+        return {
+            "policy": self.policy, "stopped": self.stopped, "max_attempts": self.max_attempts,
+            "designs_evaluated": self.designs_evaluated, "final_attempt": self.final.index,
+            "attempts": [a.to_dict() for a in self.attempts],
+        }
+
+
+def _named(text: str, names: Sequence[str]) -> list[str]:
+    """Part names a reason names: quoted (``'name'``, ``"name"``) or as its ``name:`` prefix."""
+    return [n for n in names if repr(n) in text or f'"{n}"' in text or text.startswith(f"{n}:")]
+
+
+def offending_parts(design: Design) -> list[str]:
+    """The parts whose current grasp set a design that is not feasible blames (task order).
+
+    Structural where the design says it (a collision, a part the merged fingertips do not hold, a
+    part without a grasp set); for a finger body, the parts its reason names; for a merge that
+    fails, each part whose own fingertips cannot be made alone. Every part when nothing names
+    one; empty for a feasible design.
+    """
+    if design.feasible:
+        return []
+    prepared = design.prepared
+    names = prepared.names
+    missing = [n for n in names if n not in design.parts]
+    if missing:
+        return missing
+    if design.merged is None:
+        return _merge_offenders(design) or list(names)
+    if design.finger_errors:
+        blamed = {n for e in design.finger_errors.values() for n in _named(e, names)}
+        return [n for n in names if n in blamed] or list(names)
+    out = []
+    for n in names:
+        pd, pr = design.parts[n], design.merged.parts[n]
+        lost = not all(math.isfinite(float(pr.after[jaw].advance_mm)) for jaw in JAWS) or pr.epsilon_final <= 0
+        if lost or (pd.clash is not None and not pd.clash.collision_free):
+            out.append(n)
+    return out or list(names)
+
+
+def own_offenders(design: Design) -> list[str]:
+    """The parts of a design that is not feasible whose own grasp set is at fault (task order):
+    those :func:`paper_loop` removes from their lists.
+
+    A part without a grasp set; a part whose own fingertips cannot be made (a failed merge); a
+    part that collides with the fingers; a part a finger body's reason names as blocking it on
+    its own. Not a failure of the parts together (a body reason naming every part or none, a
+    merge that only fails with all the parts, closure lost to another part's fingertip): that
+    removes only the combination. In a one-part design every failure is that part's.
+    """
+    if design.feasible:
+        return []
+    names = design.prepared.names
+    blamed = offending_parts(design)
+    if len(names) == 1:
+        return blamed
+    if any(n not in design.parts for n in names):
+        return blamed
+    if design.merged is None:
+        return _merge_offenders(design)
+    if design.finger_errors:
+        return [] if set(blamed) == set(names) else blamed
+    return [n for n in names if design.parts[n].clash is not None and not design.parts[n].clash.collision_free]
+
+
+def _merge_offenders(design: Design) -> list[str]:
+    """Parts whose own fingertips cannot be made (each part merged alone)."""
+    prepared = design.prepared
+    out = []
+    for n in prepared.names:
+        _, per = merge_params(prepared, [n])
+        try:
+            merge({n: prepared.parts[n].part.mesh}, {n: design.parts[n].grasp}, None, None, per[n], part_params=per)
+        except InfeasibleDesign:
+            out.append(n)
+    return out
+
+
+def _lists(prepared: Prepared, start: Mapping[str, int] | None, candidates: Mapping[str, Sequence[int]] | None) -> dict[str, list[int]]:
+    """Each part's list of rank indices to try, best first."""
+    start = dict(start or {})
+    out: dict[str, list[int]] = {}
+    for n in prepared.names:
+        n_ranked = len(prepared.parts[n].ranking.grasps)
+        if candidates is not None and n in candidates:
+            lst = list(dict.fromkeys(int(i) for i in candidates[n]))  # a rank named twice is tried once
+            bad = [i for i in lst if not 0 <= i < n_ranked]
+            if bad:
+                raise ConfigError(f"loop candidates for {n!r} name rank(s) {bad}, but it has {n_ranked} ranked grasp sets")
+        else:
+            s = int(start.get(n, 0))
+            if n_ranked and not 0 <= s < n_ranked:
+                raise ConfigError(f"grasp choice for {n!r} is {s}, but it has {n_ranked} ranked grasp sets (0..{n_ranked - 1})")
+            lst = list(range(s, n_ranked))
+        out[n] = lst
+    return out
+
+
+def paper_loop(
+    prepared: Prepared,
+    *,
+    start: Mapping[str, int] | None = None,
+    candidates: Mapping[str, Sequence[int]] | None = None,
+    order_left: Sequence[str] | None = None,
+    order_right: Sequence[str] | None = None,
+    max_attempts: int = DEFAULT_MAX_ATTEMPTS,
+    clash: bool = True,
+    progress: Progress = _quiet,
+) -> LoopResult:
+    """The paper's loop (Fig. 2) on a prepared job; see the module docstring for the rules.
+
+    Args:
+        prepared: output of :func:`gafd.pipeline.prepare`.
+        start: part -> first rank index to try (default 0, the best epsilon); its list runs from
+            there down the ranking.
+        candidates: part -> the rank indices to try, in order (instead of ``start``; e.g. the
+            environment's distinct slots). A part not named uses its whole ranking.
+        order_left, order_right: fixed subtraction orders (default: the paper's rule, re-chosen
+            for every combination).
+        max_attempts: most designs built (>= 1).
+        clash: run the clash check (without it a collision is never seen).
+        progress: called with each stage's name.
+
+    Returns:
+        A :class:`LoopResult` (the design, every attempt, why the loop stopped).
+
+    Raises:
+        ConfigError: ``max_attempts`` < 1, a start or candidate rank out of range, a bad order.
+    """
+    if not isinstance(max_attempts, int) or isinstance(max_attempts, bool) or max_attempts < 1:
+        raise ConfigError(f"loop max_attempts must be an integer >= 1, got {max_attempts!r}")
+    lists = _lists(prepared, start, candidates)
+    names = prepared.names
+    attempts: list[Attempt] = []
+    designs: list[Design] = []
+    if any(not lists[n] for n in names):  # a part without any grasp set: one design says why
+        design = build_design(prepared, {n: (lists[n][0] if lists[n] else 0) for n in names}, order_left, order_right,
+                              clash=clash, progress=progress)
+        attempts.append(Attempt(0, {n: (lists[n][0] if lists[n] else 0) for n in names}, dict(design.order), design.feasible,
+                                list(design.reasons), blamed=offending_parts(design)))
+        return LoopResult(design, attempts, "paper_loop", "feasible" if design.feasible else "exhausted", max_attempts)
+    # epsilon loss of each list position: 1 - epsilon / the list head's epsilon (0 for the head)
+    loss = {}
+    for n in names:
+        eps = [float(prepared.parts[n].ranking.grasps[i].epsilon) for i in lists[n]]
+        loss[n] = [1.0 - e / eps[0] if eps[0] > 0 else float(k) for k, e in enumerate(eps)]
+    banned: dict[str, set[int]] = {n: set() for n in names}  # list positions removed per part
+
+    def key(c: tuple[int, ...]) -> tuple[int, float, tuple[int, ...]]:
+        return (sum(c), sum(loss[n][i] for n, i in zip(names, c)), c)
+
+    head = tuple(0 for _ in names)
+    heap, seen = [key(head)], {head}
+    stopped, popped = "exhausted", 0
+    while heap and popped < MAX_COMBINATIONS:
+        if len(attempts) >= max_attempts:
+            stopped = "max_attempts"
+            break
+        combo = heapq.heappop(heap)[-1]
+        popped += 1
+        for k in range(len(names)):  # successors: one part one step down its list
+            nxt = combo[:k] + (combo[k] + 1,) + combo[k + 1:]
+            if nxt[k] < len(lists[names[k]]) and nxt not in seen:
+                seen.add(nxt)
+                heapq.heappush(heap, key(nxt))
+        if any(i in banned[n] for n, i in zip(names, combo)):
+            continue  # a removed grasp set: not selected again
+        choice = {n: lists[n][i] for n, i in zip(names, combo)}
+        t = time.perf_counter()
+        design = build_design(prepared, choice, order_left, order_right, clash=clash, progress=progress)
+        att = Attempt(len(attempts), choice, dict(design.order), design.feasible, list(design.reasons),
+                      seconds=time.perf_counter() - t)
+        attempts.append(att)
+        designs.append(design)
+        if design.feasible:
+            stopped = "feasible"
+            break
+        att.blamed = offending_parts(design)
+        att.removed = own_offenders(design)
+        for n in att.removed:
+            banned[n].add(combo[names.index(n)])
+        if any(len(banned[n]) == len(lists[n]) for n in names):
+            break  # a part has no grasp set left
+    final = next((d for d in designs if d.feasible), designs[0])
+    return LoopResult(final, attempts, "paper_loop", stopped, max_attempts)
+
+
+def paper_greedy(
+    prepared: Prepared,
+    *,
+    start: Mapping[str, int] | None = None,
+    candidates: Mapping[str, Sequence[int]] | None = None,
+    order_left: Sequence[str] | None = None,
+    order_right: Sequence[str] | None = None,
+    clash: bool = True,
+    progress: Progress = _quiet,
+) -> LoopResult:
+    """The paper's one-shot rule: the first pass of :func:`paper_loop` (one design, no retry)."""
+    res = paper_loop(prepared, start=start, candidates=candidates, order_left=order_left, order_right=order_right,
+                     max_attempts=1, clash=clash, progress=progress)
+    return LoopResult(res.design, res.attempts, "paper_greedy", "feasible" if res.feasible else "one_shot", 1)
+
+
+def run_loop(prepared: Prepared, policy: str = "paper_loop", *, max_attempts: int = DEFAULT_MAX_ATTEMPTS, **kw) -> LoopResult:
+    """:func:`paper_loop` or :func:`paper_greedy` by name (``loop.policy`` of a design config).
+
+    Raises:
+        ConfigError: an unknown policy name.
+    """
+    if policy == "paper_loop":
+        return paper_loop(prepared, max_attempts=max_attempts, **kw)
+    if policy == "paper_greedy":
+        return paper_greedy(prepared, **kw)
+    raise ConfigError(f"unknown design policy {policy!r}: use one of {', '.join(LOOP_POLICIES)}")
