@@ -6,7 +6,7 @@ import argparse
 
 from agents import require_rl
 from gafd.errors import ConfigError
-from gafd.parallel import add_ray_option
+from gafd.parallel import add_ray_option, check_parallel_args
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -41,7 +41,6 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from gafd.cli import check_range, check_seed
     from gafd.design_config import TOP_RANGE
     from gafd.io import check_output_dir
-    from gafd.parallel import check_parallel_args
 
     names = [s.strip() for s in args.policies.split(",") if s.strip()]
     if not names:
@@ -93,6 +92,7 @@ def _cmd_library(args: argparse.Namespace) -> int:
         print(json.dumps(out, indent=2))
         return 0
     check_range("--jobs", args.jobs, 1)
+    check_parallel_args(args.jobs, args.ray)
     from tqdm import tqdm
 
     from envs.library import build_library
@@ -106,7 +106,7 @@ def _cmd_library(args: argparse.Namespace) -> int:
         check_range("--pair-res-mm", features["pair_res_mm"], 0.1, 5.0)
         check_range("--distinct-mm", features["distinct_mm"], 0.0)
     with tqdm(total=lib.n_entries, desc=f"preparing {lib.name}", unit="part", disable=args.quiet) as bar:
-        res = build_library(lib, jobs=args.jobs, progress=lambda done, total: bar.update(done - bar.n), features=features)
+        res = build_library(lib, jobs=args.jobs, progress=lambda done, total: bar.update(done - bar.n), features=features, ray=args.ray)
     print(f"{lib.name}: {res['entries']} parts, {res['prepared']} prepared, {res['already']} already stored, "
           f"{len(res['failed'])} failed, {res['seconds']:.1f} s; store {res['store']['path']} "
           f"({res['store']['entries']} entries, {res['store']['bytes'] / 1e6:.1f} MB)")
@@ -152,6 +152,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     lb.add_argument("action", choices=["build", "info"], help="build: prepare every part not yet stored; info: sizes and the store")
     lb.add_argument("library", nargs="?", default="library:train", help="library:train|validation|test or a kind: library YAML file")
     lb.add_argument("--jobs", type=int, default=1, help="worker processes (build)")
+    add_ray_option(lb)
     lb.add_argument("--count", action="store_true", help="info: count the parts already prepared (draws every part)")
     lb.add_argument("--k", type=int, default=None, help="build: grasp slots per part of the env features stored too (default: v1's, 4)")
     lb.add_argument("--distinct-mm", type=float, default=6.0, help="build: the env's distinctness of grasp sets, mm (default 6.0)")

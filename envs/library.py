@@ -23,7 +23,6 @@ that store, so a reset on a prepared task reads its parts instead of running the
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
 import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -206,13 +205,16 @@ def _prepare_chunk(args: tuple[dict[str, Any], list[int], dict[str, Any] | None]
 
 
 def build_library(lib: LibraryTaskSet, *, jobs: int = 1, progress: Callable[[int, int], None] | None = None,
-                  entries: Iterable[int] | None = None, features: dict[str, Any] | None = None) -> dict[str, Any]:
+                  entries: Iterable[int] | None = None, features: dict[str, Any] | None = None,
+                  ray: str | None = None) -> dict[str, Any]:
     """Prepare every library part (or ``entries``) into the library's store.
 
     Args:
         lib: the library.
         jobs: worker processes (1: in this process).
         progress: called with (done, total) after each part.
+        ray: a Ray ADDRESS (``""``: a local Ray; see :mod:`gafd.parallel`): the parts are prepared
+            as Ray tasks instead (``jobs`` 1); the store must then be at the same path on every node.
         entries: library indices to prepare (default all).
         features: also store each part's environment features for an env with these arguments
             (``k``, ``distinct_mm``, ``pair_res_mm``; see :meth:`LibraryTaskSet.prepare_entry`).
@@ -237,13 +239,14 @@ def build_library(lib: LibraryTaskSet, *, jobs: int = 1, progress: Callable[[int
             if progress is not None:
                 progress(done, len(js))
 
-    if jobs <= 1:
+    if ray is None and jobs <= 1:
         for c in chunks:
             account(_prepare_chunk(c))
     else:
-        with mp.get_context("spawn").Pool(jobs) as pool:
-            for rows in pool.imap_unordered(_prepare_chunk, chunks):
-                account(rows)
+        from gafd.parallel import run_tasks
+
+        for _, rows in run_tasks(_prepare_chunk, [(c,) for c in chunks], jobs=jobs, ray=ray, mp_context="spawn"):
+            account(rows)
     return {
         "entries": len(js), "prepared": len(js) - already - len(failed), "already": already,
         "failed": {str(k): v for k, v in sorted(failed.items())}, "seconds": time.perf_counter() - t0,

@@ -115,7 +115,8 @@ def test_compare_on_ray_gives_the_same_results_as_two_jobs(local_ray, tmp_path):
     assert on_ray["tasks"] == two["tasks"]
     for n in pols:
         a, b = two["policies"][n], on_ray["policies"][n]
-        assert {k: v for k, v in a.items() if k != "seconds_per_task"} == {k: v for k, v in b.items() if k != "seconds_per_task"}
+        figures = [k for k in a if not k.startswith("seconds")]  # wall times differ, every figure does not
+        assert len(figures) >= 8 and {k: a[k] for k in figures} == {k: b[k] for k in figures}
     assert json.loads((tmp_path / "ray" / "results.json").read_text())["gap"] == json.loads((tmp_path / "two" / "results.json").read_text())["gap"]
 
 
@@ -138,3 +139,48 @@ def test_batch_on_ray_gives_the_same_results_as_two_jobs(local_ray, tmp_path, ca
         assert rep["parts"][0]["name"] == "ball"
     md = Path(tmp_path / "ray" / "batch.md").read_text()
     assert "| case_study_1 | True | 2 |" in md and "| one_ball | True | 1 |" in md
+
+
+def _tiny_library(folder: Path) -> Path:
+    folder.mkdir()
+    f = folder / "tiny.yaml"
+    f.write_text("kind: library\nname: tiny\nsplit: train\nn_parts: [2, 2]\nshapes_per_family: 1\nkinds: [ball, box]\n"
+                 f"part_materials: [abs]\nstore: {folder / 'store'}\ngrasp: {{n_points: 120, top: 4}}\n")
+    return f
+
+
+def _untimed(x):
+    """A stored JSON document without its wall times (``timing_s``)."""
+    if isinstance(x, dict):
+        return {k: _untimed(v) for k, v in x.items() if k != "timing_s"}
+    return [_untimed(v) for v in x] if isinstance(x, list) else x
+
+
+def _store_arrays(store: Path) -> dict[str, dict]:
+    """Every stored part's arrays (its JSON document ``__doc__`` decoded, without wall times)."""
+    import numpy as np
+
+    out = {}
+    for p in sorted(store.glob("*.npz")):
+        with np.load(p, allow_pickle=False) as z:
+            out[p.name] = {k: z[k] for k in z.files}
+        doc = out[p.name].pop("__doc__")
+        out[p.name]["doc"] = np.array(json.dumps(_untimed(json.loads(bytes(doc).decode())), sort_keys=True))
+    return out
+
+
+@needs_ray
+@pytest.mark.slow
+def test_library_build_on_ray_stores_the_same_parts_as_two_jobs(local_ray, tmp_path, capsys):
+    import numpy as np
+
+    a, b = _tiny_library(tmp_path / "a"), _tiny_library(tmp_path / "b")
+    assert main(["library", "build", str(a), "--jobs", "2", "--quiet", "--no-features"]) == 0
+    assert main(["library", "build", str(b), "--ray", "--quiet", "--no-features"]) == 0
+    assert "2 parts, 2 prepared, 0 already stored, 0 failed" in capsys.readouterr().out
+    sa, sb = _store_arrays(tmp_path / "a" / "store"), _store_arrays(tmp_path / "b" / "store")
+    assert len(sa) == 2 and sa.keys() == sb.keys()
+    for name in sa:
+        assert sa[name].keys() == sb[name].keys()
+        for k in sa[name]:
+            np.testing.assert_array_equal(sa[name][k], sb[name][k])
