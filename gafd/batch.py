@@ -8,7 +8,7 @@ JOBS.yaml is a YAML list; each item is one design job:
 Every job is checked before any work (a bad item is one ConfigError naming the item). Each job's
 design folder is ``DIR/<job name>`` (what ``gafd design`` writes); ``DIR/batch.json`` and
 ``DIR/batch.md`` summarise them: per job the folder, whether the design is feasible, its reasons,
-every part's epsilon, final epsilon and clash verdict, the seconds, or the error of a job that
+the designs the paper's loop built, every part's epsilon, final epsilon and clash verdict, the seconds, or the error of a job that
 failed (the other jobs go on). A job's result does not depend on where it ran, so ``--jobs`` and
 ``--ray`` write the same figures (the seconds aside).
 """
@@ -26,7 +26,7 @@ from gafd.errors import ConfigError, GafdError
 __all__ = ["BATCH_FIGURES", "batch_markdown", "load_jobs", "run_batch", "run_job"]
 
 #: the row keys that are the same for any backend (``time_s`` is not)
-BATCH_FIGURES = ("name", "folder", "feasible", "reasons", "parts", "error")
+BATCH_FIGURES = ("name", "folder", "feasible", "reasons", "designs_evaluated", "parts", "error")
 
 
 def load_jobs(path: str | Path) -> list[DesignConfig]:
@@ -84,7 +84,8 @@ def run_job(cfg: DesignConfig, out: str, step: bool = True, pictures: bool = Tru
     from gafd.report import design_markdown
 
     t0 = time.perf_counter()
-    row: dict[str, Any] = {"name": cfg.name, "folder": Path(out).name, "feasible": False, "reasons": [], "parts": [], "error": None}
+    row: dict[str, Any] = {"name": cfg.name, "folder": Path(out).name, "feasible": False, "reasons": [], "designs_evaluated": None,
+                           "parts": [], "error": None}
     try:
         design = run_design(cfg)
         report = design.report()
@@ -94,7 +95,7 @@ def run_job(cfg: DesignConfig, out: str, step: bool = True, pictures: bool = Tru
     except GafdError as e:
         row.update(folder=None, error=" ".join(str(e).split()))
     else:
-        row.update(feasible=bool(design.feasible), reasons=list(design.reasons),
+        row.update(feasible=bool(design.feasible), reasons=list(design.reasons), designs_evaluated=report.get("designs_evaluated"),
                    parts=[{"name": p["name"], "epsilon": p.get("grasp", {}).get("epsilon"), "epsilon_final": p.get("epsilon_final"),
                            "collision_free": p.get("collision_free")} for p in report["parts"]])
     row["time_s"] = round(time.perf_counter() - t0, 3)

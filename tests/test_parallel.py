@@ -132,7 +132,7 @@ def test_batch_on_ray_gives_the_same_results_as_two_jobs(local_ray, tmp_path, ca
     assert main(["batch", *common, "--out", str(tmp_path / "ray"), "--ray"]) == 0
     rows = {d: json.loads((tmp_path / d / "batch.json").read_text())["jobs"] for d in ("two", "ray")}
     assert [r["name"] for r in rows["ray"]] == ["case_study_1", "one_ball"]
-    assert all(r["feasible"] and r["parts"] and r["parts"][0]["epsilon_final"] > 0 for r in rows["ray"])
+    assert all(r["feasible"] and r["parts"] and r["parts"][0]["epsilon_final"] > 0 and r["designs_evaluated"] >= 1 for r in rows["ray"])
     assert [{k: r[k] for k in BATCH_FIGURES} for r in rows["ray"]] == [{k: r[k] for k in BATCH_FIGURES} for r in rows["two"]]
     for d in ("two", "ray"):
         rep = json.loads((tmp_path / d / "one_ball" / "report.json").read_text())
