@@ -2,9 +2,11 @@
 
 Both run the shipped training config's workers (``configs/train/ppo.yaml``: its env settings, its
 pool sharded per worker), step them in lock step as PPO's rollout does (one action per env, then
-wait for all), with seeded random actions among the valid ones, for ``--seconds`` each, and print
-steps/s and episodes/s. Run: ``python bench/bench_ray_envs.py [--envs 2] [--seconds 45]`` (the ray
-extra installed).
+wait for all), with seeded random actions among the valid ones, untimed for ``--warmup`` seconds
+(the caches of the first episodes), then for ``--seconds``, and print steps/s and episodes/s, in
+the ``--order`` given (alternate them: the disk caches the first run fills serve the later ones).
+Run: ``python bench/bench_ray_envs.py [--envs 2] [--seconds 45] [--order subproc,ray,ray,subproc]``
+(the ray extra installed).
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ def _actions(rng: np.random.Generator, masks: list[np.ndarray]) -> np.ndarray:
     return np.array([int(rng.choice(np.flatnonzero(m))) for m in masks])
 
 
-def bench_subproc(cfg, seconds: float, seed: int) -> dict:
+def bench_subproc(cfg, seconds: float, seed: int, warmup: float = 0.0) -> dict:
     """Steps/s of ``make_vec_env``'s SubprocVecEnv (the training workers)."""
     from agents.train import make_vec_env
 
@@ -31,19 +33,20 @@ def bench_subproc(cfg, seconds: float, seed: int) -> dict:
     masks = [np.asarray(m) for m in vec.env_method("action_masks")]
     start = time.perf_counter() - t0
     rng = np.random.default_rng(seed)
-    steps = episodes = 0
-    t0 = time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        _, _, dones, infos = vec.step(_actions(rng, masks))
-        steps += len(dones)
-        episodes += int(dones.sum())
-        masks = [np.asarray((vec.reset_infos[i] if d else infos[i])["action_mask"]) for i, d in enumerate(dones)]
+    for phase in ("warmup", "timed"):
+        steps = episodes = 0
+        t0 = time.perf_counter()
+        while time.perf_counter() - t0 < (warmup if phase == "warmup" else seconds):
+            _, _, dones, infos = vec.step(_actions(rng, masks))
+            steps += len(dones)
+            episodes += int(dones.sum())
+            masks = [np.asarray((vec.reset_infos[i] if d else infos[i])["action_mask"]) for i, d in enumerate(dones)]
     dt = time.perf_counter() - t0
     vec.close()
     return {"backend": "SubprocVecEnv", "start_s": start, "steps": steps, "episodes": episodes, "steps_per_s": steps / dt, "episodes_per_s": episodes / dt}
 
 
-def bench_ray(cfg, seconds: float, seed: int) -> dict:
+def bench_ray(cfg, seconds: float, seed: int, warmup: float = 0.0) -> dict:
     """Steps/s of one Ray actor per env (each the same env as the SubprocVecEnv worker)."""
     import ray
 
@@ -74,13 +77,14 @@ def bench_ray(cfg, seconds: float, seed: int) -> dict:
     masks = [np.asarray(m) for m in ray.get([a.mask0.remote() for a in actors])]
     start = time.perf_counter() - t0
     rng = np.random.default_rng(seed)
-    steps = episodes = 0
-    t0 = time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        out = ray.get([a.step.remote(x) for a, x in zip(actors, _actions(rng, masks))])
-        steps += len(out)
-        episodes += sum(d for d, _ in out)
-        masks = [np.asarray(m) for _, m in out]
+    for phase in ("warmup", "timed"):
+        steps = episodes = 0
+        t0 = time.perf_counter()
+        while time.perf_counter() - t0 < (warmup if phase == "warmup" else seconds):
+            out = ray.get([a.step.remote(x) for a, x in zip(actors, _actions(rng, masks))])
+            steps += len(out)
+            episodes += sum(d for d, _ in out)
+            masks = [np.asarray(m) for _, m in out]
     dt = time.perf_counter() - t0
     ray.shutdown()
     return {"backend": "ray actors", "start_s": start, "steps": steps, "episodes": episodes, "steps_per_s": steps / dt, "episodes_per_s": episodes / dt}
@@ -90,15 +94,21 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--envs", type=int, default=2, help="env workers (default 2: the cores of the project machine)")
     ap.add_argument("--seconds", type=float, default=45.0, help="stepping time per backend")
+    ap.add_argument("--warmup", type=float, default=15.0, help="untimed stepping first, seconds")
+    ap.add_argument("--order", default="subproc,ray,ray,subproc", help="the runs, in order (subproc, ray)")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     from agents.train import load_train_config
 
     cfg, _ = load_train_config()
     cfg = cfg.model_copy(update={"n_envs": args.envs})
-    rows = [bench_subproc(cfg, args.seconds, args.seed), bench_ray(cfg, args.seconds, args.seed)]
-    rows.append({"ray_over_subproc_steps_per_s": rows[1]["steps_per_s"] / rows[0]["steps_per_s"]})
-    print(json.dumps(rows, indent=2))
+    rows = []
+    for b in args.order.split(","):
+        rows.append((bench_ray if b.strip() == "ray" else bench_subproc)(cfg, args.seconds, args.seed, args.warmup))
+        print(json.dumps(rows[-1]), flush=True)
+    rate = {b: float(np.mean([r["steps_per_s"] for r in rows if r["backend"] == b])) for b in ("SubprocVecEnv", "ray actors") if any(r["backend"] == b for r in rows)}
+    if len(rate) == 2:
+        print(json.dumps({"mean_steps_per_s": rate, "ray_over_subproc": rate["ray actors"] / rate["SubprocVecEnv"]}))
 
 
 if __name__ == "__main__":

@@ -137,6 +137,9 @@ def test_batch_on_ray_gives_the_same_results_as_two_jobs(local_ray, tmp_path, ca
     for d in ("two", "ray"):
         rep = json.loads((tmp_path / d / "one_ball" / "report.json").read_text())
         assert rep["parts"][0]["name"] == "ball"
+    capsys.readouterr()
+    assert main(["batch", *common, "--out", str(tmp_path / "ray"), "--ray"]) == 2  # nothing overwritten without --force
+    assert "pass --force" in _err_line(capsys)
     md = Path(tmp_path / "ray" / "batch.md").read_text()
     assert "| case_study_1 | True | 2 |" in md and "| one_ball | True | 1 |" in md
 
