@@ -22,7 +22,7 @@ def _actions(rng: np.random.Generator, masks: list[np.ndarray]) -> np.ndarray:
     return np.array([int(rng.choice(np.flatnonzero(m))) for m in masks])
 
 
-def bench_subproc(cfg, seconds: float, seed: int, warmup: float = 0.0) -> dict:
+def bench_subproc(cfg, seconds: float, seed: int, warmup: float = 0.0, rounds: int = 0) -> dict:
     """Steps/s of ``make_vec_env``'s SubprocVecEnv (the training workers)."""
     from agents.train import make_vec_env
 
@@ -35,18 +35,20 @@ def bench_subproc(cfg, seconds: float, seed: int, warmup: float = 0.0) -> dict:
     rng = np.random.default_rng(seed)
     for phase in ("warmup", "timed"):
         steps = episodes = 0
+        reward = 0.0
         t0 = time.perf_counter()
-        while time.perf_counter() - t0 < (warmup if phase == "warmup" else seconds):
-            _, _, dones, infos = vec.step(_actions(rng, masks))
+        while (steps < rounds * cfg.n_envs) if rounds and phase == "timed" else time.perf_counter() - t0 < (warmup if phase == "warmup" else seconds):
+            _, rs, dones, infos = vec.step(_actions(rng, masks))
+            reward += float(np.sum(rs))
             steps += len(dones)
             episodes += int(dones.sum())
             masks = [np.asarray((vec.reset_infos[i] if d else infos[i])["action_mask"]) for i, d in enumerate(dones)]
     dt = time.perf_counter() - t0
     vec.close()
-    return {"backend": "SubprocVecEnv", "start_s": start, "steps": steps, "episodes": episodes, "steps_per_s": steps / dt, "episodes_per_s": episodes / dt}
+    return {"backend": "SubprocVecEnv", "start_s": start, "steps": steps, "episodes": episodes, "reward_sum": reward, "seconds": dt, "steps_per_s": steps / dt, "episodes_per_s": episodes / dt}
 
 
-def bench_ray(cfg, seconds: float, seed: int, warmup: float = 0.0) -> dict:
+def bench_ray(cfg, seconds: float, seed: int, warmup: float = 0.0, rounds: int = 0) -> dict:
     """Steps/s of one Ray actor per env (each the same env as the SubprocVecEnv worker)."""
     import ray
 
@@ -67,7 +69,7 @@ def bench_ray(cfg, seconds: float, seed: int, warmup: float = 0.0) -> dict:
             done = term or trunc
             if done:
                 _, info = self.env.reset()
-            return done, info["action_mask"]
+            return done, float(r), info["action_mask"]
 
     t0 = time.perf_counter()
     ray.init(address="local", num_cpus=max(cfg.n_envs, 2), include_dashboard=False, log_to_driver=False, logging_level="WARNING")
@@ -79,15 +81,17 @@ def bench_ray(cfg, seconds: float, seed: int, warmup: float = 0.0) -> dict:
     rng = np.random.default_rng(seed)
     for phase in ("warmup", "timed"):
         steps = episodes = 0
+        reward = 0.0
         t0 = time.perf_counter()
-        while time.perf_counter() - t0 < (warmup if phase == "warmup" else seconds):
+        while (steps < rounds * cfg.n_envs) if rounds and phase == "timed" else time.perf_counter() - t0 < (warmup if phase == "warmup" else seconds):
             out = ray.get([a.step.remote(x) for a, x in zip(actors, _actions(rng, masks))])
             steps += len(out)
-            episodes += sum(d for d, _ in out)
-            masks = [np.asarray(m) for _, m in out]
+            episodes += sum(d for d, _, _ in out)
+            reward += float(sum(r for _, r, _ in out))
+            masks = [np.asarray(m) for _, _, m in out]
     dt = time.perf_counter() - t0
     ray.shutdown()
-    return {"backend": "ray actors", "start_s": start, "steps": steps, "episodes": episodes, "steps_per_s": steps / dt, "episodes_per_s": episodes / dt}
+    return {"backend": "ray actors", "start_s": start, "steps": steps, "episodes": episodes, "reward_sum": reward, "seconds": dt, "steps_per_s": steps / dt, "episodes_per_s": episodes / dt}
 
 
 def main() -> None:
@@ -96,6 +100,8 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=45.0, help="stepping time per backend")
     ap.add_argument("--warmup", type=float, default=15.0, help="untimed stepping first, seconds")
     ap.add_argument("--order", default="subproc,ray,ray,subproc", help="the runs, in order (subproc, ray)")
+    ap.add_argument("--rounds", type=int, default=0,
+                    help="time this many lock-step rounds (after no warm-up: use --warmup 0) instead of --seconds: both backends then run the same episodes")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     from agents.train import load_train_config
@@ -104,7 +110,7 @@ def main() -> None:
     cfg = cfg.model_copy(update={"n_envs": args.envs})
     rows = []
     for b in args.order.split(","):
-        rows.append((bench_ray if b.strip() == "ray" else bench_subproc)(cfg, args.seconds, args.seed, args.warmup))
+        rows.append((bench_ray if b.strip() == "ray" else bench_subproc)(cfg, args.seconds, args.seed, args.warmup, args.rounds))
         print(json.dumps(rows[-1]), flush=True)
     rate = {b: float(np.mean([r["steps_per_s"] for r in rows if r["backend"] == b])) for b in ("SubprocVecEnv", "ray actors") if any(r["backend"] == b for r in rows)}
     if len(rate) == 2:
