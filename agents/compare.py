@@ -305,7 +305,7 @@ def _env_settings(pols: dict, k: int | None, max_parts: int | None, simulate: bo
     ppo_name = next((n for n in ("ppo", "ppo_search") if n in pols), None)
     if ppo_name is not None:
         meta = pols[ppo_name].meta
-        env_kw.update({kk: v for kk, v in meta.get("env", {}).items() if kk in ("k", "max_parts", "distinct_mm", "simulate", "clash", "reward")})
+        env_kw.update({kk: v for kk, v in meta.get("env", {}).items() if kk in ("k", "max_parts", "distinct_mm", "simulate", "clash", "reward", "pair_res_mm")})
         cp = Path(pols[ppo_name].path)
         lc = cp.parent / "learning_curve.csv"
     if simulate is not None:
@@ -638,7 +638,8 @@ def _markdown(res: dict, names: list[str]) -> str:
         lines += ["", "## Baseline to oracle gap", ""]
         if "n_exact_tasks" in g:
             lines.append(f"- tasks searched exhaustively by the oracle: {g['n_exact_tasks']} of {res['episodes']} "
-                         f"(others have more than {res['max_designs']} designs: the oracle plays the baseline there)")
+                         f"(the others are too large for it, more than 3 parts and more than {res['max_designs']} designs: "
+                         f"the oracle plays the baseline there)")
         if "oracle_minus_baseline" in g:
             lines.append(f"- on those: baseline {g['baseline']:.3f}, oracle {g['oracle']:.3f} (gap {g['oracle_minus_baseline']:.3f}; "
                          f"baseline below the oracle on {g['tasks_baseline_below_oracle']} tasks)")

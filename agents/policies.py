@@ -23,6 +23,10 @@ policy built to decide (1 for a policy that just acts; the oracle's enumeration 
   the environment's own reward on a second environment, and plays the best. It evaluates at most
   ``n_samples`` designs per task, a small fraction of the oracle's enumeration; ``random_search``
   is the control that shows what the learned proposal distribution adds over blind sampling.
+
+:func:`make_policy` also builds the references of :mod:`agents.search`: ``oracle`` (the exact
+oracle up to 3 parts; ``oracle_enum`` is :class:`OraclePolicy`), ``beam_search`` and
+``best_known``.
 """
 
 from __future__ import annotations
@@ -196,13 +200,14 @@ class DesignScorer:
         from envs.multifunction_finger import MultiFunctionFingerEnv
 
         sim = u.simulate if simulate is None else bool(simulate)
-        sig = (u.max_parts, u.k, u.distinct_mm, u.clash, u.weights)
+        pair_res = getattr(u, "pair_res_mm", None)  # v1's lattice pair features: the observation a v1 policy reads
+        sig = (u.max_parts, u.k, u.distinct_mm, u.clash, u.weights, pair_res)
         if self._sig != sig:
             self._envs, self._sig = {}, sig
         if sim not in self._envs:
             self._envs[sim] = MultiFunctionFingerEnv(
                 u.task_set, max_parts=u.max_parts, k=u.k, distinct_mm=u.distinct_mm,
-                simulate=sim, clash=u.clash, reward=u.weights,
+                simulate=sim, clash=u.clash, reward=u.weights, pair_res_mm=pair_res,
             )
         return self._envs[sim]
 
@@ -497,24 +502,35 @@ class SearchPolicy(Policy):
 
 
 #: every policy name make_policy knows
-POLICY_NAMES = ("baseline", "paper_greedy", "ppo", "ppo_search", "random", "random_search", "oracle")
+POLICY_NAMES = ("baseline", "paper_greedy", "ppo", "ppo_search", "random", "random_search", "oracle", "oracle_enum", "beam_search", "best_known")
 
 
 def make_policy(name: str, *, seed: int = 0, checkpoint: str | Path | None = None, max_designs: int = 256,
                 n_samples: int = 8, trust_pickle: bool = False) -> Policy:
     """A policy by name: baseline (the paper's loop), paper_greedy (its one-shot rules), ppo,
-    ppo_search, random, random_search, oracle.
+    ppo_search, random, random_search, oracle (exact up to 3 parts), oracle_enum (enumerating),
+    beam_search, best_known.
 
-    ``trust_pickle``: let ``ppo`` / ``ppo_search`` read a stable-baselines3 zip checkpoint (it is
-    unpickled, which runs any code it carries; see :mod:`agents.checkpoint`)."""
+    ``oracle`` is the exact oracle of :mod:`agents.search` (every task of up to 3 parts, and larger
+    ones with at most ``max_designs`` designs); ``oracle_enum`` the enumerating
+    :class:`OraclePolicy` (tasks of at most ``max_designs`` designs); ``beam_search`` a beam of
+    width ``n_samples``; ``best_known`` the exact oracle up to 3 parts, a wide beam and local
+    search above. ``trust_pickle``: let ``ppo`` / ``ppo_search`` read a stable-baselines3 zip
+    checkpoint (it is unpickled, which runs any code it carries; see :mod:`agents.checkpoint`)."""
     if name == "baseline":
         return BaselinePolicy()
     if name == "paper_greedy":
         return PaperGreedyPolicy()
     if name == "random":
         return RandomPolicy(seed)
-    if name == "oracle":
+    if name == "oracle_enum":
         return OraclePolicy(max_designs=max_designs)
+    if name in ("oracle", "beam_search", "best_known"):
+        from agents import search
+
+        if name == "oracle":
+            return search.ExactOraclePolicy(max_designs=max_designs)
+        return search.BeamSearchPolicy(n_samples) if name == "beam_search" else search.BestKnownPolicy()
     if name in ("ppo", "ppo_search"):
         from agents import DEFAULT_CHECKPOINT
 
