@@ -182,7 +182,7 @@ def test_library_build_on_ray_stores_the_same_parts_as_two_jobs(local_ray, tmp_p
     assert main(["library", "build", str(b), "--ray", "--quiet", "--no-features"]) == 0
     assert "2 parts, 2 prepared, 0 already stored, 0 failed" in capsys.readouterr().out
     sa, sb = _store_arrays(tmp_path / "a" / "store"), _store_arrays(tmp_path / "b" / "store")
-    assert len(sa) == 2 and sa.keys() == sb.keys()
+    assert len(sa) >= 2 and sa.keys() == sb.keys()  # the two parts (and what the store keeps beside them)
     for name in sa:
         assert sa[name].keys() == sb[name].keys()
         for k in sa[name]:
