@@ -6,6 +6,7 @@ import argparse
 
 from agents import require_rl
 from gafd.errors import ConfigError
+from gafd.parallel import add_ray_option, check_parallel_args
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -51,6 +52,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     check_range("--max-designs", args.max_designs, 1)
     check_range("--save-designs", args.save_designs, 0)
     check_range("--jobs", args.jobs, 1)
+    check_parallel_args(args.jobs, args.ray)
     if args.k is not None:  # a part has at most TOP_RANGE[1] ranked grasp sets to fill the slots with
         check_range("--k", args.k, *TOP_RANGE)
     check_seed("--seed", args.seed)
@@ -59,7 +61,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         names, args.tasks, episodes=args.episodes, seed=args.seed, out=args.out, checkpoint=args.checkpoint,
         max_designs=args.max_designs, k=args.k, max_parts=args.max_parts, save_designs=args.save_designs,
         progress=not args.quiet, n_samples=args.samples, simulate=args.simulate, jobs=args.jobs,
-        trust_pickle=args.trust_pickle,
+        trust_pickle=args.trust_pickle, ray=args.ray,
     )
     print(res["markdown"])
     print(f"wrote {args.out}/results.json, results.md and plots")
@@ -90,6 +92,7 @@ def _cmd_library(args: argparse.Namespace) -> int:
         print(json.dumps(out, indent=2))
         return 0
     check_range("--jobs", args.jobs, 1)
+    check_parallel_args(args.jobs, args.ray)
     from tqdm import tqdm
 
     from envs.library import build_library
@@ -103,7 +106,7 @@ def _cmd_library(args: argparse.Namespace) -> int:
         check_range("--pair-res-mm", features["pair_res_mm"], 0.1, 5.0)
         check_range("--distinct-mm", features["distinct_mm"], 0.0)
     with tqdm(total=lib.n_entries, desc=f"preparing {lib.name}", unit="part", disable=args.quiet) as bar:
-        res = build_library(lib, jobs=args.jobs, progress=lambda done, total: bar.update(done - bar.n), features=features)
+        res = build_library(lib, jobs=args.jobs, progress=lambda done, total: bar.update(done - bar.n), features=features, ray=args.ray)
     print(f"{lib.name}: {res['entries']} parts, {res['prepared']} prepared, {res['already']} already stored, "
           f"{len(res['failed'])} failed, {res['seconds']:.1f} s; store {res['store']['path']} "
           f"({res['store']['entries']} entries, {res['store']['bytes'] / 1e6:.1f} MB)")
@@ -142,6 +145,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--simulate", default=None, action=argparse.BooleanOptionalAction,
                    help="MuJoCo pick in the reward (default: the checkpoint's setting)")
     c.add_argument("--jobs", type=int, default=1, help="worker processes (tasks in parallel; same results for any number)")
+    add_ray_option(c)
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(func=_cmd_compare)
 
@@ -149,6 +153,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     lb.add_argument("action", choices=["build", "info"], help="build: prepare every part not yet stored; info: sizes and the store")
     lb.add_argument("library", nargs="?", default="library:train", help="library:train|validation|test or a kind: library YAML file")
     lb.add_argument("--jobs", type=int, default=1, help="worker processes (build)")
+    add_ray_option(lb)
     lb.add_argument("--count", action="store_true", help="info: count the parts already prepared (draws every part)")
     lb.add_argument("--k", type=int, default=None, help="build: grasp slots per part of the env features stored too (default: v1's, 4)")
     lb.add_argument("--distinct-mm", type=float, default=6.0, help="build: the env's distinctness of grasp sets, mm (default 6.0)")
