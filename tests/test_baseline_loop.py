@@ -30,7 +30,7 @@ def _play(env, policy):
 
 @pytest.fixture(scope="module")
 def env():
-    e = MultiFunctionFingerEnv([DesignConfig.model_validate(BODY_JOB)], k=4, max_parts=3)
+    e = MultiFunctionFingerEnv([DesignConfig.model_validate(BODY_JOB)], k=8, max_parts=3)
     yield e
     e.close()
 

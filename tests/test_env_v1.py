@@ -100,5 +100,9 @@ def test_relative_reward_is_the_gain_over_the_paper(tmp_path):
 
 @pytest.mark.slow
 def test_v1_passes_check_env_with_default_arguments(tmp_path, monkeypatch):
+    import warnings
+
     monkeypatch.setenv("GAFD_CACHE", str(tmp_path))
-    check_env(gym.make(envs.ENV_ID_V1).unwrapped)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the latest version: no deprecation, no checker warning
+        check_env(gym.make(envs.ENV_ID_V1).unwrapped)

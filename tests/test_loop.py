@@ -10,26 +10,28 @@ from gafd.cli import main
 from gafd.design_config import DesignConfig
 from gafd.errors import ConfigError
 from gafd.io import json_safe
-from gafd.loop import offending_parts, paper_greedy, paper_loop
+from gafd.loop import offending_parts, own_offenders, paper_greedy, paper_loop
 from gafd.pipeline import baseline_choices, build_design, prepare, run_design
 from gafd.report import design_markdown
 
-# Two jobs from configs/tasks/procedural_train.yaml (tasks 36 and 4), written out so that they do
-# not move when the task generator changes. On both the paper's first choice is not feasible.
-BODY_JOB = {  # the left finger has no body within max_finger_length_mm for the best-epsilon sets
+# Two jobs from configs/tasks/procedural_train.yaml (tasks 34 and 4; external grasps, as the
+# procedural sets), written out so that they do not move when the task generator changes. On both
+# the paper's first choice is not feasible (found by a scan with the widened body search of issue 13).
+BODY_JOB = {  # both fingers 0.4-0.9 mm longer than the YuMi allows for the best-epsilon sets; the tall cylinder sets the length
     "name": "loop_body", "finger_material": "tpu_95a", "grasp": {"top": 24},
     "parts": [
-        {"name": "shaft", "shape": {"kind": "stepped_shaft", "params": {"diameters": [18.0, 23.0, 18.0, 29.0], "lengths": [14.0, 24.0, 15.0, 35.0]}}},
-        {"name": "bracket", "shape": {"kind": "l_bracket", "params": {"width": 62.0, "length": 27.0, "height": 58.0, "thickness": 2.5}},
-         "material": "steel", "pose": 2},
+        {"name": "ball", "shape": {"kind": "ball", "params": {"diameter": 34.0}}, "material": "pla", "pose": 2, "grasp_type": "external"},
+        {"name": "tall", "shape": {"kind": "cylinder", "params": {"diameter": 24.0, "height": 80.0}}, "material": "steel", "pose": 1,
+         "grasp_type": "external"},
     ],
 }
 CLASH_JOB = {  # the open left finger sweeps through the stepped shaft on its best-epsilon set
     "name": "loop_clash", "finger_material": "tpu_95a", "grasp": {"top": 24},
     "parts": [
-        {"name": "cyl", "shape": {"kind": "cylinder", "params": {"diameter": 37.0, "height": 48.0}}, "material": "steel", "pose": 1},
+        {"name": "cyl", "shape": {"kind": "cylinder", "params": {"diameter": 37.0, "height": 48.0}}, "material": "steel", "pose": 1,
+         "grasp_type": "external"},
         {"name": "shaft", "shape": {"kind": "stepped_shaft", "params": {"diameters": [32.0, 17.0, 21.0], "lengths": [36.0, 33.0, 7.0]}},
-         "material": "abs", "pose": 2},
+         "material": "abs", "pose": 2, "grasp_type": "external"},
     ],
 }
 
@@ -115,12 +117,18 @@ def test_exhausted_lists_give_infeasible_with_every_attempts_reason(clash_job) -
     assert "| 1 | cyl #1, shaft #1 |" in md and "| 2 | cyl #1, shaft #2 |" in md and "removed the grasp set of shaft" in md
 
 
-def test_a_failure_of_the_parts_together_removes_only_the_combination(body_job) -> None:
-    # the finger length fails for both parts together: no set is removed, each may work with another partner
+def test_a_body_reason_naming_one_part_removes_its_set_and_one_naming_all_removes_none(body_job) -> None:
+    # the finger length names the part that sets it: that part's set leaves its list
     res = paper_loop(body_job)
     first = res.attempts[0]
-    assert set(first.blamed) == set(body_job.names) and first.removed == []
-    assert res.feasible and len({a.choices["shaft"] for a in res.attempts}) >= 2 and len({a.choices["bracket"] for a in res.attempts}) >= 2
+    assert first.blamed == ["tall"] and first.removed == ["tall"]
+    assert res.feasible and all(a.choices["tall"] != 0 for a in res.attempts[1:])
+    # a body reason naming every part is a failure of the parts together: nothing is removed
+    d = build_design(body_job)
+    d.finger_errors = {"left": "finger length: ... part(s) ['ball', 'tall'] set the length"}
+    assert offending_parts(d) == ["ball", "tall"] and own_offenders(d) == []
+    d.finger_errors = {"left": "finger length: no part named"}
+    assert offending_parts(d) == ["ball", "tall"] and own_offenders(d) == []
 
 
 def test_a_part_without_any_grasp_set_stops_at_once() -> None:
@@ -166,7 +174,7 @@ def test_cli_design_reports_the_attempts(tmp_path, capsys) -> None:
     assert rep["feasible"] is True and rep["designs_evaluated"] == len(rep["attempts"]) >= 2
     assert rep["attempts"][0]["feasible"] is False and rep["attempts"][0]["reasons"]
     assert f"the paper's loop built {rep['designs_evaluated']} designs (feasible)" in stdout
-    assert "| 1 | shaft #1, bracket #1 |" in (out / "report.md").read_text()
+    assert "| 1 | ball #1, tall #1 |" in (out / "report.md").read_text()
     # gafd validate's reader takes the report with its attempts
     from gafd.validate import read_report
 
