@@ -2,7 +2,7 @@
 
 See :class:`MultiFunctionFingerEnv` (its docstring is the manual; the long notes are
 ``docs/env.md``). The candidate, part and action features come from :mod:`gafd.candidates`, the
-observation and infos from :mod:`envs.observation`, the task from :mod:`envs.loading`, the final
+observation and infos from :mod:`envs.observation`, the episode's read-only properties from :mod:`envs.views`, the task from :mod:`envs.loading`, the final
 step's design and figures from :mod:`envs.outcome`, the caches are an :class:`envs.cache.EnvCache`,
 the pictures :mod:`envs.render`.
 """
@@ -19,10 +19,10 @@ import numpy as np
 from gymnasium import spaces
 
 from gafd.candidates import (
-    ACTION_FEATURES, CANDIDATE_FEATURES, EPS_SCALE, EPS_SCALE_FINGERTIP, PART_FEATURES, TaskFeatures, paper_next,
+    ACTION_FEATURES, CANDIDATE_FEATURES, EPS_SCALE, EPS_SCALE_FINGERTIP, PART_FEATURES, paper_next,
 )
 from gafd.design_config import DesignConfig
-from gafd.pipeline import Design, Prepared, Preparer, build_design, simulate_design
+from gafd.pipeline import Preparer, simulate_design
 
 from envs import observation as ob
 from envs.cache import EnvCache, LoadedTask, Outcome, default_env_cache
@@ -34,6 +34,7 @@ from envs.outcome import add_timing, cached_outcome, export_design
 from envs.render import render_episode
 from envs.reward import REWARD_FILE, RewardWeights, load_reward_weights
 from envs.tasks import TaskSet, load_task_set
+from envs.views import EpisodeViews
 
 __all__ = [
     "ACTION_FEATURES", "CANDIDATE_FEATURES", "EPS_SCALE", "EPS_SCALE_FINGERTIP", "PART_FEATURES", "PHASES",
@@ -47,7 +48,7 @@ def clear_caches() -> None:
     default_env_cache().clear()
 
 
-class MultiFunctionFingerEnv(gym.Env):
+class MultiFunctionFingerEnv(EpisodeViews, gym.Env):
     r"""
     ## Description
 
@@ -203,77 +204,9 @@ class MultiFunctionFingerEnv(gym.Env):
         vector env's ``env_method("set_simulate", flag)`` calls)."""
         self.simulate = bool(simulate)
 
-    @property
-    def task(self) -> DesignConfig | None:
-        """The current task's design config (None before the first reset)."""
-        return None if self._task is None else self._task.cfg
-
-    @property
-    def prepared(self) -> Prepared | None:
-        """The current task's stage 1-2 output (ranked grasp sets per part)."""
-        return None if self._task is None else self._task.prepared
-
-    @property
-    def design(self) -> Design | None:
-        """The design built on the final step (None before); one from the reward cache is rebuilt
-        here on first access (same decisions and geometry, without the pick results)."""
-        out = self._outcome
-        if out is not None and out.design is None:
-            out.design = build_design(self._require_task().prepared, *self.decisions(), clash=self.clash)
-        return None if out is None else out.design
-
-    @property
-    def n_parts(self) -> int:
-        return 0 if self._task is None else len(self._task.features.names)
-
-    @property
-    def phase(self) -> str:
-        """``"grasp"``, ``"left"``, ``"right"`` or ``"done"``."""
-        return self._s.phase_name
-
-    @property
-    def task_index(self) -> int:
-        """The current task's index in the task set (-1 for a task given in the reset options)."""
-        return self._task_index
-
-    @property
-    def features(self) -> TaskFeatures | None:
-        """The current task's candidates and feature tables (:class:`gafd.candidates.TaskFeatures`)."""
-        return None if self._task is None else self._task.features
-
-    @property
-    def position(self) -> int:
-        """The part being decided (grasp phase) or the order position being filled."""
-        return self._s.pos
-
-    @property
-    def grasp_slots(self) -> list[int]:
-        """The slot chosen for each part so far (-1: not chosen yet)."""
-        return list(self._s.choice)
-
-    @property
-    def design_in_memory(self) -> bool:
-        """Whether the final step's Design is held (one from the reward cache is not until :attr:`design`)."""
-        return self._outcome is not None and self._outcome.design is not None
-
     def clear_caches(self) -> None:
         """Forget the tasks, candidates and designs of this environment's (maybe shared) cache."""
         self.cache.clear()
-
-    def slot_ranks(self, part: int | str) -> list[int]:
-        """Rank indices (into ``prepared.parts[name].ranking.grasps``) behind a part's slots."""
-        t = self._require_task()
-        i = t.features.names.index(part) if isinstance(part, str) else int(part)
-        return [c.rank for c in t.features.candidates[i]]
-
-    def decisions(self) -> tuple[dict[str, int], list[str], list[str]]:
-        """(grasp choice as rank indices, left order, right order) of the decisions so far."""
-        return ob.decisions(self._require_task().features, self._s)
-
-    def _require_task(self) -> LoadedTask:
-        if self._task is None:
-            raise InvalidAction("the environment has no task yet: call reset() first")
-        return self._task
 
     def _load_task(self, cfg: DesignConfig) -> LoadedTask:
         return load_task(self.cache, cfg, max_parts=self.max_parts, k=self.k, distinct_mm=self.distinct_mm,
