@@ -38,8 +38,9 @@ __all__ = ["CompareSetup", "ReplayPolicy", "TaskRunner", "WorkerSpec", "compare"
 
 from agents.policies import POLICY_NAMES as ORDER  # noqa: E402  (table order)
 
-#: policies compared against the baseline and the oracle in ``gap``
-LEARNED = ("ppo", "ppo_search", "random", "random_search")
+#: policies compared against the baseline and the oracle in ``gap`` (``paper_greedy``, the paper's
+#: one-shot rule, shows what the baseline's loop adds)
+LEARNED = ("paper_greedy", "ppo", "ppo_search", "random", "random_search")
 
 
 #: the env's time totals (``MultiFunctionFingerEnv.timing_totals``) reported per episode
@@ -639,7 +640,7 @@ def _markdown(res: dict, names: list[str]) -> str:
         lines += ["", "## Baseline to oracle gap", ""]
         if "n_exact_tasks" in g:
             lines.append(f"- tasks searched exhaustively by the oracle: {g['n_exact_tasks']} of {res['episodes']} "
-                         f"(others have more than {res['max_designs']} designs: the oracle plays the baseline there)")
+                         f"(others have more than {res['max_designs']} designs: the oracle plays paper_greedy, the one-shot rule, there)")
         if "oracle_minus_baseline" in g:
             lines.append(f"- on those: baseline {g['baseline']:.3f}, oracle {g['oracle']:.3f} (gap {g['oracle_minus_baseline']:.3f}; "
                          f"baseline below the oracle on {g['tasks_baseline_below_oracle']} tasks)")

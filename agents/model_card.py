@@ -17,6 +17,7 @@ import json
 from pathlib import Path
 
 from agents import CHECKPOINT_DIR
+from agents.stats import MIN_N
 from gafd.io import write_bytes_atomic
 
 
@@ -25,9 +26,11 @@ def _eval_section(d: Path) -> list[str]:
     md = (d / "results.md").read_text().splitlines()
     # results.md's links are relative to its folder: make them relative to the card's
     body = [ln.replace("](", f"]({d.name}/") if ln.startswith("![") else ln for ln in md[1:]]
+    saved = sum(1 for L in res.get("baseline_losses", []) if L.get("comparison_picture"))
     head = [f"### {res['task_set']} ({res['episodes']} tasks, seed {res['seed']}; `{d.name}/`)", "",
             f"Reproduce: `gafd compare --policies {','.join(res['policies'])} --tasks {res['tasks_spec']} "
-            f"--episodes {res['episodes']} --seed {res['seed']} --samples {res.get('n_samples', 8)} --max-designs {res['max_designs']} --out DIR`", ""]
+            f"--episodes {res['episodes']} --seed {res['seed']} --samples {res.get('n_samples', 8)} --max-designs {res['max_designs']}"
+            + (f" --save-designs {saved}" if saved else "") + " --out DIR`", ""]
     return head + body + [""]
 
 
@@ -69,10 +72,17 @@ def card(cp_dir: Path, notes: Path | None = None) -> str:
                       + ", ".join(f"{r['timesteps']}: {float(r['reward']):.3f}" for r in rows) + ".", "",
                       "![learning curve](" + next((f"{d.name}/learning_curve.png" for d in sorted(cp_dir.glob("eval_*")) if (d / "learning_curve.png").exists()), "learning_curve.png") + ")", ""]
     lines += ["## Evaluation (`gafd compare`, tasks never seen in training)", "",
-              "Policies: `baseline` (the paper's rules), `ppo` (this checkpoint, greedy, one design per task), `ppo_search` "
-              "(the greedy design plus designs sampled from this checkpoint's action distribution, the best by the environment's "
-              "reward), `random`, `random_search` (the same number of uniformly random designs: the control for `ppo_search`), "
-              "`oracle` (every design of the task). CIs of differences are paired bootstraps over tasks.", ""]
+              "Policies: `baseline` (the paper's algorithm with its loop, Fig. 2, `gafd/loop.py`: on a collision, a part left "
+              "without closure or a body that cannot be built, the offending part's grasp set is removed and the next best "
+              "selected; one design per attempt), `paper_greedy` (the paper's one-shot rule: best-epsilon grasp sets, order by "
+              "Ap, one design, no retry; the `baseline` of the evaluations before the loop), `ppo` (this checkpoint, greedy, one "
+              "design per task), `ppo_search` (the greedy design plus designs sampled from this checkpoint's action distribution, "
+              "the best by the environment's reward), `random`, `random_search` (the same number of uniformly random designs: "
+              "the control for `ppo_search`), `oracle` (every design of the task; on a task with more designs than "
+              "`--max-designs` it plays `paper_greedy`). 95% CIs are BCa bootstrap intervals (`scipy.stats.bootstrap`, "
+              "2000 resamples, seeded; `agents/stats.py`) of the mean over tasks; CIs of differences are paired BCa "
+              "bootstraps of the per-task differences. "
+              f"Over fewer than {MIN_N} tasks no interval is claimed (n/a) unless the values are all equal.", ""]
     for d in sorted(cp_dir.glob("eval_*")):
         if (d / "results.json").exists():
             lines += _eval_section(d)

@@ -115,7 +115,7 @@ def test_random_search_plays_its_best_proposal_and_validates_its_arguments(env):
 @pytest.mark.slow
 def test_gafd_compare_writes_consistent_files(tmp_path):
     out = tmp_path / "cmp"
-    cmd = [sys.executable, "-m", "gafd.cli", "compare", "--policies", "baseline,ppo,ppo_search,random,oracle", "--tasks",
+    cmd = [sys.executable, "-m", "gafd.cli", "compare", "--policies", "paper_greedy,baseline,ppo,ppo_search,random,oracle", "--tasks",
            "case_study_1", "--episodes", "1", "--seed", "3", "--out", str(out), "--max-designs", "64", "--samples", "3", "--quiet"]
     try:
         p = subprocess.run(cmd, capture_output=True, text=True, timeout=240, env={**os.environ, "OMP_NUM_THREADS": "1"})
@@ -125,7 +125,7 @@ def test_gafd_compare_writes_consistent_files(tmp_path):
     for f in ("results.json", "results.md", "reward_distribution.png", "baseline_vs_ppo.png"):
         assert (out / f).is_file(), f
     res = json.loads((out / "results.json").read_text())
-    names = ["baseline", "ppo", "ppo_search", "random", "oracle"]
+    names = ["paper_greedy", "baseline", "ppo", "ppo_search", "random", "oracle"]
     assert set(res["policies"]) == set(names)
     for n in names:
         s = res["policies"][n]
@@ -146,8 +146,14 @@ def test_gafd_compare_writes_consistent_files(tmp_path):
     g = res["gap"]["per_policy"]["ppo_search"]
     assert g["designs_fraction_of_oracle"] == pytest.approx(res["policies"]["ppo_search"]["designs_evaluated"] / 64)
     assert g["minus_baseline"] == pytest.approx(res["tasks"][0]["rewards"]["ppo_search"] - res["tasks"][0]["rewards"]["baseline"])
+    # the one-shot rule is set against the loop (the baseline) like every other policy
+    pg = res["tasks"][0]["rewards"]["paper_greedy"] - res["tasks"][0]["rewards"]["baseline"]
+    assert res["gap"]["per_policy"]["paper_greedy"]["minus_baseline"] == pytest.approx(pg)
+    assert res["gap"]["all_tasks"]["paper_greedy"]["minus_baseline"] == pytest.approx(pg)
+    assert res["policies"]["paper_greedy"]["designs_evaluated"] == 1
     md = (out / "results.md").read_text()
-    assert "| oracle |" in md and f"{res['policies']['baseline']['mean_reward']:.3f}" in md
+    assert "| oracle |" in md and "| paper_greedy |" in md and f"{res['policies']['baseline']['mean_reward']:.3f}" in md
+    assert "- paper_greedy " in md and "all 1 tasks: paper_greedy - baseline" in md
 
 
 def test_cli_user_errors_exit_2(tmp_path):

@@ -87,10 +87,11 @@ def test_something_without_a_json_form_is_refused_not_guessed(tmp_path):
 
 @pytest.mark.parametrize("rel", ["agents/checkpoints/eval_case_studies/results.json", "agents/checkpoints/ppo_gafd.json"])
 def test_shipped_results_files_keep_their_bytes(rel):
-    """The files compare and train wrote (json.dumps, indent 2): the one writer gives the same
-    text, plus the final newline every GAFD JSON file ends with."""
+    """The shipped files, re-written through the one writer (``gafd compare``, and the
+    ``worker_seeds`` fix of ``ppo_gafd.json``): read and written again, they keep every byte,
+    the final newline every GAFD JSON file ends with included."""
     text = (REPO / rel).read_text()
-    assert json_text(json.loads(text)) == text + "\n"
+    assert json_text(json.loads(text)) == text
 
 
 def test_case_study_report_json_keeps_its_bytes(tmp_path):
