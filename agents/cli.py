@@ -78,7 +78,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
     c = sub.add_parser("compare", help="run policies side by side on the same tasks; write results.json, results.md, plots")
     c.add_argument("--policies", default="baseline,ppo,random,oracle",
-                   help="comma-separated: baseline (the paper's loop), paper_greedy (its one-shot rule), ppo, ppo_search, random, random_search, oracle")
+                   help="comma-separated: baseline, ppo, ppo_search, random, random_search, oracle")
     c.add_argument("--tasks", default="configs/train/pool_test.yaml", help="task set (name, YAML file, folder:PATH)")
     c.add_argument("--episodes", type=int, default=20, help="number of tasks (one episode per policy each)")
     c.add_argument("--seed", type=int, default=0, help="seed of the task draw and of the random policy")

@@ -640,7 +640,7 @@ def _markdown(res: dict, names: list[str]) -> str:
         lines += ["", "## Baseline to oracle gap", ""]
         if "n_exact_tasks" in g:
             lines.append(f"- tasks searched exhaustively by the oracle: {g['n_exact_tasks']} of {res['episodes']} "
-                         f"(others have more than {res['max_designs']} designs: the oracle plays paper_greedy, the one-shot rule, there)")
+                         f"(others have more than {res['max_designs']} designs: the oracle plays the baseline there)")
         if "oracle_minus_baseline" in g:
             lines.append(f"- on those: baseline {g['baseline']:.3f}, oracle {g['oracle']:.3f} (gap {g['oracle_minus_baseline']:.3f}; "
                          f"baseline below the oracle on {g['tasks_baseline_below_oracle']} tasks)")
