@@ -38,8 +38,9 @@ __all__ = ["CompareSetup", "ReplayPolicy", "TaskRunner", "WorkerSpec", "compare"
 
 from agents.policies import POLICY_NAMES as ORDER  # noqa: E402  (table order)
 
-#: policies compared against the baseline and the oracle in ``gap``
-LEARNED = ("ppo", "ppo_search", "random", "random_search")
+#: policies compared against the baseline and the oracle in ``gap`` (``paper_greedy``, the paper's
+#: one-shot rule, shows what the baseline's loop adds)
+LEARNED = ("paper_greedy", "ppo", "ppo_search", "random", "random_search")
 
 
 #: the env's time totals (``MultiFunctionFingerEnv.timing_totals``) reported per episode
