@@ -101,10 +101,10 @@ def best_combination(prepared: Prepared, k: int, max_builds: int):
 
 
 def run_loop(prepared: Prepared, max_attempts: int):
-    """The paper's loop's design, or None when gafd.loop is not there."""
+    """The paper's loop's :class:`gafd.loop.LoopResult`, or None when gafd.loop is not there."""
     if paper_loop is None:
         return None
-    return paper_loop(prepared, max_attempts=max_attempts).design
+    return paper_loop(prepared, max_attempts=max_attempts)
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -114,8 +114,13 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--k", type=int, default=4, help="grasp sets per part in the best-combination search")
     ap.add_argument("--max-builds", type=int, default=64, help="most designs per job in the best-combination search")
     ap.add_argument("--max-attempts", type=int, default=32, help="the paper loop's attempt limit")
+    ap.add_argument("--grasp-type", choices=["auto", "external", "internal"], default="auto",
+                    help="every part's grasp_type (auto: internal and external sets in one list; external: "
+                         "the figures before internal grasps)")
     ap.add_argument("--grippers", default=",".join(GRIPPERS))
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--shard", default="0/1", metavar="I/N",
+                    help="run every N-th job from the I-th (0-based) of each gripper's list, to split a run over processes")
     ap.add_argument("--no-best", action="store_true", help="skip (c)")
     ap.add_argument("--json", type=Path, default=None, help="write every job's figures here")
     ap.add_argument("--rerun-body-failures", type=Path, default=None, metavar="JSON",
@@ -133,6 +138,10 @@ def main(argv: list[str] | None = None) -> dict:
         pairs = rng.sample(pairs, min(a.pairs, len(pairs)))
     triples = triples if a.triples < 0 else rng.sample(triples, min(a.triples, len(triples)))
     jobs = [list(j) for j in pairs + triples]
+    si, sn = (int(x) for x in a.shard.split("/"))
+    if not 0 <= si < sn:
+        ap.error(f"--shard {a.shard}: I must be in 0..N-1")
+    jobs = jobs[si::sn]
     grippers = [g for g in a.grippers.split(",") if g]
     only: set[tuple[str, tuple[str, ...]]] | None = None
     if a.rerun_body_failures is not None:
@@ -145,6 +154,7 @@ def main(argv: list[str] | None = None) -> dict:
     rows: list[dict] = []
     reasons: Counter[str] = Counter()
     reasons_c: Counter[str] = Counter()
+    reasons_b: Counter[str] = Counter()
     t0 = time.perf_counter()
     n_all = len(jobs) * len(grippers)
     for gi, g in enumerate(grippers):
@@ -153,7 +163,7 @@ def main(argv: list[str] | None = None) -> dict:
             if only is not None and (g, tuple(names)) not in only:
                 continue
             cfg = DesignConfig(name="bench_" + "_".join(names), gripper=g,
-                               parts=[PartSpec(name=n, file=str(p), units=u) for n, p, u in job])
+                               parts=[PartSpec(name=n, file=str(p), units=u, grasp_type=a.grasp_type) for n, p, u in job])
             row: dict = {"gripper": g, "parts": names, "n": len(names)}
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -163,10 +173,14 @@ def main(argv: list[str] | None = None) -> dict:
                     row["one_shot"] = bool(d.feasible)
                     row["one_shot_reasons"] = list(d.reasons)
                     reasons.update({reason_key(r, names) for r in d.reasons})
-                    ld = run_loop(pr, a.max_attempts)
-                    row["loop"] = None if ld is None else bool(ld.feasible)
-                    if ld is not None and not ld.feasible:
-                        row["loop_reasons"] = list(ld.reasons)
+                    lr = run_loop(pr, a.max_attempts)
+                    row["loop"] = None if lr is None else bool(lr.feasible)
+                    if lr is not None:
+                        row["loop_designs"], row["loop_stopped"] = lr.designs_evaluated, lr.stopped
+                        if not lr.feasible:
+                            row["loop_reasons"] = list(lr.design.reasons)
+                            row["loop_last_reasons"] = list(lr.attempts[-1].reasons)
+                            reasons_b.update({reason_key(r, names) for r in lr.attempts[-1].reasons})
                     if a.no_best:
                         row["best"] = None
                     elif d.feasible:
@@ -181,7 +195,7 @@ def main(argv: list[str] | None = None) -> dict:
                     row.update(one_shot=False, loop=None if paper_loop is None else False, best=False, error=str(e))
                     reasons.update({reason_key(str(e), names)})
             rows.append(row)
-            if a.json is not None and (len(rows) % 10 == 0):  # partial figures survive an interrupted run
+            if a.json is not None:  # partial figures survive an interrupted run
                 write_json_atomic(a.json, {"partial": True, "jobs": rows})
             done = gi * len(jobs) + ji + 1
             el = time.perf_counter() - t0
@@ -189,9 +203,11 @@ def main(argv: list[str] | None = None) -> dict:
                   end="", file=sys.stderr, flush=True)
     print(file=sys.stderr)
     table = summarise(rows, grippers)
-    print_table(table, reasons, reasons_c, time.perf_counter() - t0)
-    out = {"grippers": grippers, "k": a.k, "max_builds": a.max_builds, "seed": a.seed, "table": table,
+    print_table(table, reasons, reasons_c, time.perf_counter() - t0, reasons_b)
+    out = {"grippers": grippers, "k": a.k, "max_builds": a.max_builds, "max_attempts": a.max_attempts,
+           "grasp_type": a.grasp_type, "seed": a.seed, "table": table,
            "reasons_one_shot": dict(reasons.most_common()), "reasons_best": dict(reasons_c.most_common()),
+           "reasons_loop_last": dict(reasons_b.most_common()),
            "loop_available": paper_loop is not None, "wall_s": time.perf_counter() - t0, "jobs": rows}
     if a.json is not None:
         write_json_atomic(a.json, out)
@@ -207,26 +223,37 @@ def summarise(rows: list[dict], grippers: list[str]) -> list[dict]:
             if not rs:
                 continue
             cnt = lambda key: None if any(r.get(key) is None for r in rs) else sum(bool(r[key]) for r in rs)  # noqa: E731
+            nd = [int(r["loop_designs"]) for r in rs if "loop_designs" in r]
             out.append({"gripper": g, "n_parts": n, "jobs": len(rs), "one_shot": cnt("one_shot"), "loop": cnt("loop"),
-                        "best": cnt("best"), "capped": sum(bool(r.get("best_capped")) for r in rs)})
+                        "best": cnt("best"), "capped": sum(bool(r.get("best_capped")) for r in rs),
+                        "best_not_loop": sum(bool(r.get("best")) and r.get("loop") is False for r in rs),
+                        "loop_designs_mean": round(sum(nd) / len(nd), 2) if nd else None,
+                        "loop_designs_max": max(nd) if nd else None})
     return out
 
 
-def print_table(table: list[dict], reasons: Counter, reasons_c: Counter, wall: float) -> None:
+def print_table(table: list[dict], reasons: Counter, reasons_c: Counter, wall: float,
+                reasons_b: Counter | None = None) -> None:
     def pct(v, n):
         return "n/a" if v is None else f"{v}/{n} {100 * v / n:.0f}%"
 
-    print(f"{'gripper':<22}{'parts':>6}{'jobs':>6}{'(a) one-shot':>16}{'(b) loop':>16}{'(c) best':>16}{'capped':>8}")
+    print(f"{'gripper':<22}{'parts':>6}{'jobs':>6}{'(a) one-shot':>16}{'(b) loop':>16}{'(c) best':>16}{'capped':>8}"
+          f"{'c not b':>8}{'loop designs mean/max':>24}")
     for t in table:
         n = t["jobs"]
         print(f"{t['gripper']:<22}{t['n_parts']:>6}{n:>6}{pct(t['one_shot'], n):>16}{pct(t['loop'], n):>16}"
-              f"{pct(t['best'], n):>16}{t['capped']:>8}")
+              f"{pct(t['best'], n):>16}{t['capped']:>8}{t.get('best_not_loop', 0):>8}"
+              f"{str(t.get('loop_designs_mean')) + ' / ' + str(t.get('loop_designs_max')):>24}")
     print("\ncommonest reasons, one-shot (jobs with the reason):")
     for k, v in reasons.most_common(12):
         print(f"{v:>5}  {k}")
     if reasons_c:
         print("\ncommonest reasons where (c) found nothing (last combination tried):")
         for k, v in reasons_c.most_common(8):
+            print(f"{v:>5}  {k}")
+    if reasons_b:
+        print("\ncommonest reasons where (b) found nothing (its last attempt):")
+        for k, v in reasons_b.most_common(8):
             print(f"{v:>5}  {k}")
     print(f"\nwall {wall:.0f} s")
 
