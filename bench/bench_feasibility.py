@@ -11,13 +11,16 @@ two at a time (all pairs) and three at a time (a fixed seeded sample), with each
 * (c) ``best``: the best of every grasp-set and order combination (the top ``K`` ranked grasp sets
   per part x every subtraction order per finger, main part first), searched until the first
   feasible design; at most ``--max-builds`` designs per job (a job that reaches the cap without
-  one counts as infeasible and is tallied as ``capped``).
+  one counts as infeasible and is tallied as ``capped``). The default, 80, is the whole search
+  for a pair at K = 4 (16 grasp choices x 5 order pairs: the paper's rule, or one of 2 x 2 explicit
+  orders), so (c) is exact for pairs; for triples (64 choices x 37 order pairs) a capped job is a
+  lower bound.
 
 Each part is prepared once per gripper (one :class:`gafd.pipeline.Preparer`). The reasons of the
 one-shot designs (and of the last tried combination for jobs (c) cannot serve) are tallied by
 their text before the first number, with part names replaced by ``<part>``.
 
-    nice -n 10 python bench/bench_feasibility.py [--triples 10] [--k 4] [--max-builds 64] [--json FILE]
+    nice -n 10 python bench/bench_feasibility.py [--triples 10] [--k 4] [--max-builds 80] [--json FILE]
     nice -n 10 python bench/bench_feasibility.py --rerun-body-failures BEFORE.json --json AFTER.json
 
 ``--rerun-body-failures`` runs only the jobs an earlier run lost on a finger body: after a change of
@@ -39,7 +42,7 @@ import warnings
 from collections import Counter
 from pathlib import Path
 
-from gafd.design_config import DesignConfig, PartSpec
+from gafd.design_config import DEFAULT_MAX_ATTEMPTS, DesignConfig, PartSpec
 from gafd.errors import GafdError
 from gafd.io import write_json_atomic
 from gafd.pipeline import Prepared, Preparer, build_design, prepare
@@ -112,8 +115,9 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--triples", type=int, default=10, help="seeded sample of 3-part jobs per gripper (0: none, -1: all)")
     ap.add_argument("--pairs", type=int, default=-1, help="seeded sample of pairs per gripper (-1: all)")
     ap.add_argument("--k", type=int, default=4, help="grasp sets per part in the best-combination search")
-    ap.add_argument("--max-builds", type=int, default=64, help="most designs per job in the best-combination search")
-    ap.add_argument("--max-attempts", type=int, default=32, help="the paper loop's attempt limit")
+    ap.add_argument("--max-builds", type=int, default=80, help="most designs per job in the best-combination search")
+    ap.add_argument("--max-attempts", type=int, default=DEFAULT_MAX_ATTEMPTS,
+                    help=f"the paper loop's attempt limit (default {DEFAULT_MAX_ATTEMPTS}, gafd design's)")
     ap.add_argument("--grasp-type", choices=["auto", "external", "internal"], default="auto",
                     help="every part's grasp_type (auto: internal and external sets in one list; external: "
                          "the figures before internal grasps)")
