@@ -57,9 +57,6 @@ __all__ = ["DEFAULT_MAX_ATTEMPTS", "LOOP_POLICIES", "MAX_COMBINATIONS", "Attempt
 #: guard for long lists with many removals; the attempts are bounded by ``max_attempts``.
 MAX_COMBINATIONS = 100_000
 
-#: The text of a finger body reason that the finger length limit blocks (gafd.body's ``length`` reason).
-_LENGTH_REASON = "finger: finger length:"
-
 
 def _quiet(_: str) -> None:
     pass
@@ -182,8 +179,8 @@ def own_offenders(design: Design) -> list[str]:
     A part without a grasp set; a part whose own fingertips cannot be made (a failed merge); a
     part that collides with the fingers; a part a finger body's reason names as blocking it on
     its own. Not a failure of the parts together (a body reason naming every part or none, a
-    finger-length reason whatever part it names, a merge that only fails with all the parts,
-    closure lost to another part's fingertip): that removes only the combination. In a one-part design every failure is that part's.
+    merge that only fails with all the parts, closure lost to another part's fingertip): that
+    removes only the combination. In a one-part design every failure is that part's.
     """
     if design.feasible:
         return []
@@ -196,11 +193,7 @@ def own_offenders(design: Design) -> list[str]:
     if design.merged is None:
         return _merge_offenders(design)
     if design.finger_errors:
-        # a finger-length reason names the part(s) that alone need a longer finger, but that length
-        # depends on where the merge puts every part (main part, order, the partners' fingertips):
-        # a failure of the combination, not of the set (a set blamed so worked with another partner)
-        own = {n for e in design.finger_errors.values() if _LENGTH_REASON not in e for n in _named(e, names)}
-        return [] if own == set(names) else [n for n in names if n in own]
+        return [] if set(blamed) == set(names) else blamed
     return [n for n in names if design.parts[n].clash is not None and not design.parts[n].clash.collision_free]
 
 

@@ -179,25 +179,3 @@ def test_cli_design_reports_the_attempts(tmp_path, capsys) -> None:
     from gafd.validate import read_report
 
     assert read_report(out)["attempts"] == rep["attempts"]
-
-
-def _body_failure(errors: dict[str, str]):
-    """A stand-in for a two-part design whose finger bodies failed with ``errors`` (jaw -> reason)."""
-    from types import SimpleNamespace
-
-    return SimpleNamespace(feasible=False, prepared=SimpleNamespace(names=["a", "b"]), parts={"a": None, "b": None},
-                           merged=object(), finger_errors=errors)
-
-
-def test_a_finger_length_failure_removes_only_the_combination() -> None:
-    # the part a length reason names needs the longer finger where this merge puts it; with another
-    # partner it may fit (yumi: tm_angle_block #2 + gripperz_rotorcap #0 after rotorcap #0 was named)
-    from gafd.loop import own_offenders
-
-    length = ("left finger: finger length: the shortest body that clears every part needs z_mount = 54.63 mm, a finger "
-              "length of 61.40 mm > max_finger_length_mm = 60.0 mm (by 1.40 mm); part(s) ['b'] set the length")
-    clearance = "right finger: body clearance: no guideline keeps clearance_mm = 2.0 mm from part(s) ['b'] (open and closed)"
-    assert offending_parts(_body_failure({"left": length})) == ["b"]
-    assert own_offenders(_body_failure({"left": length})) == []
-    assert own_offenders(_body_failure({"right": clearance})) == ["b"]
-    assert own_offenders(_body_failure({"left": length, "right": clearance})) == ["b"]
