@@ -8,9 +8,11 @@ import pytest
 
 def test_env_splits_the_pick_time_into_geometry_compile_and_trials():
     from agents.compare import _timing_diff
+    from envs.cache import EnvCache
     from envs.multifunction_finger import MultiFunctionFingerEnv
 
-    env = MultiFunctionFingerEnv("case_studies", simulate=True)
+    # its own design cache: another test in this process may have built the same design already
+    env = MultiFunctionFingerEnv("case_studies", simulate=True, cache=EnvCache())
     env.reset(options={"task_index": 0})
     done = False
     while not done:
