@@ -35,7 +35,7 @@ import numpy as np
 from pydantic import Field
 
 from gafd import shapes
-from gafd.design_config import DesignConfig, PartSpec, ShapeSpec
+from gafd.design_config import DesignConfig, PartSpec
 from gafd.errors import ConfigError
 from gafd.pipeline import Preparer, grasp_params
 from gafd.prepared_store import PreparedStore, module_digest
@@ -113,20 +113,9 @@ class LibraryTaskSet(ProceduralTaskSet):
                     self._entries[j] = e
                     return e
         sp = self.spec
-        kind = str(sp.kinds[j % len(sp.kinds)])
         rng = np.random.default_rng([sp.seed, _SPLIT_ID[sp.split], 1, j])
-        for _ in range(100):
-            material = str(sp.part_materials[int(rng.integers(len(sp.part_materials)))])
-            params = shapes.sample_shape_params(kind, rng, sp.split, self.max_width_mm)
-            pose = self._fits(kind, params, material, rng)
-            if pose is not None:
-                break
-        else:
-            raise ConfigError(f"task set {self.name!r}: could not draw a {kind} that fits {self._gripper.name} (stroke, payload) in 100 tries")
-        # external grasp sets only, as the procedural sets (the observation has no internal flag yet)
-        spec = PartSpec(name=f"{kind}_{j}", shape=ShapeSpec(kind=kind, params=params), material=material, pose=pose,
-                        grasp_type="external")
-        e = LibraryEntry(j, spec, f"{shapes.describe_params(kind, params)} ({material}, pose {pose})")
+        _, spec, label = self.draw_part(rng, lambda kind: f"{kind}_{j}", kind=str(sp.kinds[j % len(sp.kinds)]))
+        e = LibraryEntry(j, spec, label)
         self._entries[j] = e
         if store is not None:
             store.put_value(key, {"spec": spec.model_dump_json(), "label": e.label})  # type: ignore[arg-type]

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
@@ -250,6 +250,24 @@ class ProceduralTaskSet(TaskSet):
         w = np.asarray([max(float(prob[j]), 1e-6) for j in fit])
         return int(fit[int(rng.choice(len(fit), p=w / w.sum()))])
 
+    def draw_part(self, rng: np.random.Generator, name: Callable[[str], str], kind: str | None = None) -> tuple[str, PartSpec, str]:
+        """(kind, spec, label) of one part drawn with ``rng``: the family (``kind``, or drawn from
+        ``kinds`` on each try), a material and parameters, redrawn until it fits the payload and a
+        likely pose fits the stroke (:meth:`_fits`; at most 100 tries, then ConfigError).
+        ``name(kind)`` names it. External grasp sets only: the observations (v0, v1) predate
+        internal grasps (a bore offers them since issue #13; an env that shows them is a new version)."""
+        sp = self.spec
+        for _ in range(100):
+            k = kind if kind is not None else str(sp.kinds[int(rng.integers(len(sp.kinds)))])
+            material = str(sp.part_materials[int(rng.integers(len(sp.part_materials)))])
+            params = shapes.sample_shape_params(k, rng, sp.split, self.max_width_mm)
+            pose = self._fits(k, params, material, rng)
+            if pose is not None:
+                spec = PartSpec(name=name(k), shape=ShapeSpec(kind=k, params=params), material=material, pose=pose, grasp_type="external")
+                return k, spec, f"{shapes.describe_params(k, params)} ({material}, pose {pose})"
+        what = "a part" if kind is None else f"a {kind}"
+        raise ConfigError(f"task set {self.name!r}: could not draw {what} that fits {self._gripper.name} (stroke, payload) in 100 tries")
+
     def task(self, index: int) -> DesignConfig:
         i = self._check_index(index)
         hit = self._cache.get(i)
@@ -261,20 +279,9 @@ class ProceduralTaskSet(TaskSet):
         parts: list[PartSpec] = []
         labels: list[str] = []
         for j in range(n):
-            for _ in range(100):
-                kind = str(sp.kinds[int(rng.integers(len(sp.kinds)))])
-                material = str(sp.part_materials[int(rng.integers(len(sp.part_materials)))])
-                params = shapes.sample_shape_params(kind, rng, sp.split, self.max_width_mm)
-                pose = self._fits(kind, params, material, rng)
-                if pose is not None:
-                    break
-            else:
-                raise ConfigError(f"task set {self.name!r}: could not draw a part that fits {self._gripper.name} (stroke, payload) in 100 tries")
-            # external grasp sets only: the v0 observations predate internal grasps (a bore offers
-            # them since issue #13; an env that shows them is a new env version)
-            parts.append(PartSpec(name=f"p{j}_{kind}", shape=ShapeSpec(kind=kind, params=params), material=material, pose=pose,
-                                  grasp_type="external"))
-            labels.append(f"{shapes.describe_params(kind, params)} ({material}, pose {pose})")
+            kind, spec, label = self.draw_part(rng, lambda kind: f"p{j}_{kind}")
+            parts.append(spec)
+            labels.append(label)
         cfg = DesignConfig(
             name=f"{self.name}/{i}", description="; ".join(labels), gripper=sp.gripper,
             finger_material=sp.finger_material, parts=parts, **self._stages,
@@ -446,24 +453,19 @@ def load_task_set(spec: str | Path | TaskSet | DesignConfig | Sequence[DesignCon
         if head and tail in ("mm", "m", "cm", "inch"):
             rest, units = head, tail
         return FolderTaskSet(FolderSpec(path=rest, units=units), max_parts=max_parts)  # type: ignore[arg-type]
-    if s.startswith("procedural:"):
-        split = s.split(":", 1)[1]
-        if split not in _SPLIT_ID:
-            raise ConfigError(f"unknown task set {s!r}: the procedural splits are train, validation and test")
-        path = TASKS_DIR / f"procedural_{split}.yaml"
-        if path.exists():
-            return _from_file(path, max_parts)
-        return ProceduralTaskSet(ProceduralSpec(split=split), max_parts=max_parts)  # type: ignore[arg-type]
-    if s.startswith("library:"):
-        split = s.split(":", 1)[1]
-        if split not in _SPLIT_ID:
-            raise ConfigError(f"unknown task set {s!r}: the library splits are train, validation and test")
-        path = TASKS_DIR / f"library_{split}.yaml"
-        if path.exists():
-            return _from_file(path, max_parts)
-        from envs.library import LibrarySpec, LibraryTaskSet
+    for prefix in ("procedural", "library"):
+        if s.startswith(prefix + ":"):
+            split = s.split(":", 1)[1]
+            if split not in _SPLIT_ID:
+                raise ConfigError(f"unknown task set {s!r}: the {prefix} splits are train, validation and test")
+            path = TASKS_DIR / f"{prefix}_{split}.yaml"
+            if path.exists():
+                return _from_file(path, max_parts)
+            if prefix == "procedural":
+                return ProceduralTaskSet(ProceduralSpec(split=split), max_parts=max_parts)  # type: ignore[arg-type]
+            from envs.library import LibrarySpec, LibraryTaskSet
 
-        return LibraryTaskSet(LibrarySpec(split=split), max_parts=max_parts)  # type: ignore[arg-type]
+            return LibraryTaskSet(LibrarySpec(split=split), max_parts=max_parts)  # type: ignore[arg-type]
     if s == "case_studies" and not (TASKS_DIR / "case_studies.yaml").exists():
         return ConfigTaskSet([load_design_config(case_study_path(n)) for n in available_case_studies()], name="case_studies")
     p = Path(s)
