@@ -31,12 +31,12 @@ bc:
 validation:
   tasks: library:validation
   n_tasks: 100             # tasks 0..99 of library:validation (an index whose grasp stage fails is skipped)
-  every_minutes: 10        # plus one before learning and one at the end
+  every_minutes: 15        # plus one before learning and one at the end
   at_start: true
   simulate: null           # null: the pick in the validation reward as in training; false: validation without the pick (cheaper)
   max_baseline_minutes: 15 # the baseline's 100 episodes (once per run) must end by then, else a clear error
 design_cache_size: 8192
-n_envs: 4
+n_envs: 2                  # one env worker per core of this 2-core machine
 shard_tasks: true          # no effect on the unbounded library (each worker draws its own tasks)
 total_timesteps: 1000000
 max_wall_minutes: 44       # learning stops here; the final validation and the files follow (<= 60 min in all)
