@@ -34,24 +34,72 @@ def _eval_section(d: Path) -> list[str]:
     return head + body + [""]
 
 
+def _rel(d: Path) -> str:
+    try:
+        return str(d.resolve().relative_to(CHECKPOINT_DIR.resolve().parent.parent))
+    except ValueError:
+        return str(d)
+
+
+def _policy_text(c: dict) -> str:
+    if c.get("policy") == "set":
+        sp = c.get("set_policy", {})
+        return (f"`agents.set_policy.SetActorCriticPolicy` (DeepSets over parts and grasp slots, embed_dim {sp.get('embed_dim')}, "
+                f"pi {sp.get('pi')}, vf {sp.get('vf')})")
+    return f"`MultiInputPolicy`, net_arch {c['ppo']['net_arch']}"
+
+
+def _ci_text(lo, hi) -> str:
+    return "[n/a]" if lo is None or hi is None else f"[{lo:+.4f}, {hi:+.4f}]"
+
+
+def _paired_validation(vj: dict, cp_dir: Path) -> list[str]:
+    """The paired validation curve (``validation.json`` of the run) as a table, with last - first paired."""
+    import numpy as np
+
+    from agents.stats import mean_ci
+
+    ev = vj.get("evaluations", [])
+    out = [f"Paired validation (`validation.json`): the greedy policy minus the paper's baseline on the same "
+           f"{len(vj.get('task_indices', []))} tasks of `{vj.get('task_set')}` (absolute reward, MuJoCo pick as in training; "
+           f"baseline mean {np.mean(vj['baseline_rewards']):.4f}).", "",
+           "| wall min | steps | phase | policy mean | policy - baseline | 95% CI | wins / losses |", "|---|---|---|---|---|---|---|"]
+    for r in ev:
+        out.append(f"| {r['wall_minutes']:.1f} | {r['timesteps']} | {r['phase']} | {r['policy_mean']:.4f} | {r['diff_mean']:+.4f} | "
+                   f"{_ci_text(r['diff_ci_low'], r['diff_ci_high'])} | {r['wins']} / {r['losses']} |")
+    if len(ev) >= 2 and ev[0].get("rewards") and len(ev[0]["rewards"]) == len(ev[-1]["rewards"]):
+        d = np.asarray(ev[-1]["rewards"]) - np.asarray(ev[0]["rewards"])
+        lo, hi = mean_ci(d, seed=0)
+        out += ["", f"Last point minus first, paired on the same tasks: {d.mean():+.4f} {_ci_text(lo, hi)} "
+                f"({int((d > 1e-9).sum())} tasks better, {int((d < -1e-9).sum())} worse)."]
+    if (cp_dir / "validation.png").exists():
+        out += ["", "![paired validation](validation.png)"]
+    return out + [""]
+
+
 def card(cp_dir: Path, notes: Path | None = None) -> str:
     meta = json.loads((cp_dir / "ppo_gafd.json").read_text())
     c = meta["config"]
     p = c["ppo"]
     v = meta["versions"]
+    version = meta.get("env_version", "v0")
     lines = [
-        "# Model card: `ppo_gafd.pt` (MaskablePPO, gafd/MultiFunctionFinger-v0)", "",
-        "Load with `agents.policies.PPOPolicy.load(\"agents/checkpoints/ppo_gafd.pt\")`. The file holds only tensors and JSON "
+        f"# Model card: `ppo_gafd.pt` (MaskablePPO, gafd/MultiFunctionFinger-{version})", "",
+        f"Load with `agents.policies.PPOPolicy.load(\"{_rel(cp_dir)}/ppo_gafd.pt\")`. The file holds only tensors and JSON "
         "(see `agents/checkpoint.py`): the policy's weights and the spec that rebuilds it, with the env settings it needs; "
         "nothing in it runs on load. `ppo_gafd.json` holds the training metadata (and the same `env`). `learning_curve.csv` "
         "is what `gafd compare` plots. This card is written by `python -m agents.model_card` from those files and the "
         "`eval_*/` folders.", "",
         "## Training", "", "| item | value |", "|---|---|",
-        f"| algorithm | sb3-contrib MaskablePPO, `MultiInputPolicy`, net_arch {p['net_arch']}, lr {p['learning_rate']}, n_steps {p['n_steps']} x "
+        f"| algorithm | sb3-contrib MaskablePPO, {_policy_text(c)}, lr {p['learning_rate']}, n_steps {p['n_steps']} x "
         f"{c['n_envs']} envs, batch {p['batch_size']}, epochs {p['n_epochs']}, gamma {p['gamma']}, gae_lambda {p['gae_lambda']}, "
         f"ent_coef {p['ent_coef']}, clip {p['clip_range']} |",
         f"| task set / split | `{meta['train_tasks']}` (split train), each worker a disjoint slice: {c.get('shard_tasks', False)} |",
-        f"| validation | `{meta['val_tasks']}`, {c['eval_episodes']} deterministic episodes every {c['eval_freq_steps']} steps |",
+        (f"| validation | paired: the greedy policy vs the paper's baseline on the same {c['validation']['n_tasks']} fixed tasks of "
+         f"`{c['validation']['tasks']}`, every {c['validation']['every_minutes']} min of wall time, at the start and at the end |"
+         if c.get("validation") else
+         f"| validation | `{meta['val_tasks']}`, {c['eval_episodes']} deterministic episodes every {c['eval_freq_steps']} steps |"),
+        f"| warm start | {c.get('warm_start', 'none')} |",
         f"| environment | {meta['env']} |",
         f"| MuJoCo pick in the reward | from step {meta.get('pick_in_reward_from_step')} on (the first {c.get('pick_after_minutes', 0)} min "
         f"score designs without it); validation always with it |" if meta["env"].get("simulate") else "| MuJoCo pick in the reward | no |",
@@ -64,7 +112,10 @@ def card(cp_dir: Path, notes: Path | None = None) -> str:
         "| versions | " + ", ".join(f"{k} {val}" for k, val in v.items() if k != "platform") + " |", "",
     ]
     lc = cp_dir / "learning_curve.csv"
-    if lc.exists():
+    vj = cp_dir / "validation.json"
+    if vj.exists():
+        lines += _paired_validation(json.loads(vj.read_text()), cp_dir)
+    elif lc.exists():
         with open(lc) as fh:
             rows = [r for r in csv.DictReader(fh) if r["source"] == "validation"]
         if rows:
