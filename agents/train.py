@@ -100,6 +100,13 @@ class BCSettings(BaseModel):
     epochs: int = Field(default=20, ge=1)
     lr: float = Field(default=1e-3, gt=0)
     batch_size: int = Field(default=256, ge=1)
+    #: the teacher's env scores designs with the MuJoCo pick (None: as the training env). False: the teacher
+    #: ranks designs without it (about 3x cheaper; PPO then trains with the pick)
+    teacher_simulate: bool | None = None
+    #: worker processes that play the teacher (each its own task draws)
+    teacher_jobs: int = Field(default=1, ge=1)
+    #: share of the teacher steps held out for early stopping (:func:`agents.warm_start.behaviour_clone`)
+    holdout: float = Field(default=0.0, ge=0.0, le=0.5)
 
 
 class PPOSettings(BaseModel):
@@ -298,8 +305,9 @@ def make_model(cfg: "TrainConfig", venv, tensorboard_log: str | None = None):
     )
 
 
-def _evaluate(val_log, model, t_start: float, phase: str = "ppo") -> dict:
-    """One paired validation of ``model``'s greedy policy, logged (and printed on one line)."""
+def _evaluate(val_log, model, t_start: float, phase: str = "ppo", env: dict | None = None) -> dict:
+    """One paired validation of ``model``'s greedy policy, logged (and printed on one line); with
+    ``env`` (the training env settings) the policy is also saved to ``run/validated/step_N_PHASE.pt``."""
     from agents.policies import PPOPolicy
 
     pol = PPOPolicy(model.policy)
@@ -310,6 +318,10 @@ def _evaluate(val_log, model, t_start: float, phase: str = "ppo") -> dict:
                           timesteps=int(model.num_timesteps), phase=phase)
     finally:
         model.policy.set_training_mode(was)
+    if env is not None:  # each validated policy kept (safe format), so a run's best point can be shipped
+        from agents.checkpoint import save_policy
+
+        save_policy(model.policy, val_log.run / "validated" / f"step_{row['timesteps']:07d}_{phase}.pt", env=env)
     print(f"\ngafd train: validation at {row['wall_minutes']:.1f} min, step {row['timesteps']}: policy - baseline "
           f"{row['diff_mean']:+.4f} [{row['diff_ci_low']:+.4f}, {row['diff_ci_high']:+.4f}] on {row['n_tasks']} tasks "
           f"({row['seconds']:.0f} s)", file=sys.stderr)
@@ -376,7 +388,7 @@ def _callbacks(cfg: TrainConfig, run: Path, eval_env, total: int, t_start: float
 
         def _on_rollout_end(self) -> None:
             if time.perf_counter() - self.last >= cfg.validation.every_minutes * 60:
-                _evaluate(val_log, self.model, t_start)
+                _evaluate(val_log, self.model, t_start, env=cfg.env.model_dump())
                 self.last = time.perf_counter()
 
     prog = Progress()
@@ -403,19 +415,25 @@ def make_validation(cfg: TrainConfig, run: Path):
                          meta={"every_minutes": v.every_minutes, "env": es.model_dump()})
 
 
+def _num(x) -> str:
+    return "n/a" if x is None else f"{x:.3f}"
+
+
 def warm_start_bc(cfg: TrainConfig, model, t_start: float) -> dict:
     """Behaviour cloning of ``model.policy`` from the teacher on training tasks (:mod:`agents.warm_start`)."""
-    from agents.warm_start import behaviour_clone, teacher_data
+    from agents.warm_start import behaviour_clone, teacher_data_parallel
 
     b = cfg.bc
-    env = make_env(cfg.train_tasks, cfg.env, design_cache_size=cfg.design_cache_size)
-    data = teacher_data(env, n_tasks=b.teacher_tasks, max_seconds=b.teacher_seconds, n_samples=b.n_samples, seed=cfg.seed + 7)
-    env.close()
-    fit = behaviour_clone(model.policy, data["steps"], epochs=b.epochs, batch_size=b.batch_size, lr=b.lr, seed=cfg.seed)
+    es = cfg.env if b.teacher_simulate is None else cfg.env.model_copy(update={"simulate": b.teacher_simulate})
+    data = teacher_data_parallel(cfg.train_tasks, es.model_dump(), n_tasks=b.teacher_tasks, max_seconds=b.teacher_seconds,
+                                 n_samples=b.n_samples, seed=cfg.seed + 7, jobs=b.teacher_jobs)
+    fit = behaviour_clone(model.policy, data["steps"], epochs=b.epochs, batch_size=b.batch_size, lr=b.lr, seed=cfg.seed,
+                          holdout=b.holdout)
     out = {**{k: v for k, v in data.items() if k != "steps"}, "teacher_steps": len(data["steps"]), "bc": fit}
     print(f"gafd train: behaviour cloning on {data['tasks']} teacher tasks ({data['seconds']:.0f} s; teacher "
           f"{data['teacher_mean']:.3f} vs baseline {data['baseline_mean']:.3f}): cross-entropy "
-          f"{fit['ce_before']:.3f} -> {fit['ce_after']:.3f} in {fit['seconds']:.0f} s", file=sys.stderr)
+          f"{fit['ce_before']:.3f} -> {fit['ce_after']:.3f} (held out: {_num(fit['ce_holdout_before'])} -> {_num(fit['ce_holdout_after'])}, "
+          f"epoch {fit['best_epoch']} of {fit['epochs']}) in {fit['seconds']:.0f} s", file=sys.stderr)
     return out
 
 
@@ -519,7 +537,7 @@ def train(config: str | Path | None = None, *, out_dir: str | Path | None = None
     if cfg.warm_start == "bc":
         extra["warm_start"] = warm_start_bc(cfg, model, t_start)
     if val_log is not None and cfg.validation.at_start:
-        _evaluate(val_log, model, t_start, phase="start" if cfg.warm_start == "none" else "after_bc")
+        _evaluate(val_log, model, t_start, phase="start" if cfg.warm_start == "none" else "after_bc", env=env_d)
     t_learn = time.perf_counter()
     cbs, prog = _callbacks(cfg, run, eval_env, cfg.total_timesteps, t_start, t_learn, val_log)
     try:
@@ -543,7 +561,7 @@ def train(config: str | Path | None = None, *, out_dir: str | Path | None = None
     venv.close()
     if val_log is not None:
         if not val_log.rows or val_log.rows[-1]["timesteps"] != int(model.num_timesteps):
-            _evaluate(val_log, model, t_start, phase="end")
+            _evaluate(val_log, model, t_start, phase="end", env=env_d)
         extra["validation_seconds"] = [r["seconds"] for r in val_log.rows]
     write_run_files(
         run, model, cfg, cfg_path, env=env_d, stopped_by_wall_clock=prog.stopped_by_time,

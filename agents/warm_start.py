@@ -17,7 +17,7 @@ import numpy as np
 
 from gafd.errors import GafdError
 
-__all__ = ["behaviour_clone", "cross_entropy", "teacher_data"]
+__all__ = ["behaviour_clone", "cross_entropy", "teacher_data", "teacher_data_parallel", "teacher_shard"]
 
 
 def teacher_data(env, *, n_tasks: int, max_seconds: float | None = None, n_samples: int = 8, seed: int = 0) -> dict[str, Any]:
@@ -56,6 +56,39 @@ def teacher_data(env, *, n_tasks: int, max_seconds: float | None = None, n_sampl
             "baseline_mean": float(np.mean(baseline)) if baseline else float("nan"), "seconds": time.perf_counter() - t0}
 
 
+def teacher_shard(task_spec: str, env_settings: dict, n_tasks: int, max_seconds: float | None, n_samples: int,
+                  seed: int) -> dict[str, Any]:
+    """:func:`teacher_data` on a fresh env of ``task_spec`` with ``env_settings`` (a worker's share)."""
+    from agents.train import make_env
+
+    env = make_env(task_spec, env_settings)
+    try:
+        return teacher_data(env, n_tasks=n_tasks, max_seconds=max_seconds, n_samples=n_samples, seed=seed)
+    finally:
+        env.close()
+
+
+def teacher_data_parallel(task_spec: str, env_settings: dict, *, n_tasks: int, max_seconds: float | None,
+                          n_samples: int = 8, seed: int = 0, jobs: int = 1) -> dict[str, Any]:
+    """:func:`teacher_data` over ``jobs`` worker processes, worker ``i`` seeded ``seed + 1000 i`` (its own
+    task draws), ``n_tasks`` split between them; the steps concatenated in worker order (deterministic
+    for a given ``jobs`` up to where ``max_seconds`` cuts each worker)."""
+    from gafd.parallel import run_tasks
+
+    share = [n_tasks // jobs + (1 if i < n_tasks % jobs else 0) for i in range(jobs)]
+    args = [(task_spec, env_settings, share[i], max_seconds, n_samples, seed + 1000 * i) for i in range(jobs) if share[i]]
+    parts: dict[int, dict] = dict(run_tasks(teacher_shard, args, jobs=jobs))
+    out = [parts[i] for i in sorted(parts)]
+    n = sum(o["tasks"] for o in out)
+
+    def wmean(key: str) -> float:
+        vals = [(o[key], o["tasks"]) for o in out if o["tasks"]]
+        return float(sum(v * w for v, w in vals) / n) if n else float("nan")
+
+    return {"steps": [s for o in out for s in o["steps"]], "tasks": n, "teacher_mean": wmean("teacher_mean"),
+            "baseline_mean": wmean("baseline_mean"), "seconds": max(o["seconds"] for o in out), "workers": len(out)}
+
+
 def _batch(policy, steps: list):
     import torch
 
@@ -76,32 +109,55 @@ def cross_entropy(policy, steps: list) -> float:
 
 
 def behaviour_clone(policy, steps: list, *, epochs: int = 20, batch_size: int = 256, lr: float = 1e-3, seed: int = 0,
-                    max_seconds: float | None = None) -> dict[str, Any]:
+                    max_seconds: float | None = None, holdout: float = 0.0) -> dict[str, Any]:
     """Fit ``policy`` (an sb3-contrib maskable policy) to the teacher ``steps`` by cross-entropy.
 
-    Returns ``{"ce_before", "ce_after", "samples", "epochs", "seconds"}`` (nats per step).
+    ``holdout`` (0 to 0.5): that share of the steps (drawn with ``seed``) is kept out of the fit; the
+    epoch with the lowest held-out cross-entropy is kept (early stopping), so the policy is not fitted
+    to the teacher's few tasks beyond what carries over. Returns ``{"ce_before", "ce_after",
+    "ce_holdout_before", "ce_holdout_after", "best_epoch", "samples", "holdout_samples", "epochs",
+    "seconds"}`` (nats per step; the holdout figures None without a holdout).
     """
+    import copy
+
     import torch
 
     if not steps:
         raise GafdError("behaviour cloning: no teacher data (every teacher task failed)")
+    if not 0.0 <= holdout <= 0.5:
+        raise GafdError(f"behaviour cloning: holdout must be within [0, 0.5], got {holdout!r}")
     t0 = time.perf_counter()
-    ce0 = cross_entropy(policy, steps)
-    opt = torch.optim.Adam(policy.parameters(), lr=lr)
     rng = np.random.default_rng(seed)
+    perm = rng.permutation(len(steps))
+    n_hold = int(round(holdout * len(steps))) if len(steps) >= 10 else 0
+    held = [steps[i] for i in perm[:n_hold]]
+    fit = [steps[i] for i in perm[n_hold:]]
+    ce0 = cross_entropy(policy, fit)
+    ceh0 = cross_entropy(policy, held) if held else None
+    best = (ceh0, 0, copy.deepcopy(policy.state_dict())) if held else None
+    opt = torch.optim.Adam(policy.parameters(), lr=lr)
     policy.set_training_mode(True)
     done = 0
     for _ in range(epochs):
         if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
             break
-        order = rng.permutation(len(steps))
-        for s in range(0, len(steps), batch_size):
-            t, masks, acts = _batch(policy, [steps[i] for i in order[s:s + batch_size]])
+        order = rng.permutation(len(fit))
+        for s in range(0, len(fit), batch_size):
+            t, masks, acts = _batch(policy, [fit[i] for i in order[s:s + batch_size]])
             loss = -policy.get_distribution(t, action_masks=masks).log_prob(acts).mean()
             opt.zero_grad()
             loss.backward()
             opt.step()
         done += 1
+        if best is not None:
+            policy.set_training_mode(False)
+            ceh = cross_entropy(policy, held)
+            policy.set_training_mode(True)
+            if ceh < best[0]:
+                best = (ceh, done, copy.deepcopy(policy.state_dict()))
     policy.set_training_mode(False)
-    return {"ce_before": ce0, "ce_after": cross_entropy(policy, steps), "samples": len(steps), "epochs": done,
-            "seconds": time.perf_counter() - t0}
+    if best is not None:
+        policy.load_state_dict(best[2])
+    return {"ce_before": ce0, "ce_after": cross_entropy(policy, fit), "ce_holdout_before": ceh0,
+            "ce_holdout_after": None if best is None else best[0], "best_epoch": done if best is None else best[1],
+            "samples": len(fit), "holdout_samples": len(held), "epochs": done, "seconds": time.perf_counter() - t0}

@@ -86,6 +86,32 @@ def test_behaviour_cloning_lowers_the_cross_entropy_on_its_teacher_data(tiny_lib
     assert cross_entropy(model.policy, data["steps"]) == pytest.approx(fit["ce_after"])
 
 
+def test_parallel_teacher_gives_each_worker_its_own_draws_and_holdout_stops_early(tiny_library):
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from agents.warm_start import behaviour_clone, cross_entropy, teacher_data_parallel
+
+    es = EnvSettings(max_parts=2, k=4, pair_res_mm=1.0, simulate=False).model_dump()
+    one = teacher_data_parallel(str(tiny_library), es, n_tasks=3, max_seconds=None, n_samples=3, seed=0, jobs=1)
+    two = teacher_data_parallel(str(tiny_library), es, n_tasks=3, max_seconds=None, n_samples=3, seed=0, jobs=2)
+    assert one["tasks"] == two["tasks"] == 3 and two["workers"] == 2
+    assert len(one["steps"]) == len(two["steps"]) == 3 * 4
+    # worker 0 of two plays the first 2 of the same seeded draws as the single worker
+    assert all(a[2] == b[2] for a, b in zip(one["steps"][:8], two["steps"][:8]))
+    cfg = TrainConfig(policy="set", set_policy={"embed_dim": 16, "pi": [16], "vf": [16]}, n_envs=1)
+    model = make_model(cfg, DummyVecEnv([lambda: _env(tiny_library)]))
+    steps = two["steps"] * 4  # 48 steps: a 25 % holdout of 12
+    fit = behaviour_clone(model.policy, steps, epochs=6, lr=3e-3, holdout=0.25)
+    assert fit["holdout_samples"] == 12 and fit["samples"] == 36
+    assert fit["ce_holdout_after"] <= fit["ce_holdout_before"] and 0 <= fit["best_epoch"] <= 6
+    # the kept weights are the best epoch's: their held-out figure is what the fit reports
+    perm = np.random.default_rng(0).permutation(len(steps))
+    held = [steps[i] for i in perm[:12]]
+    assert cross_entropy(model.policy, held) == pytest.approx(fit["ce_holdout_after"], rel=1e-5)
+    with pytest.raises(Exception, match="holdout"):
+        behaviour_clone(model.policy, steps, holdout=0.9)
+
+
 @pytest.mark.slow
 def test_tiny_v1_run_writes_a_set_policy_checkpoint_and_the_paired_validation(tiny_library, tmp_path):
     from agents.checkpoint import load_policy

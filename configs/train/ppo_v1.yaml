@@ -20,12 +20,15 @@ set_policy:
   embed_dim: 64
   pi: [64]
   vf: [64]
-warm_start: none           # none | bc (behaviour cloning from best-of(baseline, random_search(8)) before PPO)
+warm_start: bc             # none | bc (behaviour cloning from best-of(baseline, random_search(8)) before PPO)
 bc:
-  teacher_tasks: 400
-  teacher_seconds: 480     # teacher data stops here (counts in max_wall_minutes)
+  teacher_tasks: 800
+  teacher_seconds: 720     # teacher data stops here (counts in max_wall_minutes)
+  teacher_simulate: false  # the teacher ranks its 8 designs + the baseline's without the pick (3x cheaper); PPO trains with it
+  teacher_jobs: 2          # two teacher processes, each its own task draws
   n_samples: 8
-  epochs: 20
+  holdout: 0.15            # early stopping on held-out teacher steps
+  epochs: 40
   lr: 0.001
   batch_size: 256
 validation:
@@ -46,12 +49,12 @@ eval_episodes: 12
 checkpoint_freq_steps: 8192
 out_dir: runs/ppo_v1
 ppo:
-  learning_rate: 0.0003
+  learning_rate: 0.0001   # fine-tuning the cloned policy: a smaller step than from scratch
   n_steps: 128             # per env (512 steps per update)
   batch_size: 128
   n_epochs: 8
   gamma: 1.0
   gae_lambda: 0.95
-  ent_coef: 0.01
+  ent_coef: 0.003
   clip_range: 0.2
   net_arch: [128, 128]     # unused by the set policy

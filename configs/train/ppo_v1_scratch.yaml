@@ -1,0 +1,58 @@
+# PPO from scratch on v1 (the control of the behaviour-cloning warm start in ppo_v1.yaml, same wall-clock budget)
+# gafd train on gafd/MultiFunctionFinger-v1: the permutation-invariant set policy on library tasks of
+# 2-6 parts (prepare the library first: `gafd library build library:train` and `... library:validation`).
+# Learning is measured by the paired validation: the greedy policy vs the paper's baseline on the same
+# fixed validation tasks (validation.csv / .json / .png in the run folder).
+seed: 0
+env_version: v1            # env settings not given below take envs.V1_DEFAULTS (max_parts 6, k 4, pair_res_mm 1.0)
+train_tasks: library:train
+val_tasks: library:validation
+env:
+  k: 4
+  max_parts: 6
+  distinct_mm: 6.0
+  pair_res_mm: 1.0         # batched lattice pair shares (v1)
+  relative_reward: true    # reward minus the paper's design's on the same task; the validation reads the absolute one
+  simulate: true           # MuJoCo pick of every part in the reward, from the first step
+  clash: true
+  reward: null
+policy: set                # agents.set_policy.SetActorCriticPolicy (DeepSets; any number of parts and slots)
+set_policy:
+  embed_dim: 64
+  pi: [64]
+  vf: [64]
+warm_start: none           # none | bc (behaviour cloning from best-of(baseline, random_search(8)) before PPO)
+bc:
+  teacher_tasks: 400
+  teacher_seconds: 480     # teacher data stops here (counts in max_wall_minutes)
+  n_samples: 8
+  epochs: 20
+  lr: 0.001
+  batch_size: 256
+validation:
+  tasks: library:validation
+  n_tasks: 100             # tasks 0..99 of library:validation (an index whose grasp stage fails is skipped)
+  every_minutes: 15        # plus one before learning and one at the end
+  at_start: true
+  simulate: null           # null: the pick in the validation reward as in training; false: validation without the pick (cheaper)
+  max_baseline_minutes: 15 # the baseline's 100 episodes (once per run) must end by then, else a clear error
+design_cache_size: 8192
+n_envs: 2                  # one env worker per core of this 2-core machine
+shard_tasks: true          # no effect on the unbounded library (each worker draws its own tasks)
+total_timesteps: 1000000
+max_wall_minutes: 44       # learning stops here; the final validation and the files follow (<= 60 min in all)
+pick_after_minutes: 0      # the pick is in the reward from the first step
+eval_freq_steps: 3072      # unused with validation (the SB3 evaluation is replaced)
+eval_episodes: 12
+checkpoint_freq_steps: 8192
+out_dir: runs/ppo_v1_scratch
+ppo:
+  learning_rate: 0.0003
+  n_steps: 128             # per env (512 steps per update)
+  batch_size: 128
+  n_epochs: 8
+  gamma: 1.0
+  gae_lambda: 0.95
+  ent_coef: 0.01
+  clip_range: 0.2
+  net_arch: [128, 128]     # unused by the set policy
