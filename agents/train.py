@@ -96,7 +96,10 @@ class BCSettings(BaseModel):
 
     teacher_tasks: int = Field(default=400, ge=1)
     teacher_seconds: float = Field(default=600.0, gt=0)
-    n_samples: int = Field(default=8, ge=1)
+    #: random_search(n_samples) designs per teacher task; 0: the teacher is the paper's baseline alone
+    n_samples: int = Field(default=8, ge=0)
+    #: random_search replaces the baseline's decisions on a task only when better by more than this
+    teacher_margin: float = Field(default=0.0, ge=0.0)
     epochs: int = Field(default=20, ge=1)
     lr: float = Field(default=1e-3, gt=0)
     batch_size: int = Field(default=256, ge=1)
@@ -426,7 +429,7 @@ def warm_start_bc(cfg: TrainConfig, model, t_start: float) -> dict:
     b = cfg.bc
     es = cfg.env if b.teacher_simulate is None else cfg.env.model_copy(update={"simulate": b.teacher_simulate})
     data = teacher_data_parallel(cfg.train_tasks, es.model_dump(), n_tasks=b.teacher_tasks, max_seconds=b.teacher_seconds,
-                                 n_samples=b.n_samples, seed=cfg.seed + 7, jobs=b.teacher_jobs)
+                                 n_samples=b.n_samples, seed=cfg.seed + 7, jobs=b.teacher_jobs, margin=b.teacher_margin)
     fit = behaviour_clone(model.policy, data["steps"], epochs=b.epochs, batch_size=b.batch_size, lr=b.lr, seed=cfg.seed,
                           holdout=b.holdout)
     out = {**{k: v for k, v in data.items() if k != "steps"}, "teacher_steps": len(data["steps"]), "bc": fit}

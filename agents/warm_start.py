@@ -20,8 +20,13 @@ from gafd.errors import GafdError
 __all__ = ["behaviour_clone", "cross_entropy", "teacher_data", "teacher_data_parallel", "teacher_shard"]
 
 
-def teacher_data(env, *, n_tasks: int, max_seconds: float | None = None, n_samples: int = 8, seed: int = 0) -> dict[str, Any]:
+def teacher_data(env, *, n_tasks: int, max_seconds: float | None = None, n_samples: int = 8, seed: int = 0,
+                 margin: float = 0.0) -> dict[str, Any]:
     """Teacher steps on tasks drawn from ``env``'s task set (seeded by ``seed``).
+
+    The teacher plays the paper's baseline (the loop's final decisions); ``random_search(n_samples)``
+    replaces it on a task only where its best design is better by more than ``margin`` (reward
+    units). ``n_samples = 0``: the baseline alone (a consistent, deterministic teacher).
 
     Returns ``{"steps": [(obs, mask, action), ...], "tasks", "teacher_mean", "baseline_mean",
     "seconds"}`` (rewards absolute). Stops after ``n_tasks`` tasks or ``max_seconds``.
@@ -30,7 +35,7 @@ def teacher_data(env, *, n_tasks: int, max_seconds: float | None = None, n_sampl
     from agents.validation import play
 
     base = make_policy("baseline")
-    rs = SearchPolicy("random", n_samples, seed=seed)
+    rs = SearchPolicy("random", n_samples, seed=seed) if n_samples > 0 else None
     t0 = time.perf_counter()
     steps: list = []
     teacher, baseline = [], []
@@ -45,38 +50,38 @@ def teacher_data(env, *, n_tasks: int, max_seconds: float | None = None, n_sampl
         rec_s: list = []
         try:
             rb, _ = play(env, base, task=task, record=rec_b)
-            r_s, _ = play(env, rs, task=task, record=rec_s)
+            r_s = play(env, rs, task=task, record=rec_s)[0] if rs is not None else -np.inf
         except GafdError:
             continue
-        best = rec_s if r_s > rb else rec_b
-        steps.extend(best)
-        teacher.append(max(r_s, rb))
+        better = r_s > rb + margin
+        steps.extend(rec_s if better else rec_b)
+        teacher.append(r_s if better else rb)
         baseline.append(rb)
     return {"steps": steps, "tasks": len(teacher), "teacher_mean": float(np.mean(teacher)) if teacher else float("nan"),
             "baseline_mean": float(np.mean(baseline)) if baseline else float("nan"), "seconds": time.perf_counter() - t0}
 
 
 def teacher_shard(task_spec: str, env_settings: dict, n_tasks: int, max_seconds: float | None, n_samples: int,
-                  seed: int) -> dict[str, Any]:
+                  seed: int, margin: float = 0.0) -> dict[str, Any]:
     """:func:`teacher_data` on a fresh env of ``task_spec`` with ``env_settings`` (a worker's share)."""
     from agents.train import make_env
 
     env = make_env(task_spec, env_settings)
     try:
-        return teacher_data(env, n_tasks=n_tasks, max_seconds=max_seconds, n_samples=n_samples, seed=seed)
+        return teacher_data(env, n_tasks=n_tasks, max_seconds=max_seconds, n_samples=n_samples, seed=seed, margin=margin)
     finally:
         env.close()
 
 
 def teacher_data_parallel(task_spec: str, env_settings: dict, *, n_tasks: int, max_seconds: float | None,
-                          n_samples: int = 8, seed: int = 0, jobs: int = 1) -> dict[str, Any]:
+                          n_samples: int = 8, seed: int = 0, jobs: int = 1, margin: float = 0.0) -> dict[str, Any]:
     """:func:`teacher_data` over ``jobs`` worker processes, worker ``i`` seeded ``seed + 1000 i`` (its own
     task draws), ``n_tasks`` split between them; the steps concatenated in worker order (deterministic
     for a given ``jobs`` up to where ``max_seconds`` cuts each worker)."""
     from gafd.parallel import run_tasks
 
     share = [n_tasks // jobs + (1 if i < n_tasks % jobs else 0) for i in range(jobs)]
-    args = [(task_spec, env_settings, share[i], max_seconds, n_samples, seed + 1000 * i) for i in range(jobs) if share[i]]
+    args = [(task_spec, env_settings, share[i], max_seconds, n_samples, seed + 1000 * i, margin) for i in range(jobs) if share[i]]
     parts: dict[int, dict] = dict(run_tasks(teacher_shard, args, jobs=jobs))
     out = [parts[i] for i in sorted(parts)]
     n = sum(o["tasks"] for o in out)

@@ -20,13 +20,14 @@ set_policy:
   embed_dim: 64
   pi: [64]
   vf: [64]
-warm_start: bc             # none | bc (behaviour cloning from best-of(baseline, random_search(8)) before PPO)
+warm_start: bc             # none | bc (behaviour cloning from the baseline, improved by random_search(8) where clearly better)
 bc:
   teacher_tasks: 800
-  teacher_seconds: 720     # teacher data stops here (counts in max_wall_minutes)
+  teacher_seconds: 540     # teacher data stops here (counts in max_wall_minutes)
   teacher_simulate: false  # the teacher ranks its 8 designs + the baseline's without the pick (3x cheaper); PPO trains with it
   teacher_jobs: 2          # two teacher processes, each its own task draws
-  n_samples: 8
+  n_samples: 8             # random_search(8) designs per teacher task
+  teacher_margin: 0.1      # ... replacing the baseline's decisions only when better by more than 0.1 (few, clear improvements)
   holdout: 0.15            # early stopping on held-out teacher steps
   epochs: 40
   lr: 0.001
