@@ -72,7 +72,8 @@ import trimesh
 
 from gafd.config import Gripper, Material
 from gafd.errors import ConfigError, InfeasibleDesign
-from gafd.fingertip import Fingertip, jaw_name, jaw_sign
+from gafd.fingertip import Fingertip, cast_part, jaw_name, jaw_sign, printable_surface
+from gafd.multifunction import touch_mask
 
 __all__ = [
     "BodyParams",
@@ -83,7 +84,9 @@ __all__ = [
     "build_finger",
     "choose_guideline",
     "jaw_opening_mm",
+    "contact_nodes",
     "manifold_to_trimesh",
+    "print_fingertip",
     "trimesh_to_manifold",
 ]
 
@@ -200,6 +203,12 @@ class Guideline:
         thickness_mm: section thickness.
         y_min_mm, y_max_mm: the body's extent along y.
         plate_thickness_mm, plate_width_mm, plate_height_mm: the mounting plate.
+        print_ready: shaped for a printer (:func:`build_finger` with a printable material): the
+            plate spans the body's whole y extent (no step whose side hangs over the build plate
+            when the finger lies on its side) and the bolt holes are diamonds of the hole's
+            diameter across the flats (45-degree faces, no support lying on a side or standing).
+        build_up: the build orientation the fingertip was shaped for (``"-y"`` or ``"+y"`` up,
+            the finger on its side), None when it was not.
     """
 
     jaw: int
@@ -217,6 +226,8 @@ class Guideline:
     plate_thickness_mm: float
     plate_width_mm: float
     plate_height_mm: float
+    print_ready: bool = False
+    build_up: str | None = None
 
     @property
     def straight(self) -> bool:
@@ -903,7 +914,8 @@ def body_boxes(g: Guideline, tip: Fingertip) -> list[np.ndarray]:
         boxes.append(_ubounds(j, g.u_mount_mm, g.u_mount_mm + t, yr, (g.z_step_mm, g.z_mount_mm)))
     W, H, p = g.plate_width_mm, g.plate_height_mm, g.plate_thickness_mm
     zm = g.z_mount_mm
-    boxes.append(_ubounds(j, g.u_mount_mm, g.u_mount_mm + p, (-0.5 * W, 0.5 * W), (zm, zm + H)))
+    plate_y = yr if g.print_ready else (-0.5 * W, 0.5 * W)
+    boxes.append(_ubounds(j, g.u_mount_mm, g.u_mount_mm + p, plate_y, (zm, zm + H)))
     return boxes
 
 
@@ -917,12 +929,57 @@ def body_solid(g: Guideline, tip: Fingertip, gripper: Gripper, params: BodyParam
     holes = []
     length = max(p, t) + 2.0
     for h in gripper.jaw.holes:
-        cyl = manifold3d.Manifold.cylinder(length, 0.5 * h.diameter_mm, -1.0, int(params.hole_segments), True)
+        if g.print_ready:  # a diamond, corners along y and z, the hole's diameter across the flats
+            cyl = manifold3d.Manifold.cylinder(length, math.sqrt(0.5) * h.diameter_mm, -1.0, 4, True)
+        else:
+            cyl = manifold3d.Manifold.cylinder(length, 0.5 * h.diameter_mm, -1.0, int(params.hole_segments), True)
         cyl = cyl.rotate((0.0, 90.0, 0.0))  # axis z -> x
         u_c = g.u_mount_mm + 0.5 * max(p, t)
         holes.append(cyl.translate((-j * u_c, h.y_mm, zm + 0.5 * H + h.z_mm)))
     hole = manifold3d.Manifold.batch_boolean(holes, manifold3d.OpType.Add) if holes else manifold3d.Manifold()
     return body, hole
+
+
+def contact_nodes(fingertip: Fingertip, parts_g: Mapping[str, trimesh.Trimesh], advances: Mapping[str, float]) -> np.ndarray:
+    """(ny, nz) bool: the fingertip nodes any part touches once the jaw has closed on it.
+
+    Args:
+        fingertip: the fingertip (gripper frame of the main part's grasp).
+        parts_g: part name -> part mesh in the gripper frame at its own grasp's placement.
+        advances: part name -> this jaw's advance for the part, mm (where it first touches).
+    """
+    keep = np.zeros(fingertip.shape, dtype=bool)
+    for n, mesh in parts_g.items():
+        ps = cast_part(mesh, fingertip.jaw, fingertip.y, fingertip.z, fingertip.internal)
+        touch = touch_mask(fingertip.surface, ps.u_hit, fingertip.contact_tol_mm)
+        if touch is None:
+            continue
+        adv = float(advances.get(n, touch[2]))
+        # the first touch here and the merge's advance agree (same surface, same grid); the larger
+        # of the two bounds the nodes kept, so no node the merge counted is left out
+        gap = np.where(np.isfinite(ps.u_hit), ps.u_hit - fingertip.surface, np.inf)
+        keep |= gap <= max(touch[2], adv if math.isfinite(adv) else touch[2]) + fingertip.contact_tol_mm
+    return keep
+
+
+def print_fingertip(
+    fingertip: Fingertip, parts_g: Mapping[str, trimesh.Trimesh], advances: Mapping[str, float], material: Material,
+) -> tuple[Fingertip, int | None]:
+    """The fingertip shaped to print (:func:`gafd.fingertip.printable_surface`) with the material's
+    nozzle and overhang rules, every node a part touches, and its neighbours, unchanged (so the
+    contact patches, their mesh triangles included, stay as they were).
+
+    Returns:
+        (the fingertip, ``down`` of :func:`~gafd.fingertip.printable_surface`).
+    """
+    from scipy.ndimage import binary_dilation
+
+    keep = binary_dilation(contact_nodes(fingertip, parts_g, advances), structure=np.ones((3, 3), dtype=bool))
+    surface, down = printable_surface(
+        fingertip.surface, keep, res_mm=fingertip.res_mm, min_wall_mm=material.min_wall_mm,
+        max_overhang_deg=material.max_overhang_deg, floor_u=float(fingertip.surface.min()),
+    )
+    return fingertip.with_surface(surface), down
 
 
 def build_finger(
@@ -954,6 +1011,9 @@ def build_finger(
     """
     params = params or BodyParams()
     g = choose_guideline(fingertip, jaw, parts_g, advances, gripper, params)
+    if finger_material.printable:
+        fingertip, down = print_fingertip(fingertip, parts_g, advances, finger_material)
+        g = replace(g, print_ready=True, build_up=None if down is None else ("-y" if down > 0 else "+y"))
     tip_mesh = fingertip.to_mesh()
     n_top = 2 * (len(fingertip.y) - 1) * (len(fingertip.z) - 1)
     tip_m = trimesh_to_manifold(tip_mesh)

@@ -68,6 +68,7 @@ __all__ = [
     "jaw_sign",
     "node_weights",
     "part_in_gripper_frame",
+    "printable_surface",
     "table_z",
     "u_sign",
 ]
@@ -536,6 +537,94 @@ def carve_surface(u_hit: np.ndarray, cap: float, res_mm: float, max_slope: float
     with np.errstate(invalid="ignore"):  # inf - inf where a whole neighbourhood misses
         step = (s - low) > max_slope * res_mm
     return np.where(step, low, s)
+
+
+def _open_slivers(s: np.ndarray, keep: np.ndarray, k: int) -> np.ndarray:
+    """Grey-scale opening of a height field with a flat ``k x k`` window, outside the face counted
+    as no material: every node drops to the highest ``k x k`` block (inside the face) it belongs
+    to, so a ridge, spike or edge lip narrower than the window goes; ``keep`` nodes stay."""
+    from scipy.ndimage import grey_opening
+
+    opened = grey_opening(s, size=(k, k), mode="constant", cval=-np.inf)
+    return np.where(keep, s, np.minimum(s, opened))
+
+
+def _limit_y_slope(s: np.ndarray, keep: np.ndarray, rise_mm: float, down: int) -> np.ndarray:
+    """Lower every node that stands more than ``rise_mm`` above its neighbour one step along
+    ``down`` (+1: +y, -1: -y), so no face of the surface descends along ``down`` steeper than the
+    rise per step allows; ``keep`` nodes stay. One pass, row by row against the direction."""
+    out = s.copy()
+    rows = range(out.shape[0] - 2, -1, -1) if down > 0 else range(1, out.shape[0])
+    for i in rows:
+        nxt = out[i + down]
+        out[i] = np.where(keep[i], out[i], np.minimum(out[i], nxt + rise_mm))
+    return out
+
+
+def printable_surface(
+    surface: np.ndarray, keep: np.ndarray, *, res_mm: float, min_wall_mm: float | None,
+    max_overhang_deg: float | None, floor_u: float, max_rounds: int = 8,
+) -> tuple[np.ndarray, int | None]:
+    """A fingertip surface that prints: slivers trimmed and, for the better of the two side-lying
+    build orientations (``-y`` or ``+y`` up), the faces that would need support lowered to the
+    overhang limit. Only material is removed and only off ``keep`` (the nodes any part touches),
+    so every contact, advance, Ap, As and epsilon stays as it was.
+
+    Two rules, applied in turn until neither changes anything (at most ``max_rounds``):
+
+    * wall (``min_wall_mm``): a grey-scale opening with a flat window of
+      ``ceil(min_wall / res) + 1`` nodes (it spans at least ``min_wall_mm``), outside the face
+      counted as empty: a spike, a ridge between two cavities or a lip at the face's edge
+      narrower than the nozzle rule goes down to the material around it.
+    * overhang (``max_overhang_deg``, from the vertical): lying on its side with ``-down * y`` up,
+      a node may stand at most ``res * tan(max_overhang_deg)`` above its neighbour on the ``down``
+      side. Faces that still overhang are contact faces (left as they are; the print check counts
+      them).
+
+    Args:
+        surface: (ny, nz) surface depth u, mm (jaw-local, +u toward the part).
+        keep: (ny, nz) bool, nodes that must not change (the contact nodes of every part).
+        res_mm: grid spacing, mm.
+        min_wall_mm: the material's nozzle rule, mm; None: no sliver trim.
+        max_overhang_deg: the material's overhang limit, deg; None: no overhang limit.
+        floor_u: the lowest allowed depth (``u_base + min_floor_mm``), mm; never cut below.
+        max_rounds: bound on the alternations of the two rules.
+
+    Returns:
+        (the surface (ny, nz), mm; ``down``: +1 when the surface was shaped for ``-y`` up, -1 for
+        ``+y`` up, None without an overhang limit).
+    """
+    s0 = np.asarray(surface, dtype=np.float64)
+    keep = np.asarray(keep, dtype=bool)
+    if s0.shape != keep.shape:
+        raise ConfigError(f"printable_surface: keep has shape {keep.shape}, the surface {s0.shape}")
+    k = None if min_wall_mm is None else int(math.ceil(float(min_wall_mm) / res_mm - 1e-9)) + 1
+    rise = None if max_overhang_deg is None else res_mm * math.tan(math.radians(float(max_overhang_deg))) * (1.0 - 1e-6)
+
+    def shape(down: int | None) -> np.ndarray:
+        s = s0
+        for _ in range(max(int(max_rounds), 1)):
+            prev = s
+            if rise is not None and down is not None:
+                s = _limit_y_slope(s, keep, rise, down)
+            if k is not None and k > 1 and min(s.shape) >= k:
+                s = _open_slivers(s, keep, k)
+            s = np.maximum(s, np.minimum(floor_u, s0))
+            if np.array_equal(s, prev):
+                break
+        return s
+
+    if rise is None:
+        return shape(None), None
+
+    def left_over(s: np.ndarray, down: int) -> tuple[int, float]:
+        d = s - (np.roll(s, -down, axis=0))
+        d = d[:-1] if down > 0 else d[1:]
+        return int((d > rise * (1 + 1e-6)).sum()), float((s0 - s).sum())
+
+    cands = {dn: shape(dn) for dn in (1, -1)}
+    down = min(cands, key=lambda dn: left_over(cands[dn], dn))
+    return cands[down], down
 
 
 def build_fingertip(

@@ -6,7 +6,11 @@ much (``report.json`` ``print_check``; a table in ``report.md`` and ``report.htm
 ``wall``
     Local wall thickness: from the centroid of every face a ray is cast inward (along the
     inverted face normal, :mod:`gafd.raycast`); the distance to the first face it meets is the
-    thickness there. A finger fails when faces of more than ``PrintRules.thin_area_mm2`` in total
+    thickness there, when that face faces back (a wall has two sides): where the face it meets
+    makes a corner of at least ``PrintRules.edge_angle_deg`` (60 deg) with the first, the ray has
+    crossed an edge, not a wall (near any edge sharper than 90 deg the inward ray is short, 0.47
+    mm 0.13 mm from a 74 deg edge whatever the material behind it; a printer traces such an edge
+    with its perimeters), and the face is counted as an edge. A finger fails when faces of more than ``PrintRules.thin_area_mm2`` in total
     are thinner than the finger material's ``min_wall_mm`` (its nozzle rule, two perimeters of a
     0.4 mm nozzle for PLA, ``configs/materials.yaml``). The figure is the thinnest wall (over
     faces of at least 0.01 mm^2) and where it is.
@@ -59,6 +63,9 @@ class PrintRules:
 
     Attributes:
         thin_area_mm2: total face area thinner than the wall rule that still passes, mm^2.
+        edge_angle_deg: an inward ray that meets a face making a corner at least this wide with
+            its own (the angle between the two faces inside the material) has crossed an edge,
+            not a wall, deg.
         overhang_area_mm2: unsupported overhang area that still passes, mm^2.
         plate_tol_mm: faces within this of the lowest point, facing down, lie on the build plate, mm.
         stress_concentration: Kt applied to the section stress.
@@ -69,6 +76,7 @@ class PrintRules:
     """
 
     thin_area_mm2: float = 1.0
+    edge_angle_deg: float = 60.0
     overhang_area_mm2: float = 1.0
     plate_tol_mm: float = 0.05
     stress_concentration: float = 2.0
@@ -83,32 +91,47 @@ def _xyz(p: np.ndarray) -> list[float]:
     return [round(float(v), 3) for v in p]
 
 
-def wall_thickness(mesh: trimesh.Trimesh, min_wall_mm: float, *, thin_area_mm2: float = 1.0) -> dict:
+def wall_thickness(mesh: trimesh.Trimesh, min_wall_mm: float, *, thin_area_mm2: float = 1.0,
+                   edge_angle_deg: float = 60.0) -> dict:
     """Local wall thickness of a closed mesh by inward rays from every face centroid.
 
     Args:
         mesh: a closed, outward-oriented mesh, mm.
         min_wall_mm: the thinnest wall that prints solid, mm.
         thin_area_mm2: total area thinner than ``min_wall_mm`` that still passes, mm^2.
+        edge_angle_deg: a ray whose first face makes a corner at least this wide with the face it
+            starts on (inside the material; 180 minus the angle between the normals) crossed an
+            edge: no wall measured there, deg.
 
     Returns:
         ``ok``, ``min_mm`` (thinnest wall over faces of at least 0.01 mm^2; None when no ray hit),
         ``at_mm`` (that face's centroid), ``rule_mm``, ``thin_area_mm2`` (area of the faces
         thinner than the rule), ``short_by_mm`` (rule minus the thinnest wall, when it fails),
-        ``thin_bounds_mm`` (box of the thin faces' centroids, when any).
+        ``thin_bounds_mm`` (box of the thin faces' centroids, when any), ``edge_area_mm2`` (area
+        of the faces whose short ray crossed an edge, not counted as thin).
     """
     if not (math.isfinite(min_wall_mm) and min_wall_mm > 0):
         raise ConfigError(f"wall_thickness: min_wall_mm must be a finite number > 0, got {min_wall_mm!r}")
+    if not (math.isfinite(edge_angle_deg) and 0 < edge_angle_deg <= 180):
+        raise ConfigError(f"wall_thickness: edge_angle_deg must be in (0, 180], got {edge_angle_deg!r}")
     n = np.asarray(mesh.face_normals, dtype=np.float64)
     c = np.asarray(mesh.triangles_center, dtype=np.float64)
     area = np.asarray(mesh.area_faces, dtype=np.float64)
     eps = 1e-4 * max(float(mesh.scale), 1.0)
     origins = c - n * eps
-    ray, _, loc = mesh_scene(mesh).first_hits(origins, -n)
+    ray, tri, loc = mesh_scene(mesh).first_hits(origins, -n)
     t = np.full(len(c), np.inf)
     t[ray] = np.linalg.norm(loc - origins[ray], axis=1) + eps
+    # the corner between the two faces inside the material is 180 deg minus the angle between
+    # their normals: at least edge_angle_deg means the ray crossed an edge, not a wall
+    corner_ok = np.einsum("ij,ij->i", n[ray], n[np.asarray(tri, dtype=np.int64)]) < -math.cos(math.radians(edge_angle_deg)) + 1e-12
+    edge = np.zeros(len(c), dtype=bool)
+    edge[ray[~corner_ok]] = True
+    short_edge = edge & (t < min_wall_mm)
+    t[edge] = np.inf
     thin = t < min_wall_mm
-    out: dict = {"rule_mm": float(min_wall_mm), "thin_area_mm2": round(float(area[thin].sum()), 3)}
+    out: dict = {"rule_mm": float(min_wall_mm), "thin_area_mm2": round(float(area[thin].sum()), 3),
+                 "edge_area_mm2": round(float(area[short_edge].sum()), 3)}
     big = np.isfinite(t) & (area >= 0.01)
     if not big.any():
         big = np.isfinite(t)
@@ -271,7 +294,8 @@ def check_finger(mesh: trimesh.Trimesh, material: Material, *, jaw: int, z_load_
     Returns:
         ``{"ok", "failed": [check names], "wall", "overhang", "neck"}``.
     """
-    wall = wall_thickness(mesh, material.min_wall_mm or rules.default_min_wall_mm, thin_area_mm2=rules.thin_area_mm2)
+    wall = wall_thickness(mesh, material.min_wall_mm or rules.default_min_wall_mm, thin_area_mm2=rules.thin_area_mm2,
+                          edge_angle_deg=rules.edge_angle_deg)
     over = overhang(mesh, material.max_overhang_deg or rules.default_max_overhang_deg,
                     overhang_area_mm2=rules.overhang_area_mm2, plate_tol_mm=rules.plate_tol_mm)
     b = mesh.bounds

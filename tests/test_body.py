@@ -219,9 +219,12 @@ def test_bolt_holes_go_through_the_plate(yumi_fingers, yumi):
         body, hole = body_solid(g, f.fingertip, yumi, f.body_params)
         solid = trimesh_to_manifold(f.fingertip.to_mesh()) + body
         seg = f.body_params.hole_segments
-        removed = sum(
-            0.5 * seg * (h.diameter_mm / 2) ** 2 * math.sin(2 * math.pi / seg) * g.plate_thickness_mm for h in yumi.jaw.holes
-        )
+        if g.print_ready:  # a printable material: diamond holes, the diameter across the flats
+            removed = sum(h.diameter_mm**2 * g.plate_thickness_mm for h in yumi.jaw.holes)
+        else:
+            removed = sum(
+                0.5 * seg * (h.diameter_mm / 2) ** 2 * math.sin(2 * math.pi / seg) * g.plate_thickness_mm for h in yumi.jaw.holes
+            )
         assert solid.volume() - f.volume_mm3 == pytest.approx(removed, rel=1e-6)
 
 
