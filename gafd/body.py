@@ -85,6 +85,7 @@ __all__ = [
     "choose_guideline",
     "jaw_opening_mm",
     "contact_nodes",
+    "kept_nodes",
     "manifold_to_trimesh",
     "print_fingertip",
     "trimesh_to_manifold",
@@ -279,6 +280,8 @@ class Finger:
         half_opening_mm: part name -> distance of the mount face from the TCP plane x = 0 when the
             finger is closed on that part, mm.
         body_params: the :class:`BodyParams` used.
+        kept_nodes: (ny, nz) bool, the fingertip nodes the print shaping left alone (the contact
+            patches, :func:`kept_nodes`); None when the finger was not shaped to print.
     """
 
     mesh: trimesh.Trimesh
@@ -294,6 +297,7 @@ class Finger:
     tip_face_mask: np.ndarray | None = None
     half_opening_mm: dict[str, float] = field(default_factory=dict)
     body_params: BodyParams = field(default_factory=BodyParams)
+    kept_nodes: np.ndarray | None = None
     _manifold: manifold3d.Manifold | None = field(default=None, repr=False)
 
     def manifold(self) -> manifold3d.Manifold:
@@ -301,6 +305,21 @@ class Finger:
         if self._manifold is None:
             self._manifold = trimesh_to_manifold(self.mesh)
         return self._manifold
+
+    def kept_face_mask(self) -> np.ndarray:
+        """(n_faces,) bool: faces of :attr:`mesh` on the fingertip's contact surface over a grid
+        cell with a node the print shaping kept (:attr:`kept_nodes`; all False when None)."""
+        out = np.zeros(len(self.mesh.faces), dtype=bool)
+        tip = self.fingertip
+        if self.kept_nodes is None or tip is None or self.tip_face_mask is None:
+            return out
+        c = np.asarray(self.mesh.triangles_center)[self.tip_face_mask]
+        ny, nz = self.kept_nodes.shape
+        iy = np.clip(np.floor((c[:, 1] - tip.y[0]) / tip.res_mm).astype(np.int64), 0, ny - 2)
+        iz = np.clip(np.floor((c[:, 2] - tip.z[0]) / tip.res_mm).astype(np.int64), 0, nz - 2)
+        k = self.kept_nodes
+        out[self.tip_face_mask] = k[iy, iz] | k[iy + 1, iz] | k[iy, iz + 1] | k[iy + 1, iz + 1]
+        return out
 
     def to_dict(self) -> dict:
         """JSON-ready summary (no mesh)."""
@@ -962,6 +981,15 @@ def contact_nodes(fingertip: Fingertip, parts_g: Mapping[str, trimesh.Trimesh], 
     return keep
 
 
+def kept_nodes(fingertip: Fingertip, parts_g: Mapping[str, trimesh.Trimesh], advances: Mapping[str, float]) -> np.ndarray:
+    """(ny, nz) bool: the nodes the print shaping leaves alone: every node a part touches
+    (:func:`contact_nodes`) and its eight neighbours, so every mesh triangle of a contact patch
+    stays as it is."""
+    from scipy.ndimage import binary_dilation
+
+    return binary_dilation(contact_nodes(fingertip, parts_g, advances), structure=np.ones((3, 3), dtype=bool))
+
+
 def print_fingertip(
     fingertip: Fingertip, parts_g: Mapping[str, trimesh.Trimesh], advances: Mapping[str, float], material: Material,
 ) -> tuple[Fingertip, int | None]:
@@ -970,16 +998,15 @@ def print_fingertip(
     contact patches, their mesh triangles included, stay as they were).
 
     Returns:
-        (the fingertip, ``down`` of :func:`~gafd.fingertip.printable_surface`).
+        (the fingertip, ``down`` of :func:`~gafd.fingertip.printable_surface`, the (ny, nz) nodes
+        kept, :func:`kept_nodes`).
     """
-    from scipy.ndimage import binary_dilation
-
-    keep = binary_dilation(contact_nodes(fingertip, parts_g, advances), structure=np.ones((3, 3), dtype=bool))
+    keep = kept_nodes(fingertip, parts_g, advances)
     surface, down = printable_surface(
         fingertip.surface, keep, res_mm=fingertip.res_mm, min_wall_mm=material.min_wall_mm,
         max_overhang_deg=material.max_overhang_deg, floor_u=float(fingertip.surface.min()),
     )
-    return fingertip.with_surface(surface), down
+    return fingertip.with_surface(surface), down, keep
 
 
 def build_finger(
@@ -1011,8 +1038,9 @@ def build_finger(
     """
     params = params or BodyParams()
     g = choose_guideline(fingertip, jaw, parts_g, advances, gripper, params)
+    kept = None
     if finger_material.printable:
-        fingertip, down = print_fingertip(fingertip, parts_g, advances, finger_material)
+        fingertip, down, kept = print_fingertip(fingertip, parts_g, advances, finger_material)
         g = replace(g, print_ready=True, build_up=None if down is None else ("-y" if down > 0 else "+y"))
     tip_mesh = fingertip.to_mesh()
     n_top = 2 * (len(fingertip.y) - 1) * (len(fingertip.z) - 1)
@@ -1048,5 +1076,5 @@ def build_finger(
         finger_length_mm=float(g.finger_length_mm), mount_x_mm=g.mount_x_mm, fingertip=fingertip,
         body_mesh=manifold_to_trimesh(body_h), tip_face_mask=tip_mask, half_opening_mm=half,
         body_params=params if g.thickness_mm == params.thickness_mm else replace(params, thickness_mm=g.thickness_mm),
-        _manifold=finger,
+        kept_nodes=kept, _manifold=finger,
     )

@@ -92,7 +92,7 @@ def _xyz(p: np.ndarray) -> list[float]:
 
 
 def wall_thickness(mesh: trimesh.Trimesh, min_wall_mm: float, *, thin_area_mm2: float = 1.0,
-                   edge_angle_deg: float = 60.0) -> dict:
+                   edge_angle_deg: float = 60.0, kept_faces: np.ndarray | None = None) -> dict:
     """Local wall thickness of a closed mesh by inward rays from every face centroid.
 
     Args:
@@ -102,6 +102,8 @@ def wall_thickness(mesh: trimesh.Trimesh, min_wall_mm: float, *, thin_area_mm2: 
         edge_angle_deg: a ray whose first face makes a corner at least this wide with the face it
             starts on (inside the material; 180 minus the angle between the normals) crossed an
             edge: no wall measured there, deg.
+        kept_faces: optional (n_faces,) bool, faces on the contact patches the parts need (the
+            generator leaves them as they are): their thin area is reported as ``kept_mm2``.
 
     Returns:
         ``ok``, ``min_mm`` (thinnest wall over faces of at least 0.01 mm^2; None when no ray hit),
@@ -145,11 +147,13 @@ def wall_thickness(mesh: trimesh.Trimesh, min_wall_mm: float, *, thin_area_mm2: 
         out["thin_bounds_mm"] = [_xyz(c[thin].min(axis=0)), _xyz(c[thin].max(axis=0))]
     if not out["ok"] and out["min_mm"] is not None:
         out["short_by_mm"] = round(min_wall_mm - out["min_mm"], 3)
+    if kept_faces is not None:
+        out["kept_mm2"] = round(float(area[thin & np.asarray(kept_faces, dtype=bool)].sum()), 3)
     return out
 
 
 def overhang(mesh: trimesh.Trimesh, max_overhang_deg: float, *, overhang_area_mm2: float = 1.0,
-             plate_tol_mm: float = 0.05) -> dict:
+             plate_tol_mm: float = 0.05, kept_faces: np.ndarray | None = None) -> dict:
     """Unsupported overhangs of the best of the six axis build orientations.
 
     Args:
@@ -157,6 +161,8 @@ def overhang(mesh: trimesh.Trimesh, max_overhang_deg: float, *, overhang_area_mm
         max_overhang_deg: steepest slope from the vertical that prints without support, deg.
         overhang_area_mm2: unsupported area that still passes, mm^2.
         plate_tol_mm: downward faces within this of the lowest point lie on the build plate, mm.
+        kept_faces: optional (n_faces,) bool, faces on the contact patches the parts need: their
+            unsupported area in the suggested orientation is reported as ``kept_mm2``.
 
     Returns:
         ``ok``, ``build_up`` (the gripper-frame axis that points up in the suggested orientation,
@@ -192,6 +198,8 @@ def overhang(mesh: trimesh.Trimesh, max_overhang_deg: float, *, overhang_area_mm
     out["ok"] = bool(areas[k] <= overhang_area_mm2)
     if not out["ok"]:
         out["excess_mm2"] = round(float(areas[k] - overhang_area_mm2), 3)
+    if kept_faces is not None:
+        out["kept_mm2"] = round(float(area[m & np.asarray(kept_faces, dtype=bool)].sum()), 3)
     return out
 
 
@@ -278,7 +286,8 @@ def section_stress(mesh: trimesh.Trimesh, *, z_load_mm: float, x_load_mm: float,
 
 
 def check_finger(mesh: trimesh.Trimesh, material: Material, *, jaw: int, z_load_mm: float, z_top_mm: float,
-                 grip_force_N: float, weight_N: float, rules: PrintRules = PrintRules()) -> dict:
+                 grip_force_N: float, weight_N: float, rules: PrintRules = PrintRules(),
+                 kept_faces: np.ndarray | None = None) -> dict:
     """The wall, overhang and neck checks of one finger (see the module docstring).
 
     Args:
@@ -290,14 +299,17 @@ def check_finger(mesh: trimesh.Trimesh, material: Material, *, jaw: int, z_load_
         z_top_mm: the clamp line, mm.
         grip_force_N: the gripper's maximum grip force, N.
         weight_N: the weight this finger carries, N.
+        kept_faces: optional (n_faces,) bool, the faces on the contact patches the generator
+            keeps (:meth:`gafd.body.Finger.kept_face_mask`): the wall and overhang results say how
+            much of what fails lies there (``kept_mm2``).
 
     Returns:
         ``{"ok", "failed": [check names], "wall", "overhang", "neck"}``.
     """
     wall = wall_thickness(mesh, material.min_wall_mm or rules.default_min_wall_mm, thin_area_mm2=rules.thin_area_mm2,
-                          edge_angle_deg=rules.edge_angle_deg)
+                          edge_angle_deg=rules.edge_angle_deg, kept_faces=kept_faces)
     over = overhang(mesh, material.max_overhang_deg or rules.default_max_overhang_deg,
-                    overhang_area_mm2=rules.overhang_area_mm2, plate_tol_mm=rules.plate_tol_mm)
+                    overhang_area_mm2=rules.overhang_area_mm2, plate_tol_mm=rules.plate_tol_mm, kept_faces=kept_faces)
     b = mesh.bounds
     x_load = float(b[1, 0] if jaw < 0 else b[0, 0])  # the face toward the part
     neck = section_stress(mesh, z_load_mm=z_load_mm, x_load_mm=x_load, z_top_mm=z_top_mm, grip_force_N=grip_force_N,
@@ -334,7 +346,8 @@ def check_design(design, rules: PrintRules = PrintRules()) -> dict:
     for jaw, f in design.fingers.items():
         z_load = float(f.fingertip.center_yz[1]) if f.fingertip is not None else float(f.params.z_tip_top_mm)
         fingers[jaw] = check_finger(f.mesh, material, jaw=JAWS[jaw], z_load_mm=z_load, z_top_mm=float(f.params.z_mount_mm),
-                                    grip_force_N=float(gripper.grip_force.max_N), weight_N=weight, rules=rules)
+                                    grip_force_N=float(gripper.grip_force.max_N), weight_N=weight, rules=rules,
+                                    kept_faces=f.kept_face_mask())
     flags = _flags(payload, fingers)
     return {"ok": not flags, "flags": flags, "payload": payload, "fingers": fingers,
             "rules": asdict(rules) | {"material": prepared.config.finger_material,
@@ -353,15 +366,24 @@ def _flags(payload: Mapping, fingers: Mapping[str, Mapping]) -> list[str]:
         w, o, n = c["wall"], c["overhang"], c["neck"]
         if w["ok"] is False:
             out.append(f"{jaw} finger wall: {w['min_mm']:.2f} mm at {w['at_mm']} < {w['rule_mm']} mm, short by "
-                       f"{w.get('short_by_mm', 0):.2f} mm ({w['thin_area_mm2']:.1f} mm^2 thinner than the rule)")
+                       f"{w.get('short_by_mm', 0):.2f} mm ({w['thin_area_mm2']:.1f} mm^2 thinner than the rule"
+                       f"{_kept(w)})")
         if o["ok"] is False:
             out.append(f"{jaw} finger overhang: {o['area_mm2']:.1f} mm^2 steeper than {o['rule_deg']:.0f} deg "
                        f"around {o.get('at_mm')} with {o['build_up']} up, {o['excess_mm2']:.1f} mm^2 over the "
-                       f"allowance (print with support)")
+                       f"allowance (print with support{_kept(o)})")
         if n.get("ok") is False:
             out.append(f"{jaw} finger neck: {n['max_MPa']:.1f} MPa at z {n['at_z_mm']:.1f} mm > {n['allowed_MPa']:.1f} MPa "
                        f"allowed, over by {n['over_by_MPa']:.1f} MPa")
     return out
+
+
+def _kept(c: Mapping) -> str:
+    """The flag's note on what the generator could not change: the part on the contact patches."""
+    k = c.get("kept_mm2")
+    if not k:
+        return ""
+    return f"; {k:.1f} mm^2 of it on the contact patches the parts need, which the generator keeps as they are"
 
 
 def _cell(ok: object, text: str) -> str:
