@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -146,3 +147,127 @@ def test_payload_over_the_budget_is_flagged(case_designs):
     assert p["ok"] is False and p["margin_kg"] == pytest.approx(0.05 - p["total_kg"], abs=1e-4)
     assert any(f.startswith("payload:") and f"over by {p['total_kg'] - 0.05:.3f} kg" in f for f in block["flags"])
     assert np.isfinite(p["total_kg"])
+
+
+def _wedge(angle_deg: float, length: float = 10.0, back: float = 4.0, width: float = 6.0) -> trimesh.Trimesh:
+    """A prism whose cross-section is a wedge with apex angle ``angle_deg`` (flanks ``length``
+    long) on a rectangular back ``back`` deep: every other edge is 90 deg or wider. Fine faces
+    (subdivided) so that some face centroids lie close to the apex edge."""
+    from shapely.geometry import Polygon
+
+    h = math.radians(angle_deg) / 2
+    cx, cy = length * math.cos(h), length * math.sin(h)
+    poly = Polygon([(0.0, 0.0), (cx, -cy), (cx + back, -cy), (cx + back, cy), (cx, cy)])
+    m = trimesh.creation.extrude_polygon(poly, width)
+    for _ in range(4):
+        m = m.subdivide()
+    assert m.is_volume
+    return m
+
+
+@settings(max_examples=8, deadline=None)
+@given(angle=st.floats(64.0, 120.0))
+def test_an_edge_of_sixty_degrees_or_more_is_not_a_thin_wall(angle):
+    # the inward rays from faces near the apex edge are short (the direct measurement along the
+    # normal), but they cross an edge: the check counts no thin wall and says how much it skipped
+    m = _wedge(angle)
+    res = wall_thickness(m, 0.8)
+    assert res["ok"] is True and res["thin_area_mm2"] == 0.0
+    if angle < 72:  # (the finest faces' centroids are close enough to the apex for a short ray)
+        assert res["edge_area_mm2"] > 0  # short rays there, counted as an edge
+        # without the edge rule the same rays would have failed it (the measurement is right)
+        assert wall_thickness(m, 0.8, edge_angle_deg=180.0)["ok"] is False
+
+
+@settings(max_examples=8, deadline=None)
+@given(angle=st.floats(5.0, 50.0))
+def test_a_knife_edge_is_a_thin_wall(angle):
+    m = _wedge(angle)
+    res = wall_thickness(m, 0.8)
+    assert res["ok"] is False and res["thin_area_mm2"] > 1.0
+    # the apex region thinner than 0.8 mm is 0.8 / (2 tan(a/2)) deep on each flank
+    assert res["min_mm"] < 0.8
+
+
+def _height_tip(surface: np.ndarray, res: float = 0.4):
+    from gafd.fingertip import Fingertip
+
+    ny, nz = surface.shape
+    y = res * (np.arange(ny) - ny // 2)
+    z = res * (np.arange(nz) - nz // 2)
+    return Fingertip(jaw=-1, y=y, z=z, surface=surface, u_front=0.0, u_base=-10.0, res_mm=res,
+                     center_index=(ny // 2, nz // 2), u_contact=-2.0)
+
+
+def test_printable_surface_trims_slivers_and_steep_steps_off_the_contacts():
+    from gafd.fingertip import printable_surface
+
+    s = np.full((31, 25), -3.0)
+    s[:, -2:] = 0.0      # a lip along the top edge, two rows (0.4 mm) tall: a sliver
+    s[10, 8] = 0.0       # a one-node spike 3 mm tall
+    s[14:24, 12:20] = -1.0  # a block whose sides are 2 mm steps (steep, no contact)
+    keep = np.zeros(s.shape, dtype=bool)
+    keep[3:8, 3:8] = True
+    s[5, 5] = 0.0        # a spike on a contact patch: kept
+    tip = _height_tip(s)
+    before = tip.to_mesh()
+    w0 = wall_thickness(before, 0.8)
+    assert w0["ok"] is False
+    out, down = printable_surface(s, keep, res_mm=0.4, min_wall_mm=0.8, max_overhang_deg=45.0, floor_u=-9.5)
+    assert down in (1, -1)
+    assert np.array_equal(out[keep], s[keep])  # the contact patch is exactly as it was
+    assert (out <= s).all()                    # only material removed
+    assert out[10, 8] == -3.0 and (out[:, -2:] == -3.0).all()  # spike and lip gone
+    after = _height_tip(np.where(keep, -3.0, out)).to_mesh()  # without the kept spike
+    assert wall_thickness(after, 0.8)["ok"] is True
+    # the 2 mm steps of the block now descend at 45 deg toward the side that is down
+    steps = out - np.roll(out, -down, axis=0)
+    steps = steps[:-1] if down > 0 else steps[1:]
+    assert steps[~(keep[:-1] if down > 0 else keep[1:])].max() <= 0.4 + 1e-9
+    side = "-y" if down > 0 else "+y"  # lying on the side it was shaped for
+    assert overhang(after, 45.0)["by_orientation"][side] <= 1.0
+    assert overhang(_height_tip(np.where(keep, -3.0, s)).to_mesh(), 45.0)["by_orientation"][side] > 1.0
+
+
+@pytest.mark.parametrize("name", ["case_study_1", "case_study_2"])
+def test_case_study_fingers_are_shaped_to_print(case_designs, name):
+    """The generator leaves no thin wall and no overhang off the contact patches; what fails
+    is on the patches the parts need (case study 2: the ball's patch sits on a ridge the rack's
+    cavity leaves, 0.3-0.5 mm wide at places; the steep flanks of both imprints)."""
+    d = case_designs[name]
+    block = check_design(d)
+    rules = PrintRules()
+    for jaw, c in block["fingers"].items():
+        f = d.fingers[jaw]
+        assert f.params.print_ready and f.params.build_up in ("-y", "+y")
+        w, o = c["wall"], c["overhang"]
+        assert w["thin_area_mm2"] - w["kept_mm2"] <= 1e-9  # no thin wall off the contact patches
+        assert o["build_up"] in ("-y", "+y")  # on its side: the body's walls are all vertical
+        assert o["area_mm2"] - o["kept_mm2"] <= rules.overhang_area_mm2
+        if name == "case_study_1":
+            assert w["ok"] is True
+        else:  # the honest figure: a little over the 1 mm^2 allowance, all of it on the ridge
+            assert w["thin_area_mm2"] < 2.0 and w["min_mm"] > 0.2
+        assert o["area_mm2"] < 25.0  # 80-123 mm^2 before the shaping (plate step, holes, slivers)
+
+
+@pytest.mark.parametrize("name", ["case_study_1", "case_study_2"])
+def test_print_shaping_keeps_every_contact(case_designs, name):
+    from gafd.fingertip import cast_part, part_in_gripper_frame
+    from gafd.multifunction import touch_mask
+
+    d = case_designs[name]
+    shaped = []
+    for jaw, f in d.fingers.items():
+        merged = d.merged.fingertip(jaw)
+        shaped.append(not np.array_equal(f.fingertip.surface, merged.surface))
+        assert (f.fingertip.surface <= merged.surface + 1e-12).all()  # only material removed
+        for n, pd in d.parts.items():
+            mesh_g = part_in_gripper_frame(d.prepared.parts[n].part.mesh, pd.grasp)
+            ps = cast_part(mesh_g, f.jaw, f.fingertip.y, f.fingertip.z)
+            a = touch_mask(merged.surface, ps.u_hit, merged.contact_tol_mm)
+            b = touch_mask(f.fingertip.surface, ps.u_hit, merged.contact_tol_mm)
+            assert np.array_equal(a[0], b[0]) and a[2] == pytest.approx(b[2], abs=1e-12)  # same patch, same advance
+            assert a[2] == pytest.approx(d.merged.parts[n].after[jaw].advance_mm, abs=1e-9)
+            assert pd.clash.collision_free
+    assert any(shaped)  # (case study 1's right fingertip needed nothing)
