@@ -57,6 +57,16 @@ full-length finger of the configured section); a body the configured search find
 changed. When no body exists, the reason names the blocking constraint and part(s) and the
 nearest feasible change of the gripper: how much more stroke (probed) or how much longer a finger
 than ``max_finger_length_mm`` would give one.
+
+Shaped to print (:func:`build_finger` with a printable finger material, its ``min_wall_mm`` and
+``max_overhang_deg``): the finger is made for lying on its side (``-y`` or ``+y`` up), where every
+body wall is vertical. The plate spans the body's whole y extent (a narrower plate's side would
+hang 1.2 mm over the build plate: 64 mm^2 of ceiling on the case studies), the bolt holes are
+diamonds with the hole's diameter across the flats (45-degree faces), and the fingertip surface
+goes through :func:`gafd.fingertip.printable_surface` (slivers the merge leaves trimmed, steep
+steps lowered to 45 degrees toward the side that is down, for the better side) with every node a
+part touches and its neighbours kept (:func:`kept_nodes`): only material is removed and no
+contact moves, so advances, Ap, As, epsilon and the clash check stay as they were.
 """
 
 from __future__ import annotations

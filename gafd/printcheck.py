@@ -1,7 +1,11 @@
 """Print checks of a finger design: wall thickness, overhangs, mass against the payload, neck stress.
 
 Four checks, each with a verdict, a figure, the rule it is held against, where it fails and by how
-much (``report.json`` ``print_check``; a table in ``report.md`` and ``report.html``):
+much (``report.json`` ``print_check``; a table in ``report.md`` and ``report.html``). The body
+generator shapes a finger of a printable material to pass them where it can
+(:func:`gafd.body.print_fingertip`, :func:`gafd.fingertip.printable_surface`): what still fails
+on the contact patches the parts need, which it keeps as they are, is reported as ``kept_mm2``
+and named in the flag.
 
 ``wall``
     Local wall thickness: from the centroid of every face a ray is cast inward (along the
@@ -18,7 +22,9 @@ much (``report.json`` ``print_check``; a table in ``report.md`` and ``report.htm
     The build orientation with the least unsupported area among the six axis directions (the
     finger's gripper-frame axes pointing up): a face whose downward slope from the vertical is
     more than the material's ``max_overhang_deg`` (45 deg for PLA) needs support, unless it lies
-    on the build plate. Fails when that area exceeds ``PrintRules.overhang_area_mm2``.
+    on the build plate. Fails when that area exceeds ``PrintRules.overhang_area_mm2``. (A
+    printable finger is made for lying on its side, ``-y`` or ``+y`` up: every body wall is then
+    vertical, the plate flush with the body and the bolt holes diamonds.)
 ``payload``
     The two fingers plus the heaviest part against the gripper's payload (a design-level check).
 ``neck``
@@ -168,7 +174,8 @@ def overhang(mesh: trimesh.Trimesh, max_overhang_deg: float, *, overhang_area_mm
         ``ok``, ``build_up`` (the gripper-frame axis that points up in the suggested orientation,
         e.g. ``"+x"``), ``area_mm2`` (unsupported area there), ``rule_deg``, ``by_orientation``
         (axis -> unsupported area, mm^2), ``at_mm`` (area-weighted centroid of the unsupported
-        faces) and ``bounds_mm`` (their box) when there are any, ``excess_mm2`` when it fails.
+        faces), ``bounds_mm`` (their box) and ``worst_deg`` (the steepest of them, deg from the
+        vertical; 90 is a ceiling) when there are any, ``excess_mm2`` when it fails.
     """
     if not (math.isfinite(max_overhang_deg) and 0 < max_overhang_deg < 90):
         raise ConfigError(f"overhang: max_overhang_deg must be in (0, 90), got {max_overhang_deg!r}")
@@ -192,6 +199,7 @@ def overhang(mesh: trimesh.Trimesh, max_overhang_deg: float, *, overhang_area_mm
     }
     m = unsupported[k]
     if m.any():
+        out["worst_deg"] = round(math.degrees(math.asin(min(float(down[k][m].max()), 1.0))), 2)
         c = np.asarray(mesh.triangles_center)[m]
         out["at_mm"] = _xyz((c * area[m, None]).sum(axis=0) / max(area[m].sum(), 1e-12))
         out["bounds_mm"] = [_xyz(c.min(axis=0)), _xyz(c.max(axis=0))]
@@ -400,10 +408,11 @@ def print_check_markdown(block: Mapping) -> str:
              f"Material {r.get('material')}: walls >= {r.get('min_wall_mm')} mm, overhangs <= {r.get('max_overhang_deg')} deg "
              f"from the vertical, strength {r.get('tensile_strength_MPa')} MPa / {r.get('safety_factor')}; grip force "
              f"{r.get('grip_force_N')} N.", "",
-             "| finger | min wall mm | overhang mm^2 (build up) | neck stress MPa (allowed) |", "|---|---|---|---|"]
+             "| finger | min wall mm | overhang mm^2 (build up, steepest) | neck stress MPa (allowed) |", "|---|---|---|---|"]
     for jaw, c in block["fingers"].items():
         w, o, n = c["wall"], c["overhang"], c["neck"]
-        over = f"{o['area_mm2']:.1f} ({o['build_up']} up)"
+        worst = f", {o['worst_deg']:.0f} deg" if o.get("worst_deg") is not None else ""
+        over = f"{o['area_mm2']:.1f} ({o['build_up']} up{worst})"
         neck = f"{n.get('max_MPa')} ({n.get('allowed_MPa')})"
         lines.append(f"| {jaw} | {_cell(w['ok'], str(w.get('min_mm')))} | {_cell(o['ok'], over)} | {_cell(n.get('ok'), neck)} |")
     lines += ["", f"Payload: {_cell(p['ok'], '')}fingers {p['fingers_kg']:.3f} kg + heaviest part {p['part_kg']:.3f} kg = "
