@@ -166,7 +166,10 @@ class BodyParams:
         grid_mm: raster resolution of the clearance search (the result is conservative by it).
         search_extra_mm: the search also looks this far beyond the maximum finger length, to say
             by how much a too-long design misses.
-        hole_segments: polygon segments of a bolt hole.
+        hole_segments: polygon segments of a bolt hole (a round hole; a finger shaped to print
+            has diamond holes).
+        print_shape: shape a finger of a printable material to print (:func:`print_fingertip`,
+            the plate flush with the body, diamond holes); False builds it as before.
     """
 
     thickness_mm: float = 8.0
@@ -181,6 +184,7 @@ class BodyParams:
     grid_mm: float = 0.5
     search_extra_mm: float = 100.0
     hole_segments: int = 32
+    print_shape: bool = True
 
     def __post_init__(self) -> None:
         pos = ("thickness_mm", "grid_mm", "back_offset_step_mm")
@@ -1049,7 +1053,7 @@ def build_finger(
     params = params or BodyParams()
     g = choose_guideline(fingertip, jaw, parts_g, advances, gripper, params)
     kept = None
-    if finger_material.printable:
+    if finger_material.printable and params.print_shape:
         fingertip, down, kept = print_fingertip(fingertip, parts_g, advances, finger_material)
         g = replace(g, print_ready=True, build_up=None if down is None else ("-y" if down > 0 else "+y"))
     tip_mesh = fingertip.to_mesh()

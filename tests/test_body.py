@@ -364,3 +364,21 @@ def test_slim_neck_finger_collision_pieces_are_its_construction(pla, yumi):
         eq = ConvexHull(p).equations
         inside |= np.all(V @ eq[:, :3].T + eq[:, 3] <= 1e-6, axis=1)
     assert inside.all(), int((~inside).sum())
+
+
+def test_print_shape_off_builds_the_finger_as_before(ball, ball_grasp, ball_g, yumi, pla):
+    """BodyParams(print_shape=False): round holes, the plate as wide as the jaw, the fingertip
+    surface as merged; with it (the default, a printable material) the plate is flush."""
+    from gafd.body import body_boxes
+
+    assert pla.printable
+    tip = build_fingertip(ball, ball_grasp, -1)
+    on = build_finger(tip, -1, {"ball": ball_g}, {"ball": 0.0}, yumi, pla)
+    off = build_finger(tip, -1, {"ball": ball_g}, {"ball": 0.0}, yumi, pla, BodyParams(print_shape=False))
+    assert on.params.print_ready and not off.params.print_ready and off.kept_nodes is None
+    assert on.kept_nodes is not None and on.kept_nodes.any()
+    assert np.array_equal(off.fingertip.surface, tip.surface)
+    plate_on, plate_off = body_boxes(on.params, on.fingertip)[-1], body_boxes(off.params, off.fingertip)[-1]
+    assert plate_on[0, 1] == pytest.approx(on.params.y_min_mm) and plate_on[1, 1] == pytest.approx(on.params.y_max_mm)
+    assert plate_off[1, 1] - plate_off[0, 1] == pytest.approx(yumi.jaw.face_width_mm)
+    assert on.params.y_max_mm - on.params.y_min_mm > yumi.jaw.face_width_mm  # so the two differ
