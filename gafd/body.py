@@ -57,6 +57,16 @@ full-length finger of the configured section); a body the configured search find
 changed. When no body exists, the reason names the blocking constraint and part(s) and the
 nearest feasible change of the gripper: how much more stroke (probed) or how much longer a finger
 than ``max_finger_length_mm`` would give one.
+
+Shaped to print (:func:`build_finger` with a printable finger material, its ``min_wall_mm`` and
+``max_overhang_deg``): the finger is made for lying on its side (``-y`` or ``+y`` up), where every
+body wall is vertical. The plate spans the body's whole y extent (a narrower plate's side would
+hang 1.2 mm over the build plate: 64 mm^2 of ceiling on the case studies), the bolt holes are
+diamonds with the hole's diameter across the flats (45-degree faces), and the fingertip surface
+goes through :func:`gafd.fingertip.printable_surface` (slivers the merge leaves trimmed, steep
+steps lowered to 45 degrees toward the side that is down, for the better side) with every node a
+part touches and its neighbours kept (:func:`kept_nodes`): only material is removed and no
+contact moves, so advances, Ap, As, epsilon and the clash check stay as they were.
 """
 
 from __future__ import annotations
@@ -72,7 +82,8 @@ import trimesh
 
 from gafd.config import Gripper, Material
 from gafd.errors import ConfigError, InfeasibleDesign
-from gafd.fingertip import Fingertip, jaw_name, jaw_sign
+from gafd.fingertip import Fingertip, cast_part, jaw_name, jaw_sign, printable_surface
+from gafd.multifunction import touch_mask
 
 __all__ = [
     "BodyParams",
@@ -83,7 +94,10 @@ __all__ = [
     "build_finger",
     "choose_guideline",
     "jaw_opening_mm",
+    "contact_nodes",
+    "kept_nodes",
     "manifold_to_trimesh",
+    "print_fingertip",
     "trimesh_to_manifold",
 ]
 
@@ -152,7 +166,10 @@ class BodyParams:
         grid_mm: raster resolution of the clearance search (the result is conservative by it).
         search_extra_mm: the search also looks this far beyond the maximum finger length, to say
             by how much a too-long design misses.
-        hole_segments: polygon segments of a bolt hole.
+        hole_segments: polygon segments of a bolt hole (a round hole; a finger shaped to print
+            has diamond holes).
+        print_shape: shape a finger of a printable material to print (:func:`print_fingertip`,
+            the plate flush with the body, diamond holes); False builds it as before.
     """
 
     thickness_mm: float = 8.0
@@ -167,6 +184,7 @@ class BodyParams:
     grid_mm: float = 0.5
     search_extra_mm: float = 100.0
     hole_segments: int = 32
+    print_shape: bool = True
 
     def __post_init__(self) -> None:
         pos = ("thickness_mm", "grid_mm", "back_offset_step_mm")
@@ -200,6 +218,12 @@ class Guideline:
         thickness_mm: section thickness.
         y_min_mm, y_max_mm: the body's extent along y.
         plate_thickness_mm, plate_width_mm, plate_height_mm: the mounting plate.
+        print_ready: shaped for a printer (:func:`build_finger` with a printable material): the
+            plate spans the body's whole y extent (no step whose side hangs over the build plate
+            when the finger lies on its side) and the bolt holes are diamonds of the hole's
+            diameter across the flats (45-degree faces, no support lying on a side or standing).
+        build_up: the build orientation the fingertip was shaped for (``"-y"`` or ``"+y"`` up,
+            the finger on its side), None when it was not.
     """
 
     jaw: int
@@ -217,6 +241,8 @@ class Guideline:
     plate_thickness_mm: float
     plate_width_mm: float
     plate_height_mm: float
+    print_ready: bool = False
+    build_up: str | None = None
 
     @property
     def straight(self) -> bool:
@@ -268,6 +294,8 @@ class Finger:
         half_opening_mm: part name -> distance of the mount face from the TCP plane x = 0 when the
             finger is closed on that part, mm.
         body_params: the :class:`BodyParams` used.
+        kept_nodes: (ny, nz) bool, the fingertip nodes the print shaping left alone (the contact
+            patches, :func:`kept_nodes`); None when the finger was not shaped to print.
     """
 
     mesh: trimesh.Trimesh
@@ -283,6 +311,7 @@ class Finger:
     tip_face_mask: np.ndarray | None = None
     half_opening_mm: dict[str, float] = field(default_factory=dict)
     body_params: BodyParams = field(default_factory=BodyParams)
+    kept_nodes: np.ndarray | None = None
     _manifold: manifold3d.Manifold | None = field(default=None, repr=False)
 
     def manifold(self) -> manifold3d.Manifold:
@@ -290,6 +319,21 @@ class Finger:
         if self._manifold is None:
             self._manifold = trimesh_to_manifold(self.mesh)
         return self._manifold
+
+    def kept_face_mask(self) -> np.ndarray:
+        """(n_faces,) bool: faces of :attr:`mesh` on the fingertip's contact surface over a grid
+        cell with a node the print shaping kept (:attr:`kept_nodes`; all False when None)."""
+        out = np.zeros(len(self.mesh.faces), dtype=bool)
+        tip = self.fingertip
+        if self.kept_nodes is None or tip is None or self.tip_face_mask is None:
+            return out
+        c = np.asarray(self.mesh.triangles_center)[self.tip_face_mask]
+        ny, nz = self.kept_nodes.shape
+        iy = np.clip(np.floor((c[:, 1] - tip.y[0]) / tip.res_mm).astype(np.int64), 0, ny - 2)
+        iz = np.clip(np.floor((c[:, 2] - tip.z[0]) / tip.res_mm).astype(np.int64), 0, nz - 2)
+        k = self.kept_nodes
+        out[self.tip_face_mask] = k[iy, iz] | k[iy + 1, iz] | k[iy, iz + 1] | k[iy + 1, iz + 1]
+        return out
 
     def to_dict(self) -> dict:
         """JSON-ready summary (no mesh)."""
@@ -903,7 +947,8 @@ def body_boxes(g: Guideline, tip: Fingertip) -> list[np.ndarray]:
         boxes.append(_ubounds(j, g.u_mount_mm, g.u_mount_mm + t, yr, (g.z_step_mm, g.z_mount_mm)))
     W, H, p = g.plate_width_mm, g.plate_height_mm, g.plate_thickness_mm
     zm = g.z_mount_mm
-    boxes.append(_ubounds(j, g.u_mount_mm, g.u_mount_mm + p, (-0.5 * W, 0.5 * W), (zm, zm + H)))
+    plate_y = yr if g.print_ready else (-0.5 * W, 0.5 * W)
+    boxes.append(_ubounds(j, g.u_mount_mm, g.u_mount_mm + p, plate_y, (zm, zm + H)))
     return boxes
 
 
@@ -917,12 +962,65 @@ def body_solid(g: Guideline, tip: Fingertip, gripper: Gripper, params: BodyParam
     holes = []
     length = max(p, t) + 2.0
     for h in gripper.jaw.holes:
-        cyl = manifold3d.Manifold.cylinder(length, 0.5 * h.diameter_mm, -1.0, int(params.hole_segments), True)
+        if g.print_ready:  # a diamond, corners along y and z, the hole's diameter across the flats
+            cyl = manifold3d.Manifold.cylinder(length, math.sqrt(0.5) * h.diameter_mm, -1.0, 4, True)
+        else:
+            cyl = manifold3d.Manifold.cylinder(length, 0.5 * h.diameter_mm, -1.0, int(params.hole_segments), True)
         cyl = cyl.rotate((0.0, 90.0, 0.0))  # axis z -> x
         u_c = g.u_mount_mm + 0.5 * max(p, t)
         holes.append(cyl.translate((-j * u_c, h.y_mm, zm + 0.5 * H + h.z_mm)))
     hole = manifold3d.Manifold.batch_boolean(holes, manifold3d.OpType.Add) if holes else manifold3d.Manifold()
     return body, hole
+
+
+def contact_nodes(fingertip: Fingertip, parts_g: Mapping[str, trimesh.Trimesh], advances: Mapping[str, float]) -> np.ndarray:
+    """(ny, nz) bool: the fingertip nodes any part touches once the jaw has closed on it.
+
+    Args:
+        fingertip: the fingertip (gripper frame of the main part's grasp).
+        parts_g: part name -> part mesh in the gripper frame at its own grasp's placement.
+        advances: part name -> this jaw's advance for the part, mm (where it first touches).
+    """
+    keep = np.zeros(fingertip.shape, dtype=bool)
+    for n, mesh in parts_g.items():
+        ps = cast_part(mesh, fingertip.jaw, fingertip.y, fingertip.z, fingertip.internal)
+        touch = touch_mask(fingertip.surface, ps.u_hit, fingertip.contact_tol_mm)
+        if touch is None:
+            continue
+        adv = float(advances.get(n, touch[2]))
+        # the first touch here and the merge's advance agree (same surface, same grid); the larger
+        # of the two bounds the nodes kept, so no node the merge counted is left out
+        gap = np.where(np.isfinite(ps.u_hit), ps.u_hit - fingertip.surface, np.inf)
+        keep |= gap <= max(touch[2], adv if math.isfinite(adv) else touch[2]) + fingertip.contact_tol_mm
+    return keep
+
+
+def kept_nodes(fingertip: Fingertip, parts_g: Mapping[str, trimesh.Trimesh], advances: Mapping[str, float]) -> np.ndarray:
+    """(ny, nz) bool: the nodes the print shaping leaves alone: every node a part touches
+    (:func:`contact_nodes`) and its eight neighbours, so every mesh triangle of a contact patch
+    stays as it is."""
+    from scipy.ndimage import binary_dilation
+
+    return binary_dilation(contact_nodes(fingertip, parts_g, advances), structure=np.ones((3, 3), dtype=bool))
+
+
+def print_fingertip(
+    fingertip: Fingertip, parts_g: Mapping[str, trimesh.Trimesh], advances: Mapping[str, float], material: Material,
+) -> tuple[Fingertip, int | None]:
+    """The fingertip shaped to print (:func:`gafd.fingertip.printable_surface`) with the material's
+    nozzle and overhang rules, every node a part touches, and its neighbours, unchanged (so the
+    contact patches, their mesh triangles included, stay as they were).
+
+    Returns:
+        (the fingertip, ``down`` of :func:`~gafd.fingertip.printable_surface`, the (ny, nz) nodes
+        kept, :func:`kept_nodes`).
+    """
+    keep = kept_nodes(fingertip, parts_g, advances)
+    surface, down = printable_surface(
+        fingertip.surface, keep, res_mm=fingertip.res_mm, min_wall_mm=material.min_wall_mm,
+        max_overhang_deg=material.max_overhang_deg, floor_u=float(fingertip.surface.min()),
+    )
+    return fingertip.with_surface(surface), down, keep
 
 
 def build_finger(
@@ -954,6 +1052,10 @@ def build_finger(
     """
     params = params or BodyParams()
     g = choose_guideline(fingertip, jaw, parts_g, advances, gripper, params)
+    kept = None
+    if finger_material.printable and params.print_shape:
+        fingertip, down, kept = print_fingertip(fingertip, parts_g, advances, finger_material)
+        g = replace(g, print_ready=True, build_up=None if down is None else ("-y" if down > 0 else "+y"))
     tip_mesh = fingertip.to_mesh()
     n_top = 2 * (len(fingertip.y) - 1) * (len(fingertip.z) - 1)
     tip_m = trimesh_to_manifold(tip_mesh)
@@ -988,5 +1090,5 @@ def build_finger(
         finger_length_mm=float(g.finger_length_mm), mount_x_mm=g.mount_x_mm, fingertip=fingertip,
         body_mesh=manifold_to_trimesh(body_h), tip_face_mask=tip_mask, half_opening_mm=half,
         body_params=params if g.thickness_mm == params.thickness_mm else replace(params, thickness_mm=g.thickness_mm),
-        _manifold=finger,
+        kept_nodes=kept, _manifold=finger,
     )

@@ -1,12 +1,20 @@
 """Print checks of a finger design: wall thickness, overhangs, mass against the payload, neck stress.
 
 Four checks, each with a verdict, a figure, the rule it is held against, where it fails and by how
-much (``report.json`` ``print_check``; a table in ``report.md`` and ``report.html``):
+much (``report.json`` ``print_check``; a table in ``report.md`` and ``report.html``). The body
+generator shapes a finger of a printable material to pass them where it can
+(:func:`gafd.body.print_fingertip`, :func:`gafd.fingertip.printable_surface`): what still fails
+on the contact patches the parts need, which it keeps as they are, is reported as ``kept_mm2``
+and named in the flag.
 
 ``wall``
     Local wall thickness: from the centroid of every face a ray is cast inward (along the
     inverted face normal, :mod:`gafd.raycast`); the distance to the first face it meets is the
-    thickness there. A finger fails when faces of more than ``PrintRules.thin_area_mm2`` in total
+    thickness there, when that face faces back (a wall has two sides): where the face it meets
+    makes a corner of at least ``PrintRules.edge_angle_deg`` (60 deg) with the first, the ray has
+    crossed an edge, not a wall (near any edge sharper than 90 deg the inward ray is short, 0.47
+    mm 0.13 mm from a 74 deg edge whatever the material behind it; a printer traces such an edge
+    with its perimeters), and the face is counted as an edge. A finger fails when faces of more than ``PrintRules.thin_area_mm2`` in total
     are thinner than the finger material's ``min_wall_mm`` (its nozzle rule, two perimeters of a
     0.4 mm nozzle for PLA, ``configs/materials.yaml``). The figure is the thinnest wall (over
     faces of at least 0.01 mm^2) and where it is.
@@ -14,7 +22,9 @@ much (``report.json`` ``print_check``; a table in ``report.md`` and ``report.htm
     The build orientation with the least unsupported area among the six axis directions (the
     finger's gripper-frame axes pointing up): a face whose downward slope from the vertical is
     more than the material's ``max_overhang_deg`` (45 deg for PLA) needs support, unless it lies
-    on the build plate. Fails when that area exceeds ``PrintRules.overhang_area_mm2``.
+    on the build plate. Fails when that area exceeds ``PrintRules.overhang_area_mm2``. (A
+    printable finger is made for lying on its side, ``-y`` or ``+y`` up: every body wall is then
+    vertical, the plate flush with the body and the bolt holes diamonds.)
 ``payload``
     The two fingers plus the heaviest part against the gripper's payload (a design-level check).
 ``neck``
@@ -59,6 +69,9 @@ class PrintRules:
 
     Attributes:
         thin_area_mm2: total face area thinner than the wall rule that still passes, mm^2.
+        edge_angle_deg: an inward ray that meets a face making a corner at least this wide with
+            its own (the angle between the two faces inside the material) has crossed an edge,
+            not a wall, deg.
         overhang_area_mm2: unsupported overhang area that still passes, mm^2.
         plate_tol_mm: faces within this of the lowest point, facing down, lie on the build plate, mm.
         stress_concentration: Kt applied to the section stress.
@@ -69,6 +82,7 @@ class PrintRules:
     """
 
     thin_area_mm2: float = 1.0
+    edge_angle_deg: float = 60.0
     overhang_area_mm2: float = 1.0
     plate_tol_mm: float = 0.05
     stress_concentration: float = 2.0
@@ -83,32 +97,49 @@ def _xyz(p: np.ndarray) -> list[float]:
     return [round(float(v), 3) for v in p]
 
 
-def wall_thickness(mesh: trimesh.Trimesh, min_wall_mm: float, *, thin_area_mm2: float = 1.0) -> dict:
+def wall_thickness(mesh: trimesh.Trimesh, min_wall_mm: float, *, thin_area_mm2: float = 1.0,
+                   edge_angle_deg: float = 60.0, kept_faces: np.ndarray | None = None) -> dict:
     """Local wall thickness of a closed mesh by inward rays from every face centroid.
 
     Args:
         mesh: a closed, outward-oriented mesh, mm.
         min_wall_mm: the thinnest wall that prints solid, mm.
         thin_area_mm2: total area thinner than ``min_wall_mm`` that still passes, mm^2.
+        edge_angle_deg: a ray whose first face makes a corner at least this wide with the face it
+            starts on (inside the material; 180 minus the angle between the normals) crossed an
+            edge: no wall measured there, deg.
+        kept_faces: optional (n_faces,) bool, faces on the contact patches the parts need (the
+            generator leaves them as they are): their thin area is reported as ``kept_mm2``.
 
     Returns:
         ``ok``, ``min_mm`` (thinnest wall over faces of at least 0.01 mm^2; None when no ray hit),
         ``at_mm`` (that face's centroid), ``rule_mm``, ``thin_area_mm2`` (area of the faces
         thinner than the rule), ``short_by_mm`` (rule minus the thinnest wall, when it fails),
-        ``thin_bounds_mm`` (box of the thin faces' centroids, when any).
+        ``thin_bounds_mm`` (box of the thin faces' centroids, when any), ``edge_area_mm2`` (area
+        of the faces whose short ray crossed an edge, not counted as thin).
     """
     if not (math.isfinite(min_wall_mm) and min_wall_mm > 0):
         raise ConfigError(f"wall_thickness: min_wall_mm must be a finite number > 0, got {min_wall_mm!r}")
+    if not (math.isfinite(edge_angle_deg) and 0 < edge_angle_deg <= 180):
+        raise ConfigError(f"wall_thickness: edge_angle_deg must be in (0, 180], got {edge_angle_deg!r}")
     n = np.asarray(mesh.face_normals, dtype=np.float64)
     c = np.asarray(mesh.triangles_center, dtype=np.float64)
     area = np.asarray(mesh.area_faces, dtype=np.float64)
     eps = 1e-4 * max(float(mesh.scale), 1.0)
     origins = c - n * eps
-    ray, _, loc = mesh_scene(mesh).first_hits(origins, -n)
+    ray, tri, loc = mesh_scene(mesh).first_hits(origins, -n)
     t = np.full(len(c), np.inf)
     t[ray] = np.linalg.norm(loc - origins[ray], axis=1) + eps
+    # the corner between the two faces inside the material is 180 deg minus the angle between
+    # their normals: at least edge_angle_deg means the ray crossed an edge, not a wall
+    corner_ok = np.einsum("ij,ij->i", n[ray], n[np.asarray(tri, dtype=np.int64)]) < -math.cos(math.radians(edge_angle_deg)) + 1e-12
+    edge = np.zeros(len(c), dtype=bool)
+    edge[ray[~corner_ok]] = True
+    short_edge = edge & (t < min_wall_mm)
+    t[edge] = np.inf
     thin = t < min_wall_mm
-    out: dict = {"rule_mm": float(min_wall_mm), "thin_area_mm2": round(float(area[thin].sum()), 3)}
+    out: dict = {"rule_mm": float(min_wall_mm), "thin_area_mm2": round(float(area[thin].sum()), 3),
+                 "edge_area_mm2": round(float(area[short_edge].sum()), 3)}
     big = np.isfinite(t) & (area >= 0.01)
     if not big.any():
         big = np.isfinite(t)
@@ -122,11 +153,13 @@ def wall_thickness(mesh: trimesh.Trimesh, min_wall_mm: float, *, thin_area_mm2: 
         out["thin_bounds_mm"] = [_xyz(c[thin].min(axis=0)), _xyz(c[thin].max(axis=0))]
     if not out["ok"] and out["min_mm"] is not None:
         out["short_by_mm"] = round(min_wall_mm - out["min_mm"], 3)
+    if kept_faces is not None:
+        out["kept_mm2"] = round(float(area[thin & np.asarray(kept_faces, dtype=bool)].sum()), 3)
     return out
 
 
 def overhang(mesh: trimesh.Trimesh, max_overhang_deg: float, *, overhang_area_mm2: float = 1.0,
-             plate_tol_mm: float = 0.05) -> dict:
+             plate_tol_mm: float = 0.05, kept_faces: np.ndarray | None = None) -> dict:
     """Unsupported overhangs of the best of the six axis build orientations.
 
     Args:
@@ -134,12 +167,15 @@ def overhang(mesh: trimesh.Trimesh, max_overhang_deg: float, *, overhang_area_mm
         max_overhang_deg: steepest slope from the vertical that prints without support, deg.
         overhang_area_mm2: unsupported area that still passes, mm^2.
         plate_tol_mm: downward faces within this of the lowest point lie on the build plate, mm.
+        kept_faces: optional (n_faces,) bool, faces on the contact patches the parts need: their
+            unsupported area in the suggested orientation is reported as ``kept_mm2``.
 
     Returns:
         ``ok``, ``build_up`` (the gripper-frame axis that points up in the suggested orientation,
         e.g. ``"+x"``), ``area_mm2`` (unsupported area there), ``rule_deg``, ``by_orientation``
         (axis -> unsupported area, mm^2), ``at_mm`` (area-weighted centroid of the unsupported
-        faces) and ``bounds_mm`` (their box) when there are any, ``excess_mm2`` when it fails.
+        faces), ``bounds_mm`` (their box) and ``worst_deg`` (the steepest of them, deg from the
+        vertical; 90 is a ceiling) when there are any, ``excess_mm2`` when it fails.
     """
     if not (math.isfinite(max_overhang_deg) and 0 < max_overhang_deg < 90):
         raise ConfigError(f"overhang: max_overhang_deg must be in (0, 90), got {max_overhang_deg!r}")
@@ -163,12 +199,15 @@ def overhang(mesh: trimesh.Trimesh, max_overhang_deg: float, *, overhang_area_mm
     }
     m = unsupported[k]
     if m.any():
+        out["worst_deg"] = round(math.degrees(math.asin(min(float(down[k][m].max()), 1.0))), 2)
         c = np.asarray(mesh.triangles_center)[m]
         out["at_mm"] = _xyz((c * area[m, None]).sum(axis=0) / max(area[m].sum(), 1e-12))
         out["bounds_mm"] = [_xyz(c.min(axis=0)), _xyz(c.max(axis=0))]
     out["ok"] = bool(areas[k] <= overhang_area_mm2)
     if not out["ok"]:
         out["excess_mm2"] = round(float(areas[k] - overhang_area_mm2), 3)
+    if kept_faces is not None:
+        out["kept_mm2"] = round(float(area[m & np.asarray(kept_faces, dtype=bool)].sum()), 3)
     return out
 
 
@@ -255,7 +294,8 @@ def section_stress(mesh: trimesh.Trimesh, *, z_load_mm: float, x_load_mm: float,
 
 
 def check_finger(mesh: trimesh.Trimesh, material: Material, *, jaw: int, z_load_mm: float, z_top_mm: float,
-                 grip_force_N: float, weight_N: float, rules: PrintRules = PrintRules()) -> dict:
+                 grip_force_N: float, weight_N: float, rules: PrintRules = PrintRules(),
+                 kept_faces: np.ndarray | None = None) -> dict:
     """The wall, overhang and neck checks of one finger (see the module docstring).
 
     Args:
@@ -267,13 +307,17 @@ def check_finger(mesh: trimesh.Trimesh, material: Material, *, jaw: int, z_load_
         z_top_mm: the clamp line, mm.
         grip_force_N: the gripper's maximum grip force, N.
         weight_N: the weight this finger carries, N.
+        kept_faces: optional (n_faces,) bool, the faces on the contact patches the generator
+            keeps (:meth:`gafd.body.Finger.kept_face_mask`): the wall and overhang results say how
+            much of what fails lies there (``kept_mm2``).
 
     Returns:
         ``{"ok", "failed": [check names], "wall", "overhang", "neck"}``.
     """
-    wall = wall_thickness(mesh, material.min_wall_mm or rules.default_min_wall_mm, thin_area_mm2=rules.thin_area_mm2)
+    wall = wall_thickness(mesh, material.min_wall_mm or rules.default_min_wall_mm, thin_area_mm2=rules.thin_area_mm2,
+                          edge_angle_deg=rules.edge_angle_deg, kept_faces=kept_faces)
     over = overhang(mesh, material.max_overhang_deg or rules.default_max_overhang_deg,
-                    overhang_area_mm2=rules.overhang_area_mm2, plate_tol_mm=rules.plate_tol_mm)
+                    overhang_area_mm2=rules.overhang_area_mm2, plate_tol_mm=rules.plate_tol_mm, kept_faces=kept_faces)
     b = mesh.bounds
     x_load = float(b[1, 0] if jaw < 0 else b[0, 0])  # the face toward the part
     neck = section_stress(mesh, z_load_mm=z_load_mm, x_load_mm=x_load, z_top_mm=z_top_mm, grip_force_N=grip_force_N,
@@ -310,7 +354,8 @@ def check_design(design, rules: PrintRules = PrintRules()) -> dict:
     for jaw, f in design.fingers.items():
         z_load = float(f.fingertip.center_yz[1]) if f.fingertip is not None else float(f.params.z_tip_top_mm)
         fingers[jaw] = check_finger(f.mesh, material, jaw=JAWS[jaw], z_load_mm=z_load, z_top_mm=float(f.params.z_mount_mm),
-                                    grip_force_N=float(gripper.grip_force.max_N), weight_N=weight, rules=rules)
+                                    grip_force_N=float(gripper.grip_force.max_N), weight_N=weight, rules=rules,
+                                    kept_faces=f.kept_face_mask())
     flags = _flags(payload, fingers)
     return {"ok": not flags, "flags": flags, "payload": payload, "fingers": fingers,
             "rules": asdict(rules) | {"material": prepared.config.finger_material,
@@ -329,15 +374,24 @@ def _flags(payload: Mapping, fingers: Mapping[str, Mapping]) -> list[str]:
         w, o, n = c["wall"], c["overhang"], c["neck"]
         if w["ok"] is False:
             out.append(f"{jaw} finger wall: {w['min_mm']:.2f} mm at {w['at_mm']} < {w['rule_mm']} mm, short by "
-                       f"{w.get('short_by_mm', 0):.2f} mm ({w['thin_area_mm2']:.1f} mm^2 thinner than the rule)")
+                       f"{w.get('short_by_mm', 0):.2f} mm ({w['thin_area_mm2']:.1f} mm^2 thinner than the rule"
+                       f"{_kept(w)})")
         if o["ok"] is False:
             out.append(f"{jaw} finger overhang: {o['area_mm2']:.1f} mm^2 steeper than {o['rule_deg']:.0f} deg "
                        f"around {o.get('at_mm')} with {o['build_up']} up, {o['excess_mm2']:.1f} mm^2 over the "
-                       f"allowance (print with support)")
+                       f"allowance (print with support{_kept(o)})")
         if n.get("ok") is False:
             out.append(f"{jaw} finger neck: {n['max_MPa']:.1f} MPa at z {n['at_z_mm']:.1f} mm > {n['allowed_MPa']:.1f} MPa "
                        f"allowed, over by {n['over_by_MPa']:.1f} MPa")
     return out
+
+
+def _kept(c: Mapping) -> str:
+    """The flag's note on what the generator could not change: the part on the contact patches."""
+    k = c.get("kept_mm2")
+    if not k:
+        return ""
+    return f"; {k:.1f} mm^2 of it on the contact patches the parts need, which the generator keeps as they are"
 
 
 def _cell(ok: object, text: str) -> str:
@@ -354,10 +408,11 @@ def print_check_markdown(block: Mapping) -> str:
              f"Material {r.get('material')}: walls >= {r.get('min_wall_mm')} mm, overhangs <= {r.get('max_overhang_deg')} deg "
              f"from the vertical, strength {r.get('tensile_strength_MPa')} MPa / {r.get('safety_factor')}; grip force "
              f"{r.get('grip_force_N')} N.", "",
-             "| finger | min wall mm | overhang mm^2 (build up) | neck stress MPa (allowed) |", "|---|---|---|---|"]
+             "| finger | min wall mm | overhang mm^2 (build up, steepest) | neck stress MPa (allowed) |", "|---|---|---|---|"]
     for jaw, c in block["fingers"].items():
         w, o, n = c["wall"], c["overhang"], c["neck"]
-        over = f"{o['area_mm2']:.1f} ({o['build_up']} up)"
+        worst = f", {o['worst_deg']:.0f} deg" if o.get("worst_deg") is not None else ""
+        over = f"{o['area_mm2']:.1f} ({o['build_up']} up{worst})"
         neck = f"{n.get('max_MPa')} ({n.get('allowed_MPa')})"
         lines.append(f"| {jaw} | {_cell(w['ok'], str(w.get('min_mm')))} | {_cell(o['ok'], over)} | {_cell(n.get('ok'), neck)} |")
     lines += ["", f"Payload: {_cell(p['ok'], '')}fingers {p['fingers_kg']:.3f} kg + heaviest part {p['part_kg']:.3f} kg = "
