@@ -135,6 +135,38 @@ def bench_sim_episodes(n: int, baseline: bool) -> dict[str, float]:
     return out
 
 
+def bench_v1(seconds: float, simulate: bool = True, seed: int = 0) -> dict[str, float]:
+    """``gafd/MultiFunctionFinger-v1`` through ``gymnasium.make`` (``simulate`` as given), random
+    masked actions, for ``seconds`` of this process's CPU time (``time.process_time``; the machine
+    may be shared): decision steps per CPU-s, and per design built the env's split of the time
+    (``timing_totals``: design build, pick geometry, compile, trials), CPU-s."""
+    import gymnasium as gym
+
+    import envs
+
+    env = gym.make(envs.ENV_ID_V1, simulate=simulate)
+    u = env.unwrapped
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    steps, c0 = 0, time.process_time()
+    while time.process_time() - c0 < seconds:
+        a = int(rng.choice(np.flatnonzero(u.action_masks())))
+        _, _, term, trunc, _ = env.step(a)
+        steps += 1
+        if term or trunc:
+            env.reset(seed=int(rng.integers(1 << 30)))
+    cpu = time.process_time() - c0
+    tt = dict(u.timing_totals)
+    n = max(tt.get("designs_built", 0.0), 1.0)
+    key = "v1_sim" if simulate else "v1_nosim"
+    out = {f"{key}_steps_per_cpu_s": steps / cpu, f"{key}_steps": float(steps),
+           f"{key}_designs_built": tt.get("designs_built", 0.0)}
+    for k in ("build_s", "sim_s", "sim_geometry_s", "sim_compile_s", "sim_trial_s"):
+        if k in tt:
+            out[f"{key}_{k}_per_design"] = tt[k] / n
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=20000)
@@ -144,9 +176,24 @@ def main(argv=None) -> int:
     ap.add_argument("--sim-episodes", type=int, default=6, help="episodes with the pick to time")
     ap.add_argument("--baseline", action="store_true",
                     help="with --sim: also time the old finger geometry (the finger meshes decomposed, cold)")
+    ap.add_argument("--v1", type=float, default=0.0, metavar="CPU_S",
+                    help="only time gafd/MultiFunctionFinger-v1 with the pick, random masked actions, for CPU_S "
+                         "CPU-seconds (and with --v1-nosim also without the pick)")
+    ap.add_argument("--v1-nosim", action="store_true")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     _pin_threads()
+    if args.v1 > 0:
+        out = bench_v1(args.v1, True)
+        if args.v1_nosim:
+            out.update(bench_v1(args.v1, False))
+        for k, v in out.items():
+            print(f"{k:48s} {v:12.3f}")
+        if args.json:
+            from gafd.io import write_json_atomic
+
+            write_json_atomic(args.json, out)
+        return 0
 
     import gymnasium as gym
 

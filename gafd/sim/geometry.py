@@ -375,15 +375,39 @@ def part_geometry(
     fine = fine or DecompositionSettings(rel_tolerance=0.01, max_pieces=24)
     coarse = coarse or DecompositionSettings(rel_tolerance=0.05, max_pieces=8)
     T = np.asarray(grasp_frame, dtype=float)
+    whole = dataclasses.replace(fine, max_pieces=None if fine.max_pieces is None else 2 * fine.max_pieces)
     if internal:
-        whole = dataclasses.replace(fine, max_pieces=None if fine.max_pieces is None else 2 * fine.max_pieces)
         return collision_geometry(mesh, whole, use_cache=use_cache, cache=cache)
+    simple = _hull_or_prism_part(cache, mesh, fine, whole, use_cache)
+    if simple is not None:  # does not depend on the fingers: one entry per part, whatever the design
+        return simple
     key = composite_key("part", mesh, {
         "frame": [round(float(v), 12) for v in T.ravel()], "x_left_mm": float(x_left_mm),
         "x_right_mm": float(x_right_mm), "fine": settings_dict(fine), "coarse": settings_dict(coarse),
         "jaw_view": [PART_TOLERANCE_MM, PART_GRID_MM, PART_GRID_NODES]})
     return _composite_cached(
         cache, key, lambda: _build_part(cache, mesh, T, x_left_mm, x_right_mm, fine, coarse, use_cache), use_cache)
+
+
+def _hull_or_prism_part(cache: GeometryCache, mesh: trimesh.Trimesh, fine: DecompositionSettings,
+                        whole: DecompositionSettings, use_cache: bool) -> ConvexPieces | None:
+    """A part's pieces when it is convex (its hull) or an extrusion (its exact prisms): the
+    :func:`collision_geometry` of the whole mesh, which does not depend on the fingers, so every
+    design reuses it; ``None`` for a part to split at the fingers (that verdict memoised per mesh
+    too, so a new design tests neither convexity nor extrusion again)."""
+    key = cache_key(mesh, whole)
+    verdict = "split-verdict-" + key
+    if use_cache:
+        got = cache.memo.get(key)
+        if got is not None and got[0] in ("hull", "prism"):
+            return collision_geometry(mesh, whole, use_cache=use_cache, cache=cache)
+        if cache.memo.get(verdict) is not None:
+            return None
+    if is_convex(mesh, fine.convex_rtol, fine.tolerance_for(mesh)) or (fine.prism and prism_pieces(mesh) is not None):
+        return collision_geometry(mesh, whole, use_cache=use_cache, cache=cache)
+    if use_cache:
+        cache.memo.put(verdict, ("split", None, {}))
+    return None
 
 
 def _tolerance_step(n: int, cap: int) -> float:
@@ -465,11 +489,7 @@ def _build_part(
     fine: DecompositionSettings, coarse: DecompositionSettings, use_cache: bool,
 ) -> ConvexPieces:
     t0 = time.perf_counter()
-    whole = dataclasses.replace(fine, max_pieces=None if fine.max_pieces is None else 2 * fine.max_pieces)
-    if is_convex(mesh, fine.convex_rtol, fine.tolerance_for(mesh)):
-        return collision_geometry(mesh, whole, use_cache=use_cache, cache=cache)
-    if fine.prism and prism_pieces(mesh) is not None:  # exact; collision_geometry memoises it
-        return collision_geometry(mesh, whole, use_cache=use_cache, cache=cache)
+    # a part that is neither convex nor an extrusion (part_geometry tested it: _hull_or_prism_part)
     from gafd.body import manifold_to_trimesh, trimesh_to_manifold
 
     if x_left_mm >= x_right_mm:  # the fingers' reach overlaps: each jaw sees its half
