@@ -8,7 +8,8 @@ geometry (pieces per finger region, part method) and its build time cold / warm 
 in-memory, and the trial wall time (median), simulated time and real-time factor. With
 ``--coacd``: CoACD's pieces, error and time per threshold on a 14 x 20 x 30 mm block with a 2 mm
 deep spherical cavity (the figures :mod:`gafd.sim.decomposition` quotes without their times).
-With ``--scene-build REV``: only the scene building time (``build_scene`` with the geometry
+With ``--part-per-design REV``: only a seen part's collision geometry for new designs (moved
+cut planes), this tree against ``gafd/sim/geometry.py`` at ``REV``. With ``--scene-build REV``: only the scene building time (``build_scene`` with the geometry
 given) of this tree against ``gafd/sim/scene.py`` at git revision ``REV``, in the same process.
 
     python bench/bench_sim.py [--trials 5] [--sdf] [--no-case-studies] [--coacd] [--parts] [--scene-build REV]
@@ -58,6 +59,8 @@ def fixtures():
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=5)
+    ap.add_argument("--part-per-design", default=None, metavar="REV",
+                    help="only time a seen part's geometry for new designs against geometry.py at git REV")
     ap.add_argument("--sdf", action="store_true", help="also time collision='sdf' (slow)")
     ap.add_argument("--no-case-studies", action="store_true", help="only the ball fixture")
     ap.add_argument("--coacd", action="store_true", help="also time CoACD per threshold on a cavity block")
@@ -65,6 +68,11 @@ def main() -> None:
                     help="part collision geometry cold on every dev part (../shared/data/workpieces)")
     ap.add_argument("--scene-build", metavar="REV", help="only time build_scene against scene.py at git REV")
     args = ap.parse_args()
+    if args.part_per_design:
+        with tempfile.TemporaryDirectory() as tmp:
+            os.environ["GAFD_CACHE"] = tmp
+            part_per_design(args.part_per_design, max(args.trials, 5))
+        return
     if args.scene_build:
         scene_build(args.scene_build, max(args.trials, 3), not args.no_case_studies)
         return
@@ -255,6 +263,59 @@ def case_studies(trials: int) -> None:
                   f"{r.rotation_deg:.2f} deg, holding {r.holding_force_N:.1f} N; wall median "
                   f"{wall:.3f} s (min {min(walls):.3f}, max {max(walls):.3f}), simulated "
                   f"{r.sim_time_s:.2f} s, real-time factor {r.sim_time_s / wall:.1f}x")
+
+
+def _module_at(rev: str, rel: str, name: str):
+    """``rel`` (a module file of this repository) as it was at git revision ``rev``, loaded as ``name``."""
+    import importlib.util
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    src = subprocess.run(["git", "-C", str(root), "show", f"{rev}:{rel}"], capture_output=True,
+                         text=True, check=True).stdout
+    path = Path(tempfile.mkdtemp()) / f"{name}.py"
+    path.write_text(src)
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def part_per_design(rev: str, designs: int) -> None:
+    """CPU time of a part's collision geometry for a new design (the fingers' cut planes moved,
+    the part seen before), this tree's :func:`gafd.sim.geometry.part_geometry` against
+    ``gafd/sim/geometry.py`` at ``rev``, in the same process, alternating, each with its own
+    cache (memo warm from the first design; the disk cache a temporary folder each): a ball (hull), a
+    slotted block (extrusion) and a block with spherical dimples (split at the fingers)."""
+    from gafd.sim import geometry as now
+
+    then = _module_at(rev, "gafd/sim/geometry.py", "geometry_at_rev")
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from test_sim_speed import _dimpled_block, _slot_block
+
+    print(f"part geometry per new design, CPU median of {designs} designs (first, cold, left out): "
+          f"this tree vs geometry.py at {rev}")
+    for label, part in (("ball (hull)", trimesh.creation.icosphere(subdivisions=3, radius=20.0)),
+                        ("slotted block (prism)", _slot_block()), ("dimpled block (split)", _dimpled_block())):
+        T = np.eye(4)
+        T[:3, 3] = part.bounds.mean(axis=0)
+        res = {}
+        caches = {"now": now.GeometryCache(), "then": then.GeometryCache()}
+        folders = {k: tempfile.mkdtemp(prefix=f"gafd-bench-{k}-") for k in caches}  # no disk hits across
+        for i in range(designs + 1):
+            for key, mod in (("now", now), ("then", then)):
+                os.environ["GAFD_CACHE"] = folders[key]
+                c0 = time.process_time()
+                g = mod.part_geometry(part, T, -8.0 - 0.05 * i, 8.0 + 0.05 * i, cache=caches[key])
+                if i:
+                    res.setdefault(key, []).append(time.process_time() - c0)
+                res.setdefault(key + "_pieces", g.pieces)
+        same = len(res["now_pieces"]) == len(res["then_pieces"]) and all(
+            np.array_equal(a, b) for a, b in zip(res["now_pieces"], res["then_pieces"]))
+        a, b = statistics.median(res["now"]), statistics.median(res["then"])
+        print(f"  {label:<24} {a * 1e3:7.2f} ms vs {b * 1e3:7.2f} ms, ratio {a / max(b, 1e-12):.3f}; "
+              f"pieces identical: {same}")
 
 
 def _scene_module_at(rev: str):
