@@ -9,8 +9,13 @@ and the CPU time ratio (``time.process_time``: the machine may be shared).
 
     python bench/bench_pick_faithful.py [--episodes 6] [--variants NAME ...] [--json out.json]
 
-A variant is a change of the compiled model's options (``model.opt``) applied to a copy of the
-scene's model, or of the protocol (timing fields); see ``VARIANTS``.
+A variant is a change of the compiled model's options (``model.opt``: solver, line search, cone,
+convex-collision iterations and tolerance, Jacobian) applied to a copy of the scene's model; see
+``VARIANTS``. Measured 2026-12-15 on 26 scenes (shared 2-core machine): none is both faithful
+and faster beyond noise (``pyramidal`` 0.47x CPU but faithful on 2/26; ``ls10`` 0.52x because
+the parts drop and the trials stop early, 1/26; ``tol1e-6``, ``ccdit10``, ``lstol0.1``,
+``lstol0.03``, ``cg`` break the rule somewhere; ``ccdtol1e-4``, ``ccdit20``, ``iter20``, ``ls30``,
+``sparse`` are faithful at 0.95-1.0x).
 """
 
 from __future__ import annotations
@@ -18,7 +23,6 @@ from __future__ import annotations
 import argparse
 import copy
 import os
-import statistics
 import sys
 import time
 from pathlib import Path
