@@ -386,7 +386,7 @@ def part_geometry(
         "x_right_mm": float(x_right_mm), "fine": settings_dict(fine), "coarse": settings_dict(coarse),
         "jaw_view": [PART_TOLERANCE_MM, PART_GRID_MM, PART_GRID_NODES]})
     return _composite_cached(
-        cache, key, lambda: _build_part(cache, mesh, T, x_left_mm, x_right_mm, fine, coarse, use_cache), use_cache)
+        cache, key, lambda: _build_part(mesh, T, x_left_mm, x_right_mm, fine), use_cache)
 
 
 def _hull_or_prism_part(cache: GeometryCache, mesh: trimesh.Trimesh, fine: DecompositionSettings,
@@ -484,10 +484,8 @@ def jaw_view_pieces(
     return [np.column_stack([s * P[:, 0], P[:, 1], P[:, 2]]) for P in got], tol
 
 
-def _build_part(
-    cache: GeometryCache, mesh: trimesh.Trimesh, T: np.ndarray, x_left_mm: float, x_right_mm: float,
-    fine: DecompositionSettings, coarse: DecompositionSettings, use_cache: bool,
-) -> ConvexPieces:
+def _build_part(mesh: trimesh.Trimesh, T: np.ndarray, x_left_mm: float, x_right_mm: float,
+                fine: DecompositionSettings) -> ConvexPieces:
     t0 = time.perf_counter()
     # a part that is neither convex nor an extrusion (part_geometry tested it: _hull_or_prism_part)
     from gafd.body import manifold_to_trimesh, trimesh_to_manifold
