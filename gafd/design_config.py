@@ -110,10 +110,13 @@ class LoopStage(_Strict):
     """The decision rule of the job (see :mod:`gafd.loop`): ``paper_loop`` (Fig. 2 with its
     retry: on a collision, a part left without closure or a body that cannot be built, the
     offending part's grasp set is removed and the next best selected, at most ``max_attempts``
-    designs) or ``paper_greedy`` (the one-shot first pass)."""
+    designs) or ``paper_greedy`` (the one-shot first pass). ``second_pass``: when the loop's first
+    pass ends with nothing feasible, retry other subtraction orders and the sets removed by a blame
+    that may have been wrong, within the same ``max_attempts`` (False: the first pass alone)."""
 
     policy: LoopPolicy = "paper_loop"
     max_attempts: int = Field(default=DEFAULT_MAX_ATTEMPTS, ge=MAX_ATTEMPTS_RANGE[0], le=MAX_ATTEMPTS_RANGE[1])
+    second_pass: bool = True
 
 
 class DesignConfig(_Strict):

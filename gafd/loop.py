@@ -37,7 +37,9 @@ How "the grasp sets" are read (one rule, here):
 from __future__ import annotations
 
 import heapq
+import itertools
 import math
+import re
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -45,7 +47,7 @@ from dataclasses import dataclass, field
 from gafd.design_config import DEFAULT_MAX_ATTEMPTS, LOOP_POLICIES
 from gafd.errors import ConfigError, InfeasibleDesign
 from gafd.grasp_set import JAWS
-from gafd.multifunction import merge
+from gafd.multifunction import merge, paper_orders
 from gafd.pipeline import Design, Prepared, Progress, build_design, merge_params
 
 __all__ = ["DEFAULT_MAX_ATTEMPTS", "LOOP_POLICIES", "MAX_COMBINATIONS", "Attempt", "LoopResult", "offending_parts", "own_offenders", "paper_greedy",
@@ -76,6 +78,9 @@ class Attempt:
         removed: parts whose grasp set was removed from their list after this attempt
             (:func:`own_offenders`; empty: only this combination is removed).
         seconds: wall time of the build, s.
+        retry: ``""`` for the first pass; in the second pass ``"order"`` (a combination built
+            before, now with other subtraction orders) or ``"revisit"`` (a combination the first
+            pass skipped or did not reach).
     """
 
     index: int
@@ -86,14 +91,19 @@ class Attempt:
     blamed: list[str] = field(default_factory=list)
     removed: list[str] = field(default_factory=list)
     seconds: float = 0.0
+    retry: str = ""
 
     def to_dict(self) -> dict:
-        """JSON-ready (the ``attempts`` entries of ``report.json``)."""
-        return {
+        """JSON-ready (the ``attempts`` entries of ``report.json``; ``retry`` only on second-pass
+        attempts)."""
+        out = {
             "index": self.index, "choices": dict(self.choices), "order": {k: list(v) for k, v in self.order.items()},
             "feasible": self.feasible, "reasons": list(self.reasons), "blamed": list(self.blamed), "removed": list(self.removed),
             "seconds": round(float(self.seconds), 4),
         }
+        if self.retry:
+            out["retry"] = self.retry
+        return out
 
 
 @dataclass
@@ -240,6 +250,7 @@ def paper_loop(
     max_attempts: int = DEFAULT_MAX_ATTEMPTS,
     clash: bool = True,
     progress: Progress = _quiet,
+    second_pass: bool = True,
 ) -> LoopResult:
     """The paper's loop (Fig. 2) on a prepared job; see the module docstring for the rules.
 
@@ -254,6 +265,10 @@ def paper_loop(
         max_attempts: most designs built (>= 1).
         clash: run the clash check (without it a collision is never seen).
         progress: called with each stage's name.
+        second_pass: when the first pass ends with nothing feasible and attempts are left, retry
+            the failed combinations with other subtraction orders and revisit the sets removed
+            for a reason that may have been wrong (:func:`_second_pass`); False: the first pass
+            alone.
 
     Returns:
         A :class:`LoopResult` (the design, every attempt, why the loop stopped).
@@ -279,6 +294,8 @@ def paper_loop(
         eps = [float(prepared.parts[n].ranking.grasps[i].epsilon) for i in lists[n]]
         loss[n] = [1.0 - e / eps[0] if eps[0] > 0 else float(k) for k, e in enumerate(eps)]
     banned: dict[str, set[int]] = {n: set() for n in names}  # list positions removed per part
+    certain: dict[str, set[int]] = {n: set() for n in names}  # of those, removed for a reason no partner or order changes
+    built: dict[tuple[int, ...], tuple[Design, bool]] = {}  # the first pass's failed builds (design, own merge failure)
 
     def key(c: tuple[int, ...]) -> tuple[int, float, tuple[int, ...]]:
         return (sum(c), sum(loss[n][i] for n, i in zip(names, c)), c)
@@ -313,10 +330,185 @@ def paper_loop(
         att.removed = own_offenders(design)
         for n in att.removed:
             banned[n].add(combo[names.index(n)])
+        if design.merged is None or len(names) == 1:  # its own fingertips cannot be made / no partner to blame instead
+            for n in att.removed:
+                certain[n].add(combo[names.index(n)])
+        built[combo] = (design, design.merged is None and bool(att.removed))
         if any(len(banned[n]) == len(lists[n]) for n in names):
             break  # a part has no grasp set left
+    if second_pass and stopped != "feasible" and len(attempts) < max_attempts and len(names) > 1:
+        stopped = _second_pass(prepared, lists, key, certain, built, max_attempts, order_left, order_right, clash, progress,
+                               attempts, designs)
     final = next((d for d in designs if d.feasible), designs[0])
     return LoopResult(final, attempts, "paper_loop", stopped, max_attempts)
+
+
+#: The finger a clash detail of :func:`gafd.clash.clash_check` is about ("the open left finger ...").
+_FINGER_IN_CLASH = re.compile(r"\bthe (?:open )?(left|right) finger\b")
+
+
+def _inversions(order: Sequence[str], ref: Sequence[str]) -> int:
+    """How many pairs of parts ``order`` puts the other way round from ``ref`` (0: the same order)."""
+    pos = [ref.index(n) for n in order]
+    return sum(pos[i] > pos[j] for i in range(len(pos)) for j in range(i + 1, len(pos)))
+
+
+@dataclass
+class _Combo:
+    """What the loop knows of one combination of grasp sets (second pass).
+
+    Attributes:
+        choice: part -> rank index.
+        paper: the orders the first build used (the paper's rule or the caller's), per jaw; None
+            when they cannot be known (a part's own fingertips cannot be made).
+        changeable: another subtraction order may make it feasible (not: a part's own fingertips
+            cannot be made, or both orders are fixed by the caller).
+        tried: the order pairs built, ``(left, right)``.
+        bad: per jaw, the orders whose finger body failed or collided with a part (a jaw's finger
+            depends only on its own order and the grasp sets: a candidate with one of them cannot
+            be feasible).
+    """
+
+    choice: dict[str, int]
+    paper: dict[str, tuple[str, ...]] | None
+    changeable: bool
+    tried: set[tuple[tuple[str, ...], tuple[str, ...]]] = field(default_factory=set)
+    bad: dict[str, set[tuple[str, ...]]] = field(default_factory=lambda: {j: set() for j in JAWS})
+
+    @classmethod
+    def first(cls, prepared: Prepared, design: Design, choice: dict[str, int], order_left: Sequence[str] | None,
+              order_right: Sequence[str] | None, *, own_merge: bool) -> "_Combo":
+        """The record of a combination's first build (its orders: the paper's rule unless fixed)."""
+        paper: dict[str, tuple[str, ...]] | None
+        if design.merged is not None:
+            paper = {j: tuple(design.order[j]) for j in JAWS}
+        elif own_merge:
+            paper = None
+        else:  # a merge that fails only with all parts: the orders it was built with, without merging
+            base, _ = merge_params(prepared, prepared.names)
+            try:
+                rule = paper_orders({n: prepared.parts[n].part.mesh for n in prepared.names},
+                                    {n: design.parts[n].grasp for n in prepared.names}, base)
+            except InfeasibleDesign:
+                rule = None
+            fixed = {"left": order_left, "right": order_right}
+            paper = None if rule is None else {j: tuple(fixed[j] if fixed[j] is not None else rule[j]) for j in JAWS}
+        rec = cls(dict(choice), paper, paper is not None and (order_left is None or order_right is None))
+        rec.note(design, paper)
+        return rec
+
+    def note(self, design: Design, orders: Mapping[str, Sequence[str]] | None) -> None:
+        """Record a build with ``orders`` (per jaw)."""
+        if orders is None:
+            return
+        pair = (tuple(orders["left"]), tuple(orders["right"]))
+        self.tried.add(pair)
+        if design.merged is None:
+            return
+        jaws = set(design.finger_errors)
+        for pd in design.parts.values():  # a collision of one finger: that finger's own geometry
+            if pd.clash is not None and not pd.clash.collision_free:
+                jaws.update(m.group(1) for d in pd.clash.details for m in [_FINGER_IN_CLASH.search(d)] if m)
+        for jaw in jaws:
+            self.bad[jaw].add(pair[0] if jaw == "left" else pair[1])
+
+    def next_orders(self, names: Sequence[str], order_left: Sequence[str] | None,
+                    order_right: Sequence[str] | None) -> tuple[tuple[str, ...], tuple[str, ...]] | None:
+        """The cheapest order pair not built yet that may be feasible: fewest jaws changed from the
+        first build's orders, then fewest parts swapped, then the permutations' own order; None
+        when none is left."""
+        if not self.changeable or self.paper is None:
+            return None
+        perms = [tuple(p) for p in itertools.permutations(names)]
+        lefts = [tuple(order_left)] if order_left is not None else perms
+        rights = [tuple(order_right)] if order_right is not None else perms
+        pl, pr = self.paper["left"], self.paper["right"]
+        best, best_key = None, None
+        for il, lo in enumerate(lefts):
+            if lo in self.bad["left"]:
+                continue
+            for ir, ro in enumerate(rights):
+                if ro in self.bad["right"] or (lo, ro) in self.tried:
+                    continue
+                k = ((lo != pl) + (ro != pr), _inversions(lo, pl) + _inversions(ro, pr), il, ir)
+                if best_key is None or k < best_key:
+                    best, best_key = (lo, ro), k
+        return best
+
+
+def _second_pass(
+    prepared: Prepared, lists: Mapping[str, list[int]], key, certain: Mapping[str, set[int]],
+    built: Mapping[tuple[int, ...], tuple[Design, bool]],
+    max_attempts: int, order_left: Sequence[str] | None, order_right: Sequence[str] | None, clash: bool, progress: Progress,
+    attempts: list[Attempt], designs: list[Design],
+) -> str:
+    """The loop's second pass, after a first pass without a feasible design; appends to
+    ``attempts`` and ``designs``, returns why it stopped (``feasible``, ``max_attempts``,
+    ``exhausted``).
+
+    The combinations are walked again, best first as in the first pass, skipping only those that
+    hold a set removed for a reason no partner or order changes (``certain``: the part's own
+    fingertips cannot be made, or the job has one part). A combination the first pass did not
+    build (its set removed by a blame that may have been wrong, e.g. a finger length set by the
+    parts together, or not reached) is built with the first pass's orders (``retry="revisit"``);
+    then every combination that failed in a way an order can change is rebuilt with the other
+    subtraction orders, cheapest first (:meth:`_Combo.next_orders`, ``retry="order"``), before
+    the walk moves on. Nothing is built twice; every build counts against ``max_attempts``.
+    """
+    names = prepared.names
+    head = tuple(0 for _ in names)
+    heap, seen, popped = [key(head)], {head}, 0
+    banned = {n: set(v) for n, v in certain.items()}
+    records: dict[tuple[int, ...], _Combo] = {}
+
+    def build(choice: dict[str, int], ol, or_, retry: str) -> Design:
+        t = time.perf_counter()
+        design = build_design(prepared, choice, ol, or_, clash=clash, progress=progress)
+        order = dict(design.order) if design.merged is not None else (
+            {"left": list(ol), "right": list(or_)} if ol is not None and or_ is not None else {})
+        att = Attempt(len(attempts), dict(choice), order, design.feasible, list(design.reasons),
+                      seconds=time.perf_counter() - t, retry=retry)
+        if not design.feasible:
+            att.blamed = offending_parts(design)
+        attempts.append(att)
+        designs.append(design)
+        return design
+
+    while heap and popped < MAX_COMBINATIONS:
+        combo = heapq.heappop(heap)[-1]
+        popped += 1
+        for k in range(len(names)):
+            nxt = combo[:k] + (combo[k] + 1,) + combo[k + 1:]
+            if nxt[k] < len(lists[names[k]]) and nxt not in seen:
+                seen.add(nxt)
+                heapq.heappush(heap, key(nxt))
+        if any(i in banned[n] for n, i in zip(names, combo)):
+            continue
+        choice = {n: lists[n][i] for n, i in zip(names, combo)}
+        if combo in built:
+            first, own_merge = built[combo]
+            rec = records[combo] = _Combo.first(prepared, first, choice, order_left, order_right, own_merge=own_merge)
+        else:  # the revisit: first with the orders the first pass would have used
+            if len(attempts) >= max_attempts:
+                return "max_attempts"
+            design = build(choice, order_left, order_right, "revisit")
+            if design.feasible:
+                return "feasible"
+            own = _merge_offenders(design) if design.merged is None else []
+            attempts[-1].removed = own
+            for n in own:  # its own fingertips cannot be made: no partner or order helps
+                banned[n].add(combo[names.index(n)])
+            rec = records[combo] = _Combo.first(prepared, design, choice, order_left, order_right, own_merge=bool(own))
+        while (pair := rec.next_orders(names, order_left, order_right)) is not None:
+            if len(attempts) >= max_attempts:
+                return "max_attempts"
+            design = build(choice, list(pair[0]), list(pair[1]), "order")
+            if design.feasible:
+                return "feasible"
+            rec.note(design, {"left": pair[0], "right": pair[1]})
+        if any(len(banned[n]) == len(lists[n]) for n in names):
+            break
+    return "exhausted"
 
 
 def paper_greedy(

@@ -82,6 +82,7 @@ __all__ = [
     "merged_surface",
     "pair_retention",
     "paper_order",
+    "paper_orders",
     "representative_nodes",
     "touch_mask",
 ]
@@ -420,6 +421,25 @@ def _check_order(order: Sequence[str] | None, names: list[str], jaw: str, defaul
     return order
 
 
+def _jaw_paper_order(initial: Mapping[str, tuple[Fingertip, Fingertip]], k: int) -> list[str]:
+    """The paper's order of one jaw (``k``: 0 left, 1 right) from the parts' own fingertips."""
+    return paper_order({n: (tips[k].projected_area_mm2(), tips[k].true_area_mm2()) for n, tips in initial.items()})
+
+
+def paper_orders(
+    parts: Mapping[str, trimesh.Trimesh], grasps: Mapping[str, GraspSet], params: MergeParams | None = None
+) -> dict[str, list[str]]:
+    """The subtraction orders :func:`merge` chooses when none is given, without merging (e.g. for a
+    merge that failed): ``{"left": [...], "right": [...]}``, main part first.
+
+    Raises:
+        InfeasibleDesign: a part's own fingertips cannot be made (no order can help then).
+    """
+    fp = (params or MergeParams()).fingertip
+    initial = {n: fingertip_pair(parts[n], grasps[n], fp, name=n) for n in parts}
+    return {jname: _jaw_paper_order(initial, 0 if j < 0 else 1) for jname, j in JAWS.items()}
+
+
 def merge(
     parts: Mapping[str, trimesh.Trimesh],
     grasps: Mapping[str, GraspSet],
@@ -467,7 +487,7 @@ def merge(
     z_min = merge_floor_z(grasps, fp)
     for jname, j in JAWS.items():
         k = 0 if j < 0 else 1
-        default = paper_order({n: (initial[n][k].projected_area_mm2(), initial[n][k].true_area_mm2()) for n in names})
+        default = _jaw_paper_order(initial, k)
         order = _check_order(order_left if j < 0 else order_right, names, jname, default)
         orders[jname] = order
         for gi, group in enumerate(groups):

@@ -587,7 +587,7 @@ def run_design(cfg: DesignConfig, *, progress: Progress = _quiet, clash: bool = 
     res = run_loop(
         prepared, policy or cfg.loop.policy, max_attempts=cfg.loop.max_attempts if max_attempts is None else max_attempts,
         start={n: cfg.grasp_choice.get(n, 0) for n in prepared.names}, order_left=cfg.order.left, order_right=cfg.order.right,
-        clash=clash, progress=progress,
+        clash=clash, progress=progress, **({"second_pass": cfg.loop.second_pass} if (policy or cfg.loop.policy) == "paper_loop" else {}),
     )
     design = res.design
     design.loop = res.to_dict()

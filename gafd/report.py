@@ -32,6 +32,9 @@ def _attempts_markdown(report: Mapping) -> list[str]:
         outcome = "feasible" if a.get("feasible") else "; ".join(a.get("reasons", [])).replace("|", "/")
         if a.get("removed"):
             outcome += f" (removed the grasp set of {', '.join(a['removed'])})"
+        if a.get("retry"):  # gafd.loop's second pass
+            outcome += {"order": " (second pass: another order)", "revisit": " (second pass: a set the first pass removed or did not reach)"}.get(
+                a["retry"], f" (second pass: {a['retry']})")
         lines.append(f"| {int(a.get('index', 0)) + 1} | {choice} | {orders} | {outcome} |")
     return lines + [""]
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
+from conftest import workpiece
 
 from gafd.cli import main
 from gafd.design_config import DesignConfig
@@ -106,10 +107,11 @@ def test_the_bound_on_attempts_is_respected(body_job) -> None:
 
 
 def test_exhausted_lists_give_infeasible_with_every_attempts_reason(clash_job) -> None:
-    res = paper_loop(clash_job, candidates={n: [0, 1] for n in clash_job.names})
+    # the first pass alone (the second pass retries other orders: see the tests below)
+    res = paper_loop(clash_job, candidates={n: [0, 1] for n in clash_job.names}, second_pass=False)
     assert res.stopped == "exhausted" and not res.feasible and res.designs_evaluated == 2
     assert all(not a.feasible and a.reasons and a.removed == ["shaft"] for a in res.attempts)
-    rep = run_design(DesignConfig.model_validate({**CLASH_JOB, "grasp": {"top": 2}})).report()
+    rep = run_design(DesignConfig.model_validate({**CLASH_JOB, "grasp": {"top": 2}, "loop": {"second_pass": False}})).report()
     assert rep["feasible"] is False and rep["loop"]["stopped"] == "exhausted"
     assert rep["designs_evaluated"] == len(rep["attempts"]) == 2 and all(a["reasons"] for a in rep["attempts"])
     md = design_markdown(rep)
@@ -179,3 +181,79 @@ def test_cli_design_reports_the_attempts(tmp_path, capsys) -> None:
     from gafd.validate import read_report
 
     assert read_report(out)["attempts"] == rep["attempts"]
+
+
+def _pairs(res) -> list[tuple]:
+    """(choices, left order, right order) of every attempt whose merge was made."""
+    return [(tuple(sorted(a.choices.items())), tuple(a.order["left"]), tuple(a.order["right"])) for a in res.attempts if a.order]
+
+
+def test_the_second_pass_retries_the_order_the_paper_rule_does_not_choose(clash_job) -> None:
+    # with two sets per part the first pass ends without a design: the shaft collides with the
+    # open left finger on both of its sets, in the paper's order (cyl first on both jaws)
+    cand = {n: [0, 1] for n in clash_job.names}
+    first = paper_loop(clash_job, candidates=cand, second_pass=False)
+    res = paper_loop(clash_job, candidates=cand)
+    n1 = first.designs_evaluated
+    assert [a.to_dict() | {"seconds": 0} for a in res.attempts[:n1]] == [a.to_dict() | {"seconds": 0} for a in first.attempts]
+    retries = res.attempts[n1:]
+    assert retries and all(a.retry in ("order", "revisit") for a in retries) and not any(a.retry for a in res.attempts[:n1])
+    assert res.feasible and res.stopped == "feasible" and res.designs_evaluated == len(res.attempts) == n1 + len(retries)
+    last = res.attempts[-1]
+    assert last.retry == "order" and last.choices == res.attempts[0].choices  # the head combination, another order
+    assert last.order != res.attempts[0].order and res.design.order == last.order
+    assert len(set(_pairs(res))) == len(_pairs(res))  # nothing built twice
+    # only the other order builds: the paper's rule on the same sets collides, the retried order is feasible
+    assert not build_design(clash_job, last.choices).feasible
+    assert build_design(clash_job, last.choices, last.order["left"], last.order["right"]).feasible
+    # the second pass spends what the first left of max_attempts, no more
+    assert paper_loop(clash_job, candidates=cand, max_attempts=n1).designs_evaluated == n1
+    # report.json lists each attempt with its order and what it retried; report.md says so
+    rep = run_design(DesignConfig.model_validate({**CLASH_JOB, "grasp": {"top": 2}})).report()
+    assert rep["feasible"] is True and rep["designs_evaluated"] == len(rep["attempts"]) == res.designs_evaluated
+    assert rep["attempts"][-1]["retry"] == "order" and rep["attempts"][-1]["order"] == last.order
+    assert "retry" not in rep["attempts"][0] and rep["order"] == last.order
+    assert "(second pass: another order)" in design_markdown(rep)
+
+
+def test_the_second_pass_revisits_a_set_a_finger_length_blame_removed(body_job) -> None:
+    # the finger length names the tall cylinder: its only set leaves the list and the first pass
+    # stops; the second pass builds the combinations it skipped, each order at most once
+    cand = {"ball": [0, 1, 2, 3], "tall": [0]}
+    first = paper_loop(body_job, candidates=cand, second_pass=False)
+    assert first.designs_evaluated == 1 and first.attempts[0].removed == ["tall"] and first.stopped == "exhausted"
+    res = paper_loop(body_job, candidates=cand)
+    revisits = [a for a in res.attempts if a.retry == "revisit"]
+    assert [a.choices for a in revisits] == [{"ball": i, "tall": 0} for i in (1, 2, 3)][: len(revisits)] and revisits
+    assert all(a.order for a in res.attempts) and len(set(_pairs(res))) == len(_pairs(res))
+    # a jaw's finger depends only on its own order: no pair with an order whose finger failed on those sets
+    for a in res.attempts[1:]:
+        for b in res.attempts[: a.index]:
+            if b.choices == a.choices:
+                for jaw in ("left", "right"):
+                    if any(r.startswith(f"finger body: {jaw} finger") for r in b.reasons):
+                        assert a.order[jaw] != b.order[jaw], (a.to_dict(), b.to_dict())
+    assert res.designs_evaluated == len(res.attempts) <= 20
+    short = paper_loop(body_job, candidates=cand, max_attempts=3)
+    assert short.designs_evaluated == 3 and short.stopped == "max_attempts"
+    assert [a.to_dict() | {"seconds": 0} for a in short.attempts] == [a.to_dict() | {"seconds": 0} for a in res.attempts[:3]]
+    # the one-shot rule is untouched
+    assert paper_greedy(body_job, candidates=cand).designs_evaluated == 1
+
+
+@pytest.mark.slow
+def test_the_second_pass_serves_a_real_pair_the_first_pass_cannot() -> None:
+    # YuMi, angle block + rotor cap (bench/bench_feasibility.py): a finger-length reason names the
+    # rotor cap on every set with the angle block's best; the feasible design needs the rotor
+    # cap's best set, removed for good by the first pass
+    cfg = DesignConfig.model_validate({"name": "block_cap", "gripper": "yumi_smart_gripper", "parts": [
+        {"name": "tm_angle_block", "file": str(workpiece("tm_angle_block.stl")), "units": "inch"},
+        {"name": "gripperz_rotorcap", "file": str(workpiece("gripperz_rotorcap.stl")), "units": "m"}]})
+    job = prepare(cfg)
+    first = paper_loop(job, second_pass=False)
+    assert not first.feasible and first.stopped == "exhausted"
+    removed = {a.choices["gripperz_rotorcap"] for a in first.attempts if "gripperz_rotorcap" in a.removed}
+    res = paper_loop(job)
+    assert res.feasible and res.attempts[-1].retry == "revisit" and res.designs_evaluated <= 20
+    assert res.attempts[-1].choices["gripperz_rotorcap"] in removed
+    assert [a.choices for a in res.attempts[: first.designs_evaluated]] == [a.choices for a in first.attempts]
