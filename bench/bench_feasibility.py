@@ -7,7 +7,8 @@ two at a time (all pairs) and three at a time (a fixed seeded sample), with each
 * (a) ``one-shot``: the paper's one-shot choice (best epsilon per part, order by Ap then As),
   :func:`gafd.pipeline.build_design` with its defaults;
 * (b) ``loop``: the paper's retry loop, ``gafd.loop.paper_loop(prepared, max_attempts=...)``
-  when that module is importable (``n/a`` otherwise);
+  when that module is importable (``n/a`` otherwise); (b1) ``pass 1``: its first pass alone (the
+  attempts before the second pass's order retries and revisits, read from the same run);
 * (c) ``best``: the best of every grasp-set and order combination (the top ``K`` ranked grasp sets
   per part x every subtraction order per finger, main part first), searched until the first
   feasible design; at most ``--max-builds`` designs per job (a job that reaches the cap without
@@ -22,6 +23,7 @@ their text before the first number, with part names replaced by ``<part>``.
 
     nice -n 10 python bench/bench_feasibility.py [--triples 10] [--k 4] [--max-builds 80] [--json FILE]
     nice -n 10 python bench/bench_feasibility.py --rerun-body-failures BEFORE.json --json AFTER.json
+    nice -n 19 python bench/bench_feasibility.py --triples 15 --best-from BEFORE.json --json AFTER.json  # (c) kept
 
 ``--rerun-body-failures`` runs only the jobs an earlier run lost on a finger body: after a change of
 the body generator that keeps every body its configured search finds (gafd/body.py), the other
@@ -126,6 +128,9 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--shard", default="0/1", metavar="I/N",
                     help="run every N-th job from the I-th (0-based) of each gripper's list, to split a run over processes")
     ap.add_argument("--no-best", action="store_true", help="skip (c)")
+    ap.add_argument("--best-from", type=Path, default=None, metavar="JSON",
+                    help="take (c) from an earlier --json run (same grippers, parts, k and max-builds: (c) does not "
+                         "depend on the loop) instead of searching again; each row says whether its one-shot agrees")
     ap.add_argument("--json", type=Path, default=None, help="write every job's figures here")
     ap.add_argument("--rerun-body-failures", type=Path, default=None, metavar="JSON",
                     help="only the jobs of an earlier --json run (same grippers) that failed on a finger body "
@@ -154,6 +159,11 @@ def main(argv: list[str] | None = None) -> dict:
         old = json.loads(a.rerun_body_failures.read_text())["jobs"]
         only = {(r["gripper"], tuple(r["parts"])) for r in old if not r.get("one_shot") and any(
             "finger body:" in x for x in r.get("one_shot_reasons", []) + r.get("best_reasons", []))}
+    best_from = None
+    if a.best_from is not None:
+        import json
+
+        best_from = {(r["gripper"], tuple(r["parts"])): r for r in json.loads(a.best_from.read_text())["jobs"]}
     preparer = Preparer(ranking_cache_size=4096)
     rows: list[dict] = []
     reasons: Counter[str] = Counter()
@@ -181,11 +191,24 @@ def main(argv: list[str] | None = None) -> dict:
                     row["loop"] = None if lr is None else bool(lr.feasible)
                     if lr is not None:
                         row["loop_designs"], row["loop_stopped"] = lr.designs_evaluated, lr.stopped
+                        # the first pass alone (gafd.loop: its attempts are the first ones, the second
+                        # pass's are marked ``retry``)
+                        first = [at for at in lr.attempts if not getattr(at, "retry", "")]
+                        row["loop_first_pass"] = any(at.feasible for at in first)
+                        row["loop_first_pass_designs"] = len(first)
+                        if lr.feasible and getattr(lr.final, "retry", ""):
+                            row["loop_found_by"] = lr.final.retry
                         if not lr.feasible:
                             row["loop_reasons"] = list(lr.design.reasons)
                             row["loop_last_reasons"] = list(lr.attempts[-1].reasons)
                             reasons_b.update({reason_key(r, names) for r in lr.attempts[-1].reasons})
-                    if a.no_best:
+                    if best_from is not None:
+                        old_row = best_from.get((g, tuple(names)), {})
+                        row["best"] = old_row.get("best")
+                        row["best_capped"] = bool(old_row.get("best_capped"))
+                        row["best_from"] = str(a.best_from)
+                        row["one_shot_as_before"] = old_row.get("one_shot") == row["one_shot"]
+                    elif a.no_best:
                         row["best"] = None
                     elif d.feasible:
                         row["best"], row["best_builds"], row["best_capped"] = True, 0, False
@@ -228,11 +251,15 @@ def summarise(rows: list[dict], grippers: list[str]) -> list[dict]:
                 continue
             cnt = lambda key: None if any(r.get(key) is None for r in rs) else sum(bool(r[key]) for r in rs)  # noqa: E731
             nd = [int(r["loop_designs"]) for r in rs if "loop_designs" in r]
-            out.append({"gripper": g, "n_parts": n, "jobs": len(rs), "one_shot": cnt("one_shot"), "loop": cnt("loop"),
+            out.append({"gripper": g, "n_parts": n, "jobs": len(rs), "one_shot": cnt("one_shot"),
+                        "loop_first_pass": cnt("loop_first_pass") if all("loop_first_pass" in r for r in rs) else None,
+                        "loop": cnt("loop"),
                         "best": cnt("best"), "capped": sum(bool(r.get("best_capped")) for r in rs),
                         "best_not_loop": sum(bool(r.get("best")) and r.get("loop") is False for r in rs),
                         "loop_designs_mean": round(sum(nd) / len(nd), 2) if nd else None,
-                        "loop_designs_max": max(nd) if nd else None})
+                        "loop_designs_max": max(nd) if nd else None,
+                        "loop_designs_served_mean": (lambda v: round(sum(v) / len(v), 2) if v else None)(
+                            [int(r["loop_designs"]) for r in rs if r.get("loop")])})
     return out
 
 
@@ -241,11 +268,11 @@ def print_table(table: list[dict], reasons: Counter, reasons_c: Counter, wall: f
     def pct(v, n):
         return "n/a" if v is None else f"{v}/{n} {100 * v / n:.0f}%"
 
-    print(f"{'gripper':<22}{'parts':>6}{'jobs':>6}{'(a) one-shot':>16}{'(b) loop':>16}{'(c) best':>16}{'capped':>8}"
+    print(f"{'gripper':<22}{'parts':>6}{'jobs':>6}{'(a) one-shot':>16}{'(b1) pass 1':>16}{'(b) loop':>16}{'(c) best':>16}{'capped':>8}"
           f"{'c not b':>8}{'loop designs mean/max':>24}")
     for t in table:
         n = t["jobs"]
-        print(f"{t['gripper']:<22}{t['n_parts']:>6}{n:>6}{pct(t['one_shot'], n):>16}{pct(t['loop'], n):>16}"
+        print(f"{t['gripper']:<22}{t['n_parts']:>6}{n:>6}{pct(t['one_shot'], n):>16}{pct(t.get('loop_first_pass'), n):>16}{pct(t['loop'], n):>16}"
               f"{pct(t['best'], n):>16}{t['capped']:>8}{t.get('best_not_loop', 0):>8}"
               f"{str(t.get('loop_designs_mean')) + ' / ' + str(t.get('loop_designs_max')):>24}")
     print("\ncommonest reasons, one-shot (jobs with the reason):")

@@ -28,10 +28,27 @@ How "the grasp sets" are read (one rule, here):
   :func:`offending_parts` names the parts a failure concerns (reported as ``blamed``).
 * The subtraction order is re-chosen by the paper's rule (Ap, ties to the smaller As) for each new
   combination, unless the caller fixes the orders.
-* The loop stops at the first feasible design, when no combination is left (``exhausted``: a
-  part without a set, or every combination tried or removed), or after ``max_attempts`` designs.
-  No combination is built twice. The design returned is the feasible one, else the first
+* The first pass stops at the first feasible design, when no combination is left (``exhausted``:
+  a part without a set, or every combination tried or removed), or after ``max_attempts`` designs.
+  No combination is built twice in it. The design returned is the feasible one, else the first
   attempt's (the paper's one-shot design), so the loop never reports less than the one-shot rule.
+* The second pass (``second_pass``, default on) runs only when the first pass ends with nothing
+  feasible and attempts are left, so every job the first pass serves keeps its design and its
+  attempts. Fig. 2 fixes neither the subtraction order nor whether a removal is final; the first
+  pass reads both narrowly (the paper's order, blame taken at its word), the second questions
+  exactly those two choices, within the same ``max_attempts``:
+  - it walks the combinations again, best first, skipping only sets removed for a reason no
+    partner or order changes (the part's own fingertips cannot be made; a one-part job). A
+    combination the first pass skipped (a set removed by a blame that may have been wrong, e.g. a
+    finger length set by the parts together, a collision of a finger that another order shapes
+    differently) or did not reach is built with the paper's order (``retry="revisit"``);
+  - each combination that failed in a way an order can change (anything but a part without
+    fingertips of its own) is rebuilt with the other subtraction orders before the walk moves on
+    (``retry="order"``): per jaw, cheapest first (fewest jaws changed from the paper's orders,
+    then fewest parts swapped), only pairs not built yet, and never with a jaw order whose finger
+    already failed on those sets (its body or a collision of that finger: a jaw's finger depends
+    only on its own order and the grasp sets).
+  Every build counts in ``designs_evaluated`` and is listed in the attempts with its orders.
 """
 
 from __future__ import annotations
@@ -459,7 +476,6 @@ def _second_pass(
     head = tuple(0 for _ in names)
     heap, seen, popped = [key(head)], {head}, 0
     banned = {n: set(v) for n, v in certain.items()}
-    records: dict[tuple[int, ...], _Combo] = {}
 
     def build(choice: dict[str, int], ol, or_, retry: str) -> Design:
         t = time.perf_counter()
@@ -487,7 +503,7 @@ def _second_pass(
         choice = {n: lists[n][i] for n, i in zip(names, combo)}
         if combo in built:
             first, own_merge = built[combo]
-            rec = records[combo] = _Combo.first(prepared, first, choice, order_left, order_right, own_merge=own_merge)
+            rec = _Combo.first(prepared, first, choice, order_left, order_right, own_merge=own_merge)
         else:  # the revisit: first with the orders the first pass would have used
             if len(attempts) >= max_attempts:
                 return "max_attempts"
@@ -498,7 +514,7 @@ def _second_pass(
             attempts[-1].removed = own
             for n in own:  # its own fingertips cannot be made: no partner or order helps
                 banned[n].add(combo[names.index(n)])
-            rec = records[combo] = _Combo.first(prepared, design, choice, order_left, order_right, own_merge=bool(own))
+            rec = _Combo.first(prepared, design, choice, order_left, order_right, own_merge=bool(own))
         while (pair := rec.next_orders(names, order_left, order_right)) is not None:
             if len(attempts) >= max_attempts:
                 return "max_attempts"
