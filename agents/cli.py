@@ -42,12 +42,15 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from gafd.design_config import TOP_RANGE
     from gafd.io import check_output_dir
 
+    from agents.compare import check_policy_names
+
     names = [s.strip() for s in args.policies.split(",") if s.strip()]
     if not names:
         raise ConfigError("--policies is empty: give e.g. baseline,ppo,random,oracle")
+    check_range("--samples", args.samples, 1)
+    names = check_policy_names(names, args.samples)  # unknown names and budgets: one line before any work
     if any(n.startswith("ppo") for n in names):  # the other policies need no torch
         require_rl(f"gafd compare --policies {','.join(n for n in names if n.startswith('ppo'))}", ("torch", "stable_baselines3", "sb3_contrib"))
-    check_range("--samples", args.samples, 1)
     check_range("--episodes", args.episodes, 1)
     check_range("--max-designs", args.max_designs, 1)
     check_range("--save-designs", args.save_designs, 0)
@@ -61,7 +64,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         names, args.tasks, episodes=args.episodes, seed=args.seed, out=args.out, checkpoint=args.checkpoint,
         max_designs=args.max_designs, k=args.k, max_parts=args.max_parts, save_designs=args.save_designs,
         progress=not args.quiet, n_samples=args.samples, simulate=args.simulate, jobs=args.jobs,
-        trust_pickle=args.trust_pickle, ray=args.ray,
+        trust_pickle=args.trust_pickle, ray=args.ray, env_version=args.env_version,
     )
     print(res["markdown"])
     print(f"wrote {args.out}/results.json, results.md and plots")
@@ -127,8 +130,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
     c = sub.add_parser("compare", help="run policies side by side on the same tasks; write results.json, results.md, plots")
     c.add_argument("--policies", default="baseline,ppo,random,oracle",
-                   help="comma-separated: baseline, ppo, ppo_search, random, random_search, oracle (exact up to 3 parts), "
-                        "oracle_enum (enumerates up to --max-designs), beam_search (width --samples), best_known")
+                   help="comma-separated: baseline (the paper's loop), paper_greedy (its one-shot rule), ppo, ppo_search[:N], random, "
+                        "random_search[:N] (N designs, default --samples), oracle (exact up to 3 parts), oracle_enum (enumerates up to "
+                        "--max-designs), beam_search[:N] (width N, default --samples), best_known (exact up to 3 parts, "
+                        "else beam and local search; never below another policy on a task)")
     c.add_argument("--tasks", default="configs/train/pool_test.yaml", help="task set (name, YAML file, folder:PATH)")
     c.add_argument("--episodes", type=int, default=20, help="number of tasks (one episode per policy each)")
     c.add_argument("--seed", type=int, default=0, help="seed of the task draw and of the random policy")
@@ -139,7 +144,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help="also accept a stable-baselines3 zip as --checkpoint: it is unpickled, which runs any code it holds (trusted files only)")
     c.add_argument("--max-designs", type=int, default=256, help="oracle_enum searches tasks with at most this many designs; oracle searches every task of up to 3 parts and larger ones with at most this many")
     c.add_argument("--k", type=int, default=None, help="grasp slots per part (default: the checkpoint's, else 4)")
-    c.add_argument("--max-parts", type=int, default=None, help="max parts (default: the checkpoint's, else 3)")
+    c.add_argument("--max-parts", type=int, default=None, help="max parts (default: the checkpoint's, else 3, v1: 6)")
+    c.add_argument("--env-version", choices=["v0", "v1"], default=None,
+                   help="the env's settings without a PPO checkpoint: v0 (K 4, 3 parts) or v1 (gafd/MultiFunctionFinger-v1: K 4, 6 parts, "
+                        "lattice pair features); with one, the checkpoint's (must agree)")
     c.add_argument("--save-designs", type=int, default=0, help="export baseline and oracle designs of the N tasks where the baseline loses most")
     c.add_argument("--samples", type=int, default=8, help="distinct designs scored per task by ppo_search / random_search (proposals are drawn until that many are distinct, at most 4x as many draws)")
     c.add_argument("--simulate", default=None, action=argparse.BooleanOptionalAction,

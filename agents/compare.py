@@ -1,7 +1,14 @@
 """``gafd compare``: every policy on the same tasks, in the same order; figures, table and plots.
 
-For each task (one episode per policy; the oracle runs last on each task so that it cannot warm
-the design cache for the others' timings) it records the reward and its terms. ``results.json``:
+Policies by name (:data:`agents.policies.POLICY_NAMES`); the searches take a budget in the name,
+``ppo_search:4``, ``random_search:8`` (distinct designs scored) and ``beam_search:8`` (the
+beam's width); a bare search name takes ``n_samples`` (``--samples``). For each task (one episode
+per policy, in table order: the references last, so that they cannot warm the design cache for
+the others' timings) it records the reward and its terms. The designs are memoised per task
+across policies (the env's design cache): a design two policies build is built (and picked)
+once, and counts in each policy's ``designs_evaluated``. ``best_known``'s value on a task is the
+best over everything built on it: its own search's design, or another policy's where that is
+better (:func:`best_of_task`), so it is never below any policy on a task. ``results.json``:
 
 * ``policies[name]``: ``mean_reward``, ``ci95`` (BCa bootstrap of the mean, 2000 resamples,
   :mod:`agents.stats`; paired differences' CIs bootstrap the per-task differences),
@@ -12,7 +19,15 @@ the design cache for the others' timings) it records the reward and its terms. `
   ``n_tasks``;
 * ``tasks[i]``: index, name, parts, ``rewards`` (every policy's), the oracle's exactness;
 * ``gap``: on the tasks the oracle searched exhaustively, baseline / ppo / oracle means and the
-  fraction of the baseline-to-oracle gap the PPO closes.
+  fraction of the baseline-to-oracle gap the PPO closes;
+* ``comparisons`` (all tasks) and ``comparisons_4_to_6_parts``: ``pairs["a - b"]``, the paired
+  difference of ``ppo`` and ``random`` / ``baseline`` / ``paper_greedy``, and of each
+  ``ppo_search:n`` and ``random_search:n`` (mean, BCa 95% CI of the per-task differences,
+  ``excludes_0``, tasks won each way); ``share_of_best_known[policy]`` (mean reward / best
+  known's mean, the paired difference and its CI, tasks at best known);
+* ``groups[key][group]`` for ``key`` in ``n_parts``, ``family`` (the procedural family of each
+  part, ``real`` for mesh files; a task counts in each family it holds) and ``gripper``: the tasks,
+  each policy's mean reward, designs and seconds per task, and the comparisons there.
 """
 
 from __future__ import annotations
@@ -37,6 +52,7 @@ from gafd.io import write_bytes_atomic, write_json_atomic
 __all__ = ["CompareSetup", "ReplayPolicy", "TaskRunner", "WorkerSpec", "compare", "failure_kinds", "worker_runner"]
 
 from agents.policies import POLICY_NAMES as ORDER  # noqa: E402  (table order)
+from agents.policies import split_policy_name  # noqa: E402
 
 #: policies compared against the baseline and the oracle in ``gap`` (``paper_greedy``, the paper's
 #: one-shot rule, shows what the baseline's loop adds)
@@ -48,7 +64,7 @@ TIMING_KEYS = ("build_s", "sim_geometry_s", "sim_compile_s", "sim_trial_s", "des
 
 
 def _episode(env, policy, index: int, save: str | None = None) -> dict[str, Any]:
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     before = dict(getattr(env.unwrapped, "timing_totals", {}))
     opts: dict[str, Any] = {"task_index": index}
     if save is not None:
@@ -76,7 +92,7 @@ def _episode(env, policy, index: int, save: str | None = None) -> dict[str, Any]
         "designs_simulated": int(getattr(policy, "designs_simulated", 0)),
         "decisions": {"grasp_ranks": choice, "left": left, "right": right},
         "parts": {n: dict(p) for n, p in parts.items()}, "reasons": list(info.get("reasons", [])),
-        "seconds": time.perf_counter() - t0, "saved_design": info.get("saved_design"),
+        "seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - c0, "saved_design": info.get("saved_design"),
         "seconds_split": _timing_diff(before, getattr(env.unwrapped, "timing_totals", {})),
     }
 
@@ -92,9 +108,15 @@ def _run_task(env, pols: dict, names: list[str], i: int) -> tuple[dict[str, Any]
     row: dict[str, Any] = {"index": int(i)}
     for n in names:
         eps[n] = _episode(env, pols[n], i)
+    if "best_known" in eps:
+        eps["best_known"] = best_of_task(eps)
+    for n in names:
         row.setdefault("rewards", {})[n] = eps[n]["reward"]
     t = env.unwrapped.task
-    row.update({"name": t.name, "n_parts": len(t.parts), "parts": [p.name for p in t.parts], "description": t.description})
+    row.update({"name": t.name, "n_parts": len(t.parts), "parts": [p.name for p in t.parts], "description": t.description,
+                "families": [part_family(p) for p in t.parts], "gripper": str(t.gripper)})
+    if "best_known" in eps:
+        row["best_known_from"] = eps["best_known"].get("best_from", "best_known")
     if "oracle" in eps:
         row["oracle_exact"] = not eps["oracle"]["too_large"]
         row["oracle_designs"] = eps["oracle"]["designs_evaluated"]
@@ -103,11 +125,69 @@ def _run_task(env, pols: dict, names: list[str], i: int) -> tuple[dict[str, Any]
     return row, eps
 
 
+def part_family(part) -> str:
+    """The family of a task's part (:class:`gafd.design_config.PartSpec`): its procedural shape's
+    kind (``ball``, ``spur_gear``, ...), ``real`` for a part read from a mesh file."""
+    shape = getattr(part, "shape", None)
+    return str(shape.kind) if shape is not None else "real"
+
+
+def best_of_task(eps: dict[str, dict]) -> dict[str, Any]:
+    """``best_known``'s episode of a task: its own search's, or the best other policy's design
+    where that scored higher (every policy played the same task, so its design is a known design).
+
+    The record is the winner's (reward, terms, decisions) with best_known's own
+    ``designs_evaluated``, ``designs_simulated``, ``seconds`` and ``seconds_split``; ``best_from``
+    names the policy whose design it is and ``search_reward`` keeps the search's own reward.
+    Ties keep best_known's own design."""
+    own = eps["best_known"]
+    best_name, best_r = "best_known", own["reward"]
+    for n, e in eps.items():
+        if n != "best_known" and e["reward"] > best_r + 1e-12:
+            best_name, best_r = n, e["reward"]
+    out = dict(eps[best_name])
+    for kk in ("designs_evaluated", "designs_simulated", "seconds", "cpu_seconds", "seconds_split", "too_large"):
+        out[kk] = own[kk]
+    out["best_from"] = best_name
+    out["search_reward"] = own["reward"]
+    return out
+
+
 def _make_policies(policies, seed, checkpoint, max_designs, n_samples, trust_pickle=False) -> dict:
     from agents.policies import make_policy
 
     return {n: make_policy(n, seed=seed, checkpoint=checkpoint, max_designs=max_designs, n_samples=n_samples, trust_pickle=trust_pickle)
             for n in policies}
+
+
+def base_name(label: str) -> str:
+    """The policy of a compared name: ``"ppo_search:4"`` -> ``"ppo_search"``."""
+    return split_policy_name(label)[0]
+
+
+def table_order(labels) -> list[str]:
+    """The compared names in table order: by policy (:data:`agents.policies.POLICY_NAMES`), then
+    budget (a bare search name counts as its ``--samples``, listed before the budgeted ones)."""
+    def key(label: str) -> tuple[int, int]:
+        base, n = split_policy_name(label)
+        return ORDER.index(base), -1 if n is None else n
+
+    return sorted(labels, key=key)
+
+
+def check_policy_names(policies: list[str], n_samples: int) -> list[str]:
+    """The policy names as compared (stripped), checked: known names, budgets (NAME:N for
+    ``ppo_search``, ``random_search``, ``beam_search``), no policy twice (``ppo_search`` and
+    ``ppo_search:N`` with N = ``n_samples`` are the same policy). ConfigError otherwise."""
+    names = [str(p).strip() for p in policies]
+    seen: dict[tuple[str, int | None], str] = {}
+    for label in names:
+        base, n = split_policy_name(label)
+        key = (base, n_samples if (n is None and base in ("ppo_search", "random_search", "beam_search")) else n)
+        if key in seen:
+            raise ConfigError(f"--policies lists a policy twice: {seen[key]!r} and {label!r}")
+        seen[key] = label
+    return names
 
 
 @dataclass(frozen=True)
@@ -154,7 +234,7 @@ class TaskRunner:
         from agents.train import make_env
 
         pols = _make_policies(list(spec.policies), spec.seed, spec.checkpoint, spec.max_designs, spec.n_samples, spec.trust_pickle)
-        return cls(make_env(spec.tasks, spec.env_kw), pols, [n for n in ORDER if n in pols])
+        return cls(make_env(spec.tasks, spec.env_kw), pols, table_order(pols))
 
     def run(self, i: int) -> tuple[dict[str, Any], dict[str, dict]]:
         """Every policy on task ``i`` (the oracle last): the task's row and each policy's episode."""
@@ -226,12 +306,12 @@ def _plots(out: Path, names: list[str], per: dict[str, list[dict]], learning_cur
     fig.savefig(out / "reward_distribution.png", dpi=110)
     plt.close(fig)
     files.append("reward_distribution.png")
-    learned = [n for n in ("ppo", "ppo_search") if n in per]
+    learned = [n for n in per if base_name(n) in ("ppo", "ppo_search")][:3]
     if "baseline" in per and learned:
         b = np.array([e["reward"] for e in per["baseline"]])
         fig, ax = plt.subplots(figsize=(4.2, 4.2))
         lo, hi = float(b.min()), float(b.max())
-        for name, mk in zip(learned, ("o", "^")):
+        for name, mk in zip(learned, ("o", "^", "s")):
             p = np.array([e["reward"] for e in per[name]])
             ax.scatter(b, p, s=16, marker=mk, alpha=0.75, label=name)
             lo, hi = min(lo, float(p.min())), max(hi, float(p.max()))
@@ -299,16 +379,32 @@ class CompareSetup:
     learning_curve: Path | None
 
 
-def _env_settings(pols: dict, k: int | None, max_parts: int | None, simulate: bool | None) -> tuple[dict[str, Any], str | None, Path | None]:
-    """``(env_kw, ppo_name, learning_curve)``: the checkpoint's environment settings with the overrides."""
+def _env_settings(pols: dict, k: int | None, max_parts: int | None, simulate: bool | None,
+                  env_version: str | None = None) -> tuple[dict[str, Any], str | None, Path | None]:
+    """``(env_kw, ppo_name, learning_curve)``: the checkpoint's environment settings with the overrides.
+
+    Without a PPO policy the env is v0's compare default (K 4, 3 parts) or, with ``env_version``
+    ``"v1"``, ``gafd/MultiFunctionFinger-v1``'s (:data:`envs.V1_DEFAULTS`: K 4, 6 parts, lattice pair
+    features). With one, the checkpoint's settings (its env version among them: a v1 checkpoint
+    records ``pair_res_mm``); ``env_version`` must then agree with it. The checkpoint's
+    ``relative_reward`` is not taken: the comparison pays every policy the absolute reward."""
     env_kw: dict[str, Any] = {"k": 4, "max_parts": 3}
+    if env_version not in (None, "v0", "v1"):
+        raise ConfigError(f"--env-version must be v0 or v1, got {env_version!r}")
     lc = None
-    ppo_name = next((n for n in ("ppo", "ppo_search") if n in pols), None)
+    ppo_name = next((n for n in table_order(pols) if base_name(n) in ("ppo", "ppo_search")), None)
+    if ppo_name is None and env_version == "v1":
+        from envs import V1_DEFAULTS
+
+        env_kw.update({kk: V1_DEFAULTS[kk] for kk in ("k", "max_parts", "pair_res_mm")})
     if ppo_name is not None:
         meta = pols[ppo_name].meta
         env_kw.update({kk: v for kk, v in meta.get("env", {}).items() if kk in ("k", "max_parts", "distinct_mm", "simulate", "clash", "reward", "pair_res_mm")})
         cp = Path(pols[ppo_name].path)
         lc = cp.parent / "learning_curve.csv"
+        ck_version = "v1" if env_kw.get("pair_res_mm") is not None else "v0"
+        if env_version is not None and env_version != ck_version:
+            raise ConfigError(f"--env-version {env_version}: the PPO checkpoint {cp} is a {ck_version} policy")
     if simulate is not None:
         env_kw["simulate"] = bool(simulate)
     for kk, v in (("k", k), ("max_parts", max_parts)):
@@ -337,20 +433,17 @@ def _task_indices(ts, episodes: int, seed: int) -> list[int]:
 
 
 def _setup(policies: list[str], tasks: str, *, episodes: int, seed: int, checkpoint, max_designs: int, k: int | None,
-           max_parts: int | None, n_samples: int, simulate: bool | None, trust_pickle: bool) -> CompareSetup:
+           max_parts: int | None, n_samples: int, simulate: bool | None, trust_pickle: bool,
+           env_version: str | None = None) -> CompareSetup:
     """Setup phase: check the policy names, make the policies and the environment, choose the tasks."""
     from agents.train import make_env
 
-    bad = [p for p in policies if p not in ORDER]
-    if bad:
-        raise ConfigError(f"unknown policies {bad}: use {', '.join(ORDER)}")
-    if len(set(policies)) != len(policies):
-        raise ConfigError(f"--policies lists a policy twice: {policies}")
+    policies = check_policy_names(policies, n_samples)
     pols = _make_policies(policies, seed, checkpoint, max_designs, n_samples, trust_pickle)
-    env_kw, ppo_name, lc = _env_settings(pols, k, max_parts, simulate)
+    env_kw, ppo_name, lc = _env_settings(pols, k, max_parts, simulate, env_version)
     env = make_env(tasks, env_kw)
     idx = _task_indices(env.task_set, episodes, seed)
-    return CompareSetup(pols, [n for n in ORDER if n in pols], env, env_kw, idx, ppo_name, lc)
+    return CompareSetup(pols, table_order(pols), env, env_kw, idx, ppo_name, lc)
 
 
 def _run_pool(setup: CompareSetup, spec: WorkerSpec, jobs: int, bar, ray: str | None = None) -> dict[int, tuple[dict, dict]]:
@@ -395,12 +488,17 @@ def _policy_summary(n: str, es: list[dict], seed: int) -> dict[str, Any]:
         "built_rate": float(np.mean([e["built"] for e in es])),
         "designs_evaluated": float(np.mean([e["designs_evaluated"] for e in es])),
         "designs_evaluated_total": int(sum(e["designs_evaluated"] for e in es)),
+        "designs_simulated": float(np.mean([e.get("designs_simulated", 0) for e in es])),
         "seconds_per_task": float(np.mean([e["seconds"] for e in es])),
+        "cpu_seconds_per_task": float(np.mean([e.get("cpu_seconds", 0.0) for e in es])),
         "seconds_split_per_task": {k: float(np.mean([e.get("seconds_split", {}).get(k, 0.0) for e in es])) for k in TIMING_KEYS},
         "n_tasks": len(es),
     }
     if n == "oracle":
         out["tasks_too_large"] = int(sum(e["too_large"] for e in es))
+    if n == "best_known":
+        out["tasks_from_other_policies"] = {k: int(sum(e.get("best_from") == k for e in es))
+                                            for k in sorted({e.get("best_from", "best_known") for e in es}) if k != "best_known"}
     return out
 
 
@@ -419,7 +517,7 @@ def _gap(per: dict[str, list[dict]], seed: int) -> dict[str, Any]:
             oracle_designs = float(np.mean([per["oracle"][j]["designs_evaluated"] for j in ex]))
             gap["oracle_designs_per_task"] = oracle_designs
             gap["per_policy"] = {}
-            for name in (n for n in LEARNED if n in per):
+            for name in (n for n in per if base_name(n) in LEARNED):
                 p = np.array([per[name][j]["reward"] for j in ex])
                 d = o.mean() - b.mean()
                 dev = float(np.mean([per[name][j]["designs_evaluated"] for j in ex]))
@@ -437,7 +535,7 @@ def _gap(per: dict[str, list[dict]], seed: int) -> dict[str, Any]:
                                 "ppo_over_oracle": st["over_oracle"]})
     if "baseline" in per:
         gap["all_tasks"] = {}
-        for name in (n for n in LEARNED + ("oracle",) if n in per):
+        for name in (n for n in per if base_name(n) in LEARNED + ("oracle", "beam_search", "best_known")):
             dpb = np.array([a["reward"] - b["reward"] for a, b in zip(per[name], per["baseline"])])
             gap["all_tasks"][name] = {"minus_baseline": float(dpb.mean()), "minus_baseline_ci95": mean_ci(dpb, seed),
                                       "tasks_better": int(np.sum(dpb > 1e-9)), "tasks_worse": int(np.sum(dpb < -1e-9))}
@@ -445,6 +543,108 @@ def _gap(per: dict[str, list[dict]], seed: int) -> dict[str, Any]:
                 gap["all_tasks_ppo_minus_baseline"] = float(dpb.mean())
                 gap["all_tasks_ppo_minus_baseline_ci95"] = mean_ci(dpb, seed)
     return gap
+
+
+def _budget(label: str, n_samples: int) -> int | None:
+    """The budget of a compared search (``--samples`` for a bare search name), else None."""
+    base, n = split_policy_name(label)
+    if base in ("ppo_search", "random_search", "beam_search"):
+        return n_samples if n is None else n
+    return None
+
+
+def comparison_pairs(names: list[str], n_samples: int) -> list[tuple[str, str]]:
+    """The paired comparisons ``(a, b)`` (a - b per task) of the compared names: every ``ppo``
+    against ``random``, ``baseline`` (the paper's loop) and ``paper_greedy`` (its one-shot rule);
+    every ``ppo_search`` budget against ``random_search`` of the same budget."""
+    pairs: list[tuple[str, str]] = []
+    for a in names:
+        ba = base_name(a)
+        if ba == "ppo":
+            pairs += [(a, b) for b in names if base_name(b) in ("random", "baseline", "paper_greedy")]
+        elif ba == "ppo_search":
+            pairs += [(a, b) for b in names if base_name(b) == "random_search" and _budget(b, n_samples) == _budget(a, n_samples)]
+    return pairs
+
+
+def _paired(a: np.ndarray, b: np.ndarray, seed: int) -> dict[str, Any]:
+    """Paired figures of two policies' rewards on the same tasks (a - b per task)."""
+    d = a - b
+    ci = mean_ci(d, seed) if d.size else [math.nan, math.nan]
+    ok = all(math.isfinite(v) for v in ci)
+    return {"n_tasks": int(d.size), "mean_a": float(a.mean()) if d.size else None, "mean_b": float(b.mean()) if d.size else None,
+            "mean_diff": float(d.mean()) if d.size else None, "ci95": ci,
+            "excludes_0": bool(ok and (ci[0] > 0 or ci[1] < 0)),
+            "a_better": int(np.sum(d > 1e-9)), "b_better": int(np.sum(d < -1e-9))}
+
+
+def _share(p: np.ndarray, bk: np.ndarray, seed: int) -> dict[str, Any]:
+    """A policy's share of best known on the same tasks: mean reward / best known's mean reward
+    (None where that mean is not positive), the paired difference and its CI, tasks at best known."""
+    if not p.size:
+        return {"n_tasks": 0, "share": None, "minus_best_known": None, "minus_best_known_ci95": [math.nan, math.nan], "tasks_at_best_known": 0}
+    m = float(bk.mean())
+    return {"n_tasks": int(p.size), "share": float(p.mean()) / m if m > 1e-12 else None,
+            "minus_best_known": float((p - bk).mean()), "minus_best_known_ci95": mean_ci(p - bk, seed),
+            "tasks_at_best_known": int(np.sum(np.abs(p - bk) <= 1e-9))}
+
+
+#: the task groups of the tables, and how a task's row names its groups (a task is in each family
+#: it holds a part of: the family table counts a task once per distinct family)
+GROUP_KEYS = ("n_parts", "family", "gripper")
+
+
+def task_groups(rows: list[dict], key: str) -> dict[str, list[int]]:
+    """Group name -> positions of the tasks in it, in task order (``key`` one of :data:`GROUP_KEYS`).
+
+    ``n_parts`` and ``gripper`` partition the tasks; ``family`` puts a task in the group of each
+    distinct family among its parts (``real`` for mesh files), so its groups overlap."""
+    out: dict[str, list[int]] = {}
+    for j, r in enumerate(rows):
+        if key == "n_parts":
+            gs = [str(r["n_parts"])]
+        elif key == "gripper":
+            gs = [str(r.get("gripper", "?"))]
+        elif key == "family":
+            gs = sorted(set(r.get("families", [])))
+        else:
+            raise ConfigError(f"unknown task group {key!r}: use {', '.join(GROUP_KEYS)}")
+        for g in gs:
+            out.setdefault(g, []).append(j)
+    if key == "n_parts":
+        return dict(sorted(out.items(), key=lambda kv: int(kv[0])))
+    return dict(sorted(out.items()))
+
+
+def _comparisons(per: dict[str, list[dict]], rows: list[dict], names: list[str], n_samples: int, seed: int,
+                 subset: list[int] | None = None) -> dict[str, Any]:
+    """The paired comparisons and every policy's share of best known, on the tasks ``subset``
+    (positions; None: all): ``pairs["a - b"]`` (:func:`_paired`), ``share_of_best_known[name]``."""
+    js = list(range(len(rows))) if subset is None else list(subset)
+    R = {n: np.array([per[n][j]["reward"] for j in js], float) for n in names}
+    out: dict[str, Any] = {"n_tasks": len(js), "pairs": {}}
+    for a, b in comparison_pairs(names, n_samples):
+        out["pairs"][f"{a} - {b}"] = {"a": a, "b": b, **_paired(R[a], R[b], seed)}
+    if "best_known" in R:
+        out["share_of_best_known"] = {n: _share(R[n], R["best_known"], seed) for n in names}
+    return out
+
+
+def _groups(per: dict[str, list[dict]], rows: list[dict], names: list[str], n_samples: int, seed: int) -> dict[str, Any]:
+    """``groups[key][group]``: the tasks of each group (:func:`task_groups`), every policy's mean
+    reward, designs and seconds per task there, and the comparisons on those tasks."""
+    out: dict[str, Any] = {}
+    for key in GROUP_KEYS:
+        out[key] = {}
+        for g, js in task_groups(rows, key).items():
+            out[key][g] = {
+                "n_tasks": len(js), "task_positions": js,
+                "policies": {n: {"mean_reward": float(np.mean([per[n][j]["reward"] for j in js])),
+                                 "designs_evaluated": float(np.mean([per[n][j]["designs_evaluated"] for j in js])),
+                                 "seconds_per_task": float(np.mean([per[n][j]["seconds"] for j in js]))} for n in names},
+                **{kk: v for kk, v in _comparisons(per, rows, names, n_samples, seed, js).items() if kk != "n_tasks"},
+            }
+    return out
 
 
 _TERMS = ("reward_epsilon", "reward_collision_free", "reward_success", "reward_penalty")
@@ -474,7 +674,7 @@ def _baseline_losses(per: dict[str, list[dict]], rows: list[dict]) -> list[dict]
 def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 0, out: str | Path = "compare-out",
             checkpoint: str | Path | None = None, max_designs: int = 256, k: int | None = None, max_parts: int | None = None,
             save_designs: int = 0, progress: bool = True, n_samples: int = 8, simulate: bool | None = None,
-            jobs: int = 1, trust_pickle: bool = False, ray: str | None = None) -> dict[str, Any]:
+            jobs: int = 1, trust_pickle: bool = False, ray: str | None = None, env_version: str | None = None) -> dict[str, Any]:
     """Run the policies on the same ``episodes`` tasks of ``tasks``; write results.json/.md and plots.
 
     ``trust_pickle``: accept a stable-baselines3 zip as ``checkpoint`` (unpickled on load: it can
@@ -498,9 +698,9 @@ def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 
     check_parallel_args(jobs, ray)
     single_thread()
     setup = _setup(policies, tasks, episodes=episodes, seed=seed, checkpoint=checkpoint, max_designs=max_designs, k=k,
-                   max_parts=max_parts, n_samples=n_samples, simulate=simulate, trust_pickle=trust_pickle)
+                   max_parts=max_parts, n_samples=n_samples, simulate=simulate, trust_pickle=trust_pickle, env_version=env_version)
     idx, names = setup.task_indices, setup.names
-    spec = WorkerSpec(tuple(policies), tasks, json.dumps(setup.env_kw), seed, None if checkpoint is None else str(checkpoint),
+    spec = WorkerSpec(tuple(names), tasks, json.dumps(setup.env_kw), seed, None if checkpoint is None else str(checkpoint),
                       max_designs, n_samples, trust_pickle)
     bar = tqdm(total=len(idx), desc="gafd compare", unit="task", file=sys.stderr, disable=not progress)
     results = _run_pool(setup, spec, jobs, bar, ray)
@@ -515,6 +715,10 @@ def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 
         rows.append(row)
     summary = {n: _policy_summary(n, per[n], seed) for n in names}
     gap = _gap(per, seed)
+    comparisons = _comparisons(per, rows, names, n_samples, seed)
+    big = [j for j, r in enumerate(rows) if r["n_parts"] >= 4]
+    comparisons_4_6 = _comparisons(per, rows, names, n_samples, seed, big)
+    groups = _groups(per, rows, names, n_samples, seed)
 
     outd = Path(out)
     outd.mkdir(parents=True, exist_ok=True)
@@ -526,7 +730,8 @@ def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 
     ppo_name = setup.ppo_name
     res = {
         "tasks_spec": str(tasks), "task_set": setup.env.task_set.name, "episodes": len(idx), "seed": seed, "env": setup.env_kw,
-        "policies": summary, "gap": gap, "tasks": rows, "baseline_losses": losers, "plots": files,
+        "policies": summary, "gap": gap, "comparisons": comparisons, "comparisons_4_to_6_parts": comparisons_4_6,
+        "groups": groups, "tasks": rows, "baseline_losses": losers, "plots": files,
         "checkpoint": repo_relative(setup.pols[ppo_name].path) if ppo_name is not None else None, "n_samples": n_samples, "max_designs": max_designs,
     }
     md = _markdown(res, names)
@@ -619,15 +824,62 @@ def _save_pair(env_kw: dict, tasks: str, L: dict, root: Path, pols: dict) -> Non
         L["comparison_picture"] = str(f)
 
 
+def _pairs_lines(c: dict) -> list[str]:
+    lines = []
+    for key, p in c.get("pairs", {}).items():
+        mark = " (excludes 0)" if p["excludes_0"] else ""
+        lines.append(f"| {key} | {p['n_tasks']} | {_fmt(p['mean_a'])} | {_fmt(p['mean_b'])} | {_fmt(p['mean_diff'])} | "
+                     f"{_fmt_ci(p['ci95'])}{mark} | {p['a_better']} / {p['b_better']} |")
+    return lines
+
+
+def _comparison_markdown(res: dict, names: list[str]) -> list[str]:
+    """The paired comparisons (all tasks, 4-6 parts), the shares of best known and the group tables."""
+    lines: list[str] = []
+    head = ["| a - b | tasks | mean a | mean b | mean a - b | paired 95% CI | tasks a better / b better |", "|---|---|---|---|---|---|---|"]
+    for title, key in (("all tasks", "comparisons"), ("tasks of 4-6 parts", "comparisons_4_to_6_parts")):
+        c = res.get(key) or {}
+        if c.get("pairs"):
+            lines += ["", f"## Paired comparisons, {title} ({c['n_tasks']} tasks)", "", *head, *_pairs_lines(c)]
+    sh = (res.get("comparisons") or {}).get("share_of_best_known")
+    if sh:
+        pct = lambda x: "n/a" if x is None else f"{100 * x:.1f}%"  # noqa: E731
+        lines += ["", "## Share of best known (mean reward / best known's mean; paired difference per task)", "",
+                  "| policy | share | policy - best known | paired 95% CI | tasks at best known |", "|---|---|---|---|---|"]
+        for n in names:
+            x = sh[n]
+            lines.append(f"| {n} | {pct(x['share'])} | {_fmt(x['minus_best_known'])} | {_fmt_ci(x['minus_best_known_ci95'])} | {x['tasks_at_best_known']} |")
+    for key, title in (("n_parts", "number of parts"), ("family", "part family (a task counts in each family it holds)"), ("gripper", "gripper")):
+        gs = (res.get("groups") or {}).get(key) or {}
+        if not gs:
+            continue
+        lines += ["", f"## By {title}: mean reward per task (share of best known)", "",
+                  "| " + key + " | tasks | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names)]
+        for g, d in gs.items():
+            cells = []
+            for n in names:
+                m = d["policies"][n]["mean_reward"]
+                shv = (d.get("share_of_best_known") or {}).get(n, {}).get("share")
+                cells.append(f"{m:.3f}" + (f" ({100 * shv:.0f}%)" if shv is not None else ""))
+            lines.append(f"| {g} | {d['n_tasks']} | " + " | ".join(cells) + " |")
+        pl = [f"| {g}: {k2} | {p['n_tasks']} | {_fmt(p['mean_a'])} | {_fmt(p['mean_b'])} | {_fmt(p['mean_diff'])} | {_fmt_ci(p['ci95'])}"
+              f"{' (excludes 0)' if p['excludes_0'] else ''} | {p['a_better']} / {p['b_better']} |"
+              for g, d in gs.items() for k2, p in d.get("pairs", {}).items()]
+        if pl:
+            lines += ["", f"Paired comparisons by {key}:", "", *head, *pl]
+    return lines
+
+
 def _markdown(res: dict, names: list[str]) -> str:
     s = res["policies"]
     lines = [f"# gafd compare: {res['task_set']} ({res['episodes']} tasks, seed {res['seed']}, env {res['env']})", "",
-             "| policy | mean reward | 95% CI | collision-free | mean eps_final | success (pick) | built | designs / task | s / task |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| policy | mean reward | 95% CI | collision-free | mean eps_final | success (pick) | built | designs / task | picks / task | s / task |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for n in names:
         p = s[n]
         lines.append(f"| {n} | {_fmt(p['mean_reward'])} | [{_fmt(p['ci95'][0])}, {_fmt(p['ci95'][1])}] | {_fmt(p['collision_free_rate'])} | "
-                     f"{p['mean_epsilon_final']:.4f} | {_fmt(p['success_rate'])} | {_fmt(p['built_rate'])} | {p['designs_evaluated']:.1f} | {p['seconds_per_task']:.2f} |")
+                     f"{p['mean_epsilon_final']:.4f} | {_fmt(p['success_rate'])} | {_fmt(p['built_rate'])} | {p['designs_evaluated']:.1f} | "
+                     f"{p.get('designs_simulated', 0.0):.1f} | {p['seconds_per_task']:.2f} |")
     lines += ["", "Time per task, s (designs built afresh; the pick split into collision geometry, MJCF compile and the trials):", "",
               "| policy | designs built | design build | pick geometry | compile | trials |", "|---|---|---|---|---|---|"]
     for n in names:
@@ -680,6 +932,7 @@ def _markdown(res: dict, names: list[str]) -> str:
                           f"![baseline vs oracle, {L['name']}](designs/{Path(L['comparison_picture']).name})", ""]
                 if L.get("contact_picture"):
                     lines += [f"![contact maps, {L['name']}](designs/{Path(L['contact_picture']).name})", ""]
+    lines += _comparison_markdown(res, names)
     lines += ["", "Per-task rewards: results.json (`tasks`).", ""]
     lines += [f"![{p}]({p})" for p in res["plots"]] + [""]
     return "\n".join(lines)

@@ -41,7 +41,7 @@ import numpy as np
 
 from gafd.errors import ConfigError, GafdError
 
-__all__ = ["POLICY_NAMES", "BaselinePolicy", "PaperGreedyPolicy", "DesignScorer", "OraclePolicy", "PPOPolicy", "Policy", "RandomPolicy", "SearchPolicy", "make_policy", "n_designs"]
+__all__ = ["BUDGET_POLICIES", "POLICY_NAMES", "BaselinePolicy", "PaperGreedyPolicy", "DesignScorer", "OraclePolicy", "PPOPolicy", "Policy", "RandomPolicy", "SearchPolicy", "make_policy", "n_designs", "split_policy_name"]
 
 
 class Policy:
@@ -503,6 +503,29 @@ class SearchPolicy(Policy):
 
 #: every policy name make_policy knows
 POLICY_NAMES = ("baseline", "paper_greedy", "ppo", "ppo_search", "random", "random_search", "oracle", "oracle_enum", "beam_search", "best_known")
+#: the policies that take a budget ``name:N`` (designs scored for the searches, the beam's width)
+BUDGET_POLICIES = ("ppo_search", "random_search", "beam_search")
+
+
+def split_policy_name(name: str) -> tuple[str, int | None]:
+    """``(base name, budget)`` of a policy name: ``"ppo_search:4"`` -> ``("ppo_search", 4)``,
+    ``"ppo"`` -> ``("ppo", None)``.
+
+    Raises:
+        ConfigError: an unknown base name, a budget on a policy that takes none, or a budget
+            that is not an integer >= 1 (the message names the policy as given).
+    """
+    s = str(name).strip()
+    base, sep, tail = s.partition(":")
+    if base not in POLICY_NAMES:
+        raise ConfigError(f"unknown policy {s!r}: use {', '.join(POLICY_NAMES)} ({', '.join(BUDGET_POLICIES)} also as NAME:N)")
+    if not sep:
+        return base, None
+    if base not in BUDGET_POLICIES:
+        raise ConfigError(f"policy {s!r}: only {', '.join(BUDGET_POLICIES)} take a budget NAME:N")
+    if not tail.isdigit() or int(tail) < 1:
+        raise ConfigError(f"policy {s!r}: the budget after ':' must be an integer >= 1")
+    return base, int(tail)
 
 
 def make_policy(name: str, *, seed: int = 0, checkpoint: str | Path | None = None, max_designs: int = 256,
@@ -516,7 +539,13 @@ def make_policy(name: str, *, seed: int = 0, checkpoint: str | Path | None = Non
     :class:`OraclePolicy` (tasks of at most ``max_designs`` designs); ``beam_search`` a beam of
     width ``n_samples``; ``best_known`` the exact oracle up to 3 parts, a wide beam and local
     search above. ``trust_pickle``: let ``ppo`` / ``ppo_search`` read a stable-baselines3 zip
-    checkpoint (it is unpickled, which runs any code it carries; see :mod:`agents.checkpoint`)."""
+    checkpoint (it is unpickled, which runs any code it carries; see :mod:`agents.checkpoint`).
+
+    ``ppo_search:N``, ``random_search:N`` (N designs scored) and ``beam_search:N`` (width N) give
+    the budget in the name (:func:`split_policy_name`); without one they take ``n_samples``."""
+    name, budget = split_policy_name(name)
+    if budget is not None:
+        n_samples = budget
     if name == "baseline":
         return BaselinePolicy()
     if name == "paper_greedy":

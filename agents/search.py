@@ -21,6 +21,10 @@ part, then the left and the right subtraction order) through the interface of
 * :class:`BeamSearchPolicy` (``beam_search``): a beam over the decision sequence; each partial
   sequence is scored by completing it with the paper's rule and building the design (the
   environment's own reward on a second environment). ``width`` prefixes are kept per step.
+  With the MuJoCo pick in the reward the beam (and best_known's local search) steers by the
+  no-pick reward; the pick then runs only on designs whose bound (no-pick reward + the success
+  weight) can still beat the best picked design (``_Evaluator.pick``), so the answer is the best
+  of the designs built under the env's whole reward.
 * :class:`BestKnownPolicy` (``best_known``): the exact oracle up to ``exact_parts`` parts; above,
   a wide beam search followed by a first-improvement local search (change one part's grasp
   slot, swap two parts in one finger's order) until no neighbour improves or ``budget`` designs
@@ -350,15 +354,28 @@ class ExactOraclePolicy(Policy):
 
 
 class _Evaluator:
-    """Complete designs scored on the env (memoised per sequence), prefixes completed by the paper's rule."""
+    """Complete designs scored on the env without the MuJoCo pick (memoised per sequence), prefixes
+    completed by the paper's rule; :meth:`pick` then adds the pick where its bound can still win.
+
+    ``memo``: sequence -> no-pick reward, in the order first built; ``built``: sequence -> whether
+    its fingers could be built. With the pick in the env's reward the search steers by the no-pick
+    reward (the pick term is ``success x pick rate`` in ``[0, success]`` and the other terms do not
+    depend on it) and :meth:`pick` simulates only designs whose bound can beat the best picked.
+    """
 
     def __init__(self, scorer: DesignScorer, u) -> None:
         self.sc, self.u = scorer, u
         self.memo: dict[tuple[int, ...], float] = {}
+        self.built: dict[tuple[int, ...], bool] = {}
+        #: MuJoCo picks run by :meth:`pick`
+        self.simulated = 0
+
+    def _env(self):
+        return self.sc.env_for(self.u, simulate=False)
 
     def mask_after(self, prefix: list[int]) -> np.ndarray | None:
         """The action mask after ``prefix`` (None once it has ended the episode)."""
-        ev = self.sc.env_for(self.u)
+        ev = self._env()
         ev.reset(options={"task": self.u.task})
         for a in prefix:
             _, _, done, _, _ = ev.step(int(a))
@@ -367,26 +384,56 @@ class _Evaluator:
         return np.asarray(ev.action_masks(), bool)
 
     def complete(self, prefix: list[int]) -> tuple[tuple[int, ...], float]:
-        """(the full sequence: ``prefix`` then the paper's decisions, its reward)."""
-        ev = self.sc.env_for(self.u)
+        """(the full sequence: ``prefix`` then the paper's decisions, its no-pick reward)."""
+        ev = self._env()
         ev.reset(options={"task": self.u.task})
         seq = list(prefix)
         done = False
-        r = 0.0
+        r, info = 0.0, {}
         for a in prefix:
-            _, r, done, _, _ = ev.step(int(a))
+            _, r, done, _, info = ev.step(int(a))
         while not done:
             a = int(ev.baseline_action())
             seq.append(a)
-            _, r, done, _, _ = ev.step(a)
+            _, r, done, _, info = ev.step(a)
         t = tuple(seq)
-        self.memo.setdefault(t, float(r))
+        if t not in self.memo:
+            self.memo[t], self.built[t] = float(r), bool(info.get("built", False))
         return t, self.memo[t]
 
     def score(self, seq: tuple[int, ...]) -> float:
+        """The no-pick reward of a complete sequence (built once)."""
         if seq not in self.memo:
-            self.memo[seq], _ = self.sc.score(self.u, list(seq))
+            self.memo[seq], _ = self.sc.score(self.u, list(seq), simulate=False)
+            self.built[seq] = self.sc.last_built
         return self.memo[seq]
+
+    def pick(self) -> tuple[tuple[int, ...], float]:
+        """(the best design built so far under the env's own reward, that reward).
+
+        Without the pick in the env's reward: the best no-pick reward (ties: the first built).
+        With it: designs in descending no-pick reward are simulated (the env's own build and pick)
+        until the next one's bound, no-pick reward + the success weight, cannot beat the best
+        picked reward; designs whose fingers cannot be built keep their penalty unsimulated.
+        Ties go to the design built first (the paper's completion is built first)."""
+        order = {t: i for i, t in enumerate(self.memo)}
+        if not self.u.simulate:
+            best = max(self.memo, key=lambda t: (self.memo[t], -order[t]))
+            return best, self.memo[best]
+        bonus = float(self.u.weights.success)
+        best_seq, best_r, best_i = None, -math.inf, -1
+        for t in sorted(self.memo, key=lambda t: (-self.memo[t], order[t])):
+            r0, i = self.memo[t], order[t]
+            if best_seq is not None and (r0 + bonus < best_r - 1e-12 or (r0 + bonus <= best_r + 1e-12 and i > best_i)):
+                break
+            if self.built[t]:
+                r, _ = self.sc.score(self.u, list(t))
+                self.simulated += 1
+            else:
+                r = r0
+            if r > best_r + 1e-12 or (abs(r - best_r) <= 1e-12 and i < best_i):
+                best_seq, best_r, best_i = t, float(r), i
+        return best_seq, best_r
 
 
 def beam_search(ev: _Evaluator, n_steps: int, width: int, budget: int | None = None) -> tuple[tuple[int, ...], float]:
@@ -475,6 +522,8 @@ class BeamSearchPolicy(Policy):
         self._scorer = DesignScorer()
         self._plan: list[int] = []
         self.best_reward: float | None = None
+        #: MuJoCo picks run on the last task (only designs whose bound could still win)
+        self.designs_simulated = 0
 
     def _search(self, u) -> tuple[tuple[int, ...], float, _Evaluator]:
         ev = _Evaluator(self._scorer, u)
@@ -483,8 +532,11 @@ class BeamSearchPolicy(Policy):
 
     def reset(self, env) -> None:
         super().reset(env)
-        seq, r, ev = self._search(env.unwrapped)
+        u = env.unwrapped
+        _, _, ev = self._search(u)
+        seq, r = ev.pick()
         self.designs_evaluated = len(ev.memo)
+        self.designs_simulated = ev.simulated
         self.best_reward = r
         self._plan = list(seq)
 
@@ -512,13 +564,16 @@ class BestKnownPolicy(BeamSearchPolicy):
             self._oracle.reset(env)
             self.exact = True
             self.designs_evaluated = self._oracle.designs_evaluated
+            self.designs_simulated = self._oracle.designs_simulated
             self.best_reward = self._oracle.best_reward
             self._plan = list(self._oracle._plan)
             return
         self.exact = False
         seq, r, ev = self._search(u)
         slots = [len(c) for c in u.features.candidates]
-        seq, r = local_search(ev, seq, r, u.n_parts, slots, self.budget or 2000)
+        local_search(ev, seq, r, u.n_parts, slots, self.budget or 2000)
+        seq, r = ev.pick()
         self.designs_evaluated = len(ev.memo)
+        self.designs_simulated = ev.simulated
         self.best_reward = r
         self._plan = list(seq)

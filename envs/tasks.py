@@ -19,6 +19,11 @@ Task sets, by name (:func:`load_task_set`):
 ``folder:PATH`` or ``folder:PATH:UNITS``
     Every mesh file in the folder PATH (units ``mm`` by default, or ``m``, ``cm``, ``inch``);
     task i is a seeded subset of 2 to ``max_parts`` of them, each in its most likely pose.
+``dev:GRIPPER`` or ``dev:GRIPPER:PATH``
+    The development parts (real meshes made by others; evaluation only) that fit the shipped
+    gripper GRIPPER, taken 2 to 4 at a time (:class:`DevPartsTaskSet`): the folder PATH, or the
+    environment variable ``GAFD_DEV_PARTS``, holds the meshes and a ``MANIFEST.tsv`` that gives
+    each file's unit (``unit_in_file``); e.g. ``dev:robotiq_2f_85:../shared/data/workpieces``.
 a YAML file
     A task-set file (``kind: configs | procedural | folder``, see ``configs/tasks/*.yaml``), or
     a single design config (a file with ``parts:``), which is a set of one task.
@@ -45,6 +50,8 @@ from gafd.errors import ConfigError
 __all__ = [
     "MESH_SUFFIXES",
     "ConfigTaskSet",
+    "DEV_PARTS_ENV",
+    "DevPartsTaskSet",
     "FolderTaskSet",
     "ProceduralTaskSet",
     "TaskSet",
@@ -194,6 +201,18 @@ def _min_caliper_width(points_xy: np.ndarray, n_angles: int = 180) -> float:
     return float((proj.max(axis=0) - proj.min(axis=0)).min())
 
 
+def fitting_poses(mesh, max_poses: int, limit_mm: float) -> tuple[list[int], np.ndarray]:
+    """``(poses, probabilities)``: the indices among a part's ``max_poses`` most likely stable
+    poses whose smallest horizontal caliper width (mm) is at most ``limit_mm`` (the gripper's
+    stroke allows it), and the probabilities of all its stable poses."""
+    from gafd.workpiece import stable_poses
+
+    T, prob = stable_poses(mesh)
+    hull = mesh.convex_hull.vertices
+    fit = [j for j in range(min(max_poses, len(T))) if _min_caliper_width((hull @ T[j][:3, :3].T)[:, :2]) <= limit_mm]
+    return fit, prob
+
+
 class ProceduralTaskSet(TaskSet):
     """Generated jobs: task ``i`` is drawn by ``numpy.random.default_rng([seed, split, i])``.
 
@@ -230,21 +249,11 @@ class ProceduralTaskSet(TaskSet):
 
     def _fits(self, kind: str, params: dict, material: str, rng: np.random.Generator) -> int | None:
         """The pose drawn for a part, or None when it is too heavy or no likely pose fits."""
-        from gafd.workpiece import stable_poses
-
         mesh = shapes.make_shape(kind, **params)
         mass = float(mesh.volume) * self._materials.material(material).density_kg_mm3
         if mass > self._gripper.payload_kg:
             return None
-        T, prob = stable_poses(mesh)
-        n = min(self.spec.max_poses, len(T))
-        fit: list[int] = []
-        limit = self.max_width_mm + self.spec.width_margin_mm
-        hull = mesh.convex_hull.vertices
-        for j in range(n):
-            v = hull @ T[j][:3, :3].T
-            if _min_caliper_width(v[:, :2]) <= limit:
-                fit.append(j)
+        fit, prob = fitting_poses(mesh, self.spec.max_poses, self.max_width_mm + self.spec.width_margin_mm)
         if not fit:
             return None
         w = np.asarray([max(float(prob[j]), 1e-6) for j in fit])
@@ -370,6 +379,112 @@ class FolderTaskSet(TaskSet):
         )
 
 
+# ----------------------------------------------------------------------------- development parts
+
+#: the environment variable naming the development-parts folder of ``dev:GRIPPER`` task sets
+DEV_PARTS_ENV = "GAFD_DEV_PARTS"
+
+
+def read_manifest_units(root: Path) -> dict[str, str]:
+    """File name -> unit (``mm``, ``m``, ``cm``, ``inch``) from the ``MANIFEST.tsv`` of a parts folder
+    (columns ``file`` and ``unit_in_file``, tab-separated). ConfigError naming the folder and the
+    line when the manifest is missing, lacks a column, names a file that is not there, or a unit
+    GAFD does not know."""
+    import csv
+
+    man = root / "MANIFEST.tsv"
+    if not man.is_file():
+        raise ConfigError(f"development parts: no MANIFEST.tsv in {root} (it gives each mesh file's unit, column unit_in_file)")
+    with man.open(newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh, delimiter="\t"))
+    if not rows or not {"file", "unit_in_file"} <= set(rows[0]):
+        raise ConfigError(f"{man}: needs the tab-separated columns 'file' and 'unit_in_file'")
+    out: dict[str, str] = {}
+    for ln, r in enumerate(rows, start=2):
+        f, u = (r.get("file") or "").strip(), (r.get("unit_in_file") or "").strip()
+        if u not in ("mm", "m", "cm", "inch"):
+            raise ConfigError(f"{man}, line {ln}: unit_in_file {u!r} of {f!r} is not mm, m, cm or inch")
+        if not (root / f).is_file():
+            raise ConfigError(f"{man}, line {ln}: {f!r} is not a file in {root}")
+        out[f] = u
+    return out
+
+
+class DevPartsTaskSet(TaskSet):
+    """The development parts that fit a gripper, taken ``n_parts`` (2 to 4) at a time.
+
+    A part fits when its mass (volume x ``material``'s density) is within the gripper's payload
+    and one of its ``max_poses`` most likely stable poses fits the stroke (smallest horizontal
+    caliper width <= the largest opening minus the grasp clearance on both sides); it rests in the
+    most likely such pose. Every combination of 2 to 4 fitting parts is one task, in an order
+    shuffled by ``seed`` (task i is the same combination in every process). Units per file come
+    from the folder's ``MANIFEST.tsv``. Evaluation only: no training set reads these parts.
+
+    Attributes:
+        parts: the fitting parts, ``(file name, units, pose)``, in file-name order.
+        rejected: file name -> why it does not fit the gripper.
+    """
+
+    def __init__(self, gripper: str, path: str | Path | None = None, *, n_parts: tuple[int, int] = (2, 4), seed: int = 0,
+                 material: str = DEFAULT_PART_MATERIAL, finger_material: str = DEFAULT_FINGER_MATERIAL, max_poses: int = 3,
+                 max_parts: int | None = None) -> None:
+        import itertools
+        import os
+
+        from gafd.workpiece import load_mesh
+
+        where = path if path is not None else os.environ.get(DEV_PARTS_ENV)
+        if not where:
+            raise ConfigError(f"dev:{gripper}: no development-parts folder: give dev:{gripper}:PATH or set {DEV_PARTS_ENV} "
+                              "(a folder of meshes with a MANIFEST.tsv, e.g. the shared data/workpieces)")
+        root = Path(where).expanduser()
+        if not root.is_dir():
+            raise ConfigError(f"dev:{gripper}: development-parts folder {root} not found (a user's clone has none: give its path)")
+        self.root = root.resolve()
+        self._gripper = load_gripper(gripper)
+        self._materials = load_materials()
+        dens = self._materials.material(material).density_kg_mm3
+        self._materials.material(finger_material)
+        lo, hi = n_parts
+        if max_parts is not None:
+            hi = min(hi, int(max_parts))
+        self.gripper, self.material, self.finger_material, self.seed = gripper, material, finger_material, int(seed)
+        self.name = f"dev:{gripper}"
+        self._stages = _stages(StageOverrides(), self.name)
+        limit = self._gripper.max_opening_mm - 2.0 * float(self._stages["grasp"].clearance_mm)
+        self.parts: list[tuple[str, str, int]] = []
+        self.rejected: dict[str, str] = {}
+        for f, units in sorted(read_manifest_units(self.root).items()):
+            mesh = load_mesh(self.root / f, units)
+            mass = float(mesh.volume) * dens
+            if mass > self._gripper.payload_kg:
+                self.rejected[f] = f"heavier than the payload: {mass:.3f} kg ({material}) > {self._gripper.payload_kg} kg"
+                continue
+            fit, _ = fitting_poses(mesh, max_poses, limit)
+            if not fit:
+                self.rejected[f] = f"wider than the stroke in its {max_poses} most likely poses (> {limit:.1f} mm)"
+                continue
+            self.parts.append((f, units, int(fit[0])))
+        if len(self.parts) < max(lo, 1) or hi < lo:
+            raise ConfigError(f"{self.name}: {len(self.parts)} development parts in {self.root} fit {gripper} "
+                              f"({', '.join(p[0] for p in self.parts) or 'none'}), a task needs {lo}")
+        hi = min(hi, len(self.parts))
+        self.n_parts = (lo, hi)
+        self.max_parts = hi
+        combos = [c for m in range(lo, hi + 1) for c in itertools.combinations(range(len(self.parts)), m)]
+        perm = np.random.default_rng([self.seed, 7]).permutation(len(combos))
+        self._combos = [combos[int(j)] for j in perm]
+        self.size = len(self._combos)
+
+    def task(self, index: int) -> DesignConfig:
+        i = self._check_index(index)
+        chosen = self._combos[i]
+        parts = [PartSpec(name=Path(self.parts[c][0]).stem, file=str(self.root / self.parts[c][0]), units=self.parts[c][1],
+                          material=self.material, pose=self.parts[c][2], grasp_type="external") for c in chosen]
+        return DesignConfig(name=f"{self.name}/{i}", description=", ".join(p.name for p in parts), gripper=self.gripper,
+                            finger_material=self.finger_material, parts=parts, **self._stages)
+
+
 # ----------------------------------------------------------------------------- loading
 
 
@@ -386,7 +501,7 @@ def available_task_sets() -> list[str]:
     """Names accepted by :func:`load_task_set` (besides files and ``folder:PATH``)."""
     shipped = sorted(p.stem for p in TASKS_DIR.glob("*.yaml")) if TASKS_DIR.is_dir() else []
     return ["case_studies", "procedural:train", "procedural:validation", "procedural:test",
-            "library:train", "library:validation", "library:test", *[s for s in shipped if s != "case_studies"]]
+            "library:train", "library:validation", "library:test", "dev:GRIPPER[:PATH]", *[s for s in shipped if s != "case_studies"]]
 
 
 def _from_file(path: Path, max_parts: int | None) -> TaskSet:
@@ -446,6 +561,11 @@ def load_task_set(spec: str | Path | TaskSet | DesignConfig | Sequence[DesignCon
             raise ConfigError("a task set given as a list must hold DesignConfig objects")
         return ConfigTaskSet(list(spec), name="configs")
     s = str(spec)
+    if s.startswith("dev:"):
+        gripper, _, path = s[len("dev:"):].partition(":")
+        if not gripper:
+            raise ConfigError(f"task set {s!r}: give dev:GRIPPER[:PATH] (a shipped gripper, e.g. robotiq_2f_85)")
+        return DevPartsTaskSet(gripper, path or None, max_parts=max_parts)
     if s.startswith("folder:"):
         rest = s[len("folder:"):]
         units = "mm"
