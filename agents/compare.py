@@ -59,6 +59,10 @@ from agents.policies import split_policy_name  # noqa: E402
 LEARNED = ("paper_greedy", "ppo", "ppo_search", "random", "random_search")
 
 
+#: reward figures of built designs kept per process (the env's design cache, shared by every
+#: policy's evaluation env): a best_known search builds up to 2000 designs of one task
+DESIGN_CACHE_SIZE = 8192
+
 #: the env's time totals (``MultiFunctionFingerEnv.timing_totals``) reported per episode
 TIMING_KEYS = ("build_s", "sim_geometry_s", "sim_compile_s", "sim_trial_s", "designs_built")
 
@@ -234,7 +238,7 @@ class TaskRunner:
         from agents.train import make_env
 
         pols = _make_policies(list(spec.policies), spec.seed, spec.checkpoint, spec.max_designs, spec.n_samples, spec.trust_pickle)
-        return cls(make_env(spec.tasks, spec.env_kw), pols, table_order(pols))
+        return cls(make_env(spec.tasks, spec.env_kw, design_cache_size=DESIGN_CACHE_SIZE), pols, table_order(pols))
 
     def run(self, i: int) -> tuple[dict[str, Any], dict[str, dict]]:
         """Every policy on task ``i`` (the oracle last): the task's row and each policy's episode."""
@@ -417,7 +421,8 @@ def _env_settings(pols: dict, k: int | None, max_parts: int | None, simulate: bo
 
 def _task_indices(ts, episodes: int, seed: int) -> list[int]:
     """The ``episodes`` task indices compared: distinct draws from an endless set, else a seeded
-    sorted choice (every task, cycled, when there are fewer than ``episodes``)."""
+    sorted choice (every task, cycled, when there are fewer than ``episodes``); a set whose tasks
+    are shuffled already (``shuffled``, the development parts) gives its first ``episodes``."""
     size = len(ts)
     if size >= 2**31 - 1:
         rng = np.random.default_rng(seed)
@@ -429,6 +434,8 @@ def _task_indices(ts, episodes: int, seed: int) -> list[int]:
         return idx
     if episodes > size:
         return [i % size for i in range(episodes)]
+    if getattr(ts, "shuffled", False):  # already in a seeded random order (the development parts): the first ones
+        return list(range(episodes))
     return [int(i) for i in np.sort(np.random.default_rng(seed).choice(size, episodes, replace=False))]
 
 
@@ -441,7 +448,7 @@ def _setup(policies: list[str], tasks: str, *, episodes: int, seed: int, checkpo
     policies = check_policy_names(policies, n_samples)
     pols = _make_policies(policies, seed, checkpoint, max_designs, n_samples, trust_pickle)
     env_kw, ppo_name, lc = _env_settings(pols, k, max_parts, simulate, env_version)
-    env = make_env(tasks, env_kw)
+    env = make_env(tasks, env_kw, design_cache_size=DESIGN_CACHE_SIZE)
     idx = _task_indices(env.task_set, episodes, seed)
     return CompareSetup(pols, table_order(pols), env, env_kw, idx, ppo_name, lc)
 

@@ -24,6 +24,7 @@ Task sets, by name (:func:`load_task_set`):
     gripper GRIPPER, taken 2 to 4 at a time (:class:`DevPartsTaskSet`): the folder PATH, or the
     environment variable ``GAFD_DEV_PARTS``, holds the meshes and a ``MANIFEST.tsv`` that gives
     each file's unit (``unit_in_file``); e.g. ``dev:robotiq_2f_85:../shared/data/workpieces``.
+    ``dev:all[:PATH]``: every shipped gripper's, interleaved (:class:`DevPartsSuite`).
 a YAML file
     A task-set file (``kind: configs | procedural | folder``, see ``configs/tasks/*.yaml``), or
     a single design config (a file with ``parts:``), which is a set of one task.
@@ -51,6 +52,7 @@ __all__ = [
     "MESH_SUFFIXES",
     "ConfigTaskSet",
     "DEV_PARTS_ENV",
+    "DevPartsSuite",
     "DevPartsTaskSet",
     "FolderTaskSet",
     "ProceduralTaskSet",
@@ -476,6 +478,9 @@ class DevPartsTaskSet(TaskSet):
         self._combos = [combos[int(j)] for j in perm]
         self.size = len(self._combos)
 
+    #: the tasks are in a seeded random order: the first N are a fair sample (``gafd compare`` takes them)
+    shuffled = True
+
     def task(self, index: int) -> DesignConfig:
         i = self._check_index(index)
         chosen = self._combos[i]
@@ -483,6 +488,48 @@ class DevPartsTaskSet(TaskSet):
                           material=self.material, pose=self.parts[c][2], grasp_type="external") for c in chosen]
         return DesignConfig(name=f"{self.name}/{i}", description=", ".join(p.name for p in parts), gripper=self.gripper,
                             finger_material=self.finger_material, parts=parts, **self._stages)
+
+
+class DevPartsSuite(TaskSet):
+    """``dev:all``: the development-part tasks of every shipped gripper (:class:`DevPartsTaskSet`
+    each; a gripper that fewer than 2 parts fit is left out, in ``skipped``), interleaved: task
+    ``i`` is the next task of gripper ``i mod G`` while it has tasks left, so that the first N tasks
+    hold every gripper's in turn."""
+
+    shuffled = True
+
+    def __init__(self, path: str | Path | None = None, *, max_parts: int | None = None) -> None:
+        from gafd.config import available_grippers
+
+        self.sets: list[DevPartsTaskSet] = []
+        self.skipped: dict[str, str] = {}
+        for g in available_grippers():
+            try:
+                self.sets.append(DevPartsTaskSet(g, path, max_parts=max_parts))
+            except ConfigError as e:
+                if "fit" not in str(e):  # no folder, no manifest: the user's mistake, not the gripper's
+                    raise
+                self.skipped[g] = str(e)
+        if not self.sets:
+            raise ConfigError("dev:all: no shipped gripper fits 2 development parts: " + "; ".join(self.skipped.values()))
+        self.name = "dev:all"
+        self.max_parts = max(t.max_parts or 0 for t in self.sets)
+        order: list[tuple[int, int]] = []
+        left = [len(t) for t in self.sets]
+        j = 0
+        while any(left):
+            for g, t in enumerate(self.sets):
+                if j < len(t):
+                    order.append((g, j))
+                    left[g] -= 1
+            j += 1
+        self._order = order
+        self.size = len(order)
+
+    def task(self, index: int) -> DesignConfig:
+        g, j = self._order[self._check_index(index)]
+        cfg = self.sets[g].task(j)
+        return cfg.model_copy(update={"name": f"{self.name}/{index} ({cfg.name})"})
 
 
 # ----------------------------------------------------------------------------- loading
@@ -563,6 +610,8 @@ def load_task_set(spec: str | Path | TaskSet | DesignConfig | Sequence[DesignCon
     s = str(spec)
     if s.startswith("dev:"):
         gripper, _, path = s[len("dev:"):].partition(":")
+        if gripper == "all":
+            return DevPartsSuite(path or None, max_parts=max_parts)
         if not gripper:
             raise ConfigError(f"task set {s!r}: give dev:GRIPPER[:PATH] (a shipped gripper, e.g. robotiq_2f_85)")
         return DevPartsTaskSet(gripper, path or None, max_parts=max_parts)

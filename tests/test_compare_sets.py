@@ -242,6 +242,11 @@ def test_dev_task_sets_take_the_parts_that_fit_each_gripper_2_to_4_at_a_time_in_
     assert len(yumi.parts) < len(robotiq.parts)  # the 50 mm stroke leaves out the wide parts, with a reason
     assert any("stroke" in why for why in yumi.rejected.values())
     assert load_task_set("dev:robotiq_2f_85", max_parts=6).task(5) == robotiq.task(5)  # the same task in every load
+    suite = load_task_set("dev:all", max_parts=6)  # every shipped gripper's, interleaved
+    assert len(suite) == sum(len(t) for t in suite.sets) and len(suite.sets) + len(suite.skipped) == 3
+    firsts = [suite.task(i).gripper for i in range(len(suite.sets))]
+    assert sorted(firsts) == sorted(t.gripper for t in suite.sets)
+    assert suite.task(0).parts == suite.sets[0].task(0).parts
 
 
 def test_compare_reads_a_v1_set_policy_checkpoint_and_builds_the_v1_env(tmp_path):
