@@ -132,8 +132,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--policies", default="baseline,ppo,random,oracle",
                    help="comma-separated: baseline (the paper's loop), paper_greedy (its one-shot rule), ppo, ppo_search[:N], random, "
                         "random_search[:N] (N designs, default --samples), oracle (exact up to 3 parts), oracle_enum (enumerates up to "
-                        "--max-designs), beam_search[:N] (width N, default --samples), best_known (exact up to 3 parts, "
-                        "else beam and local search; never below another policy on a task)")
+                        "--max-designs), beam_search[:N] (width N, default --samples), best_known[:N] (exact up to 3 parts, "
+                        "else beam and local search of at most N designs, default 2000; never below another policy on a task)")
     c.add_argument("--tasks", default="configs/train/pool_test.yaml", help="task set (name, YAML file, folder:PATH, library:test, dev:GRIPPER[:PATH] the development parts that fit GRIPPER, "
                         "2-4 at a time, from PATH or $GAFD_DEV_PARTS)")
     c.add_argument("--episodes", type=int, default=20, help="number of tasks (one episode per policy each)")

@@ -880,13 +880,13 @@ def _comparison_markdown(res: dict, names: list[str]) -> list[str]:
 def _markdown(res: dict, names: list[str]) -> str:
     s = res["policies"]
     lines = [f"# gafd compare: {res['task_set']} ({res['episodes']} tasks, seed {res['seed']}, env {res['env']})", "",
-             "| policy | mean reward | 95% CI | collision-free | mean eps_final | success (pick) | built | designs / task | picks / task | s / task |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| policy | mean reward | 95% CI | collision-free | mean eps_final | success (pick) | built | designs / task | picks / task | s / task | CPU s / task |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for n in names:
         p = s[n]
         lines.append(f"| {n} | {_fmt(p['mean_reward'])} | [{_fmt(p['ci95'][0])}, {_fmt(p['ci95'][1])}] | {_fmt(p['collision_free_rate'])} | "
                      f"{p['mean_epsilon_final']:.4f} | {_fmt(p['success_rate'])} | {_fmt(p['built_rate'])} | {p['designs_evaluated']:.1f} | "
-                     f"{p.get('designs_simulated', 0.0):.1f} | {p['seconds_per_task']:.2f} |")
+                     f"{p.get('designs_simulated', 0.0):.1f} | {p['seconds_per_task']:.2f} | {p.get('cpu_seconds_per_task', 0.0):.2f} |")
     lines += ["", "Time per task, s (designs built afresh; the pick split into collision geometry, MJCF compile and the trials):", "",
               "| policy | designs built | design build | pick geometry | compile | trials |", "|---|---|---|---|---|---|"]
     for n in names:

@@ -503,8 +503,9 @@ class SearchPolicy(Policy):
 
 #: every policy name make_policy knows
 POLICY_NAMES = ("baseline", "paper_greedy", "ppo", "ppo_search", "random", "random_search", "oracle", "oracle_enum", "beam_search", "best_known")
-#: the policies that take a budget ``name:N`` (designs scored for the searches, the beam's width)
-BUDGET_POLICIES = ("ppo_search", "random_search", "beam_search")
+#: the policies that take a budget ``name:N`` (designs scored for the searches, the beam's width,
+#: best_known's most designs built above its exact size)
+BUDGET_POLICIES = ("ppo_search", "random_search", "beam_search", "best_known")
 
 
 def split_policy_name(name: str) -> tuple[str, int | None]:
@@ -542,9 +543,10 @@ def make_policy(name: str, *, seed: int = 0, checkpoint: str | Path | None = Non
     checkpoint (it is unpickled, which runs any code it carries; see :mod:`agents.checkpoint`).
 
     ``ppo_search:N``, ``random_search:N`` (N designs scored) and ``beam_search:N`` (width N) give
-    the budget in the name (:func:`split_policy_name`); without one they take ``n_samples``."""
+    the budget in the name (:func:`split_policy_name`); without one they take ``n_samples``.
+    ``best_known:N``: at most N designs built above the exact oracle's 3 parts (default 2000)."""
     name, budget = split_policy_name(name)
-    if budget is not None:
+    if budget is not None and name != "best_known":
         n_samples = budget
     if name == "baseline":
         return BaselinePolicy()
@@ -559,7 +561,9 @@ def make_policy(name: str, *, seed: int = 0, checkpoint: str | Path | None = Non
 
         if name == "oracle":
             return search.ExactOraclePolicy(max_designs=max_designs)
-        return search.BeamSearchPolicy(n_samples) if name == "beam_search" else search.BestKnownPolicy()
+        if name == "beam_search":
+            return search.BeamSearchPolicy(n_samples)
+        return search.BestKnownPolicy() if budget is None else search.BestKnownPolicy(budget=budget)
     if name in ("ppo", "ppo_search"):
         from agents import DEFAULT_CHECKPOINT
 

@@ -33,7 +33,7 @@ def test_policy_names_take_budgets_and_bad_ones_are_refused():
     assert split_policy_name("beam_search:8") == ("beam_search", 8)
     assert split_policy_name("random") == ("random", None)
     for bad, msg in (("ppo:4", "only"), ("random_search:0", ">= 1"), ("random_search:x", ">= 1"), ("nope:3", "unknown policy"),
-                     ("best_known:2", "only")):
+                     ("baseline:2", "only")):
         with pytest.raises(ConfigError, match=msg):
             split_policy_name(bad)
     # a bare search name takes --samples: it is the same policy as NAME:samples
@@ -54,6 +54,7 @@ def test_make_policy_reads_the_budget_from_the_name():
     assert make_policy("random_search:3", n_samples=8).n_samples == 3
     assert make_policy("random_search", n_samples=5).n_samples == 5
     assert make_policy("beam_search:2").width == 2
+    assert make_policy("best_known:300").budget == 300 and make_policy("best_known").budget == 2000
 
 
 def _fake(rng: np.random.Generator, names: list[str], n_tasks: int):
