@@ -37,7 +37,7 @@ import json
 import math
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -381,6 +381,8 @@ class CompareSetup:
     task_indices: list[int]
     ppo_name: str | None
     learning_curve: Path | None
+    #: tasks drawn but not compared: index -> why (a part the grasp stage cannot take, ...)
+    skipped: dict[int, str] = field(default_factory=dict)
 
 
 def _env_settings(pols: dict, k: int | None, max_parts: int | None, simulate: bool | None,
@@ -419,24 +421,68 @@ def _env_settings(pols: dict, k: int | None, max_parts: int | None, simulate: bo
     return env_kw, ppo_name, lc
 
 
-def _task_indices(ts, episodes: int, seed: int) -> list[int]:
+def _task_indices(ts, episodes: int, seed: int, usable=None, skipped: dict[int, str] | None = None) -> list[int]:
     """The ``episodes`` task indices compared: distinct draws from an endless set, else a seeded
     sorted choice (every task, cycled, when there are fewer than ``episodes``); a set whose tasks
-    are shuffled already (``shuffled``, the development parts) gives its first ``episodes``."""
+    are shuffled already (``shuffled``, the development parts) gives its first ``episodes``.
+
+    ``usable(i)``: None when task ``i`` can be compared, else why not; on an endless or shuffled
+    set an unusable task is replaced by the next draw (recorded in ``skipped``: index -> why), at
+    most ``2 * episodes + 20`` of them (then ConfigError)."""
     size = len(ts)
+    skipped = {} if skipped is None else skipped
+
+    def ok(i: int) -> bool:
+        why = usable(i) if usable is not None else None
+        if why is not None:
+            skipped[int(i)] = why
+            if len(skipped) > 2 * episodes + 20:
+                raise ConfigError(f"task set {ts.name!r}: {len(skipped)} tasks cannot be compared (e.g. task {i}: {why})")
+        return why is None
+
     if size >= 2**31 - 1:
         rng = np.random.default_rng(seed)
         idx: list[int] = []
+        draws = 0
         while len(idx) < episodes:
+            draws += 1
+            if draws > 1000 * (episodes + 1):
+                raise ConfigError(f"task set {ts.name!r}: {len(idx)} distinct tasks that can be compared in {draws - 1} draws, {episodes} asked for")
             i = ts.sample_index(rng)
-            if i not in idx:
+            if i not in idx and i not in skipped and ok(i):
                 idx.append(i)
         return idx
+    if getattr(ts, "shuffled", False):  # already in a seeded random order (the development parts): the first ones
+        idx = []
+        for i in range(size):
+            if len(idx) == episodes:
+                break
+            if ok(i):
+                idx.append(i)
+        if not idx:
+            raise ConfigError(f"task set {ts.name!r}: no task can be compared ({'; '.join(list(skipped.values())[:2])})")
+        return [idx[j % len(idx)] for j in range(episodes)] if len(idx) < episodes else idx
     if episodes > size:
         return [i % size for i in range(episodes)]
-    if getattr(ts, "shuffled", False):  # already in a seeded random order (the development parts): the first ones
-        return list(range(episodes))
     return [int(i) for i in np.sort(np.random.default_rng(seed).choice(size, episodes, replace=False))]
+
+
+def _usable(env):
+    """``usable(i)`` of :func:`_task_indices` for ``env``: task ``i`` loads (stages 1-2, kept in the
+    env's cache for the episodes) and, on a generated set (``resample_infeasible``), every part has
+    a grasp set: the rule by which the env's own draw replaces a task (:func:`envs.loading.draw_task`)."""
+    resample = bool(getattr(env.unwrapped.task_set, "resample_infeasible", False))
+
+    def usable(i: int) -> str | None:
+        try:
+            env.reset(options={"task_index": int(i)})
+        except GafdError as e:
+            return " ".join(str(e).split())[:200]
+        if resample and not all(env.unwrapped.features.candidates):
+            return "a part has no grasp set"
+        return None
+
+    return usable
 
 
 def _setup(policies: list[str], tasks: str, *, episodes: int, seed: int, checkpoint, max_designs: int, k: int | None,
@@ -449,8 +495,11 @@ def _setup(policies: list[str], tasks: str, *, episodes: int, seed: int, checkpo
     pols = _make_policies(policies, seed, checkpoint, max_designs, n_samples, trust_pickle)
     env_kw, ppo_name, lc = _env_settings(pols, k, max_parts, simulate, env_version)
     env = make_env(tasks, env_kw, design_cache_size=DESIGN_CACHE_SIZE)
-    idx = _task_indices(env.task_set, episodes, seed)
-    return CompareSetup(pols, table_order(pols), env, env_kw, idx, ppo_name, lc)
+    skipped: dict[int, str] = {}
+    ts = env.task_set
+    check = len(ts) >= 2**31 - 1 or getattr(ts, "shuffled", False)
+    idx = _task_indices(ts, episodes, seed, _usable(env) if check else None, skipped)
+    return CompareSetup(pols, table_order(pols), env, env_kw, idx, ppo_name, lc, skipped)
 
 
 def _run_pool(setup: CompareSetup, spec: WorkerSpec, jobs: int, bar, ray: str | None = None) -> dict[int, tuple[dict, dict]]:
@@ -738,7 +787,7 @@ def compare(policies: list[str], tasks: str, *, episodes: int = 20, seed: int = 
     res = {
         "tasks_spec": str(tasks), "task_set": setup.env.task_set.name, "episodes": len(idx), "seed": seed, "env": setup.env_kw,
         "policies": summary, "gap": gap, "comparisons": comparisons, "comparisons_4_to_6_parts": comparisons_4_6,
-        "groups": groups, "tasks": rows, "baseline_losses": losers, "plots": files,
+        "groups": groups, "tasks": rows, "skipped_tasks": {str(kk): v for kk, v in setup.skipped.items()}, "baseline_losses": losers, "plots": files,
         "checkpoint": repo_relative(setup.pols[ppo_name].path) if ppo_name is not None else None, "n_samples": n_samples, "max_designs": max_designs,
     }
     md = _markdown(res, names)
@@ -939,6 +988,9 @@ def _markdown(res: dict, names: list[str]) -> str:
                           f"![baseline vs oracle, {L['name']}](designs/{Path(L['comparison_picture']).name})", ""]
                 if L.get("contact_picture"):
                     lines += [f"![contact maps, {L['name']}](designs/{Path(L['contact_picture']).name})", ""]
+    if res.get("skipped_tasks"):
+        lines += ["", f"Tasks drawn but not compared ({len(res['skipped_tasks'])}, replaced by the next draw): "
+                  + "; ".join(f"{kk}: {v}" for kk, v in list(res["skipped_tasks"].items())[:5])]
     lines += _comparison_markdown(res, names)
     lines += ["", "Per-task rewards: results.json (`tasks`).", ""]
     lines += [f"![{p}]({p})" for p in res["plots"]] + [""]

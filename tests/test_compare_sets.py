@@ -273,3 +273,31 @@ def test_compare_reads_a_v1_set_policy_checkpoint_and_builds_the_v1_env(tmp_path
         assert t["rewards"]["ppo_search:2"] >= t["rewards"]["ppo"] - 1e-9  # the greedy design is its first proposal
     with pytest.raises(ConfigError, match="v1 policy"):
         compare(["ppo"], "case_studies", episodes=1, checkpoint=path, out=tmp_path / "d", progress=False, env_version="v0")
+
+
+def test_a_drawn_task_that_cannot_be_compared_is_replaced_and_recorded():
+    from agents.compare import _task_indices
+
+    class Endless:
+        name, size = "endless", 2**31 - 1
+
+        def __len__(self):
+            return self.size
+
+        def sample_index(self, rng):
+            return int(rng.integers(10))
+
+    class Shuffled(Endless):
+        size, shuffled = 6, True
+
+    bad = {3: "box_42: no surface above the lowest fingertip height", 4: "a part has no grasp set"}
+    for ts in (Endless(), Shuffled()):
+        skipped: dict[int, str] = {}
+        idx = _task_indices(ts, 4, 0, lambda i: bad.get(i), skipped)
+        assert len(idx) == 4 == len(set(idx)) and not set(idx) & set(bad)
+        assert set(skipped) <= set(bad) and all(skipped[i] == bad[i] for i in skipped)
+    assert _task_indices(Shuffled(), 4, 0, lambda i: bad.get(i)) == [0, 1, 2, 5]
+    with pytest.raises(ConfigError, match="cannot be compared|distinct tasks"):
+        _task_indices(Endless(), 2, 0, lambda i: "never")
+    with pytest.raises(ConfigError, match="cannot be compared|distinct tasks"):
+        _task_indices(Endless(), 40, 0, lambda i: "never" if i == 0 else None)  # 9 usable of the 10 it can draw
