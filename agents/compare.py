@@ -112,15 +112,16 @@ def _run_task(env, pols: dict, names: list[str], i: int) -> tuple[dict[str, Any]
     row: dict[str, Any] = {"index": int(i)}
     for n in names:
         eps[n] = _episode(env, pols[n], i)
-    if "best_known" in eps:
-        eps["best_known"] = best_of_task(eps)
+    bk = best_known_label(names)
+    if bk is not None:
+        eps[bk] = best_of_task(eps, bk)
     for n in names:
         row.setdefault("rewards", {})[n] = eps[n]["reward"]
     t = env.unwrapped.task
     row.update({"name": t.name, "n_parts": len(t.parts), "parts": [p.name for p in t.parts], "description": t.description,
                 "families": [part_family(p) for p in t.parts], "gripper": str(t.gripper)})
-    if "best_known" in eps:
-        row["best_known_from"] = eps["best_known"].get("best_from", "best_known")
+    if bk is not None:
+        row["best_known_from"] = eps[bk].get("best_from", bk)
     if "oracle" in eps:
         row["oracle_exact"] = not eps["oracle"]["too_large"]
         row["oracle_designs"] = eps["oracle"]["designs_evaluated"]
@@ -136,7 +137,12 @@ def part_family(part) -> str:
     return str(shape.kind) if shape is not None else "real"
 
 
-def best_of_task(eps: dict[str, dict]) -> dict[str, Any]:
+def best_known_label(names) -> str | None:
+    """The compared name of the best_known policy (``best_known`` or ``best_known:N``), else None."""
+    return next((n for n in names if base_name(n) == "best_known"), None)
+
+
+def best_of_task(eps: dict[str, dict], label: str = "best_known") -> dict[str, Any]:
     """``best_known``'s episode of a task: its own search's, or the best other policy's design
     where that scored higher (every policy played the same task, so its design is a known design).
 
@@ -144,10 +150,10 @@ def best_of_task(eps: dict[str, dict]) -> dict[str, Any]:
     ``designs_evaluated``, ``designs_simulated``, ``seconds`` and ``seconds_split``; ``best_from``
     names the policy whose design it is and ``search_reward`` keeps the search's own reward.
     Ties keep best_known's own design."""
-    own = eps["best_known"]
-    best_name, best_r = "best_known", own["reward"]
+    own = eps[label]
+    best_name, best_r = label, own["reward"]
     for n, e in eps.items():
-        if n != "best_known" and e["reward"] > best_r + 1e-12:
+        if n != label and e["reward"] > best_r + 1e-12:
             best_name, best_r = n, e["reward"]
     out = dict(eps[best_name])
     for kk in ("designs_evaluated", "designs_simulated", "seconds", "cpu_seconds", "seconds_split", "too_large"):
@@ -552,9 +558,9 @@ def _policy_summary(n: str, es: list[dict], seed: int) -> dict[str, Any]:
     }
     if n == "oracle":
         out["tasks_too_large"] = int(sum(e["too_large"] for e in es))
-    if n == "best_known":
+    if base_name(n) == "best_known":
         out["tasks_from_other_policies"] = {k: int(sum(e.get("best_from") == k for e in es))
-                                            for k in sorted({e.get("best_from", "best_known") for e in es}) if k != "best_known"}
+                                            for k in sorted({e.get("best_from", n) for e in es}) if k != n}
     return out
 
 
@@ -681,8 +687,9 @@ def _comparisons(per: dict[str, list[dict]], rows: list[dict], names: list[str],
     out: dict[str, Any] = {"n_tasks": len(js), "pairs": {}}
     for a, b in comparison_pairs(names, n_samples):
         out["pairs"][f"{a} - {b}"] = {"a": a, "b": b, **_paired(R[a], R[b], seed)}
-    if "best_known" in R:
-        out["share_of_best_known"] = {n: _share(R[n], R["best_known"], seed) for n in names}
+    bk = best_known_label(names)
+    if bk is not None:
+        out["share_of_best_known"] = {n: _share(R[n], R[bk], seed) for n in names}
     return out
 
 

@@ -123,6 +123,9 @@ def test_best_known_takes_a_better_design_of_another_policy_and_keeps_its_own_co
     assert bk["designs_evaluated"] == 400 and bk["seconds"] == 9.0
     eps["ppo"]["reward"] = 1.5  # a tie keeps best_known's own design
     assert best_of_task(eps)["best_from"] == "best_known"
+    eps["best_known:300"] = eps.pop("best_known")  # with a budget in its name
+    eps["ppo"]["reward"] = 1.7
+    assert best_of_task(eps, "best_known:300")["best_from"] == "ppo"
 
 
 def _fake_pick(calls):
@@ -177,14 +180,14 @@ def test_beam_search_picks_only_where_the_bound_can_win_and_finds_the_best_it_bu
 def test_compare_best_known_is_never_below_a_policy_and_the_tables_are_written(tmp_path):
     from agents.compare import compare
 
-    pols = ["baseline", "paper_greedy", "random", "random_search:2", "random_search:3", "beam_search:2", "best_known"]
+    pols = ["baseline", "paper_greedy", "random", "random_search:2", "random_search:3", "beam_search:2", "best_known:50"]
     res = compare(pols, "case_studies", episodes=2, seed=1, out=tmp_path / "c", k=4, max_parts=3, progress=False, simulate=False)
     assert list(res["policies"]) == pols
     for t in res["tasks"]:
         for n in pols:
-            assert t["rewards"]["best_known"] >= t["rewards"][n] - 1e-12, (t["name"], n)
+            assert t["rewards"]["best_known:50"] >= t["rewards"][n] - 1e-12, (t["name"], n)
         assert t["families"] and t["gripper"] == "yumi_smart_gripper" and t["best_known_from"] in pols
-    assert res["policies"]["random_search:3"]["designs_evaluated"] <= 3 < res["policies"]["best_known"]["designs_evaluated"]
+    assert res["policies"]["random_search:3"]["designs_evaluated"] <= 3 < res["policies"]["best_known:50"]["designs_evaluated"]
     assert set(res["comparisons"]["share_of_best_known"]) == set(pols)
     assert res["comparisons_4_to_6_parts"]["n_tasks"] == 0
     assert sum(d["n_tasks"] for d in res["groups"]["n_parts"].values()) == 2
