@@ -115,7 +115,7 @@ def test_compare_on_ray_gives_the_same_results_as_two_jobs(local_ray, tmp_path):
     assert on_ray["tasks"] == two["tasks"]
     for n in pols:
         a, b = two["policies"][n], on_ray["policies"][n]
-        figures = [k for k in a if not k.startswith("seconds")]  # wall times differ, every figure does not
+        figures = [k for k in a if not k.startswith(("seconds", "cpu_seconds"))]  # wall and CPU times differ, every figure does not
         assert len(figures) >= 8 and {k: a[k] for k in figures} == {k: b[k] for k in figures}
     assert json.loads((tmp_path / "ray" / "results.json").read_text())["gap"] == json.loads((tmp_path / "two" / "results.json").read_text())["gap"]
 
