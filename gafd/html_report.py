@@ -234,7 +234,9 @@ def _print_table(report: Mapping) -> str:
     for jaw, c in (block.get("fingers") or {}).items():
         w, o, n = c.get("wall", {}), c.get("overhang", {}), c.get("neck", {})
         wall = f"{_f(w.get('min_mm'))} mm (rule {w.get('rule_mm')} mm) at {w.get('at_mm')}"
-        over = f"{_f(o.get('area_mm2'), '.1f')} mm² with {o.get('build_up')} up"
+        worst = f", steepest {_f(o.get('worst_deg'), '.0f')}°" if o.get("worst_deg") is not None else ""
+        kept = f", {_f(o.get('kept_mm2'), '.1f')} mm² of it on contact patches" if o.get("kept_mm2") else ""
+        over = f"{_f(o.get('area_mm2'), '.1f')} mm² with {o.get('build_up')} up{worst}{kept}"
         neck = f"{_f(n.get('max_MPa'), '.1f')} MPa of {_f(n.get('allowed_MPa'), '.1f')} at z {_f(n.get('at_z_mm'), '.1f')} mm"
         rows.append(f"<tr><td>{_e(jaw)}</td>{cell(w, wall)}{cell(o, over)}{cell(n, neck)}</tr>")
     p = block.get("payload") or {}

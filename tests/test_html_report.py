@@ -67,6 +67,9 @@ def test_page_is_self_contained_with_the_scene_and_licence(design_dir):
         assert f"{p['epsilon_final']:.4f}" in page and f"{p['contact']['left']['Ap_mm2']:.0f}" in page
     for flag in rep["print_check"]["flags"]:
         assert flag.replace("<", "&lt;") in page
+    for c in rep["print_check"]["fingers"].values():  # the steepest unsupported face of each finger
+        if c["overhang"].get("worst_deg") is not None:
+            assert f"steepest {c['overhang']['worst_deg']:.0f}°" in page
 
 
 def test_validate_rewrites_the_page_with_the_pick(design_dir, tmp_path):
