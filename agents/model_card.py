@@ -30,7 +30,10 @@ def _eval_section(d: Path) -> list[str]:
     head = [f"### {res['task_set']} ({res['episodes']} tasks, seed {res['seed']}; `{d.name}/`)", "",
             f"Reproduce: `gafd compare --policies {','.join(res['policies'])} --tasks {res['tasks_spec']} "
             f"--episodes {res['episodes']} --seed {res['seed']} --samples {res.get('n_samples', 8)} --max-designs {res['max_designs']}"
-            + (f" --save-designs {saved}" if saved else "") + " --out DIR`", ""]
+            + (f" --save-designs {saved}" if saved else "")
+            + (f" --checkpoint {res['checkpoint']}" if res.get("checkpoint") not in (None, "agents/checkpoints/ppo_gafd.pt") else "")
+            + (" --simulate" if (res.get("env") or {}).get("simulate") and res.get("checkpoint") != "agents/checkpoints/ppo_gafd.pt" else "")
+            + " --out DIR`", ""]
     return head + body + [""]
 
 

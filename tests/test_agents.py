@@ -261,6 +261,37 @@ def test_model_card_matches_the_shipped_checkpoint_and_evaluations():
                 assert all(t["rewards"]["oracle"] >= r - 1e-9 for r in t["rewards"].values()), t["name"]
 
 
+def test_v1_model_card_matches_its_checkpoint_validation_and_evaluations():
+    """The v1 card is what agents.model_card writes from the v1 files; its validation table is the run's."""
+    from agents import CHECKPOINT_DIR
+    from agents.model_card import card
+    from agents.policies import PPOPolicy
+
+    d = CHECKPOINT_DIR / "v1"
+    shipped = (d / "README.md").read_text()
+    assert shipped.startswith(card(d).rstrip()), "agents/checkpoints/v1/README.md is stale: run python -m agents.model_card --checkpoint agents/checkpoints/v1 --notes ..."
+    meta = json.loads((d / "ppo_gafd.json").read_text())
+    assert meta["env_version"] == "v1" and meta["policy"] == "set" and f"| steps | {meta['timesteps']} " in shipped
+    val = json.loads((d / "validation.json").read_text())
+    for e in val["evaluations"]:
+        assert f"| {e['timesteps']} | {e['phase']} | {e['policy_mean']:.4f} | {e['diff_mean']:+.4f} |" in shipped
+    pol = PPOPolicy.load(d / "ppo_gafd.pt")  # the safe format, the set policy
+    assert type(pol.policy).__name__ == "SetActorCriticPolicy"
+    evals = sorted(p for p in d.glob("eval_*") if (p / "results.json").exists())
+    assert evals, "no evaluation shipped with the v1 checkpoint"
+    with_reference = 0
+    for p in evals:
+        res = json.loads((p / "results.json").read_text())
+        assert res["checkpoint"] == "agents/checkpoints/v1/ppo_gafd.pt"
+        assert f"### {res['task_set']} ({res['episodes']} tasks" in shipped
+        bk = [n for n in res["policies"] if n.split(":")[0] == "best_known"]
+        assert len(bk) <= 1
+        with_reference += len(bk)
+        for t in res["tasks"] if bk else []:  # best known is never below a policy on its task
+            assert all(t["rewards"][bk[0]] >= r - 1e-9 for r in t["rewards"].values()), t["name"]
+    assert with_reference >= 2  # the test split and the development parts have a best-known reference
+
+
 def test_failure_kinds_name_how_the_baseline_loses():
     from agents.compare import failure_kinds
 
