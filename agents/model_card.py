@@ -16,7 +16,7 @@ import csv
 import json
 from pathlib import Path
 
-from agents import CHECKPOINT_DIR
+from agents import CHECKPOINT_DIR, DEFAULT_CHECKPOINT, repo_relative
 from agents.stats import MIN_N
 from gafd.io import write_bytes_atomic
 
@@ -30,18 +30,17 @@ def _eval_section(d: Path) -> list[str]:
     head = [f"### {res['task_set']} ({res['episodes']} tasks, seed {res['seed']}; `{d.name}/`)", "",
             f"Reproduce: `gafd compare --policies {','.join(res['policies'])} --tasks {res['tasks_spec']} "
             f"--episodes {res['episodes']} --seed {res['seed']} --samples {res.get('n_samples', 8)} --max-designs {res['max_designs']}"
-            + (f" --save-designs {saved}" if saved else "")
-            + (f" --checkpoint {res['checkpoint']}" if res.get("checkpoint") not in (None, "agents/checkpoints/ppo_gafd.pt") else "")
-            + (" --simulate" if (res.get("env") or {}).get("simulate") and res.get("checkpoint") != "agents/checkpoints/ppo_gafd.pt" else "")
-            + " --out DIR`", ""]
+            + (f" --save-designs {saved}" if saved else "") + _checkpoint_args(res) + " --out DIR`", ""]
     return head + body + [""]
 
 
-def _rel(d: Path) -> str:
-    try:
-        return str(d.resolve().relative_to(CHECKPOINT_DIR.resolve().parent.parent))
-    except ValueError:
-        return str(d)
+def _checkpoint_args(res: dict) -> str:
+    """The ``--checkpoint`` / ``--simulate`` a comparison needs to be reproduced: none for the default
+    checkpoint (its own env settings apply), else the file and the pick setting it was run with."""
+    ck = res.get("checkpoint")
+    if ck == repo_relative(DEFAULT_CHECKPOINT):
+        return ""
+    return (f" --checkpoint {ck}" if ck is not None else "") + (" --simulate" if (res.get("env") or {}).get("simulate") else "")
 
 
 def _policy_text(c: dict) -> str:
@@ -88,7 +87,7 @@ def card(cp_dir: Path, notes: Path | None = None) -> str:
     version = meta.get("env_version", "v0")
     lines = [
         f"# Model card: `ppo_gafd.pt` (MaskablePPO, gafd/MultiFunctionFinger-{version})", "",
-        f"Load with `agents.policies.PPOPolicy.load(\"{_rel(cp_dir)}/ppo_gafd.pt\")`. The file holds only tensors and JSON "
+        f"Load with `agents.policies.PPOPolicy.load(\"{repo_relative(cp_dir)}/ppo_gafd.pt\")`. The file holds only tensors and JSON "
         "(see `agents/checkpoint.py`): the policy's weights and the spec that rebuilds it, with the env settings it needs; "
         "nothing in it runs on load. `ppo_gafd.json` holds the training metadata (and the same `env`). `learning_curve.csv` "
         "is what `gafd compare` plots. This card is written by `python -m agents.model_card` from those files and the "

@@ -119,7 +119,7 @@ def behaviour_clone(policy, steps: list, *, epochs: int = 20, batch_size: int = 
 
     ``holdout`` (0 to 0.5): that share of the steps (drawn with ``seed``) is kept out of the fit; the
     epoch with the lowest held-out cross-entropy is kept (early stopping), so the policy is not fitted
-    to the teacher's few tasks beyond what carries over. Returns ``{"ce_before", "ce_after",
+    to the teacher's few tasks beyond what carries over. Under 10 steps nothing is held out. Returns ``{"ce_before", "ce_after",
     "ce_holdout_before", "ce_holdout_after", "best_epoch", "samples", "holdout_samples", "epochs",
     "seconds"}`` (nats per step; the holdout figures None without a holdout).
     """

@@ -422,6 +422,15 @@ def stepped_shaft(
     return _finish(_to_trimesh(solid), f, centre_bbox=False)
 
 
+def _check_bore(f: str, bore: float, outer_diameter: float) -> None:
+    """A tube's wall, ``(outer_diameter - bore) / 2``, is at least ``MIN_WALL_MM``; else a ConfigError."""
+    if bore >= outer_diameter - 2 * MIN_WALL_MM:
+        raise ConfigError(
+            f"{f}: bore={bore:g} mm must be smaller than outer_diameter - 2*{MIN_WALL_MM:g} mm wall "
+            f"= {outer_diameter - 2 * MIN_WALL_MM:g} mm (outer_diameter={outer_diameter:g})"
+        )
+
+
 def ring(outer_diameter: float = 60.0, bore: float = 40.0, height: float = 12.0, sections: int = CIRCLE_SEGMENTS) -> trimesh.Trimesh:
     """A plain ring (a washer, a bearing race) lying flat, axis along z, ``height`` mm tall.
 
@@ -434,11 +443,7 @@ def ring(outer_diameter: float = 60.0, bore: float = 40.0, height: float = 12.0,
     b = _positive(f, "bore", bore)
     h = _positive(f, "height", height)
     n = _integer(f, "sections", sections, 8)
-    if b >= d - 2 * MIN_WALL_MM:
-        raise ConfigError(
-            f"{f}: bore={b:g} mm must be smaller than outer_diameter - 2*{MIN_WALL_MM:g} mm wall "
-            f"= {d - 2 * MIN_WALL_MM:g} mm (outer_diameter={d:g})"
-        )
+    _check_bore(f, b, d)
     cs = _circle_cs(d / 2.0, n) - _circle_cs(b / 2.0, n)
     return _finish(_to_trimesh(manifold3d.Manifold.extrude(cs, h)), f, centre_bbox=False)
 
@@ -467,11 +472,7 @@ def flanged_bushing(
     fd = _positive(f, "flange_diameter", flange_diameter)
     ft = _positive(f, "flange_thickness", flange_thickness)
     n = _integer(f, "sections", sections, 8)
-    if b >= d - 2 * MIN_WALL_MM:
-        raise ConfigError(
-            f"{f}: bore={b:g} mm must be smaller than outer_diameter - 2*{MIN_WALL_MM:g} mm wall "
-            f"= {d - 2 * MIN_WALL_MM:g} mm (outer_diameter={d:g})"
-        )
+    _check_bore(f, b, d)
     if fd <= d:
         raise ConfigError(f"{f}: flange_diameter={fd:g} mm must be larger than outer_diameter={d:g} mm")
     if ft >= L:
