@@ -136,3 +136,16 @@ def ball_fingers(ball, ball_grasp, ball_g, gripper: str = "yumi_smart_gripper", 
     grip = load_gripper(gripper)
     mat = load_materials().material(material)
     return {j: build_finger(build_fingertip(ball, ball_grasp, j), j, {"ball": ball_g}, {"ball": 0.0}, grip, mat) for j in (-1, 1)}
+
+
+def fake_pick(calls: list):
+    """A deterministic stand-in for ``simulate_design``: each part's success is a hash of its name,
+    grasp slot and the design's order (so designs differ), and ``calls`` gets one entry per call."""
+    import zlib
+
+    def pick(design, names=None):
+        calls.append(1)
+        return {n: {"success": bool(zlib.crc32(f"{n}:{pd.grasp_index}:{design.order}".encode()) % 3)}
+                for n, pd in design.parts.items() if names is None or n in names}
+
+    return pick

@@ -20,6 +20,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 from agents import DEFAULT_CHECKPOINT  # noqa: E402
 from agents.policies import BaselinePolicy, OraclePolicy, PPOPolicy, RandomPolicy, SearchPolicy, make_policy, n_designs  # noqa: E402
 from agents.train import make_env  # noqa: E402
+from conftest import fake_pick  # noqa: E402
 
 ENV = {"k": 4, "max_parts": 3}
 
@@ -165,23 +166,10 @@ def test_cli_user_errors_exit_2(tmp_path):
 def test_oracle_with_the_pick_is_exact_while_simulating_few_designs(monkeypatch):
     """The oracle's bound (score without the pick + the pick weight) must find the same best
     design as simulating all 64; a fake, deterministic pick keeps this fast."""
-    import zlib
-
     import envs.multifunction_finger as mf
 
-    calls = []
-
-    def fake_pick(design, names=None):
-        calls.append(1)
-        out = {}
-        for n, pd in design.parts.items():
-            if names is not None and n not in names:
-                continue
-            h = zlib.crc32(f"{n}:{pd.grasp_index}:{design.order}".encode())
-            out[n] = {"success": bool(h % 3)}
-        return out
-
-    monkeypatch.setattr(mf, "simulate_design", fake_pick)
+    calls: list = []
+    monkeypatch.setattr(mf, "simulate_design", fake_pick(calls))
     mf.clear_caches()
     e = make_env("case_studies", {**ENV, "simulate": True})
     o = OraclePolicy(max_designs=64)

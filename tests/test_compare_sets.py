@@ -9,7 +9,6 @@ import math
 import os
 import subprocess
 import sys
-import zlib
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +22,7 @@ from agents.policies import split_policy_name
 from agents.stats import mean_ci
 from gafd.errors import ConfigError
 
-from conftest import SKIP_REASON, WORKPIECES
+from conftest import SKIP_REASON, WORKPIECES, fake_pick
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -128,20 +127,6 @@ def test_best_known_takes_a_better_design_of_another_policy_and_keeps_its_own_co
     assert best_of_task(eps, "best_known:300")["best_from"] == "ppo"
 
 
-def _fake_pick(calls):
-    def fake_pick(design, names=None):
-        calls.append(1)
-        out = {}
-        for n, pd in design.parts.items():
-            if names is not None and n not in names:
-                continue
-            h = zlib.crc32(f"{n}:{pd.grasp_index}:{design.order}".encode())
-            out[n] = {"success": bool(h % 3)}
-        return out
-
-    return fake_pick
-
-
 def test_beam_search_picks_only_where_the_bound_can_win_and_finds_the_best_it_built(monkeypatch):
     """With the pick in the reward the beam steers by the no-pick reward; the answer must be the
     best, under the whole reward, of the designs it built (checked by picking every one of them),
@@ -151,7 +136,7 @@ def test_beam_search_picks_only_where_the_bound_can_win_and_finds_the_best_it_bu
     from agents.train import make_env
 
     calls: list[int] = []
-    monkeypatch.setattr(mf, "simulate_design", _fake_pick(calls))
+    monkeypatch.setattr(mf, "simulate_design", fake_pick(calls))
     mf.clear_caches()
     env = make_env("case_studies", {"k": 4, "max_parts": 3, "simulate": True})
     env.reset(options={"task_index": 0})
