@@ -103,7 +103,8 @@ def _cmd_library(args: argparse.Namespace) -> int:
     from envs import V1_DEFAULTS
 
     features = None if args.no_features else {"k": args.k if args.k is not None else V1_DEFAULTS["k"], "distinct_mm": args.distinct_mm,
-                                               "pair_res_mm": args.pair_res_mm if args.pair_res_mm is not None else V1_DEFAULTS["pair_res_mm"]}
+                                               "pair_res_mm": args.pair_res_mm if args.pair_res_mm is not None else V1_DEFAULTS["pair_res_mm"],
+                                               "solo_features": not args.no_solo}
     if features is not None:
         check_range("--k", features["k"], 1, 100)
         check_range("--pair-res-mm", features["pair_res_mm"], 0.1, 5.0)
@@ -146,9 +147,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--max-designs", type=int, default=256, help="oracle_enum searches tasks with at most this many designs; oracle searches every task of up to 3 parts and larger ones with at most this many")
     c.add_argument("--k", type=int, default=None, help="grasp slots per part (default: the checkpoint's, else 4)")
     c.add_argument("--max-parts", type=int, default=None, help="max parts (default: the checkpoint's, else 3, v1: 6)")
-    c.add_argument("--env-version", choices=["v0", "v1"], default=None,
-                   help="the env's settings without a PPO checkpoint: v0 (K 4, 3 parts) or v1 (gafd/MultiFunctionFinger-v1: K 4, 6 parts, "
-                        "lattice pair features); with one, the checkpoint's (must agree)")
+    c.add_argument("--env-version", choices=["v0", "v1", "v2"], default=None,
+                   help="the env's settings without a PPO checkpoint: v0 (K 4, 3 parts), v1 (gafd/MultiFunctionFinger-v1: K 4, 6 parts, "
+                        "lattice pair features) or v2 (v1 and each slot's one-part design figures); with one, the checkpoint's (must agree)")
     c.add_argument("--save-designs", type=int, default=0, help="export baseline and oracle designs of the N tasks where the baseline loses most")
     c.add_argument("--samples", type=int, default=8, help="distinct designs scored per task by ppo_search / random_search (proposals are drawn until that many are distinct, at most 4x as many draws)")
     c.add_argument("--simulate", default=None, action=argparse.BooleanOptionalAction,
@@ -168,6 +169,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     lb.add_argument("--distinct-mm", type=float, default=6.0, help="build: the env's distinctness of grasp sets, mm (default 6.0)")
     lb.add_argument("--pair-res-mm", type=float, default=None, help="build: lattice spacing of the pair features, mm (default: v1's, 1.0)")
     lb.add_argument("--no-features", action="store_true", help="build: store stages 1-2 only, not the env's per-part features")
+    lb.add_argument("--no-solo", action="store_true", help="build: not the one-part design figures of each slot (v2 reads them; ~1 s per part)")
     lb.add_argument("--quiet", action="store_true", help="no progress bar")
     lb.set_defaults(func=_cmd_library)
 

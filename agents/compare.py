@@ -396,25 +396,28 @@ def _env_settings(pols: dict, k: int | None, max_parts: int | None, simulate: bo
     """``(env_kw, ppo_name, learning_curve)``: the checkpoint's environment settings with the overrides.
 
     Without a PPO policy the env is v0's compare default (K 4, 3 parts) or, with ``env_version``
-    ``"v1"``, ``gafd/MultiFunctionFinger-v1``'s (:data:`envs.V1_DEFAULTS`: K 4, 6 parts, lattice pair
-    features). With one, the checkpoint's settings (its env version among them: a v1 checkpoint
-    records ``pair_res_mm``); ``env_version`` must then agree with it. The checkpoint's
+    ``"v1"`` / ``"v2"``, that version's (:func:`envs.version_defaults`: K 4, 6 parts, lattice pair
+    features; v2 the one-part design figures too). With one, the checkpoint's settings (its env
+    version among them, :func:`envs.env_version`); ``env_version`` must then agree with it. The checkpoint's
     ``relative_reward`` is not taken: the comparison pays every policy the absolute reward."""
     env_kw: dict[str, Any] = {"k": 4, "max_parts": 3}
-    if env_version not in (None, "v0", "v1"):
-        raise ConfigError(f"--env-version must be v0 or v1, got {env_version!r}")
+    if env_version not in (None, "v0", "v1", "v2"):
+        raise ConfigError(f"--env-version must be v0, v1 or v2, got {env_version!r}")
     lc = None
     ppo_name = next((n for n in table_order(pols) if base_name(n) in ("ppo", "ppo_search")), None)
-    if ppo_name is None and env_version == "v1":
-        from envs import V1_DEFAULTS
+    if ppo_name is None and env_version in ("v1", "v2"):
+        from envs import version_defaults
 
-        env_kw.update({kk: V1_DEFAULTS[kk] for kk in ("k", "max_parts", "pair_res_mm")})
+        env_kw.update({kk: v for kk, v in version_defaults(env_version).items() if kk in ("k", "max_parts", "pair_res_mm", "solo_features")})
     if ppo_name is not None:
+        from envs import env_version as version_of
+
         meta = pols[ppo_name].meta
-        env_kw.update({kk: v for kk, v in meta.get("env", {}).items() if kk in ("k", "max_parts", "distinct_mm", "simulate", "clash", "reward", "pair_res_mm")})
+        env_kw.update({kk: v for kk, v in meta.get("env", {}).items()
+                       if kk in ("k", "max_parts", "distinct_mm", "simulate", "clash", "reward", "pair_res_mm", "solo_features")})
         cp = Path(pols[ppo_name].path)
         lc = cp.parent / "learning_curve.csv"
-        ck_version = "v1" if env_kw.get("pair_res_mm") is not None else "v0"
+        ck_version = version_of(env_kw)
         if env_version is not None and env_version != ck_version:
             raise ConfigError(f"--env-version {env_version}: the PPO checkpoint {cp} is a {ck_version} policy")
     if simulate is not None:

@@ -60,6 +60,8 @@ class EnvSettings(BaseModel):
     pair_res_mm: float | None = Field(default=None, ge=0.1, le=5.0)
     #: pay the reward minus the paper's design's on the same task (``info["reward_absolute"]`` keeps the absolute one)
     relative_reward: bool = False
+    #: each slot's one-part design figures in the observation (v2)
+    solo_features: bool = False
 
 
 class SetPolicySettings(BaseModel):
@@ -132,8 +134,9 @@ class TrainConfig(BaseModel):
     seed: int = 0
     train_tasks: str = "pool_train.yaml"
     val_tasks: str = "pool_validation.yaml"
-    #: v1: the env settings not given in ``env`` take ``envs.V1_DEFAULTS`` (max_parts 6, k 4, pair_res_mm 1.0)
-    env_version: Literal["v0", "v1"] = "v0"
+    #: v1 / v2: the env settings not given in ``env`` take ``envs.V1_DEFAULTS`` (max_parts 6, k 4,
+    #: pair_res_mm 1.0) / ``envs.V2_DEFAULTS`` (v1's and solo_features)
+    env_version: Literal["v0", "v1", "v2"] = "v0"
     env: EnvSettings = Field(default_factory=EnvSettings)
     #: mlp: SB3's MultiInputPolicy (``ppo.net_arch``); set: the permutation-invariant SetActorCriticPolicy
     policy: Literal["mlp", "set"] = "mlp"
@@ -161,11 +164,11 @@ class TrainConfig(BaseModel):
 
     @model_validator(mode="after")
     def _v1_defaults(self) -> "TrainConfig":
-        if self.env_version == "v1":
-            from envs import V1_DEFAULTS
+        if self.env_version != "v0":
+            from envs import version_defaults
 
             given = self.env.model_fields_set
-            upd = {k: V1_DEFAULTS[k] for k in ("max_parts", "k", "pair_res_mm") if k not in given}
+            upd = {k: v for k, v in version_defaults(self.env_version).items() if k not in given}
             if upd:
                 object.__setattr__(self, "env", self.env.model_copy(update=upd))
         return self

@@ -19,7 +19,8 @@ __all__ = ["action_index", "check_env_args", "check_reset_options"]
 
 
 def check_env_args(*, max_parts: Any, k: Any, distinct_mm: Any, invalid_action: Any, render_mode: Any,
-                   render_modes: list[str], design_cache_size: Any, pair_res_mm: Any = None, relative_reward: Any = False) -> None:
+                   render_modes: list[str], design_cache_size: Any, pair_res_mm: Any = None, relative_reward: Any = False,
+                   solo_features: Any = False) -> None:
     """The environment's constructor arguments, or a ConfigError naming the first bad one and
     what it accepts (see the ``Arguments`` table of :class:`envs.multifunction_finger.MultiFunctionFingerEnv`)."""
     if not (isinstance(max_parts, (int, np.integer)) and 1 <= int(max_parts) <= 8):
@@ -39,6 +40,8 @@ def check_env_args(*, max_parts: Any, k: Any, distinct_mm: Any, invalid_action: 
         raise ConfigError(f"pair_res_mm must be None (exact pair shares) or a spacing in 0.1..5 mm, got {pair_res_mm!r}")
     if not isinstance(relative_reward, (bool, np.bool_)):
         raise ConfigError(f"relative_reward must be True or False, got {relative_reward!r}")
+    if not isinstance(solo_features, (bool, np.bool_)):
+        raise ConfigError(f"solo_features must be True or False, got {solo_features!r}")
 
 
 def check_reset_options(options: Any, task_set: TaskSet) -> tuple[dict[str, Any], DesignConfig | None, int]:

@@ -9,12 +9,12 @@ from collections.abc import Callable
 
 import numpy as np
 
-from gafd.candidates import Candidate, candidate_key, part_candidates, task_features
+from gafd.candidates import SOLO_FEATURES, Candidate, candidate_key, part_candidates, solo_figures, task_features
 from gafd.design_config import DesignConfig
 from gafd.errors import ConfigError, GafdError
 from gafd.pair_shares import candidate_casts, pair_shares_batched
 from gafd.pipeline import Prepared, Preparer, default_preparer, grasp_params, merge_params, prepare
-from gafd.prepared_store import SCHEMA
+from gafd.prepared_store import SCHEMA, module_digest
 
 from envs.cache import EnvCache, LoadedTask
 from envs.tasks import TaskSet, task_key
@@ -50,6 +50,42 @@ def _candidates(cache: EnvCache, preparer: Preparer, cfg: DesignConfig, prepared
     )[0]
 
 
+def _solo_code_digest() -> str:
+    """A hash of the code a one-part design runs (stored solo figures are recomputed when it changes)."""
+    import gafd.body
+    import gafd.body_internal
+    import gafd.candidates
+    import gafd.clash
+    import gafd.fingertip
+    import gafd.multifunction
+    import gafd.pipeline
+
+    mods = (gafd.body, gafd.body_internal, gafd.candidates, gafd.clash, gafd.fingertip, gafd.multifunction, gafd.pipeline)
+    return hashlib.sha256("|".join(module_digest(m) for m in mods).encode()).hexdigest()[:12]
+
+
+def _solo(cache: EnvCache, preparer: Preparer, cfg: DesignConfig, prepared: Prepared, n: str, cands: list[Candidate],
+          k: int, distinct_mm: float, digest: str) -> np.ndarray:
+    """Part ``n``'s one-part design figures per slot (:func:`gafd.candidates.solo_figures`), cached
+    per part in memory and in the preparer's disk store (``digest``: :func:`_solo_code_digest`; a
+    stored value of another shape is recomputed)."""
+    what = f"solo|k={k}|d={distinct_mm}|code={digest}"
+    shape = (len(cands), len(SOLO_FEATURES))
+
+    def make() -> np.ndarray:
+        store = preparer.store
+        key = _stored_key(preparer, prepared, n, what) if store is not None else None
+        value = store.get_value(key) if store is not None else None
+        if isinstance(value, np.ndarray) and value.shape == shape and np.isfinite(value).all():
+            return value.astype(np.float32)
+        value = solo_figures(prepared, n, cands)
+        if store is not None:
+            store.put_value(key, value)
+        return value
+
+    return cache.candidates.get_or_create(candidate_key(cfg, n, k=k, distinct_mm=distinct_mm) + f"|solo|{digest}", make)[0]
+
+
 def lattice_pairs(cache: EnvCache, preparer: Preparer, prepared: Prepared, cands: list[list[Candidate]], *,
                   max_parts: int, k: int, distinct_mm: float, res_mm: float) -> np.ndarray:
     """(2, N, K, N, K, 2) pair shares of the batched lattice method (:mod:`gafd.pair_shares`), each
@@ -69,7 +105,7 @@ def lattice_pairs(cache: EnvCache, preparer: Preparer, prepared: Prepared, cands
 
 
 def load_task(cache: EnvCache, cfg: DesignConfig, *, max_parts: int, k: int, distinct_mm: float,
-              preparer: Preparer | None, pair_res_mm: float | None = None) -> LoadedTask:
+              preparer: Preparer | None, pair_res_mm: float | None = None, solo_features: bool = False) -> LoadedTask:
     """The :class:`LoadedTask` of ``cfg`` (cached per task key, ``k``, ``distinct_mm`` and the pair
     method): the pipeline's stages 1-2 (:func:`gafd.pipeline.prepare` with ``preparer``), each
     part's top-``k`` distinct slots and the task's feature tables padded to ``max_parts``. With a
@@ -79,13 +115,14 @@ def load_task(cache: EnvCache, cfg: DesignConfig, *, max_parts: int, k: int, dis
     Args:
         pair_res_mm: None: exact pair shares (:func:`gafd.candidates.pair_shares`, v0); a spacing
             in mm: the batched lattice shares at that spacing (:func:`lattice_pairs`, v1).
+        solo_features: also the one-part design figures of every slot (``TaskFeatures.solo_obs``, v2).
 
     Raises:
         ConfigError: the task has more than ``max_parts`` parts.
     """
     if len(cfg.parts) > max_parts:
         raise ConfigError(f"task {cfg.name!r} has {len(cfg.parts)} parts, more than this environment's max_parts={max_parts}")
-    key = task_key(cfg) + f"|k={k}|d={distinct_mm}" + ("" if pair_res_mm is None else f"|lattice={pair_res_mm}")
+    key = task_key(cfg) + f"|k={k}|d={distinct_mm}" + ("" if pair_res_mm is None else f"|lattice={pair_res_mm}") + ("|solo" if solo_features else "")
     hit = cache.tasks.get(key)
     if hit is not None:
         return hit
@@ -97,7 +134,11 @@ def load_task(cache: EnvCache, cfg: DesignConfig, *, max_parts: int, k: int, dis
     pairs = None
     if pair_res_mm is not None:
         pairs = lattice_pairs(cache, preparer, prepared, cands, max_parts=max_parts, k=k, distinct_mm=distinct_mm, res_mm=pair_res_mm)
-    features = task_features(prepared, cands, max_parts=max_parts, k=k, pairs=pairs)
+    solo = None
+    if solo_features:
+        digest = _solo_code_digest()
+        solo = [_solo(cache, preparer, cfg, prepared, n, c, k, distinct_mm, digest) for n, c in zip(prepared.names, cands)]
+    features = task_features(prepared, cands, max_parts=max_parts, k=k, pairs=pairs, solo=solo)
     return cache.tasks.put(key, LoadedTask(key, cfg, prepared, features, t1 - t0, time.perf_counter() - t1))
 
 

@@ -131,6 +131,7 @@ class MultiFunctionFingerEnv(EpisodeViews, gym.Env):
     | ``preparer`` | None | the ``gafd.pipeline.Preparer`` of stages 1-2 (None: a part library's store-backed one, else the pipeline's default) |
     | ``pair_res_mm`` | None (v1: 1.0) | None: exact pair merge shares; a spacing (mm): the batched lattice shares of :mod:`gafd.pair_shares` |
     | ``relative_reward`` | False | pay the reward minus that of the paper's one-shot design on the same task (cached per task; ``info["reward_absolute"]``, ``info["reward_paper"]``) |
+    | ``solo_features`` | False (v2: True) | each candidate row ends with the 4 :data:`gafd.candidates.SOLO_FEATURES`: the design of that part alone with that slot (feasible, built, epsilon score, collision-free; computed once per part and stored) |
 
     ## Version History
 
@@ -140,6 +141,10 @@ class MultiFunctionFingerEnv(EpisodeViews, gym.Env):
     * v1: the defaults ``task_set="library:train"`` (2-6 parts from the prepared part library),
       ``max_parts=6``, ``k=4``, ``pair_res_mm=1.0`` (batched lattice pair shares: the pair-based
       action features differ from v0's by ~0.03 on average); the ``relative_reward`` option.
+    * v2: v1 with ``solo_features=True``: ``candidates`` is (N, K, 20), each slot's row ending with
+      its one-part design figures (whether the part alone with that grasp set can be built,
+      clash-free, and the epsilon kept), so that a one-design policy can see what the paper's loop
+      learns only from failed attempts.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 1}
@@ -161,10 +166,13 @@ class MultiFunctionFingerEnv(EpisodeViews, gym.Env):
         preparer: Preparer | None = None,
         pair_res_mm: float | None = None,
         relative_reward: bool = False,
+        solo_features: bool = False,
     ) -> None:
         check_env_args(max_parts=max_parts, k=k, distinct_mm=distinct_mm, invalid_action=invalid_action,
                        render_mode=render_mode, render_modes=self.metadata["render_modes"],
-                       design_cache_size=design_cache_size, pair_res_mm=pair_res_mm, relative_reward=relative_reward)
+                       design_cache_size=design_cache_size, pair_res_mm=pair_res_mm, relative_reward=relative_reward,
+                       solo_features=solo_features)
+        self.solo_features = bool(solo_features)
         self.pair_res_mm = None if pair_res_mm is None else float(pair_res_mm)
         self.relative_reward = bool(relative_reward)
         self.max_parts, self.k, self.distinct_mm = int(max_parts), int(k), float(distinct_mm)
@@ -180,7 +188,7 @@ class MultiFunctionFingerEnv(EpisodeViews, gym.Env):
         self.preparer = preparer if preparer is not None else getattr(self.task_set, "preparer", lambda: None)()
         self.n_actions = max(self.k, self.max_parts)
         #: structured shape of each observation entry (the entries are flat 1-D vectors, row-major)
-        self.observation_shapes: dict[str, tuple[int, ...]] = ob.observation_shapes(self.max_parts, self.k, self.n_actions)
+        self.observation_shapes: dict[str, tuple[int, ...]] = ob.observation_shapes(self.max_parts, self.k, self.n_actions, solo=self.solo_features)
         self.observation_space = ob.observation_space(self.observation_shapes)
         self.action_space = spaces.Discrete(self.n_actions)
         #: wall time summed over the designs this env built (not those from its cache), s:
@@ -210,7 +218,7 @@ class MultiFunctionFingerEnv(EpisodeViews, gym.Env):
 
     def _load_task(self, cfg: DesignConfig) -> LoadedTask:
         return load_task(self.cache, cfg, max_parts=self.max_parts, k=self.k, distinct_mm=self.distinct_mm,
-                         preparer=self.preparer, pair_res_mm=self.pair_res_mm)
+                         preparer=self.preparer, pair_res_mm=self.pair_res_mm, solo_features=self.solo_features)
 
     # ------------------------------------------------------------------ gymnasium API
 
@@ -279,7 +287,7 @@ class MultiFunctionFingerEnv(EpisodeViews, gym.Env):
     def _obs(self) -> dict[str, np.ndarray]:
         mask = self._mask()
         feats = ob.task_action_features(self.features, self._s, self.n_actions, mask, self.baseline_action())
-        return ob.observation(self._task.features, self._s, mask, feats)
+        return ob.observation(self._task.features, self._s, mask, feats, solo=self.solo_features)
 
     def _info(self) -> dict[str, Any]:
         return ob.step_info(self._task, self._s, self._task_index, self._mask())

@@ -15,12 +15,12 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from gafd.candidates import ACTION_FEATURES, CANDIDATE_FEATURES, PART_FEATURES, TaskFeatures, action_features, paper_next
+from gafd.candidates import ACTION_FEATURES, CANDIDATE_FEATURES, PART_FEATURES, SOLO_FEATURES, TaskFeatures, action_features, paper_next
 
 from envs.cache import LoadedTask, Outcome
 
 __all__ = [
-    "PHASES", "EpisodeState", "decisions", "final_info", "masked_message", "observation",
+    "PHASES", "EpisodeState", "candidate_table", "decisions", "final_info", "masked_message", "observation",
     "observation_shapes", "observation_space", "step_info", "task_action_features",
 ]
 
@@ -95,11 +95,18 @@ class EpisodeState:
         order.append(a)
 
 
-def observation_shapes(max_parts: int, k: int, n_actions: int) -> dict[str, tuple[int, ...]]:
-    """The structured shape of each observation entry (the entries are flat, row-major)."""
+def candidate_table(solo: bool = False) -> tuple[tuple[str, float, float], ...]:
+    """(name, low, high) of each column of ``observation["candidates"]``: the candidate features,
+    then (``solo``, v2) the one-part design figures."""
+    return CANDIDATE_FEATURES + (SOLO_FEATURES if solo else ())
+
+
+def observation_shapes(max_parts: int, k: int, n_actions: int, solo: bool = False) -> dict[str, tuple[int, ...]]:
+    """The structured shape of each observation entry (the entries are flat, row-major);
+    ``solo``: the candidates carry the one-part design figures too (v2)."""
     N, K = max_parts, k
     return {
-        "candidates": (N, K, len(CANDIDATE_FEATURES)), "parts": (N, len(PART_FEATURES)), "grasp_choice": (N, K),
+        "candidates": (N, K, len(candidate_table(solo))), "parts": (N, len(PART_FEATURES)), "grasp_choice": (N, K),
         "order": (2, N, N), "phase": (3,), "current": (N,), "action_mask": (n_actions,),
         "action_features": (n_actions, len(ACTION_FEATURES)),
     }
@@ -110,8 +117,9 @@ def observation_space(shapes: dict[str, tuple[int, ...]]) -> spaces.Dict:
     def bounds(table, i):
         return np.array([f[i] for f in table], np.float32)
 
-    lows = {"candidates": bounds(CANDIDATE_FEATURES, 1), "parts": bounds(PART_FEATURES, 1)}
-    highs = {"candidates": bounds(CANDIDATE_FEATURES, 2), "parts": bounds(PART_FEATURES, 2)}
+    cand = candidate_table(shapes["candidates"][-1] > len(CANDIDATE_FEATURES))
+    lows = {"candidates": bounds(cand, 1), "parts": bounds(PART_FEATURES, 1)}
+    highs = {"candidates": bounds(cand, 2), "parts": bounds(PART_FEATURES, 2)}
     return spaces.Dict({
         key: spaces.Box(
             np.asarray(np.broadcast_to(lows[key], shape) if key in lows else np.zeros(shape), np.float32).reshape(-1),
@@ -134,15 +142,22 @@ def task_action_features(tf: TaskFeatures | None, s: EpisodeState, n_actions: in
     )
 
 
-def observation(tf: TaskFeatures, s: EpisodeState, mask: np.ndarray, action_feats: np.ndarray) -> dict[str, np.ndarray]:
-    """The observation dict (every entry a fresh flat float32 array: no two share memory)."""
+def observation(tf: TaskFeatures, s: EpisodeState, mask: np.ndarray, action_feats: np.ndarray,
+                solo: bool = False) -> dict[str, np.ndarray]:
+    """The observation dict (every entry a fresh flat float32 array: no two share memory);
+    ``solo``: the candidates' rows end with the task's one-part design figures (v2)."""
+    cands = tf.candidate_obs
+    if solo:
+        if tf.solo_obs is None:
+            raise ValueError("the task's features have no one-part design figures (load it with solo_features=True)")
+        cands = np.concatenate([cands, tf.solo_obs], -1)
     phase = np.zeros(3, np.float32)
     cur = np.zeros(s.max_parts, np.float32)
     if s.phase < 3 and not s.done:
         phase[s.phase] = 1.0
         cur[s.pos] = 1.0
     return {
-        "candidates": tf.candidate_obs.flatten(), "parts": tf.part_obs.flatten(),
+        "candidates": cands.flatten(), "parts": tf.part_obs.flatten(),
         "grasp_choice": s.g_choice.flatten(), "order": s.g_order.flatten(), "phase": phase, "current": cur,
         "action_mask": mask.astype(np.float32), "action_features": action_feats.flatten(),
     }

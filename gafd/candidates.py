@@ -35,13 +35,13 @@ from gafd.fingertip import fingertip_pair, part_in_gripper_frame
 from gafd.grasp import distinct_grasps
 from gafd.grasp_set import JAWS, GraspSet
 from gafd.multifunction import MergeParams, contact_epsilon, jaw_contacts_after, pair_retention, paper_order
-from gafd.pipeline import Prepared, merge_params
+from gafd.pipeline import Prepared, build_design, merge_params
 
 __all__ = [
     "ACTION_FEATURES", "ACTION_INDEX", "CANDIDATE_FEATURES", "CANDIDATE_INDEX", "EPS_SCALE",
-    "EPS_SCALE_FINGERTIP", "PART_FEATURES", "PART_INDEX", "ActionFeatures", "Candidate",
+    "EPS_SCALE_FINGERTIP", "PART_FEATURES", "PART_INDEX", "SOLO_FEATURES", "ActionFeatures", "Candidate",
     "CandidateFeatures", "PartFeatures", "TaskFeatures", "action_features", "candidate_key",
-    "own_fingertip_figures", "pair_shares", "paper_next", "part_candidates", "task_features",
+    "SoloFeatures", "own_fingertip_figures", "pair_shares", "paper_next", "part_candidates", "solo_figures", "task_features",
 ]
 
 #: grasp-stage (point-contact) epsilon values are divided by this before clipping to [0, 1]
@@ -117,6 +117,21 @@ class ActionFeatures:
     paper_choice: float = _feature(0, 1)               # 1 for the paper's decision now (baseline_action)
 
 
+@dataclass(frozen=True)
+class SoloFeatures:
+    """What the design of one part alone with one grasp slot gives (v2's extra columns of
+    ``observation["candidates"][part, slot, :]``; :func:`solo_figures`)."""
+
+    #: the one-part design is feasible (fingers built, collision-free, closure kept)
+    solo_feasible: float = _feature(0, 1)
+    #: both fingers of the one-part design could be built
+    solo_built: float = _feature(0, 1)
+    #: clip(epsilon_final / the part's best own-fingertip epsilon, 0, 1) on the one-part design
+    solo_epsilon: float = _feature(0, 1)
+    #: the part passes the one-part design's clash check
+    solo_collision_free: float = _feature(0, 1)
+
+
 def _table(cls: type) -> tuple[tuple[str, float, float], ...]:
     return tuple((f.name, f.metadata["low"], f.metadata["high"]) for f in dataclasses.fields(cls))
 
@@ -131,6 +146,8 @@ CANDIDATE_FEATURES: tuple[tuple[str, float, float], ...] = _table(CandidateFeatu
 PART_FEATURES: tuple[tuple[str, float, float], ...] = _table(PartFeatures)
 #: (name, low, high) of each per-action feature (observation["action_features"][a, j])
 ACTION_FEATURES: tuple[tuple[str, float, float], ...] = _table(ActionFeatures)
+#: (name, low, high) of each one-part design figure (v2: appended to the candidate features)
+SOLO_FEATURES: tuple[tuple[str, float, float], ...] = _table(SoloFeatures)
 #: feature name -> its position in the observation's last axis
 CANDIDATE_INDEX: Mapping[str, int] = _index(CandidateFeatures)
 PART_INDEX: Mapping[str, int] = _index(PartFeatures)
@@ -192,6 +209,9 @@ class TaskFeatures:
     pairs: np.ndarray
     #: (2, N, K, N, K) the better of the two orders of each slot pair, of the mean of both shares
     pair_best: np.ndarray
+    #: (N, K, len(SOLO_FEATURES)) float32 one-part design figures (:func:`solo_figures`); None
+    #: when not computed (v0, v1)
+    solo_obs: np.ndarray | None = None
 
 
 def own_fingertip_figures(mesh, grasp: GraspSet, mp: MergeParams) -> tuple[tuple[float, float], tuple[float, float], float]:
@@ -272,6 +292,36 @@ def part_candidates(prepared: Prepared, name: str, *, k: int, distinct_mm: float
     return out
 
 
+def solo_figures(prepared: Prepared, name: str, cands: Sequence[Candidate]) -> np.ndarray:
+    """(len(cands), len(SOLO_FEATURES)) float32: per slot of part ``name``, the figures of the
+    design of that part alone with that slot (:func:`gafd.pipeline.build_design` with the clash
+    check, on ``prepared`` restricted to the part): feasible, built, epsilon score (epsilon_final
+    over the part's best own-fingertip epsilon, clipped to [0, 1]) and collision-free.
+
+    A slot whose own fingertips cannot be built gets zeros without a build. The figures depend on
+    the part, the gripper, the material and the design parameters only, not on the other parts
+    of a task, so they are computed once per part (about 0.25 s per slot)."""
+    pp = prepared.parts[name]
+    sub = dataclasses.replace(prepared, parts={name: pp})
+    best = max((c.epsilon_initial for c in cands), default=0.0)
+    out = np.zeros((len(cands), len(SOLO_FEATURES)), np.float32)
+    for s, c in enumerate(cands):
+        if not c.fingertip_ok:
+            continue
+        d = build_design(sub, {name: c.rank}, [name], [name], clash=True)
+        built = d.merged is not None and all(j in d.fingers for j in JAWS)
+        score = 0.0
+        if d.merged is not None:
+            pr = d.merged.parts[name]
+            ef = float(pr.epsilon_final) if math.isfinite(pr.epsilon_final) else 0.0
+            b = max(best, float(pr.epsilon_initial) if math.isfinite(pr.epsilon_initial) else 0.0)
+            score = min(max(ef / b, 0.0), 1.0) if b > 0 else 0.0
+        pd = d.parts.get(name)
+        cf = bool(pd is not None and pd.clash is not None and pd.clash.collision_free)
+        out[s] = (float(d.feasible), float(built), score, float(cf))
+    return out
+
+
 def pair_shares(prepared: Prepared, names: list[str], cands: list[list[Candidate]], *, max_parts: int, k: int) -> np.ndarray:
     """(2, N, K, N, K, 2) float32 pairwise merge shares of every two candidates of two parts
     (``N = max_parts``, ``K = k``; 0 padding), with the merge parameters of
@@ -303,13 +353,14 @@ def pair_shares(prepared: Prepared, names: list[str], cands: list[list[Candidate
 
 
 def task_features(prepared: Prepared, cands: list[list[Candidate]], *, max_parts: int, k: int,
-                  pairs: np.ndarray | None = None) -> TaskFeatures:
+                  pairs: np.ndarray | None = None, solo: Sequence[np.ndarray] | None = None) -> TaskFeatures:
     """The :class:`TaskFeatures` of a prepared job from its parts' candidates
     (:func:`part_candidates`, one list per part in ``prepared.names`` order).
 
     ``pairs``: the (2, N, K, N, K, 2) pair shares when the caller has them (e.g. the batched
     lattice figures of :func:`gafd.pair_shares.pair_shares_batched`); None computes the exact
-    ones (:func:`pair_shares`)."""
+    ones (:func:`pair_shares`). ``solo``: per part the (slots, len(SOLO_FEATURES)) figures of
+    :func:`solo_figures`, padded into ``solo_obs``; None leaves ``solo_obs`` None."""
     names = list(prepared.names)
     N, K = max_parts, k
     cand_obs = np.zeros((N, K, len(CANDIDATE_FEATURES)), np.float32)
@@ -338,7 +389,15 @@ def task_features(prepared: Prepared, cands: list[list[Candidate]], *, max_parts
         raise ValueError(f"pairs has shape {pairs.shape}, expected {(2, N, K, N, K, 2)}")
     keep = 0.5 * (pairs[..., 0] + pairs[..., 1])  # (2, N, K, N, K)
     pair_best = np.maximum(keep, keep.transpose(0, 3, 4, 1, 2))  # either order
-    return TaskFeatures(names, cands, eps_best, cand_obs, part_obs, pairs, pair_best)
+    solo_obs = None
+    if solo is not None:
+        if len(solo) != len(names):
+            raise ValueError(f"solo has {len(solo)} parts, the task {len(names)}")
+        solo_obs = np.zeros((N, K, len(SOLO_FEATURES)), np.float32)
+        for i, rows in enumerate(solo):
+            rows = np.asarray(rows, np.float32).reshape(-1, len(SOLO_FEATURES))
+            solo_obs[i, : min(len(rows), K)] = rows[:K]
+    return TaskFeatures(names, cands, eps_best, cand_obs, part_obs, pairs, pair_best, solo_obs)
 
 
 def action_features(

@@ -35,6 +35,7 @@ def _play(env, rng, policy=None):
     return r, info
 
 
+@pytest.mark.filterwarnings("ignore:.*is out of date")
 def test_v1_is_registered_with_its_defaults():
     spec = gym.spec(envs.ENV_ID_V1)
     assert spec.kwargs == envs.V1_DEFAULTS
@@ -104,5 +105,7 @@ def test_v1_passes_check_env_with_default_arguments(tmp_path, monkeypatch):
 
     monkeypatch.setenv("GAFD_CACHE", str(tmp_path))
     with warnings.catch_warnings():
-        warnings.simplefilter("error")  # the latest version: no deprecation, no checker warning
-        check_env(gym.make(envs.ENV_ID_V1).unwrapped)
+        warnings.simplefilter("error")  # no checker warning ...
+        warnings.filterwarnings("ignore", message=".*is out of date.*")  # ... but v2 is the latest version
+        env = gym.make(envs.ENV_ID_V1).unwrapped
+        check_env(env)

@@ -162,3 +162,21 @@ def test_validation_simulate_overrides_the_training_env(tiny_library, tmp_path):
     log = make_validation(cfg, tmp_path)
     assert log.val.env.unwrapped.simulate is False and cfg.env.simulate is True
     assert log.meta["env"]["simulate"] is False and len(log.val.indices) == 1
+
+
+def test_v2_config_and_defaults_carry_the_solo_features(tiny_library):
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    cfg, _ = load_train_config(TRAIN_CONFIG.parent / "ppo_v2.yaml")
+    assert cfg.env_version == "v2" and cfg.env.solo_features and cfg.env.pair_res_mm == 1.0 and cfg.policy == "set"
+    assert cfg.max_wall_minutes + cfg.validation.every_minutes <= 61
+    assert TrainConfig(env_version="v2", env={"simulate": False}).env.solo_features
+    assert not TrainConfig(env_version="v1").env.solo_features
+    # the set policy reads the wider candidate rows from the observation space
+    tc = TrainConfig(policy="set", set_policy={"embed_dim": 16, "pi": [16], "vf": [16]}, n_envs=1)
+    model = make_model(tc, DummyVecEnv([lambda: _env(tiny_library, solo_features=True)]))
+    assert model.policy.features_extractor.sizes["Fc"] == 20
+    env = _env(tiny_library, solo_features=True)
+    obs, info = env.reset(seed=0)
+    a, _ = model.predict(obs, action_masks=info["action_mask"], deterministic=True)
+    assert info["action_mask"][int(a)]

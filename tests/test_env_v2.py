@@ -1,0 +1,94 @@
+"""``gafd/MultiFunctionFinger-v2``: each slot's one-part design figures in the observation."""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import envs
+from envs.cache import EnvCache
+from envs.multifunction_finger import MultiFunctionFingerEnv
+from gafd.candidates import CANDIDATE_FEATURES, SOLO_FEATURES
+from gafd.errors import ConfigError
+from gafd.pipeline import build_design
+
+NC, NS = len(CANDIDATE_FEATURES), len(SOLO_FEATURES)
+
+
+def _tiny_library(tmp_path: Path) -> Path:
+    f = tmp_path / "lib.yaml"
+    f.write_text(
+        "kind: library\nname: tiny\nsplit: validation\nn_parts: [2, 3]\nshapes_per_family: 2\n"
+        "kinds: [ball, box, cylinder]\npart_materials: [abs]\n"
+        f"store: {tmp_path / 'store'}\ngrasp: {{n_points: 150, top: 8}}\n"
+    )
+    return f
+
+
+def test_v2_is_registered_with_its_defaults_and_versions_are_told_apart():
+    assert gym.spec(envs.ENV_ID_V2).kwargs == envs.V2_DEFAULTS
+    u = gym.make(envs.ENV_ID_V2, task_set="case_studies").unwrapped
+    assert (u.max_parts, u.k, u.pair_res_mm, u.solo_features) == (6, 4, 1.0, True)
+    assert u.observation_shapes["candidates"] == (6, 4, NC + NS)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # v1 is out of date now
+        v1 = gym.make(envs.ENV_ID_V1, task_set="case_studies").unwrapped
+    assert v1.observation_shapes["candidates"] == (6, 4, NC) and not v1.solo_features
+    assert [envs.env_version(s) for s in ({}, envs.V1_DEFAULTS, envs.V2_DEFAULTS)] == ["v0", "v1", "v2"]
+    assert envs.version_defaults("v2")["solo_features"] is True and "task_set" not in envs.version_defaults("v1")
+
+
+@pytest.mark.parametrize("bad", ["yes", 1, None])
+def test_solo_features_is_checked(bad):
+    with pytest.raises(ConfigError, match="solo_features"):
+        MultiFunctionFingerEnv("case_studies", solo_features=bad)
+
+
+def test_solo_figures_are_the_one_part_designs(tmp_path):
+    env = MultiFunctionFingerEnv(str(_tiny_library(tmp_path)), max_parts=3, k=4, pair_res_mm=1.0, solo_features=True, cache=EnvCache())
+    obs, _ = env.reset(seed=3)
+    cands = obs["candidates"].reshape(3, 4, NC + NS)
+    prep, tf = env.prepared, env.features
+    assert np.array_equal(cands[..., :NC], tf.candidate_obs)  # v1's columns unchanged
+    solo = cands[..., NC:]
+    seen = set()
+    for i, n in enumerate(tf.names):
+        sub = dataclasses.replace(prep, parts={n: prep.parts[n]})
+        for s, c in enumerate(tf.candidates[i]):
+            d = build_design(sub, {n: c.rank}, [n], [n], clash=True)
+            assert solo[i, s, 0] == float(d.feasible), (n, s)
+            if d.feasible:
+                assert solo[i, s, 1] == 1.0 and solo[i, s, 3] == 1.0 and 0.0 < solo[i, s, 2] <= 1.0
+            seen.add(bool(d.feasible))
+        assert not solo[i, len(tf.candidates[i]):].any()  # padding slots are 0
+    assert not solo[len(tf.names):].any()  # padding parts are 0
+    assert True in seen
+
+
+def test_solo_figures_are_read_from_the_store(tmp_path, monkeypatch):
+    f = _tiny_library(tmp_path)
+    env = MultiFunctionFingerEnv(str(f), max_parts=3, k=4, pair_res_mm=1.0, solo_features=True, cache=EnvCache())
+    obs, _ = env.reset(seed=1)
+
+    def boom(*a, **k):
+        raise AssertionError("solo figures recomputed although stored")
+
+    monkeypatch.setattr("envs.loading.solo_figures", boom)
+    again = MultiFunctionFingerEnv(str(f), max_parts=3, k=4, pair_res_mm=1.0, solo_features=True, cache=EnvCache())
+    obs2, _ = again.reset(seed=1)
+    for key in obs:
+        assert np.array_equal(obs[key], obs2[key]), key
+
+
+@pytest.mark.slow
+def test_v2_passes_check_env_with_default_arguments(tmp_path, monkeypatch):
+    monkeypatch.setenv("GAFD_CACHE", str(tmp_path))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the latest version: no deprecation, no checker warning
+        check_env(gym.make(envs.ENV_ID_V2).unwrapped)
