@@ -56,7 +56,7 @@ from agents.policies import split_policy_name  # noqa: E402
 
 #: policies compared against the baseline and the oracle in ``gap`` (``paper_greedy``, the paper's
 #: one-shot rule, shows what the baseline's loop adds)
-LEARNED = ("paper_greedy", "ppo", "ppo_search", "random", "random_search")
+LEARNED = ("paper_greedy", "solo_greedy", "ppo", "ppo_search", "random", "random_search")
 
 
 #: reward figures of built designs kept per process (the env's design cache, shared by every
@@ -620,13 +620,14 @@ def _budget(label: str, n_samples: int) -> int | None:
 
 def comparison_pairs(names: list[str], n_samples: int) -> list[tuple[str, str]]:
     """The paired comparisons ``(a, b)`` (a - b per task) of the compared names: every ``ppo``
-    against ``random``, ``baseline`` (the paper's loop) and ``paper_greedy`` (its one-shot rule);
+    against ``random``, ``baseline`` (the paper's loop), ``paper_greedy`` (its one-shot rule) and
+    ``solo_greedy`` (the one-shot rule on the slots whose one-part design is feasible);
     every ``ppo_search`` budget against ``random_search`` of the same budget."""
     pairs: list[tuple[str, str]] = []
     for a in names:
         ba = base_name(a)
         if ba == "ppo":
-            pairs += [(a, b) for b in names if base_name(b) in ("random", "baseline", "paper_greedy")]
+            pairs += [(a, b) for b in names if base_name(b) in ("random", "baseline", "paper_greedy", "solo_greedy")]
         elif ba == "ppo_search":
             pairs += [(a, b) for b in names if base_name(b) == "random_search" and _budget(b, n_samples) == _budget(a, n_samples)]
     return pairs

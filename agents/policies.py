@@ -41,7 +41,7 @@ import numpy as np
 
 from gafd.errors import ConfigError, GafdError
 
-__all__ = ["BUDGET_POLICIES", "POLICY_NAMES", "BaselinePolicy", "PaperGreedyPolicy", "DesignScorer", "OraclePolicy", "PPOPolicy", "Policy", "RandomPolicy", "SearchPolicy", "make_policy", "n_designs", "split_policy_name"]
+__all__ = ["BUDGET_POLICIES", "POLICY_NAMES", "BaselinePolicy", "PaperGreedyPolicy", "DesignScorer", "OraclePolicy", "PPOPolicy", "Policy", "RandomPolicy", "SearchPolicy", "SoloGreedyPolicy", "make_policy", "n_designs", "split_policy_name"]
 
 
 class Policy:
@@ -86,6 +86,40 @@ class PaperGreedyPolicy(Policy):
         if self._env is None:
             raise GafdError(f"{type(self).__name__} needs reset(env) before predict()")
         return self._check(int(self._env.baseline_action()), action_masks, self.name)
+
+
+class SoloGreedyPolicy(PaperGreedyPolicy):
+    """The paper's one-shot rule on the slots whose one-part design is feasible (deterministic,
+    one design): per part the best-epsilon slot whose design of that part alone is feasible
+    (:data:`gafd.candidates.SOLO_FEATURES`, v2's observation; slot 0 when none is), then the
+    paper's orders. A v0 / v1 env has no one-part figures: they are computed at ``reset``
+    (:func:`gafd.candidates.solo_figures`, about 1 s per part). The one-part designs are features
+    of the parts, computed once per part, so ``designs_evaluated`` counts the one task design."""
+
+    name = "solo_greedy"
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._slots: list[int] = []
+
+    def reset(self, env) -> None:
+        super().reset(env)
+        u = self._env
+        tf = u.features
+        if tf.solo_obs is not None:
+            feasible = [tf.solo_obs[i, : len(c), 0] for i, c in enumerate(tf.candidates)]
+        else:
+            from gafd.candidates import solo_figures
+
+            feasible = [solo_figures(u.prepared, n, c)[:, 0] for n, c in zip(tf.names, tf.candidates)]
+        self._slots = [int(np.flatnonzero(f > 0.5)[0]) if (f > 0.5).any() else 0 for f in feasible]
+
+    def predict(self, obs, action_masks) -> int:
+        if self._env is None:
+            raise GafdError("SoloGreedyPolicy needs reset(env) before predict()")
+        u = self._env
+        a = self._slots[u.position] if u.phase == "grasp" else int(u.baseline_action())
+        return self._check(int(a), action_masks, self.name)
 
 
 class BaselinePolicy(PaperGreedyPolicy):
@@ -502,7 +536,7 @@ class SearchPolicy(Policy):
 
 
 #: every policy name make_policy knows
-POLICY_NAMES = ("baseline", "paper_greedy", "ppo", "ppo_search", "random", "random_search", "oracle", "oracle_enum", "beam_search", "best_known")
+POLICY_NAMES = ("baseline", "paper_greedy", "solo_greedy", "ppo", "ppo_search", "random", "random_search", "oracle", "oracle_enum", "beam_search", "best_known")
 #: the policies that take a budget ``name:N`` (designs scored for the searches, the beam's width,
 #: best_known's most designs built above its exact size)
 BUDGET_POLICIES = ("ppo_search", "random_search", "beam_search", "best_known")
@@ -531,7 +565,8 @@ def split_policy_name(name: str) -> tuple[str, int | None]:
 
 def make_policy(name: str, *, seed: int = 0, checkpoint: str | Path | None = None, max_designs: int = 256,
                 n_samples: int = 8, trust_pickle: bool = False) -> Policy:
-    """A policy by name: baseline (the paper's loop), paper_greedy (its one-shot rules), ppo,
+    """A policy by name: baseline (the paper's loop), paper_greedy (its one-shot rules),
+    solo_greedy (the one-shot rule on the slots whose one-part design is feasible), ppo,
     ppo_search, random, random_search, oracle (exact up to 3 parts), oracle_enum (enumerating),
     beam_search, best_known.
 
@@ -552,6 +587,8 @@ def make_policy(name: str, *, seed: int = 0, checkpoint: str | Path | None = Non
         return BaselinePolicy()
     if name == "paper_greedy":
         return PaperGreedyPolicy()
+    if name == "solo_greedy":
+        return SoloGreedyPolicy()
     if name == "random":
         return RandomPolicy(seed)
     if name == "oracle_enum":

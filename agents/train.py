@@ -102,6 +102,9 @@ class BCSettings(BaseModel):
     n_samples: int = Field(default=8, ge=0)
     #: random_search replaces the baseline's decisions on a task only when better by more than this
     teacher_margin: float = Field(default=0.0, ge=0.0)
+    #: the teacher's own policy: the paper's loop (``baseline``) or the one-design rule on the slots
+    #: whose one-part design is feasible (``solo_greedy``, needs nothing but v2's figures)
+    teacher: Literal["baseline", "solo_greedy"] = "baseline"
     epochs: int = Field(default=20, ge=1)
     lr: float = Field(default=1e-3, gt=0)
     batch_size: int = Field(default=256, ge=1)
@@ -432,7 +435,8 @@ def warm_start_bc(cfg: TrainConfig, model, t_start: float) -> dict:
     b = cfg.bc
     es = cfg.env if b.teacher_simulate is None else cfg.env.model_copy(update={"simulate": b.teacher_simulate})
     data = teacher_data_parallel(cfg.train_tasks, es.model_dump(), n_tasks=b.teacher_tasks, max_seconds=b.teacher_seconds,
-                                 n_samples=b.n_samples, seed=cfg.seed + 7, jobs=b.teacher_jobs, margin=b.teacher_margin)
+                                 n_samples=b.n_samples, seed=cfg.seed + 7, jobs=b.teacher_jobs, margin=b.teacher_margin,
+                                 teacher=b.teacher)
     fit = behaviour_clone(model.policy, data["steps"], epochs=b.epochs, batch_size=b.batch_size, lr=b.lr, seed=cfg.seed,
                           holdout=b.holdout)
     out = {**{k: v for k, v in data.items() if k != "steps"}, "teacher_steps": len(data["steps"]), "bc": fit}
@@ -540,10 +544,12 @@ def train(config: str | Path | None = None, *, out_dir: str | Path | None = None
               f"(baseline {val_log.val.baseline_seconds:.0f} s)", file=sys.stderr)
     else:
         eval_env = DummyVecEnv([_env_fn(cfg.val_tasks, env_d, cfg.design_cache_size, None, cfg.seed + 99)])
+    if val_log is not None and cfg.validation.at_start:
+        _evaluate(val_log, model, t_start, phase="start", env=env_d)  # the untrained policy: the curve's first point
     if cfg.warm_start == "bc":
         extra["warm_start"] = warm_start_bc(cfg, model, t_start)
-    if val_log is not None and cfg.validation.at_start:
-        _evaluate(val_log, model, t_start, phase="start" if cfg.warm_start == "none" else "after_bc", env=env_d)
+        if val_log is not None and cfg.validation.at_start:
+            _evaluate(val_log, model, t_start, phase="after_bc", env=env_d)
     t_learn = time.perf_counter()
     cbs, prog = _callbacks(cfg, run, eval_env, cfg.total_timesteps, t_start, t_learn, val_log)
     try:

@@ -1,8 +1,9 @@
 """Warm start of a MaskablePPO policy by behaviour cloning (BC) from a search teacher.
 
-The teacher, per training task, is the better of the paper's baseline and ``random_search(n)``
-(the best of ``n`` distinct uniformly drawn designs, each scored by the environment's own reward),
-measured on the absolute reward. Its decisions, with the observations and masks met along them,
+The teacher, per training task, is a named policy (the paper's baseline, or the one-design
+``solo_greedy`` rule of v2), replaced where the paper's loop or ``random_search(n)`` (the best of
+``n`` distinct uniformly drawn designs, each scored by the environment's own reward) is clearly
+better, measured on the absolute reward. Its decisions, with the observations and masks met along them,
 are the teacher data; :func:`behaviour_clone` then minimises the masked cross-entropy
 ``-log pi(a_teacher | obs)`` of the policy's action distribution with Adam. The value head is
 not trained (PPO fits it within its first updates).
@@ -21,24 +22,30 @@ __all__ = ["behaviour_clone", "cross_entropy", "teacher_data", "teacher_data_par
 
 
 def teacher_data(env, *, n_tasks: int, max_seconds: float | None = None, n_samples: int = 8, seed: int = 0,
-                 margin: float = 0.0) -> dict[str, Any]:
+                 margin: float = 0.0, teacher: str = "baseline") -> dict[str, Any]:
     """Teacher steps on tasks drawn from ``env``'s task set (seeded by ``seed``).
 
-    The teacher plays the paper's baseline (the loop's final decisions); ``random_search(n_samples)``
-    replaces it on a task only where its best design is better by more than ``margin`` (reward
-    units). ``n_samples = 0``: the baseline alone (a consistent, deterministic teacher).
+    The teacher plays ``teacher`` (``"baseline"``: the paper's loop, its final decisions;
+    ``"solo_greedy"``: the one-shot rule on the slots whose one-part design is feasible, a
+    one-design policy whose decisions the v2 observation explains); the paper's loop (when it is
+    not the teacher) and ``random_search(n_samples)`` replace it on a task only where the best of
+    them is better by more than ``margin`` (reward units). ``n_samples = 0``: no random search.
 
     Returns ``{"steps": [(obs, mask, action), ...], "tasks", "teacher_mean", "baseline_mean",
-    "seconds"}`` (rewards absolute). Stops after ``n_tasks`` tasks or ``max_seconds``.
+    "replaced", "seconds"}`` (rewards absolute; ``baseline_mean`` is the loop's; ``replaced``: tasks
+    where an alternative replaced the teacher). Stops after ``n_tasks`` tasks or ``max_seconds``.
     """
     from agents.policies import SearchPolicy, make_policy
     from agents.validation import play
 
-    base = make_policy("baseline")
-    rs = SearchPolicy("random", n_samples, seed=seed) if n_samples > 0 else None
+    first = make_policy(teacher)
+    others = ([] if teacher == "baseline" else [make_policy("baseline")])
+    if n_samples > 0:
+        others.append(SearchPolicy("random", n_samples, seed=seed))
     t0 = time.perf_counter()
     steps: list = []
-    teacher, baseline = [], []
+    chosen, baseline = [], []
+    replaced = 0
     env.reset(seed=seed)
     for t in range(n_tasks):
         if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
@@ -46,42 +53,51 @@ def teacher_data(env, *, n_tasks: int, max_seconds: float | None = None, n_sampl
         if t:
             env.reset()
         task = env.unwrapped.task
-        rec_b: list = []
-        rec_s: list = []
         try:
-            rb, _ = play(env, base, task=task, record=rec_b)
-            r_s = play(env, rs, task=task, record=rec_s)[0] if rs is not None else -np.inf
+            rec: list = []
+            r0, _ = play(env, first, task=task, record=rec)
+            best, best_rec, r_base = r0, rec, (r0 if teacher == "baseline" else None)
+            for p in others:
+                rec_p: list = []
+                r = play(env, p, task=task, record=rec_p)[0]
+                if p.name == "baseline":
+                    r_base = r
+                if r > r0 + margin and r > best:
+                    best, best_rec = r, rec_p
         except GafdError:
             continue
-        better = r_s > rb + margin
-        steps.extend(rec_s if better else rec_b)
-        teacher.append(r_s if better else rb)
-        baseline.append(rb)
-    return {"steps": steps, "tasks": len(teacher), "teacher_mean": float(np.mean(teacher)) if teacher else float("nan"),
-            "baseline_mean": float(np.mean(baseline)) if baseline else float("nan"), "seconds": time.perf_counter() - t0}
+        replaced += int(best_rec is not rec)
+        steps.extend(best_rec)
+        chosen.append(best)
+        baseline.append(r_base)
+    return {"steps": steps, "tasks": len(chosen), "teacher_mean": float(np.mean(chosen)) if chosen else float("nan"),
+            "baseline_mean": float(np.mean(baseline)) if baseline else float("nan"), "replaced": replaced,
+            "seconds": time.perf_counter() - t0}
 
 
 def teacher_shard(task_spec: str, env_settings: dict, n_tasks: int, max_seconds: float | None, n_samples: int,
-                  seed: int, margin: float = 0.0) -> dict[str, Any]:
+                  seed: int, margin: float = 0.0, teacher: str = "baseline") -> dict[str, Any]:
     """:func:`teacher_data` on a fresh env of ``task_spec`` with ``env_settings`` (a worker's share)."""
     from agents.train import make_env
 
     env = make_env(task_spec, env_settings)
     try:
-        return teacher_data(env, n_tasks=n_tasks, max_seconds=max_seconds, n_samples=n_samples, seed=seed, margin=margin)
+        return teacher_data(env, n_tasks=n_tasks, max_seconds=max_seconds, n_samples=n_samples, seed=seed, margin=margin,
+                            teacher=teacher)
     finally:
         env.close()
 
 
 def teacher_data_parallel(task_spec: str, env_settings: dict, *, n_tasks: int, max_seconds: float | None,
-                          n_samples: int = 8, seed: int = 0, jobs: int = 1, margin: float = 0.0) -> dict[str, Any]:
+                          n_samples: int = 8, seed: int = 0, jobs: int = 1, margin: float = 0.0,
+                          teacher: str = "baseline") -> dict[str, Any]:
     """:func:`teacher_data` over ``jobs`` worker processes, worker ``i`` seeded ``seed + 1000 i`` (its own
     task draws), ``n_tasks`` split between them; the steps concatenated in worker order (deterministic
     for a given ``jobs`` up to where ``max_seconds`` cuts each worker)."""
     from gafd.parallel import run_tasks
 
     share = [n_tasks // jobs + (1 if i < n_tasks % jobs else 0) for i in range(jobs)]
-    args = [(task_spec, env_settings, share[i], max_seconds, n_samples, seed + 1000 * i, margin) for i in range(jobs) if share[i]]
+    args = [(task_spec, env_settings, share[i], max_seconds, n_samples, seed + 1000 * i, margin, teacher) for i in range(jobs) if share[i]]
     parts: dict[int, dict] = dict(run_tasks(teacher_shard, args, jobs=jobs))
     out = [parts[i] for i in sorted(parts)]
     n = sum(o["tasks"] for o in out)
@@ -91,7 +107,8 @@ def teacher_data_parallel(task_spec: str, env_settings: dict, *, n_tasks: int, m
         return float(sum(v * w for v, w in vals) / n) if n else float("nan")
 
     return {"steps": [s for o in out for s in o["steps"]], "tasks": n, "teacher_mean": wmean("teacher_mean"),
-            "baseline_mean": wmean("baseline_mean"), "seconds": max(o["seconds"] for o in out), "workers": len(out)}
+            "baseline_mean": wmean("baseline_mean"), "replaced": sum(o["replaced"] for o in out),
+            "seconds": max(o["seconds"] for o in out), "workers": len(out)}
 
 
 def _batch(policy, steps: list):

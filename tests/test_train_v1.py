@@ -180,3 +180,24 @@ def test_v2_config_and_defaults_carry_the_solo_features(tiny_library):
     obs, info = env.reset(seed=0)
     a, _ = model.predict(obs, action_masks=info["action_mask"], deterministic=True)
     assert info["action_mask"][int(a)]
+
+
+def test_solo_greedy_takes_the_first_slot_whose_one_part_design_is_feasible(tiny_library):
+    from agents.policies import make_policy
+    from agents.validation import play
+    from agents.warm_start import teacher_data
+
+    env = _env(tiny_library, solo_features=True)
+    pol = make_policy("solo_greedy")
+    r, seq = play(env, pol, task_index=0)
+    tf = env.unwrapped.features
+    for i, c in enumerate(tf.candidates):
+        ok = tf.solo_obs[i, : len(c), 0] > 0.5
+        assert seq[i] == (int(np.flatnonzero(ok)[0]) if ok.any() else 0)
+    # the same rule on an env without the figures (v1): computed at reset, same decisions
+    r1, seq1 = play(_env(tiny_library), make_policy("solo_greedy"), task_index=0)
+    assert seq1 == seq and r1 == pytest.approx(r)
+    # the teacher: solo_greedy, replaced only where the loop or random search is better by the margin
+    data = teacher_data(env, n_tasks=2, n_samples=3, seed=0, teacher="solo_greedy", margin=0.0)
+    assert data["tasks"] == 2 and len(data["steps"]) == 2 * 4 and 0 <= data["replaced"] <= 2
+    assert data["teacher_mean"] >= data["baseline_mean"] - 1e-9

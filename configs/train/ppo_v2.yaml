@@ -21,14 +21,15 @@ set_policy:
   embed_dim: 64
   pi: [64]
   vf: [64]
-warm_start: bc             # none | bc (behaviour cloning from the baseline, improved by random_search(8) where clearly better)
+warm_start: bc             # none | bc (behaviour cloning from bc.teacher, improved by the loop or random_search(n) where clearly better)
 bc:
-  teacher_tasks: 800
-  teacher_seconds: 840     # teacher data stops here (counts in max_wall_minutes)
-  teacher_simulate: false  # the teacher ranks its 8 designs + the baseline's without the pick (3x cheaper); PPO trains with it
+  teacher_tasks: 2000       # the time bound below ends it first
+  teacher_seconds: 900     # teacher data stops here (counts in max_wall_minutes)
+  teacher_simulate: false  # the teacher ranks its designs without the pick (3x cheaper); PPO trains with it
   teacher_jobs: 2          # two teacher processes, each its own task draws
-  n_samples: 8             # random_search(8) designs per teacher task
-  teacher_margin: 0.1      # ... replacing the baseline's decisions only when better by more than 0.1 (few, clear improvements)
+  teacher: solo_greedy     # one design per task whose decisions v2's observation explains (the loop's final ones are not: they follow failures it saw)
+  n_samples: 4             # random_search(4) designs per teacher task
+  teacher_margin: 0.1      # ... the loop or random_search replacing the teacher only when better by more than 0.1 (few, clear improvements)
   holdout: 0.15            # early stopping on held-out teacher steps
   epochs: 40
   lr: 0.001
