@@ -105,6 +105,8 @@ class BCSettings(BaseModel):
     #: the teacher's own policy: the paper's loop (``baseline``) or the one-design rule on the slots
     #: whose one-part design is feasible (``solo_greedy``, needs nothing but v2's figures)
     teacher: Literal["baseline", "solo_greedy"] = "baseline"
+    #: weight of the teacher steps that depart from the paper's decision (:func:`agents.warm_start.behaviour_clone`)
+    departure_weight: float = Field(default=1.0, ge=1.0)
     epochs: int = Field(default=20, ge=1)
     lr: float = Field(default=1e-3, gt=0)
     batch_size: int = Field(default=256, ge=1)
@@ -438,7 +440,7 @@ def warm_start_bc(cfg: TrainConfig, model, t_start: float) -> dict:
                                  n_samples=b.n_samples, seed=cfg.seed + 7, jobs=b.teacher_jobs, margin=b.teacher_margin,
                                  teacher=b.teacher)
     fit = behaviour_clone(model.policy, data["steps"], epochs=b.epochs, batch_size=b.batch_size, lr=b.lr, seed=cfg.seed,
-                          holdout=b.holdout)
+                          holdout=b.holdout, departure_weight=b.departure_weight)
     out = {**{k: v for k, v in data.items() if k != "steps"}, "teacher_steps": len(data["steps"]), "bc": fit}
     print(f"gafd train: behaviour cloning on {data['tasks']} teacher tasks ({data['seconds']:.0f} s; teacher "
           f"{data['teacher_mean']:.3f} vs baseline {data['baseline_mean']:.3f}): cross-entropy "

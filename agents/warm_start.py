@@ -18,7 +18,7 @@ import numpy as np
 
 from gafd.errors import GafdError
 
-__all__ = ["behaviour_clone", "cross_entropy", "teacher_data", "teacher_data_parallel", "teacher_shard"]
+__all__ = ["behaviour_clone", "cross_entropy", "departures", "teacher_data", "teacher_data_parallel", "teacher_shard"]
 
 
 def teacher_data(env, *, n_tasks: int, max_seconds: float | None = None, n_samples: int = 8, seed: int = 0,
@@ -111,32 +111,56 @@ def teacher_data_parallel(task_spec: str, env_settings: dict, *, n_tasks: int, m
             "seconds": max(o["seconds"] for o in out), "workers": len(out)}
 
 
-def _batch(policy, steps: list):
+def departures(steps: list) -> np.ndarray:
+    """(len(steps),) bool: the teacher's action differs from the paper's decision at that step
+    (the action whose ``paper_choice`` feature is 1 in ``observation["action_features"]``)."""
+    from gafd.candidates import ACTION_FEATURES, ACTION_INDEX
+
+    fa, j = len(ACTION_FEATURES), ACTION_INDEX["paper_choice"]
+    out = np.zeros(len(steps), bool)
+    for i, (obs, _, a) in enumerate(steps):
+        col = np.asarray(obs["action_features"]).reshape(-1, fa)[:, j]
+        out[i] = col.max() > 0.5 and int(col.argmax()) != int(a)
+    return out
+
+
+def _batch(policy, steps: list, departure_weight: float = 1.0):
     import torch
 
     obs = {k: np.stack([s[0][k] for s in steps]) for k in steps[0][0]}
     t, _ = policy.obs_to_tensor(obs)
     masks = np.stack([s[1] for s in steps])
     acts = torch.as_tensor(np.asarray([s[2] for s in steps]), dtype=torch.long)
-    return t, masks, acts
+    w = np.where(departures(steps), float(departure_weight), 1.0) if departure_weight != 1.0 else np.ones(len(steps))
+    return t, masks, acts, torch.as_tensor(w, dtype=torch.float32)
 
 
-def cross_entropy(policy, steps: list) -> float:
-    """Mean masked cross-entropy (nats) of ``policy``'s action distribution on the teacher steps."""
+def _loss(policy, batch) -> "torch.Tensor":
+    t, masks, acts, w = batch
+    logp = policy.get_distribution(t, action_masks=masks).log_prob(acts)
+    return -(w * logp).sum() / w.sum()
+
+
+def cross_entropy(policy, steps: list, departure_weight: float = 1.0) -> float:
+    """Mean masked cross-entropy (nats) of ``policy``'s action distribution on the teacher steps
+    (``departure_weight``: the weight of the steps where the teacher departs from the paper's
+    decision, :func:`departures`; the others weigh 1)."""
     import torch
 
-    t, masks, acts = _batch(policy, steps)
     with torch.no_grad():
-        return float(-policy.get_distribution(t, action_masks=masks).log_prob(acts).mean())
+        return float(_loss(policy, _batch(policy, steps, departure_weight)))
 
 
 def behaviour_clone(policy, steps: list, *, epochs: int = 20, batch_size: int = 256, lr: float = 1e-3, seed: int = 0,
-                    max_seconds: float | None = None, holdout: float = 0.0) -> dict[str, Any]:
+                    max_seconds: float | None = None, holdout: float = 0.0, departure_weight: float = 1.0) -> dict[str, Any]:
     """Fit ``policy`` (an sb3-contrib maskable policy) to the teacher ``steps`` by cross-entropy.
 
     ``holdout`` (0 to 0.5): that share of the steps (drawn with ``seed``) is kept out of the fit; the
     epoch with the lowest held-out cross-entropy is kept (early stopping), so the policy is not fitted
-    to the teacher's few tasks beyond what carries over. Under 10 steps nothing is held out. Returns ``{"ce_before", "ce_after",
+    to the teacher's few tasks beyond what carries over. Under 10 steps nothing is held out.
+    ``departure_weight`` (>= 1): the steps where the teacher departs from the paper's decision
+    weigh this much in the loss and in the held-out figure (they are few, and they are what the
+    teacher knows that the paper's rule does not). Returns ``{"ce_before", "ce_after",
     "ce_holdout_before", "ce_holdout_after", "best_epoch", "samples", "holdout_samples", "epochs",
     "seconds"}`` (nats per step; the holdout figures None without a holdout).
     """
@@ -148,14 +172,17 @@ def behaviour_clone(policy, steps: list, *, epochs: int = 20, batch_size: int = 
         raise GafdError("behaviour cloning: no teacher data (every teacher task failed)")
     if not 0.0 <= holdout <= 0.5:
         raise GafdError(f"behaviour cloning: holdout must be within [0, 0.5], got {holdout!r}")
+    if not departure_weight >= 1.0:
+        raise GafdError(f"behaviour cloning: departure_weight must be >= 1, got {departure_weight!r}")
+    dw = float(departure_weight)
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
     perm = rng.permutation(len(steps))
     n_hold = int(round(holdout * len(steps))) if len(steps) >= 10 else 0
     held = [steps[i] for i in perm[:n_hold]]
     fit = [steps[i] for i in perm[n_hold:]]
-    ce0 = cross_entropy(policy, fit)
-    ceh0 = cross_entropy(policy, held) if held else None
+    ce0 = cross_entropy(policy, fit, dw)
+    ceh0 = cross_entropy(policy, held, dw) if held else None
     best = (ceh0, 0, copy.deepcopy(policy.state_dict())) if held else None
     opt = torch.optim.Adam(policy.parameters(), lr=lr)
     policy.set_training_mode(True)
@@ -165,21 +192,21 @@ def behaviour_clone(policy, steps: list, *, epochs: int = 20, batch_size: int = 
             break
         order = rng.permutation(len(fit))
         for s in range(0, len(fit), batch_size):
-            t, masks, acts = _batch(policy, [fit[i] for i in order[s:s + batch_size]])
-            loss = -policy.get_distribution(t, action_masks=masks).log_prob(acts).mean()
+            loss = _loss(policy, _batch(policy, [fit[i] for i in order[s:s + batch_size]], dw))
             opt.zero_grad()
             loss.backward()
             opt.step()
         done += 1
         if best is not None:
             policy.set_training_mode(False)
-            ceh = cross_entropy(policy, held)
+            ceh = cross_entropy(policy, held, dw)
             policy.set_training_mode(True)
             if ceh < best[0]:
                 best = (ceh, done, copy.deepcopy(policy.state_dict()))
     policy.set_training_mode(False)
     if best is not None:
         policy.load_state_dict(best[2])
-    return {"ce_before": ce0, "ce_after": cross_entropy(policy, fit), "ce_holdout_before": ceh0,
+    return {"ce_before": ce0, "ce_after": cross_entropy(policy, fit, dw), "ce_holdout_before": ceh0,
             "ce_holdout_after": None if best is None else best[0], "best_epoch": done if best is None else best[1],
-            "samples": len(fit), "holdout_samples": len(held), "epochs": done, "seconds": time.perf_counter() - t0}
+            "samples": len(fit), "holdout_samples": len(held), "epochs": done, "departure_weight": dw,
+            "departures": int(departures(fit).sum()), "seconds": time.perf_counter() - t0}
