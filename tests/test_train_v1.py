@@ -201,3 +201,33 @@ def test_solo_greedy_takes_the_first_slot_whose_one_part_design_is_feasible(tiny
     data = teacher_data(env, n_tasks=2, n_samples=3, seed=0, teacher="solo_greedy", margin=0.0)
     assert data["tasks"] == 2 and len(data["steps"]) == 2 * 4 and 0 <= data["replaced"] <= 2
     assert data["teacher_mean"] >= data["baseline_mean"] - 1e-9
+
+
+def test_departure_weight_weighs_the_steps_that_leave_the_paper(tiny_library):
+    import torch
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from agents.warm_start import cross_entropy, departures, teacher_data
+
+    env = _env(tiny_library)
+    data = teacher_data(env, n_tasks=2, n_samples=6, seed=0, teacher="baseline", margin=0.0)
+    steps = data["steps"]
+    paper = teacher_data(env, n_tasks=2, n_samples=0, seed=0)["steps"]
+    assert not departures(paper).any()  # the loop's one-shot tasks: no departure from the paper's decisions
+    # a step whose action is moved off the paper's decision is a departure
+    obs, mask, a = steps[0]
+    other = int(np.flatnonzero(mask & (np.arange(len(mask)) != a))[0]) if mask.sum() > 1 else a
+    moved = [(obs, mask, other)] + steps[1:]
+    dep = departures(moved)
+    assert dep[0] == (other != a or departures(steps)[0])
+    cfg = TrainConfig(policy="set", set_policy={"embed_dim": 16, "pi": [16], "vf": [16]}, n_envs=1)
+    model = make_model(cfg, DummyVecEnv([lambda: _env(tiny_library)]))
+    t = model.policy
+    per = []
+    for s in moved:
+        o, _ = t.obs_to_tensor({k: v[None] for k, v in s[0].items()})
+        with torch.no_grad():
+            per.append(-float(t.get_distribution(o, action_masks=s[1][None]).log_prob(torch.tensor([s[2]]))))
+    w = np.where(dep, 5.0, 1.0)
+    assert cross_entropy(t, moved, 5.0) == pytest.approx(float((w * per).sum() / w.sum()), rel=1e-5)
+    assert cross_entropy(t, moved) == pytest.approx(float(np.mean(per)), rel=1e-5)
