@@ -73,7 +73,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 
 import manifold3d
@@ -605,8 +605,9 @@ _STROKE_PROBES_MM = (5.0, 10.0, 20.0, 40.0, 80.0)
 class _NoBody(InfeasibleDesign):
     """No guideline, tagged with the constraint that blocks it (``kind``) and how much it misses."""
 
-    def __init__(self, kind: str, message: str, *, over_mm: float = 0.0, short_mm: float = 0.0) -> None:
-        super().__init__(message)
+    def __init__(self, kind: str, message: str, *, over_mm: float = 0.0, short_mm: float = 0.0,
+                 parts: Sequence[str] = ()) -> None:
+        super().__init__(message, parts=parts)
         self.kind = kind  # "tip", "spread", "step", "length" or "clearance"
         self.over_mm = over_mm  # finger length beyond the gripper's limit
         self.short_mm = short_mm  # one jaw's travel missing
@@ -673,7 +674,7 @@ def choose_guideline(
     except _NoBody as e:
         first = e
     if first.kind == "tip":
-        raise InfeasibleDesign(str(first))
+        raise InfeasibleDesign(str(first), parts=first.parts)
     Lmax, t0 = gripper.max_finger_length_mm, params.thickness_mm
     # the shortest finger length limit that would accept a body of the configured section (configured search)
     need_L = first.over_mm + Lmax if first.kind == "length" else math.inf
@@ -692,7 +693,7 @@ def choose_guideline(
     if ok:
         return max(ok, key=lambda g: g.thickness_mm)
     change = _nearest_change(first, need_L - Lmax, fingertip, jaw, parts_g, advances, gripper, params)
-    raise InfeasibleDesign(f"{first}; {change}")
+    raise InfeasibleDesign(f"{first}; {change}", parts=first.parts)
 
 
 def _nearest_change(
@@ -836,7 +837,7 @@ def _no_guideline(
             f"{jname} finger: finger length: the shortest body that clears every part (clearance {c} mm, "
             f"open and closed, descent from {D} mm) needs z_mount = {b['zm']:.2f} mm, a finger length of "
             f"{L:.2f} mm > max_finger_length_mm = {Lmax} mm (by {L - Lmax:.2f} mm); {who} set the length",
-            over_mm=float(L - Lmax),
+            over_mm=float(L - Lmax), parts=long_alone,
         )
     blocked = [n for n, r in alone.items() if not r.best_any_length]
     who = f"part(s) {blocked}" if blocked else f"the parts {sorted(alone)} together"
@@ -845,6 +846,7 @@ def _no_guideline(
         f"{jname} finger: body clearance: no guideline keeps clearance_mm = {c} mm from {who} (open and closed, "
         f"descent from {D} mm): tried u_back from {u_base:.2f} to {u_base - offs[-1]:.2f} mm, the mount face at "
         f"u in [{m_lo:.2f}, {m_hi:.2f}] mm (the jaw opening allows no more), finger lengths up to {Lsearch:.0f} mm",
+        parts=blocked,
     )
 
 
@@ -865,7 +867,7 @@ def _guideline_inputs(
     if bad:
         raise InfeasibleDesign(
             f"{jname} finger: the fingertip never touches part(s) {bad} (advance is not finite): "
-            "the finger cannot grip them"
+            "the finger cannot grip them", parts=bad,
         )
     return j, jname, adv
 

@@ -199,7 +199,8 @@ def build_internal_finger(
     adv = {n: float(advances[n]) for n in parts_g}
     bad = [n for n, a in adv.items() if not math.isfinite(a)]
     if bad:
-        raise InfeasibleDesign(f"{jname} finger: the fingertip never touches part(s) {bad} (advance is not finite): the finger cannot grip them")
+        raise InfeasibleDesign(f"{jname} finger: the fingertip never touches part(s) {bad} (advance is not finite): the finger cannot grip them",
+                               parts=bad)
     ti = inner[0]
     ext = next((t for t in tips if not t.internal), None)
     t, c, oc = params.thickness_mm, params.clearance_mm, params.open_clearance_mm
@@ -209,14 +210,19 @@ def build_internal_finger(
     y1 = max(float(tp.y[-1]) for tp in tips)
     z_bottom = min(float(tp.z[0]) for tp in tips)
     z_tip_top = float(ti.z[-1])
-    top = max(float(m.bounds[1, 2]) for m in parts_g.values())
-    z_mount = max(top + c, max(float(tp.z[-1]) for tp in tips))
+    tops = {n: float(m.bounds[1, 2]) for n, m in parts_g.items()}
+    z_tips = max(float(tp.z[-1]) for tp in tips)
+    z_mount = max(max(tops.values()) + c, z_tips)
     L = z_mount - z_bottom
-    if L > gripper.max_finger_length_mm + 1e-9:
+    Lmax = gripper.max_finger_length_mm
+    if L > Lmax + 1e-9:
+        # the parts whose own top puts the plate too high (each alone, over these fingertips)
+        tall = [n for n, top in tops.items() if top + c - z_bottom > Lmax + 1e-9]
+        who = f"part(s) {tall} set the length" if tall else "the fingertips alone are longer"
         raise InfeasibleDesign(
             f"{jname} finger: finger length: the plate must sit {c} mm above the parts' top (z_mount = {z_mount:.2f} mm), "
-            f"a finger length of {L:.2f} mm > max_finger_length_mm = {gripper.max_finger_length_mm} mm "
-            f"(by {L - gripper.max_finger_length_mm:.2f} mm)"
+            f"a finger length of {L:.2f} mm > max_finger_length_mm = {Lmax} mm (by {L - Lmax:.2f} mm); {who}",
+            parts=tall,
         )
 
     # --- the column: in front of the internal fingertip's base (toward the bore wall), u in
@@ -253,8 +259,9 @@ def build_internal_finger(
                 need = (v - hi_h) if v > hi_h else (lo_h - v)
                 more = "more stroke (a wider opening)" if v > hi_h else "a smaller closed opening"
                 raise InfeasibleDesign(
-                    f"{jname} finger: jaw opening: for {n} the mount face lies {v:.2f} mm from the TCP plane {what}, "
-                    f"outside the gripper's half opening [{lo_h:.2f}, {hi_h:.2f}] mm: needs {2 * need:.2f} mm {more}"
+                    f"{jname} finger: jaw opening: for part {n!r} the mount face lies {v:.2f} mm from the TCP plane {what}, "
+                    f"outside the gripper's half opening [{lo_h:.2f}, {hi_h:.2f}] mm: needs {2 * need:.2f} mm {more}",
+                    parts=(n,),
                 )
 
     solids = [_tip_solid(tp) for tp in tips]

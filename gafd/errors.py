@@ -6,6 +6,8 @@ in which file or key, and what to do. The CLI prints it as one line on stderr an
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 
 class GafdError(Exception):
     """Base class of every error GAFD raises on purpose."""
@@ -20,7 +22,19 @@ class ConfigError(GafdError):
 
 
 class InfeasibleDesign(GafdError):
-    """No finger design satisfies the constraints (raised only where the caller asked for one)."""
+    """No finger design satisfies the constraints (raised only where the caller asked for one).
+
+    Attributes:
+        parts: the parts the failure is blamed on, each at fault by itself (e.g. the part whose
+            grip the jaw opening cannot reach, a part that alone needs a longer finger), as the
+            stage that raised it found them; empty when it names no part or only the parts
+            together. The design loop reads this (:func:`gafd.loop.offending_parts`), never the
+            message text.
+    """
+
+    def __init__(self, *args: object, parts: Iterable[str] = ()) -> None:
+        super().__init__(*args)
+        self.parts: tuple[str, ...] = tuple(parts)
 
 
 class CheckpointError(GafdError):

@@ -20,9 +20,11 @@ How "the grasp sets" are read (one rule, here):
 * "Remove the grasp sets from the list", after a design that is not feasible:
   - a set that is at fault on its own is removed from its part's list for good
     (:func:`own_offenders`): the part collides with the fingers; the part has no buildable
-    fingertips of its own (a failed merge, retried with each part alone); a finger body's reason
-    names it as blocking the body on its own (``'name'``); in a one-part design, any failure;
-  - a failure of the parts together (a body reason naming every part or none, e.g. the finger
+    fingertips of its own (a failed merge, retried with each part alone); the finger body stage
+    blames it on its own (the ``parts`` of its InfeasibleDesign, kept as ``Design.finger_blame``:
+    the part whose grip the jaw opening cannot reach, a part that alone needs a longer finger or
+    blocks every guideline); in a one-part design, any failure;
+  - a failure of the parts together (a body failure blaming every part or none, e.g. the finger
     length; closure lost to another part's fingertip; a merge that only fails with all parts)
     removes only that combination: each of its sets may still work with other partners.
   :func:`offending_parts` names the parts a failure concerns (reported as ``blamed``).
@@ -165,18 +167,15 @@ class LoopResult:
         }
 
 
-def _named(text: str, names: Sequence[str]) -> list[str]:
-    """Part names a reason names: quoted (``'name'``, ``"name"``) or as its ``name:`` prefix."""
-    return [n for n in names if repr(n) in text or f'"{n}"' in text or text.startswith(f"{n}:")]
-
-
 def offending_parts(design: Design) -> list[str]:
     """The parts whose current grasp set a design that is not feasible blames (task order).
 
-    Structural where the design says it (a collision, a part the merged fingertips do not hold, a
-    part without a grasp set); for a finger body, the parts its reason names; for a merge that
-    fails, each part whose own fingertips cannot be made alone. Every part when nothing names
-    one; empty for a feasible design.
+    Structural throughout, never read from reason texts: a collision, a part the merged
+    fingertips do not hold, a part without a grasp set; for a finger body, the parts the body
+    stage blamed (``Design.finger_blame``, from its InfeasibleDesign's ``parts``: e.g. the part
+    whose grip the jaw opening cannot reach); for a merge that fails, each part whose own
+    fingertips cannot be made alone. Every part when nothing names one; empty for a feasible
+    design.
     """
     if design.feasible:
         return []
@@ -188,7 +187,7 @@ def offending_parts(design: Design) -> list[str]:
     if design.merged is None:
         return _merge_offenders(design) or list(names)
     if design.finger_errors:
-        blamed = {n for e in design.finger_errors.values() for n in _named(e, names)}
+        blamed = {n for jaw in design.finger_errors for n in design.finger_blame.get(jaw, ())}
         return [n for n in names if n in blamed] or list(names)
     out = []
     for n in names:
@@ -204,8 +203,8 @@ def own_offenders(design: Design) -> list[str]:
     those :func:`paper_loop` removes from their lists.
 
     A part without a grasp set; a part whose own fingertips cannot be made (a failed merge); a
-    part that collides with the fingers; a part a finger body's reason names as blocking it on
-    its own. Not a failure of the parts together (a body reason naming every part or none, a
+    part that collides with the fingers; a part the finger body stage blames on its own
+    (``Design.finger_blame``). Not a failure of the parts together (a body blaming every part or none, a
     merge that only fails with all the parts, closure lost to another part's fingertip): that
     removes only the combination. In a one-part design every failure is that part's.
     """

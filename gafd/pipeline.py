@@ -317,6 +317,10 @@ class Design:
     timing_s: dict[str, float] = field(default_factory=dict)
     sim: dict[str, dict] = field(default_factory=dict)
     finger_errors: dict[str, str] = field(default_factory=dict)
+    #: jaw -> the parts its body failure is blamed on, each by itself (the ``parts`` of the
+    #: InfeasibleDesign the body stage raised; empty: no part, or the parts together), for every
+    #: jaw in ``finger_errors``; read by :func:`gafd.loop.offending_parts`
+    finger_blame: dict[str, tuple[str, ...]] = field(default_factory=dict)
     #: the decision loop that chose this design (:meth:`gafd.loop.LoopResult.to_dict`; set by
     #: :func:`run_design`, None for a design built directly by :func:`build_design`)
     loop: dict | None = None
@@ -482,6 +486,7 @@ def _bodies_phase(design: Design, progress: Progress) -> tuple[dict[str, trimesh
                 design.fingers[jaw] = build_finger(merged.fingertip(jaw), jaw, parts_g, advances, prepared.gripper, mat, bp)
         except InfeasibleDesign as e:
             design.finger_errors[jaw] = str(e)
+            design.finger_blame[jaw] = tuple(n for n in e.parts if n in prepared.parts)
             design.reasons.append(f"finger body: {e}")
     design.timing_s["bodies"] = time.perf_counter() - t
     return parts_g, bp

@@ -127,9 +127,9 @@ def test_a_body_reason_naming_one_part_removes_its_set_and_one_naming_all_remove
     assert res.feasible and all(a.choices["tall"] != 0 for a in res.attempts[1:])
     # a body reason naming every part is a failure of the parts together: nothing is removed
     d = build_design(body_job)
-    d.finger_errors = {"left": "finger length: ... part(s) ['ball', 'tall'] set the length"}
+    d.finger_errors, d.finger_blame = {"left": "finger length: ..."}, {"left": ("ball", "tall")}
     assert offending_parts(d) == ["ball", "tall"] and own_offenders(d) == []
-    d.finger_errors = {"left": "finger length: no part named"}
+    d.finger_blame = {"left": ()}
     assert offending_parts(d) == ["ball", "tall"] and own_offenders(d) == []
 
 
