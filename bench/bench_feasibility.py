@@ -38,6 +38,7 @@ import csv
 import itertools
 import random
 import re
+import statistics
 import sys
 import time
 import warnings
@@ -257,6 +258,7 @@ def summarise(rows: list[dict], grippers: list[str]) -> list[dict]:
                         "best": cnt("best"), "capped": sum(bool(r.get("best_capped")) for r in rs),
                         "best_not_loop": sum(bool(r.get("best")) and r.get("loop") is False for r in rs),
                         "loop_designs_mean": round(sum(nd) / len(nd), 2) if nd else None,
+                        "loop_designs_median": statistics.median(nd) if nd else None,
                         "loop_designs_max": max(nd) if nd else None,
                         "loop_designs_served_mean": (lambda v: round(sum(v) / len(v), 2) if v else None)(
                             [int(r["loop_designs"]) for r in rs if r.get("loop")])})

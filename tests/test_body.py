@@ -382,3 +382,23 @@ def test_print_shape_off_builds_the_finger_as_before(ball, ball_grasp, ball_g, y
     assert plate_on[0, 1] == pytest.approx(on.params.y_min_mm) and plate_on[1, 1] == pytest.approx(on.params.y_max_mm)
     assert plate_off[1, 1] - plate_off[0, 1] == pytest.approx(yumi.jaw.face_width_mm)
     assert on.params.y_max_mm - on.params.y_min_mm > yumi.jaw.face_width_mm  # so the two differ
+
+
+def test_body_failures_carry_the_parts_they_blame_quoted_in_their_text(ball, ball_grasp, ball_g, pla, yumi):
+    # the loop reads InfeasibleDesign.parts (gafd.loop.offending_parts), never the text; the text
+    # names the same parts, quoted
+    tip = build_fingertip(ball, ball_grasp, -1)
+    wall = trimesh.creation.box(bounds=[[-80.0, -40.0, -30.0], [tip.u_base - 1.0, 40.0, 80.0]])
+    grip = load_gripper("robotiq_2f_85")
+    cases = [  # (gripper, parts, advances, the parts blamed)
+        (grip, {"ball": ball_g, "wall": wall}, {"ball": 0.0, "wall": 0.0}, ("wall",)),  # body clearance
+        (yumi.model_copy(update={"max_finger_length_mm": 35.0}), {"ball": ball_g}, {"ball": 0.0}, ("ball",)),  # length
+        (yumi, {"ball": ball_g}, {"ball": float("nan")}, ("ball",)),  # never touches
+        (yumi.model_copy(update={"max_finger_length_mm": 20.0}), {"ball": ball_g}, {"ball": 0.0}, ()),  # the tip alone
+        (yumi, {"a": ball_g, "b": ball_g.copy()}, {"a": 0.0, "b": 30.0}, ()),  # advances spread: the parts together
+    ]
+    for g, parts, adv, blamed in cases:
+        with pytest.raises(InfeasibleDesign) as e:
+            build_finger(tip, -1, parts, adv, g, pla)
+        assert e.value.parts == blamed, (str(e.value), e.value.parts)
+        assert all(repr(n) in str(e.value) for n in blamed), str(e.value)

@@ -218,6 +218,36 @@ def test_internal_body_refuses_a_finger_longer_than_the_gripper_allows(ring_desi
         build_internal_finger([tip], "left", {"ring": d.placed("ring")["part"]}, {"ring": 0.0}, ("ring",), short, mat, BodyParams())
 
 
+def test_internal_body_failures_blame_their_part_by_name(ring_design) -> None:
+    # the jaw opening and the finger length of an internal finger name the part that breaks them,
+    # quoted, and carry it in InfeasibleDesign.parts (what gafd.loop blames; before, the jaw opening
+    # named it without quotes and the loop blamed the parts together)
+    from gafd.body import BodyParams
+    from gafd.body_internal import build_internal_finger
+    from gafd.errors import InfeasibleDesign
+
+    d = ring_design
+    g0, f = d.prepared.gripper, d.fingers["left"]
+    mat = d.prepared.materials.material(d.prepared.config.finger_material)
+    tip, ring = d.merged.fingertip("left"), {"ring": d.placed("ring")["part"]}
+    h = f.half_opening_mm["ring"]
+    narrow = g0.model_copy(update={"stroke_mm": 2 * h - 1.0 - g0.min_opening_mm})
+    with pytest.raises(InfeasibleDesign, match=r"jaw opening: for part 'ring' the mount face .* at the grip") as e:
+        build_internal_finger([tip], "left", ring, {"ring": 0.0}, ("ring",), narrow, mat, BodyParams())
+    assert e.value.parts == ("ring",)
+    # this finger's plate sits on its fingertip's top, above the ring's top plus the clearance: a
+    # limit just under its length is the fingertip's doing, a limit under what the ring's top
+    # needs is the ring's
+    z0, need_ring = f.params.z_bottom_mm, float(ring["ring"].bounds[1, 2]) + BodyParams().clearance_mm
+    assert f.params.z_mount_mm > need_ring and f.finger_length_mm == pytest.approx(f.params.z_mount_mm - z0)
+    for limit, text, blamed in ((f.finger_length_mm - 0.5, "the fingertips alone are longer", ()),
+                                (need_ring - z0 - 0.5, r"part\(s\) \['ring'\] set the length", ("ring",))):
+        short = g0.model_copy(update={"max_finger_length_mm": limit})
+        with pytest.raises(InfeasibleDesign, match=f"finger length: .*{text}") as e:
+            build_internal_finger([tip], "left", ring, {"ring": 0.0}, ("ring",), short, mat, BodyParams())
+        assert e.value.parts == blamed
+
+
 # ----------------------------------------------------------------------------- MuJoCo
 
 

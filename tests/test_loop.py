@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
-from conftest import workpiece
+from conftest import read_manifest, workpiece
 
 from gafd.cli import main
 from gafd.design_config import DesignConfig
@@ -257,3 +258,60 @@ def test_the_second_pass_serves_a_real_pair_the_first_pass_cannot() -> None:
     assert res.feasible and res.attempts[-1].retry == "revisit" and res.designs_evaluated <= 20
     assert res.attempts[-1].choices["gripperz_rotorcap"] in removed
     assert [a.choices for a in res.attempts[: first.designs_evaluated]] == [a.choices for a in first.attempts]
+
+
+def test_a_body_failure_blamed_on_one_part_removes_its_set_whatever_its_text_says(body_job, monkeypatch) -> None:
+    # a synthetic job: every design with the ball's best set fails on a jaw opening whose reason
+    # names the ball WITHOUT quotes (as the internal body's reason did); the body stage blames it
+    # (Design.finger_blame). Matching names in the text, the loop blamed the parts together and
+    # repeated this failure on every partner of the ball's best set (55 designs on a YuMi pair).
+    import gafd.loop as loop_mod
+
+    real = loop_mod.build_design
+
+    def fake(prepared, choice, *args, **kw):
+        d = real(prepared, choice, *args, **kw)
+        if choice["ball"] == 0 and d.merged is not None:
+            why = "left finger: jaw opening: for ball the mount face lies 25.20 mm from the TCP plane at the approach"
+            d.fingers.clear()
+            d.feasible, d.finger_errors, d.finger_blame = False, {"left": why}, {"left": ("ball",)}
+            d.reasons[:] = [f"finger body: {why}"]
+        return d
+
+    monkeypatch.setattr(loop_mod, "build_design", fake)
+    cand = {"ball": [0, 1, 2, 3], "tall": [0, 1, 2, 3]}
+    res = paper_loop(body_job, candidates=cand, second_pass=False)
+    first = res.attempts[0]
+    assert first.blamed == ["ball"] and first.removed == ["ball"]
+    jaw = [a for a in res.attempts if any("jaw opening: for ball" in r for r in a.reasons)]
+    assert jaw == [first]  # the failure is not repeated: no later design uses the ball's best set
+    assert all(a.choices["ball"] != 0 for a in res.attempts[1:])
+    _check_attempts(res, body_job.names)
+    # the same failure without a blame is one of the parts together: only the combination leaves
+    monkeypatch.setattr(loop_mod, "build_design", lambda *a, **k: (lambda d: (d.finger_blame.clear(), d)[1])(fake(*a, **k)))
+    res = paper_loop(body_job, candidates=cand, second_pass=False, max_attempts=3)
+    assert res.attempts[0].removed == [] and res.attempts[0].blamed == ["ball", "tall"]
+
+
+@pytest.mark.slow
+def test_the_loop_serves_the_yumi_pair_whose_jaw_opening_reason_named_its_part_without_quotes() -> None:
+    # YuMi, microtaur hip part + idler riser (bench/bench_feasibility.py): every design with the
+    # hip part's best (external) set fails on the jaw opening at the approach, the riser held from
+    # inside. Blamed on the parts together, the first pass repeated it 55 times and the job was served
+    # at attempt 58; blamed on the part it names, the loop serves it within the default bound.
+    from gafd.design_config import DEFAULT_MAX_ATTEMPTS
+
+    units = {Path(r["file"]).stem: r["unit_in_file"] for r in read_manifest()}
+    names = ["pb_fr12_h101", "tm_idler_riser"]
+    cfg = DesignConfig.model_validate({"name": "hip_riser", "gripper": "yumi_smart_gripper", "parts": [
+        {"name": n, "file": str(workpiece(f"{n}.stl")), "units": units[n]} for n in names]})
+    job = prepare(cfg)
+    res = paper_loop(job)
+    assert res.feasible and res.designs_evaluated <= DEFAULT_MAX_ATTEMPTS, [a.reasons for a in res.attempts]
+    first = res.attempts[0]
+    assert any("jaw opening: for part 'pb_fr12_h101'" in r for r in first.reasons), first.reasons  # precondition
+    assert first.blamed == first.removed == ["pb_fr12_h101"]
+    # in the first pass no failure repeats on a set it was blamed on
+    for a in res.attempts:
+        if not a.retry:
+            assert not any(b.choices[n] == a.choices[n] for b in res.attempts[a.index + 1:] if not b.retry for n in a.removed)
