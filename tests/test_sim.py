@@ -713,6 +713,28 @@ def test_heavy_part_slips(cavity_setup):
     assert r.holding_force_N < heavy * G * shake_factor
 
 
+@pytest.mark.parametrize("case", ["flat_shake", "weak_grip", "heavy"])
+def test_failing_phase_ends_early_outcome_unchanged(case, cavity_setup, flat_setup):
+    """stop_on_failure ends a judged phase at the first slip check past the tolerance: the
+    verdict, the failing phase and the holding force are those of the full run (every phase to its
+    end, stop_on_failure off), in fewer steps."""
+    setup = {"flat_shake": dataclasses.replace(flat_setup, **WEAK),
+             "weak_grip": dataclasses.replace(cavity_setup, friction=WEAK["friction"], grip_force_N=WEAK["grip_force_N"] / 10.0),
+             "heavy": dataclasses.replace(cavity_setup, part_mass_kg=5.0)}[case]
+    scene = build_scene(setup)
+    full = run_pick(scene, dataclasses.replace(scene.protocol, stop_on_failure=False))
+    fast = run_pick(scene)
+    assert not full.success and not fast.success
+    assert fast.failure is not None and full.failure is not None
+    assert fast.failure.split(":")[0] == full.failure.split(":")[0]  # "slipped in <phase>"
+    phase = fast.failure.split(":")[0].split()[-1]
+    assert fast.phases[phase].get("stopped_early"), fast.phases[phase]
+    assert fast.phases[phase]["slip_mm"] > 5.0 or fast.phases[phase]["rotation_deg"] > 10.0
+    assert fast.holding_force_N == full.holding_force_N
+    assert fast.grasp_error_mm == full.grasp_error_mm
+    assert fast.sim_time_s < full.sim_time_s - 0.01
+
+
 def test_determinism(cavity_setup):
     a = simulate_pick(cavity_setup).to_dict()
     b = simulate_pick(cavity_setup).to_dict()

@@ -35,6 +35,9 @@ from gafd.sim.setup import G, PickProtocol, PickSetup
 __all__ = ["PickResult", "pick_report", "pick_robustness", "run_pick", "simulate_pick"]
 
 _JUDGED = ("lift", "hold", "shake_x", "shake_y", "shake_z")
+#: steps between the slip checks inside a judged phase (``stop_on_failure``: a phase ends at the
+#: first check past a tolerance; 10 steps = 20 ms at the default timestep)
+_WATCH_STEPS = 10
 _FRAMES = {"descend": "approach", "grip": "closed", "lift": "lifted", "shake_z": "after_shake"}
 
 
@@ -269,8 +272,11 @@ class _PickRun:
             if self.failed and self.p.stop_on_failure and ph.name in _JUDGED:
                 self.info[ph.name] = {"skipped": True}
                 continue
-            k0 = self._step_phase(ph)
+            watch = self.p.stop_on_failure and self.ref is not None and ph.name in _JUDGED
+            k0 = self._step_phase(ph, watch)
             self.info[ph.name] = {"t_start_s": (k0 - 1) * self.dt, "t_end_s": (self.k - 1) * self.dt}
+            if self.k - k0 < ph.n:
+                self.info[ph.name]["stopped_early"] = True
             if ph.name == "grip":
                 rel, quat = _rel_pose(self.scene, self.Q[self.k - 1:self.k])
                 self.ref = (rel[0], quat[0])
@@ -282,8 +288,14 @@ class _PickRun:
                 self.recorder.capture(_FRAMES[ph.name], self.data)
         self.info.setdefault("settle", {})["approach_contact"] = self.approach_contact
 
-    def _step_phase(self, ph: _Phase) -> int:
-        """Step through ``ph``'s commands (recording ``Q``, watching approach contact); its first row."""
+    def _step_phase(self, ph: _Phase, watch: bool = False) -> int:
+        """Step through ``ph``'s commands (recording ``Q``, watching approach contact); its first row.
+
+        With ``watch`` (a judged phase, the grasp reference taken), the slip is checked every
+        :data:`_WATCH_STEPS` steps and the phase ends at the first check past
+        ``success_slip_mm`` / ``success_rot_deg``: the pick has failed there whatever follows
+        (the verdict, the failing phase and the holding force, 0, are those of the whole phase;
+        only that phase's ``slip_mm`` / ``rotation_deg`` maxima stop at the check)."""
         import mujoco
 
         ids, ctrl, step, model, data = self.ids, self.data.ctrl, mujoco.mj_step, self.model, self.data
@@ -304,8 +316,18 @@ class _PickRun:
             k += 1
             if check and not self.approach_contact:
                 self.approach_contact = _contact_hit(data, self.finger, self.target)
+            if watch and (i + 1) % _WATCH_STEPS == 0 and self._past_tolerance(k - _WATCH_STEPS, k):
+                break
         self.k = k
         return k0
+
+    def _past_tolerance(self, a: int, b: int) -> bool:
+        """Whether the part's slip or rotation over rows ``a:b`` of ``Q`` passes the success
+        tolerances (the test of :meth:`_judge_slip`)."""
+        assert self.ref is not None
+        rel, quat = _rel_pose(self.scene, self.Q[a:b])
+        s, r = _slip(rel, quat, *self.ref)
+        return bool(s.max() > self.p.success_slip_mm or r.max() > self.p.success_rot_deg)
 
     def _judge_slip(self, name: str, k0: int) -> None:
         """Slip and rotation over rows ``k0:k`` against the reference; a judged phase may fail."""

@@ -271,8 +271,11 @@ class PickProtocol:
             ``success_slip_mm`` / ``success_rot_deg`` of its designed pose relative to the
             fingers (a part gripped 10 mm off the designed grasp is not a success of the designed
             fingers, however firmly it is held).
-        stop_on_failure: skip the remaining phases once the pick has failed (faster; skipped
-            phases are marked ``skipped``).
+        stop_on_failure: end a judged phase at the first slip check (every 10 steps) past the
+            tolerances and skip the remaining phases once the pick has failed (faster; the
+            verdict, the failing phase and the holding force are unchanged; a phase ended early is
+            marked ``stopped_early`` and its slip maxima stop there, skipped phases are marked
+            ``skipped``).
         timestep_s: MuJoCo timestep, s.
         solref: MuJoCo contact solref (time constant s, damping ratio); the default (0.005, 1) lets
             fingers sink ~0.5 mm where MuJoCo's default (0.02, 1) lets them sink ~5 mm.
