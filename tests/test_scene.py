@@ -85,3 +85,34 @@ def test_multiccd_off_and_hull_cap_reach_the_model():
     scene = build_scene(setup, PickProtocol(collision="hull", multiccd=False, max_hull_vertices=8))
     assert scene.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_MULTICCD
     assert all(scene.spec.meshes[i].maxhullvert == 8 for i in range(scene.model.nmesh))
+
+
+def test_piece_hulls_are_remembered_by_content():
+    """convex_vertices: each piece's hull vertices (interior points dropped, slivers left out),
+    computed once per content: the same pieces again are memo hits with the same vertices, a
+    piece with one vertex moved is computed afresh."""
+    from scipy.spatial import ConvexHull
+
+    from gafd.sim.geometry import GeometryCache
+    from gafd.sim.scene import convex_vertices
+
+    rng = np.random.default_rng(3)
+    cube = np.array([[i, j, k] for i in (0, 5.0) for j in (0, 4.0) for k in (0, 3.0)])
+    inner = np.concatenate([cube, rng.uniform(1.0, 2.0, (6, 3))])  # 6 interior points
+    blob = rng.normal(size=(40, 3)) * 4.0
+    sliver = np.array([[0, 0, 1.0], [1, 0, 1.0], [0, 1, 1.0], [1, 1, 1.0]])
+    cache = GeometryCache(4)
+    got = convex_vertices([inner, sliver, blob], cache)
+    assert len(got) == 2  # the sliver left out
+    assert sorted(map(tuple, got[0])) == sorted(map(tuple, cube))
+    assert sorted(map(tuple, got[1])) == sorted(map(tuple, blob[ConvexHull(blob).vertices]))
+    before = cache.hulls.stats()
+    again = convex_vertices([inner.copy(), sliver.copy(), blob.copy()], cache)  # equal content, new arrays
+    after = cache.hulls.stats()
+    assert after.hits - before.hits == 3 and after.misses == before.misses
+    assert all(np.array_equal(a, b) for a, b in zip(got, again))
+    moved = blob.copy()
+    moved[int(np.argmax(blob[:, 0]))] += [3.0, 0.0, 0.0]
+    third = convex_vertices([moved], cache)
+    assert cache.hulls.stats().misses == after.misses + 1
+    assert sorted(map(tuple, third[0])) == sorted(map(tuple, moved[ConvexHull(moved).vertices]))

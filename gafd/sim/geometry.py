@@ -114,13 +114,18 @@ class GeometryCache:
 
     Attributes:
         memo: key -> (method, pieces, regions), the in-memory results.
+        hulls: a piece's content digest -> its hull vertices (read-only (h, 3) array, mm) or
+            ``None`` (a sliver), what a pick scene keeps of each piece
+            (:func:`gafd.sim.scene.convex_vertices`): a part's pieces recur in every design's
+            scenes, a design's finger pieces in each of its parts' scenes.
         disk: the disk cache.
         coacd: the CoACD runner.
     """
 
     def __init__(self, memo_size: int = 1024, *, disk: DiskCache | None = None,
-                 coacd: CoacdRunner | None = None) -> None:
+                 coacd: CoacdRunner | None = None, hull_size: int = 8192) -> None:
         self.memo: LRUCache[str, _Entry] = LRUCache(memo_size, name="collision geometry")
+        self.hulls: LRUCache[bytes, np.ndarray | None] = LRUCache(hull_size, name="collision piece hulls")
         self.disk = disk or DiskCache()
         self.coacd = coacd or default_coacd_runner()
 
@@ -129,8 +134,9 @@ class GeometryCache:
         return self.memo.stats()
 
     def clear(self) -> None:
-        """Forget the memo and which cache folders could not be written (the disk cache stays)."""
+        """Forget the memos and which cache folders could not be written (the disk cache stays)."""
         self.memo.clear()
+        self.hulls.clear()
         self.disk.forget_unwritable()
 
 

@@ -41,6 +41,7 @@ from gafd.sim.geometry import (
     GeometryCache,
     collision_geometry,
     convex_pieces_of_hull,
+    default_geometry_cache,
     finger_geometry,
     part_geometry,
 )
@@ -52,6 +53,7 @@ __all__ = [
     "SceneGeometry",
     "build_geometry",
     "build_scene",
+    "convex_vertices",
     "mesh_geoms_xml",
     "quat_from_matrix",
 ]
@@ -93,6 +95,39 @@ def _convex_vertices(v: np.ndarray) -> np.ndarray | None:
     except (QhullError, ValueError):
         return None
     return v[np.sort(hull.vertices)] if hull.volume >= MIN_PIECE_VOLUME_MM3 else None
+
+
+def convex_vertices(pieces: list[np.ndarray], cache: GeometryCache | None = None) -> list[np.ndarray]:
+    """The hull vertices of each piece of volume (:func:`_convex_vertices`; slivers left out), mm,
+    remembered by content in ``cache.hulls`` (default :func:`~gafd.sim.geometry.default_geometry_cache`):
+    a part's pieces recur in the scene of every design, a finger's in the scene of each part.
+
+    Args:
+        pieces: list of (V_i, 3) vertex arrays, mm.
+        cache: the geometry cache whose ``hulls`` memo to use.
+
+    Returns:
+        The kept pieces' hull vertices, in input order (read-only arrays, mm).
+    """
+    import hashlib
+
+    hulls = (cache or default_geometry_cache()).hulls
+    out = []
+    missing = object()
+    for p in pieces:
+        v = np.ascontiguousarray(p, dtype=np.float64)
+        d = hashlib.blake2b(str(v.shape).encode(), digest_size=16)
+        d.update(v.tobytes())
+        key = d.digest()
+        h = hulls.get(key, missing)
+        if h is missing:
+            h = _convex_vertices(v)
+            if h is not None:
+                h.flags.writeable = False
+            hulls.put(key, h)
+        if h is not None:
+            out.append(h)
+    return out
 
 
 def mesh_geoms_xml(
@@ -329,7 +364,7 @@ def _add_pieces(spec, body, prefix: str, pieces: list[np.ndarray], attrs: dict, 
     import mujoco
 
     off = np.zeros(3) if offset_mm is None else np.asarray(offset_mm, dtype=float)
-    hulls = [h for h in map(_convex_vertices, pieces) if h is not None]
+    hulls = convex_vertices(pieces)
     for i, v in enumerate(hulls):
         name = f"{prefix}_{i}"
         spec.add_mesh(name=name, uservert=((v - off) * MM).ravel().tolist(), inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_CONVEX,
