@@ -252,15 +252,15 @@ def test_grid_heightfield_line_prefilter_changes_no_piece(depth, tilt, cy, tol, 
     hits = []
     real = P._line_low
 
-    def counting(r, cy, cz):
-        low = real(r, cy, cz)
+    def counting(r, cy, cz, *low_y):  # cz None: the bound along y alone (checked first)
+        low = real(r, cy, cz, *low_y)
         hits.append(bool((low - r > tol + 1e-9).any()))
         return low
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(P, "_line_low", counting)
         fast = P.grid_heightfield_pieces(S, y, z, 0.0, tol, cell_hull=True, min_patch_mm=1.0)
-        mp.setattr(P, "_line_low", lambda r, cy, cz: np.full(r.shape, -np.inf))
+        mp.setattr(P, "_line_low", lambda r, cy, cz, *low_y: np.full(r.shape, -np.inf))
         exact = P.grid_heightfield_pieces(S, y, z, 0.0, tol, cell_hull=True, min_patch_mm=1.0)
     assert any(hits)
     assert len(fast) == len(exact)

@@ -592,6 +592,8 @@ def grid_heightfield_pieces(
     Returns:
         List of (V_i, 3) vertex arrays in (h, y, z), mm.
     """
+    from scipy.spatial import ConvexHull, QhullError
+
     S = np.asarray(surface, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
     z = np.asarray(z, dtype=np.float64)
@@ -661,17 +663,21 @@ def grid_heightfield_pieces(
         """The hull of a rectangle's nodes and base corners when it lies within the tolerance of
         the solid over every node (its height above the node, or beside a cliff the reach of a
         column, see ``reach``), else ``None``. A lower bound of the hull along the grid lines
-        (:func:`_line_low`) rejects most failing rectangles before qhull; with ``memo``, the
-        bound and the hull's height over each node are computed once per rectangle."""
-        from scipy.spatial import ConvexHull, QhullError
-
+        (:func:`_line_low`; along y first, then both: each a lower bound, so a rectangle the
+        first rejects is rejected by both) rejects most failing rectangles before qhull; with
+        ``memo``, the bound and the hull's height over each node are computed once per rectangle."""
         key = (i0, i1, j0, j1)
         r = S[i0:i1 + 1, j0:j1 + 1]
         rch = None if reach is None else reach[i0:i1 + 1, j0:j1 + 1]
         got = None if memo is None else hulls.get(key)
         if got is not None and got[1] is not None:  # the hull's heights are known
             return got[2] if _within(got[1], r, tol, rch, 1e-9) else None
-        low = _line_low(r, y[i0:i1 + 1], z[j0:j1 + 1]) if got is None else got[0]
+        if got is None:
+            low = _line_low(r, y[i0:i1 + 1], None)  # the bound along y alone
+            if _within(low, r, tol + 1e-9, rch, 2e-9):
+                low = _line_low(r, y[i0:i1 + 1], z[j0:j1 + 1], low)
+        else:
+            low = got[0]
         if not _within(low, r, tol + 1e-9, rch, 2e-9):  # the hull surely rises too far: no qhull
             if memo is not None:
                 hulls[key] = (low, None, None)
@@ -762,15 +768,19 @@ def _line_envelope(r: np.ndarray, c: np.ndarray) -> np.ndarray:
     return ha + (hb - ha) * (c[1:-1, None] - ca) / (c[b] - ca)
 
 
-def _line_low(r: np.ndarray, cy: np.ndarray, cz: np.ndarray) -> np.ndarray:
+def _line_low(r: np.ndarray, cy: np.ndarray, cz: np.ndarray | None, low_y: np.ndarray | None = None) -> np.ndarray:
     """A lower bound (m, n) of the upper hull of the node rectangle ``r`` (heights (m, n) at
     ``cy`` x ``cz``, mm) over each node: :func:`_line_envelope` along both axes, the higher
-    (``-inf`` on the rectangle's border, where neither applies)."""
-    low = np.full(r.shape, -np.inf)
+    (``-inf`` on the rectangle's border, where neither applies). ``cz`` None: along y only;
+    ``low_y``: that bound, already computed (it is not recomputed)."""
     m, n = r.shape
-    if m >= 3:
-        low[1:-1] = _line_envelope(r, cy)
-    if n >= 3:
+    if low_y is None:
+        low = np.full(r.shape, -np.inf)
+        if m >= 3:
+            low[1:-1] = _line_envelope(r, cy)
+    else:
+        low = low_y.copy()
+    if cz is not None and n >= 3:
         low[:, 1:-1] = np.maximum(low[:, 1:-1], _line_envelope(r.T, cz).T)
     return low
 
