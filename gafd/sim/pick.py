@@ -36,8 +36,8 @@ __all__ = ["PickResult", "pick_report", "pick_robustness", "run_pick", "simulate
 
 _JUDGED = ("lift", "hold", "shake_x", "shake_y", "shake_z")
 #: steps between the slip checks inside a judged phase (``stop_on_failure``: a phase ends at the
-#: first check past a tolerance; 10 steps = 20 ms at the default timestep)
-_WATCH_STEPS = 10
+#: first check past a tolerance; 25 steps = 50 ms at the default timestep)
+_WATCH_STEPS = 25
 _FRAMES = {"descend": "approach", "grip": "closed", "lift": "lifted", "shake_z": "after_shake"}
 
 

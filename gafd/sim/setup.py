@@ -271,7 +271,7 @@ class PickProtocol:
             ``success_slip_mm`` / ``success_rot_deg`` of its designed pose relative to the
             fingers (a part gripped 10 mm off the designed grasp is not a success of the designed
             fingers, however firmly it is held).
-        stop_on_failure: end a judged phase at the first slip check (every 10 steps) past the
+        stop_on_failure: end a judged phase at the first slip check (every 25 steps) past the
             tolerances and skip the remaining phases once the pick has failed (faster; the
             verdict, the failing phase and the holding force are unchanged; a phase ended early is
             marked ``stopped_early`` and its slip maxima stop there, skipped phases are marked
