@@ -1,6 +1,6 @@
 """Benchmark of ``gafd/MultiFunctionFinger-v0``: decision steps/s, episode times, cold reset.
 
-Run: ``python bench/bench_env.py [--episodes 200] [--sim [--baseline]] [--json out.json]``. Threads are pinned to
+Run: ``python bench/bench_env.py [--episodes 200] [--sim [--baseline]] [--profile N] [--json out.json]``. Threads are pinned to
 one (``OMP_NUM_THREADS=1``, ``torch.set_num_threads(1)`` where torch is loaded) so the figures
 are those of one core, as when the env shares a 2-core machine with a learner.
 
@@ -17,6 +17,9 @@ Figures (all wall-clock, this process):
   (``episode_sim_cpu_ms``, ``time.process_time``: on a shared machine wall time is mostly
   waiting); ``--baseline`` adds the old
   path (finger meshes decomposed, cold) in the same run and the ratio;
+* ``--profile N``: only N such episodes under cProfile (CPU clock): CPU ms per episode of the
+  design build (merge, its epsilon hulls, bodies, clash, its exact volumes) and of the pick
+  (finger pieces, scene build, compile, trials, ``mj_step``);
 * ``reset_cold_s``: reset on a procedural task never seen (stage 1-2 and candidate features);
 * ``pair_shares_ms_per_pair``: the pairwise merge shares behind ``action_features`` (case study
   1, every two candidates of the two parts, both orders), per ordered candidate pair, against
@@ -135,6 +138,58 @@ def bench_sim_episodes(n: int, baseline: bool) -> dict[str, float]:
     return out
 
 
+#: the 2-part episode's split (``--profile``): label -> (file suffix, function name) whose
+#: cumulative CPU time per episode is reported (nested labels are parts of the one above)
+_SPLIT = {
+    "design build": ("gafd/pipeline.py", "build_design"),
+    "  fingertips + merge": ("gafd/pipeline.py", "_merge_phase"),
+    "    epsilon hulls (qhull 6-D)": ("gafd/quality.py", "hull_epsilon"),
+    "  finger bodies": ("gafd/pipeline.py", "_bodies_phase"),
+    "  clash check": ("gafd/pipeline.py", "_clash_phase"),
+    "    exact volumes (manifold)": ("gafd/clash.py", "_volume_phase"),
+    "pick (all parts)": ("gafd/pipeline.py", "simulate_design"),
+    "  finger pieces (construction)": ("gafd/pick_setup.py", "finger_pieces"),
+    "  scene build": ("gafd/sim/scene.py", "build_scene"),
+    "    compile": ("gafd/sim/scene.py", "_compile"),
+    "  trials": ("gafd/sim/pick.py", "run_pick"),
+    "    mj_step": ("~", "<built-in method mujoco._functions.mj_step>"),
+}
+
+
+def sim_episode_split(n: int) -> dict[str, float]:
+    """The 2-part case-study episode with the pick (as :func:`bench_sim_episodes`: each design
+    built afresh, the parts' geometry warm) under cProfile with a CPU clock
+    (``time.process_time``): CPU ms per episode of each entry of :data:`_SPLIT` and in all
+    (``total``). The profiler adds its own overhead (most to Python-heavy code)."""
+    import cProfile
+    import pstats
+    import tempfile
+
+    os.environ["GAFD_CACHE"] = tempfile.mkdtemp(prefix="gafd-bench-env-")
+    from envs.multifunction_finger import MultiFunctionFingerEnv
+    from gafd.sim.geometry import default_geometry_cache
+
+    memo = default_geometry_cache().memo
+    sim = MultiFunctionFingerEnv("case_studies", simulate=True)
+    for i in range(2):
+        _episode(sim, {"task_index": i})
+    prof = cProfile.Profile(time.process_time)
+    for i in range(n):
+        sim.cache.designs.clear()
+        for k in memo.keys():
+            if str(k).startswith("construction-"):
+                memo.pop(k)
+        prof.enable()
+        _episode(sim, {"task_index": i % 2})
+        prof.disable()
+    stats = pstats.Stats(prof).stats  # (file, line, name) -> (cc, nc, tottime, cumtime, callers)
+    out = {"total": 1000 * sum(v[2] for v in stats.values()) / n}
+    for label, (suffix, name) in _SPLIT.items():
+        cum = sum(v[3] for (f, _, fn), v in stats.items() if fn == name and f.replace(os.sep, "/").endswith(suffix))
+        out[label] = 1000 * cum / n
+    return out
+
+
 def bench_v1(seconds: float, simulate: bool = True, seed: int = 0) -> dict[str, float]:
     """``gafd/MultiFunctionFinger-v1`` through ``gymnasium.make`` (``simulate`` as given), random
     masked actions, for ``seconds`` of this process's CPU time (``time.process_time``; the machine
@@ -180,9 +235,20 @@ def main(argv=None) -> int:
                     help="only time gafd/MultiFunctionFinger-v1 with the pick, random masked actions, for CPU_S "
                          "CPU-seconds (and with --v1-nosim also without the pick)")
     ap.add_argument("--v1-nosim", action="store_true")
+    ap.add_argument("--profile", type=int, default=0, metavar="N",
+                    help="only split N 2-part episodes with the pick by stage (cProfile, CPU ms per episode)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     _pin_threads()
+    if args.profile > 0:
+        out = sim_episode_split(args.profile)
+        for k, v in out.items():
+            print(f"{k:48s} {v:12.1f}")
+        if args.json:
+            from gafd.io import write_json_atomic
+
+            write_json_atomic(args.json, out)
+        return 0
     if args.v1 > 0:
         out = bench_v1(args.v1, True)
         if args.v1_nosim:
