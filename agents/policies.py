@@ -235,13 +235,14 @@ class DesignScorer:
 
         sim = u.simulate if simulate is None else bool(simulate)
         pair_res = getattr(u, "pair_res_mm", None)  # v1's lattice pair features: the observation a v1 policy reads
-        sig = (u.max_parts, u.k, u.distinct_mm, u.clash, u.weights, pair_res)
+        solo = bool(getattr(u, "solo_features", False))  # v2's one-part design figures: what a v2 policy reads
+        sig = (u.max_parts, u.k, u.distinct_mm, u.clash, u.weights, pair_res, solo)
         if self._sig != sig:
             self._envs, self._sig = {}, sig
         if sim not in self._envs:
             self._envs[sim] = MultiFunctionFingerEnv(
                 u.task_set, max_parts=u.max_parts, k=u.k, distinct_mm=u.distinct_mm,
-                simulate=sim, clash=u.clash, reward=u.weights, pair_res_mm=pair_res,
+                simulate=sim, clash=u.clash, reward=u.weights, pair_res_mm=pair_res, solo_features=solo,
             )
         return self._envs[sim]
 

@@ -92,3 +92,12 @@ def test_v2_passes_check_env_with_default_arguments(tmp_path, monkeypatch):
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the latest version: no deprecation, no checker warning
         check_env(gym.make(envs.ENV_ID_V2).unwrapped)
+
+
+def test_the_search_policies_score_on_an_env_with_the_same_observation():
+    pytest.importorskip("sb3_contrib", reason="the RL extra (gafd[rl]) is not installed")
+    from agents.policies import DesignScorer
+
+    u = MultiFunctionFingerEnv("case_studies", max_parts=3, k=4, pair_res_mm=1.0, solo_features=True, cache=EnvCache())
+    ev = DesignScorer().env_for(u)
+    assert ev.solo_features and ev.observation_space == u.observation_space
