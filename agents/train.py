@@ -107,6 +107,9 @@ class BCSettings(BaseModel):
     teacher: Literal["baseline", "solo_greedy"] = "baseline"
     #: weight of the teacher steps that depart from the paper's decision (:func:`agents.warm_start.behaviour_clone`)
     departure_weight: float = Field(default=1.0, ge=1.0)
+    #: after the scored teacher tasks, this many seconds (per worker) of tasks where only the teacher's
+    #: decisions are recorded, no design built (for a deterministic one-design teacher: solo_greedy)
+    imitation_seconds: float = Field(default=0.0, ge=0.0)
     epochs: int = Field(default=20, ge=1)
     lr: float = Field(default=1e-3, gt=0)
     batch_size: int = Field(default=256, ge=1)
@@ -438,11 +441,12 @@ def warm_start_bc(cfg: TrainConfig, model, t_start: float) -> dict:
     es = cfg.env if b.teacher_simulate is None else cfg.env.model_copy(update={"simulate": b.teacher_simulate})
     data = teacher_data_parallel(cfg.train_tasks, es.model_dump(), n_tasks=b.teacher_tasks, max_seconds=b.teacher_seconds,
                                  n_samples=b.n_samples, seed=cfg.seed + 7, jobs=b.teacher_jobs, margin=b.teacher_margin,
-                                 teacher=b.teacher)
+                                 teacher=b.teacher, imitation_seconds=b.imitation_seconds)
     fit = behaviour_clone(model.policy, data["steps"], epochs=b.epochs, batch_size=b.batch_size, lr=b.lr, seed=cfg.seed,
                           holdout=b.holdout, departure_weight=b.departure_weight)
     out = {**{k: v for k, v in data.items() if k != "steps"}, "teacher_steps": len(data["steps"]), "bc": fit}
-    print(f"gafd train: behaviour cloning on {data['tasks']} teacher tasks ({data['seconds']:.0f} s; teacher "
+    print(f"gafd train: behaviour cloning on {data['tasks']} teacher tasks + {data.get('imitated_tasks', 0)} decision-only tasks "
+          f"({data['seconds']:.0f} s; {data.get('replaced', 0)} replaced by the loop or random search; teacher "
           f"{data['teacher_mean']:.3f} vs baseline {data['baseline_mean']:.3f}): cross-entropy "
           f"{fit['ce_before']:.3f} -> {fit['ce_after']:.3f} (held out: {_num(fit['ce_holdout_before'])} -> {_num(fit['ce_holdout_after'])}, "
           f"epoch {fit['best_epoch']} of {fit['epochs']}) in {fit['seconds']:.0f} s", file=sys.stderr)

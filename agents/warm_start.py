@@ -22,7 +22,7 @@ __all__ = ["behaviour_clone", "cross_entropy", "departures", "teacher_data", "te
 
 
 def teacher_data(env, *, n_tasks: int, max_seconds: float | None = None, n_samples: int = 8, seed: int = 0,
-                 margin: float = 0.0, teacher: str = "baseline") -> dict[str, Any]:
+                 margin: float = 0.0, teacher: str = "baseline", imitation_seconds: float = 0.0) -> dict[str, Any]:
     """Teacher steps on tasks drawn from ``env``'s task set (seeded by ``seed``).
 
     The teacher plays ``teacher`` (``"baseline"``: the paper's loop, its final decisions;
@@ -31,9 +31,15 @@ def teacher_data(env, *, n_tasks: int, max_seconds: float | None = None, n_sampl
     not the teacher) and ``random_search(n_samples)`` replace it on a task only where the best of
     them is better by more than ``margin`` (reward units). ``n_samples = 0``: no random search.
 
+    ``imitation_seconds``: after the scored tasks, this long more tasks on which only the
+    teacher's decisions are recorded (no design built, no alternative tried: ~20 tasks/s instead
+    of ~0.2 with scoring); for a deterministic one-design teacher such as ``solo_greedy``, whose
+    decisions follow from the observation, this is many more examples of the same rule.
+
     Returns ``{"steps": [(obs, mask, action), ...], "tasks", "teacher_mean", "baseline_mean",
-    "replaced", "seconds"}`` (rewards absolute; ``baseline_mean`` is the loop's; ``replaced``: tasks
-    where an alternative replaced the teacher). Stops after ``n_tasks`` tasks or ``max_seconds``.
+    "replaced", "imitated_tasks", "scored_seconds", "seconds"}`` (rewards absolute, of the scored
+    tasks; ``baseline_mean`` is the loop's; ``replaced``: tasks where an alternative replaced the
+    teacher). The scored tasks stop after ``n_tasks`` or ``max_seconds``.
     """
     from agents.policies import SearchPolicy, make_policy
     from agents.validation import play
@@ -70,34 +76,64 @@ def teacher_data(env, *, n_tasks: int, max_seconds: float | None = None, n_sampl
         steps.extend(best_rec)
         chosen.append(best)
         baseline.append(r_base)
+    scored_s = time.perf_counter() - t0
+    n_imitated = 0
+    t1 = time.perf_counter()
+    while imitation_seconds > 0 and time.perf_counter() - t1 < imitation_seconds:
+        obs, _ = env.reset()
+        try:
+            steps.extend(_decisions_only(env, first, obs))
+        except GafdError:
+            continue
+        n_imitated += 1
     return {"steps": steps, "tasks": len(chosen), "teacher_mean": float(np.mean(chosen)) if chosen else float("nan"),
             "baseline_mean": float(np.mean(baseline)) if baseline else float("nan"), "replaced": replaced,
-            "seconds": time.perf_counter() - t0}
+            "imitated_tasks": n_imitated, "scored_seconds": scored_s, "seconds": time.perf_counter() - t0}
+
+
+def _decisions_only(env, policy, obs) -> list:
+    """``(obs, mask, action)`` of every decision of ``policy`` on the env's current task (just
+    reset, its observation ``obs``), without the final step, which would build the design: a
+    deterministic one-design teacher's decisions need no reward. The env is left mid-episode."""
+    u = env.unwrapped
+    policy.reset(env)
+    n = 3 * u.n_parts - 2
+    rec: list = []
+    for i in range(n):
+        mask = np.asarray(u.action_masks(), bool)
+        a = int(policy.predict(obs, mask))
+        rec.append(({k: np.array(v, copy=True) for k, v in obs.items()}, mask, a))
+        if i < n - 1:
+            obs, _, done, _, _ = env.step(a)
+            if done:
+                raise GafdError(f"the episode ended after {i + 1} of {n} decisions")
+    return rec
 
 
 def teacher_shard(task_spec: str, env_settings: dict, n_tasks: int, max_seconds: float | None, n_samples: int,
-                  seed: int, margin: float = 0.0, teacher: str = "baseline") -> dict[str, Any]:
+                  seed: int, margin: float = 0.0, teacher: str = "baseline", imitation_seconds: float = 0.0) -> dict[str, Any]:
     """:func:`teacher_data` on a fresh env of ``task_spec`` with ``env_settings`` (a worker's share)."""
     from agents.train import make_env
 
     env = make_env(task_spec, env_settings)
     try:
         return teacher_data(env, n_tasks=n_tasks, max_seconds=max_seconds, n_samples=n_samples, seed=seed, margin=margin,
-                            teacher=teacher)
+                            teacher=teacher, imitation_seconds=imitation_seconds)
     finally:
         env.close()
 
 
 def teacher_data_parallel(task_spec: str, env_settings: dict, *, n_tasks: int, max_seconds: float | None,
                           n_samples: int = 8, seed: int = 0, jobs: int = 1, margin: float = 0.0,
-                          teacher: str = "baseline") -> dict[str, Any]:
+                          teacher: str = "baseline", imitation_seconds: float = 0.0) -> dict[str, Any]:
     """:func:`teacher_data` over ``jobs`` worker processes, worker ``i`` seeded ``seed + 1000 i`` (its own
     task draws), ``n_tasks`` split between them; the steps concatenated in worker order (deterministic
     for a given ``jobs`` up to where ``max_seconds`` cuts each worker)."""
     from gafd.parallel import run_tasks
 
     share = [n_tasks // jobs + (1 if i < n_tasks % jobs else 0) for i in range(jobs)]
-    args = [(task_spec, env_settings, share[i], max_seconds, n_samples, seed + 1000 * i, margin, teacher) for i in range(jobs) if share[i]]
+    args = [(task_spec, env_settings, share[i], max_seconds, n_samples, seed + 1000 * i, margin, teacher, imitation_seconds)
+            for i in range(jobs) if share[i]]
     parts: dict[int, dict] = dict(run_tasks(teacher_shard, args, jobs=jobs))
     out = [parts[i] for i in sorted(parts)]
     n = sum(o["tasks"] for o in out)
@@ -108,6 +144,7 @@ def teacher_data_parallel(task_spec: str, env_settings: dict, *, n_tasks: int, m
 
     return {"steps": [s for o in out for s in o["steps"]], "tasks": n, "teacher_mean": wmean("teacher_mean"),
             "baseline_mean": wmean("baseline_mean"), "replaced": sum(o["replaced"] for o in out),
+            "imitated_tasks": sum(o["imitated_tasks"] for o in out),
             "seconds": max(o["seconds"] for o in out), "workers": len(out)}
 
 

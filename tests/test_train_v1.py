@@ -231,3 +231,20 @@ def test_departure_weight_weighs_the_steps_that_leave_the_paper(tiny_library):
     w = np.where(dep, 5.0, 1.0)
     assert cross_entropy(t, moved, 5.0) == pytest.approx(float((w * per).sum() / w.sum()), rel=1e-5)
     assert cross_entropy(t, moved) == pytest.approx(float(np.mean(per)), rel=1e-5)
+
+
+def test_decision_only_teacher_tasks_record_the_teachers_decisions_without_a_build(tiny_library):
+    from agents.policies import make_policy
+    from agents.validation import play
+    from agents.warm_start import teacher_data
+
+    env = _env(tiny_library, solo_features=True)
+    u = env.unwrapped
+    built = u.timing_totals.get("designs_built", 0)
+    data = teacher_data(env, n_tasks=0, n_samples=0, seed=0, teacher="solo_greedy", imitation_seconds=1.0)
+    assert data["tasks"] == 0 and data["imitated_tasks"] >= 2
+    assert u.timing_totals.get("designs_built", 0) == built  # no design was built for them
+    assert len(data["steps"]) == 4 * data["imitated_tasks"]  # 3n - 2 decisions of each 2-part task
+    # each recorded episode is solo_greedy's: its actions replay to the same decisions
+    _, seq = play(env, make_policy("solo_greedy"), task_index=0)
+    assert [s[2] for s in data["steps"][:4]] == seq  # the one task of this library

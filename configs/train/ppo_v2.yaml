@@ -24,7 +24,8 @@ set_policy:
 warm_start: bc             # none | bc (behaviour cloning from bc.teacher, improved by the loop or random_search(n) where clearly better)
 bc:
   teacher_tasks: 2000       # the time bound below ends it first
-  teacher_seconds: 780     # teacher data stops here (counts in max_wall_minutes)
+  teacher_seconds: 420     # the scored teacher tasks stop here (counts in max_wall_minutes)
+  imitation_seconds: 180   # then 3 more minutes per worker of tasks where only solo_greedy's decisions are recorded (no design built)
   teacher_simulate: false  # the teacher ranks its designs without the pick (3x cheaper); PPO trains with it
   teacher_jobs: 2          # two teacher processes, each its own task draws
   teacher: solo_greedy     # one design per task whose decisions v2's observation explains (the loop's final ones are not: they follow failures it saw)
@@ -46,7 +47,7 @@ design_cache_size: 8192
 n_envs: 2                  # one env worker per core of this 2-core machine
 shard_tasks: true          # no effect on the unbounded library (each worker draws its own tasks)
 total_timesteps: 1000000
-max_wall_minutes: 42       # learning stops here; the final validation and the files follow (<= 60 min in all)
+max_wall_minutes: 32       # learning stops here; the final validation and the files follow (<= 60 min in all)
 pick_after_minutes: 0      # the pick is in the reward from the first step
 eval_freq_steps: 3072      # unused with validation (the SB3 evaluation is replaced)
 eval_episodes: 12
