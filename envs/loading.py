@@ -57,33 +57,44 @@ def _solo_code_digest() -> str:
     import gafd.candidates
     import gafd.clash
     import gafd.fingertip
+    import gafd.grasp_set
     import gafd.multifunction
     import gafd.pipeline
+    import gafd.quality
+    import gafd.raycast
+    import gafd.workpiece
 
-    mods = (gafd.body, gafd.body_internal, gafd.candidates, gafd.clash, gafd.fingertip, gafd.multifunction, gafd.pipeline)
+    # every gafd module build_design's figures come from (quality: the merged epsilon; raycast:
+    # the clash check; workpiece: the merge's contact sampling)
+    mods = (gafd.body, gafd.body_internal, gafd.candidates, gafd.clash, gafd.fingertip, gafd.grasp_set, gafd.multifunction,
+            gafd.pipeline, gafd.quality, gafd.raycast, gafd.workpiece)
     return hashlib.sha256("|".join(module_digest(m) for m in mods).encode()).hexdigest()[:12]
 
 
 def _solo(cache: EnvCache, preparer: Preparer, cfg: DesignConfig, prepared: Prepared, n: str, cands: list[Candidate],
           k: int, distinct_mm: float, digest: str) -> np.ndarray:
     """Part ``n``'s one-part design figures per slot (:func:`gafd.candidates.solo_figures`), cached
-    per part in memory and in the preparer's disk store (``digest``: :func:`_solo_code_digest`; a
-    stored value of another shape is recomputed)."""
-    what = f"solo|k={k}|d={distinct_mm}|code={digest}"
+    per part in memory and in the preparer's disk store (``digest``: :func:`_solo_code_digest`; the
+    key also holds the body parameters the one-part design is built with; a stored value of another
+    shape, not finite or outside the features' bounds is recomputed)."""
+    body = cfg.body.model_dump_json()
+    what = f"solo|k={k}|d={distinct_mm}|code={digest}|body={body}"
     shape = (len(cands), len(SOLO_FEATURES))
+    lo, hi = (np.array([f[i] for f in SOLO_FEATURES]) for i in (1, 2))
 
     def make() -> np.ndarray:
         store = preparer.store
         key = _stored_key(preparer, prepared, n, what) if store is not None else None
         value = store.get_value(key) if store is not None else None
-        if isinstance(value, np.ndarray) and value.shape == shape and np.isfinite(value).all():
+        if (isinstance(value, np.ndarray) and value.shape == shape and np.issubdtype(value.dtype, np.number)
+                and np.isfinite(value).all() and bool(((value >= lo) & (value <= hi)).all())):
             return value.astype(np.float32)
         value = solo_figures(prepared, n, cands)
         if store is not None:
             store.put_value(key, value)
         return value
 
-    return cache.candidates.get_or_create(candidate_key(cfg, n, k=k, distinct_mm=distinct_mm) + f"|solo|{digest}", make)[0]
+    return cache.candidates.get_or_create(candidate_key(cfg, n, k=k, distinct_mm=distinct_mm) + f"|solo|{digest}|{body}", make)[0]
 
 
 def lattice_pairs(cache: EnvCache, preparer: Preparer, prepared: Prepared, cands: list[list[Candidate]], *,

@@ -92,3 +92,70 @@ def test_v2_passes_check_env_with_default_arguments(tmp_path, monkeypatch):
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the latest version: no deprecation, no checker warning
         check_env(gym.make(envs.ENV_ID_V2).unwrapped)
+
+
+def _solo_calls(monkeypatch) -> list:
+    """Wrap ``solo_figures`` as envs.loading calls it: the list of (prepared, part, value) it returned."""
+    import envs.loading
+
+    real, calls = envs.loading.solo_figures, []
+
+    def counted(prepared, name, cands):
+        v = real(prepared, name, cands)
+        calls.append((prepared, name, v))
+        return v
+
+    monkeypatch.setattr(envs.loading, "solo_figures", counted)
+    return calls
+
+
+def test_a_bad_stored_solo_entry_is_recomputed_not_read(tmp_path, monkeypatch):
+    from gafd.prepared_store import PreparedStore
+
+    f = _tiny_library(tmp_path)
+    calls = _solo_calls(monkeypatch)
+    put, solo_keys = PreparedStore.put_value, set()
+
+    def spy_put(self, key, value):
+        if any(value is c[2] for c in calls):
+            solo_keys.add(key)
+        return put(self, key, value)
+
+    monkeypatch.setattr(PreparedStore, "put_value", spy_put)
+    env = MultiFunctionFingerEnv(str(f), max_parts=3, k=4, pair_res_mm=1.0, solo_features=True, cache=EnvCache())
+    obs, _ = env.reset(seed=1)
+    n_parts = len(env.features.names)
+    assert len(calls) == n_parts and len(solo_keys) == n_parts
+
+    get = PreparedStore.get_value
+    damages = {"shape": lambda v: v[:-1] if len(v) > 1 else np.zeros((2, NS)), "nan": lambda v: np.full_like(v, np.nan),
+               "above": lambda v: v + 2.0, "not an array": lambda v: v.tolist()}
+    for i, (what, bad) in enumerate(damages.items()):
+        def damaged_get(self, key, bad=bad):
+            v = get(self, key)
+            return bad(v) if key in solo_keys and v is not None else v
+
+        monkeypatch.setattr(PreparedStore, "get_value", damaged_get)
+        again = MultiFunctionFingerEnv(str(f), max_parts=3, k=4, pair_res_mm=1.0, solo_features=True, cache=EnvCache())
+        obs2, _ = again.reset(seed=1)
+        assert len(calls) == (i + 2) * n_parts, what  # every damaged entry recomputed
+        assert np.array_equal(obs["candidates"], obs2["candidates"]), what
+        assert again.observation_space.contains(obs2), what
+
+
+def test_solo_figures_follow_the_body_parameters(tmp_path, monkeypatch):
+    """The one-part designs are built with the task's body parameters: a task that differs only in
+    them gets its own figures (memory and store), not those of the first."""
+    f = _tiny_library(tmp_path)
+    calls = _solo_calls(monkeypatch)
+    env = MultiFunctionFingerEnv(str(f), max_parts=3, k=4, pair_res_mm=1.0, solo_features=True, cache=EnvCache())
+    cfg = env.task_set.task(0)
+    env.reset(seed=0, options={"task": cfg})
+    n = len(cfg.parts)
+    assert len(calls) == n
+    thick = cfg.model_copy(update={"body": cfg.body.model_copy(update={"thickness_mm": cfg.body.thickness_mm + 4.0})})
+    env.reset(seed=0, options={"task": thick})
+    assert len(calls) == 2 * n
+    assert all(c[0].config.body.thickness_mm == thick.body.thickness_mm for c in calls[n:])
+    env.reset(seed=0, options={"task": cfg})  # the first task again: from the env's caches
+    assert len(calls) == 2 * n
