@@ -231,3 +231,24 @@ def test_departure_weight_weighs_the_steps_that_leave_the_paper(tiny_library):
     w = np.where(dep, 5.0, 1.0)
     assert cross_entropy(t, moved, 5.0) == pytest.approx(float((w * per).sum() / w.sum()), rel=1e-5)
     assert cross_entropy(t, moved) == pytest.approx(float(np.mean(per)), rel=1e-5)
+
+
+def test_compare_rebuilds_the_v2_env_of_a_v2_checkpoint_and_refuses_another_version(tiny_library, tmp_path):
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from agents.checkpoint import save_policy
+    from agents.compare import compare
+    from agents.policies import PPOPolicy
+    from gafd.errors import ConfigError
+
+    cfg = TrainConfig(env_version="v2", policy="set", env={"simulate": False}, set_policy={"embed_dim": 8, "pi": [8], "vf": [8]})
+    env_kw = cfg.env.model_dump()
+    model = make_model(cfg, DummyVecEnv([lambda: make_env(str(tiny_library), env_kw)]))  # untrained: no update
+    path = save_policy(model.policy, tmp_path / "ppo_gafd.pt", env=env_kw)
+    assert PPOPolicy.load(path).env_kwargs["solo_features"] is True
+    res = compare(["solo_greedy", "ppo"], str(tiny_library), episodes=1, checkpoint=path, out=tmp_path / "c", progress=False)
+    assert res["env"]["solo_features"] is True and res["env"]["pair_res_mm"] == 1.0 and res["env"]["max_parts"] == 6
+    assert "ppo - solo_greedy" in res["comparisons"]["pairs"]
+    for bad in ("v1", "v0"):
+        with pytest.raises(ConfigError, match="v2 policy"):
+            compare(["ppo"], str(tiny_library), episodes=1, checkpoint=path, out=tmp_path / bad, progress=False, env_version=bad)
