@@ -1,4 +1,4 @@
-"""``gafd/MultiFunctionFinger-v1`` (and ``-v0``): the GAFD pipeline's design decisions as a Gymnasium episode.
+"""``gafd/MultiFunctionFinger-v2`` (and ``-v1``, ``-v0``): the GAFD pipeline's design decisions as a Gymnasium episode.
 
 See :class:`MultiFunctionFingerEnv` (its docstring is the manual; the long notes are
 ``docs/env.md``). The candidate, part and action features come from :mod:`gafd.candidates`, the
@@ -78,11 +78,12 @@ class MultiFunctionFingerEnv(EpisodeViews, gym.Env):
     ## Observation Space
 
     A ``Dict`` of flat float32 ``Box`` es with finite bounds (``N = max_parts``, padding 0),
-    row-major over ``env.observation_shapes``: ``obs["candidates"].reshape(N, K, 16)``.
+    row-major over ``env.observation_shapes``: ``obs["candidates"].reshape(N, K, 16)`` (v2,
+    ``solo_features``: ``(N, K, 20)``).
 
     | Key | Shape | Content |
     |-----|-------|---------|
-    | ``candidates`` | (N, K, 16) | per part and slot: :data:`CANDIDATE_FEATURES` (valid, epsilon, own-fingertip epsilon / Ap / As, opening, grasp centre, closing axis, contacts) |
+    | ``candidates`` | (N, K, 16); v2: (N, K, 20) | per part and slot: :data:`CANDIDATE_FEATURES` (valid, epsilon, own-fingertip epsilon / Ap / As, opening, grasp centre, closing axis, contacts); v2 (``solo_features``) then :data:`gafd.candidates.SOLO_FEATURES` (the one-part design with that slot: feasible, built, epsilon score, collision-free; each in [0, 1]) |
     | ``parts`` | (N, 12) | :data:`PART_FEATURES` (present, mass, height, extents, slots, contact model, mu, best own-fingertip epsilon) |
     | ``grasp_choice`` | (N, K) | one-hot of the slot chosen per part so far |
     | ``order`` | (2, N, N) | ``[jaw, position, part]`` = 1 where placed (left 0, right 1) |
