@@ -37,7 +37,7 @@ def test_v2_is_registered_with_its_defaults_and_versions_are_told_apart():
     assert (u.max_parts, u.k, u.pair_res_mm, u.solo_features) == (6, 4, 1.0, True)
     assert u.observation_shapes["candidates"] == (6, 4, NC + NS)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # v1 is out of date now
+        warnings.filterwarnings("ignore", message=".*is out of date")  # v1 is out of date now (only that warning)
         v1 = gym.make(envs.ENV_ID_V1, task_set="case_studies").unwrapped
     assert v1.observation_shapes["candidates"] == (6, 4, NC) and not v1.solo_features
     assert [envs.env_version(s) for s in ({}, envs.V1_DEFAULTS, envs.V2_DEFAULTS)] == ["v0", "v1", "v2"]
@@ -159,3 +159,17 @@ def test_solo_figures_follow_the_body_parameters(tmp_path, monkeypatch):
     assert all(c[0].config.body.thickness_mm == thick.body.thickness_mm for c in calls[n:])
     env.reset(seed=0, options={"task": cfg})  # the first task again: from the env's caches
     assert len(calls) == 2 * n
+
+
+def test_library_build_stores_the_solo_figures_a_v2_reset_reads(tmp_path):
+    from envs.library import build_library
+    from envs.tasks import load_task_set
+
+    lib = load_task_set(str(_tiny_library(tmp_path)))
+    res = build_library(lib, entries=range(3), features={"k": 4, "distinct_mm": 6.0, "pair_res_mm": 1.0, "solo_features": True})
+    assert not res["failed"]
+    cfg = lib.task(0).model_copy(update={"parts": [lib.entry(j).spec for j in range(2)]})
+    env = MultiFunctionFingerEnv(lib, max_parts=3, k=4, pair_res_mm=1.0, solo_features=True, cache=EnvCache())
+    env.reset(seed=0, options={"task": cfg})
+    st = env.preparer.store.stats()
+    assert st["misses"] == 0 and st["writes"] == 0 and st["hits"] == 5 * env.n_parts  # mesh hash, part, slots, casts, solo
