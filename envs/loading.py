@@ -117,8 +117,8 @@ def lattice_pairs(cache: EnvCache, preparer: Preparer, prepared: Prepared, cands
 
 def load_task(cache: EnvCache, cfg: DesignConfig, *, max_parts: int, k: int, distinct_mm: float,
               preparer: Preparer | None, pair_res_mm: float | None = None, solo_features: bool = False) -> LoadedTask:
-    """The :class:`LoadedTask` of ``cfg`` (cached per task key, ``k``, ``distinct_mm`` and the pair
-    method): the pipeline's stages 1-2 (:func:`gafd.pipeline.prepare` with ``preparer``), each
+    """The :class:`LoadedTask` of ``cfg`` (cached per task key, ``max_parts`` (the padding),
+    ``k``, ``distinct_mm``, the pair method and ``solo_features``): the pipeline's stages 1-2 (:func:`gafd.pipeline.prepare` with ``preparer``), each
     part's top-``k`` distinct slots and the task's feature tables padded to ``max_parts``. With a
     preparer that has a disk store (:class:`gafd.prepared_store.PreparedStore`), the slots and
     their casts are read from it too.
@@ -133,7 +133,7 @@ def load_task(cache: EnvCache, cfg: DesignConfig, *, max_parts: int, k: int, dis
     """
     if len(cfg.parts) > max_parts:
         raise ConfigError(f"task {cfg.name!r} has {len(cfg.parts)} parts, more than this environment's max_parts={max_parts}")
-    key = task_key(cfg) + f"|k={k}|d={distinct_mm}" + ("" if pair_res_mm is None else f"|lattice={pair_res_mm}") + ("|solo" if solo_features else "")
+    key = task_key(cfg) + f"|n={max_parts}|k={k}|d={distinct_mm}" + ("" if pair_res_mm is None else f"|lattice={pair_res_mm}") + ("|solo" if solo_features else "")
     hit = cache.tasks.get(key)
     if hit is not None:
         return hit

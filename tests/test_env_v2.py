@@ -173,3 +173,15 @@ def test_library_build_stores_the_solo_figures_a_v2_reset_reads(tmp_path):
     env.reset(seed=0, options={"task": cfg})
     st = env.preparer.store.stats()
     assert st["misses"] == 0 and st["writes"] == 0 and st["hits"] == 5 * env.n_parts  # mesh hash, part, slots, casts, solo
+
+
+@pytest.mark.parametrize("solo", [False, True])
+def test_envs_of_two_max_parts_sharing_a_cache_each_get_their_own_padding(tmp_path, solo):
+    """The loaded task is padded to max_parts: one env's padding is not served to another's."""
+    f, cache = str(_tiny_library(tmp_path)), EnvCache()
+    small = MultiFunctionFingerEnv(f, max_parts=3, k=4, pair_res_mm=1.0, solo_features=solo, cache=cache)
+    large = MultiFunctionFingerEnv(f, max_parts=5, k=4, pair_res_mm=1.0, solo_features=solo, cache=cache)
+    for env in (small, large, small):
+        obs, _ = env.reset(seed=2, options={"task_index": 0})
+        assert env.observation_space.contains(obs), env.max_parts
+        assert env.features.candidate_obs.shape[0] == env.max_parts
