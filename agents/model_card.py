@@ -84,7 +84,9 @@ def card(cp_dir: Path, notes: Path | None = None) -> str:
     c = meta["config"]
     p = c["ppo"]
     v = meta["versions"]
-    version = meta.get("env_version", "v0")
+    from envs import env_version
+
+    version = meta.get("env_version") or env_version(meta.get("env", {}))
     lines = [
         f"# Model card: `ppo_gafd.pt` (MaskablePPO, gafd/MultiFunctionFinger-{version})", "",
         f"Load with `agents.policies.PPOPolicy.load(\"{repo_relative(cp_dir)}/ppo_gafd.pt\")`. The file holds only tensors and JSON "

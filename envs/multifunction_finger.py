@@ -122,7 +122,7 @@ class MultiFunctionFingerEnv(EpisodeViews, gym.Env):
     | Parameter | Default | Description |
     |-----------|---------|-------------|
     | ``task_set`` | ``"procedural:train"`` | ``"case_studies"``, ``"procedural:SPLIT"``, ``"folder:PATH[:UNITS]"``, a YAML file, TaskSet, DesignConfig or list (:mod:`envs.tasks`) |
-    | ``max_parts``, ``k`` | 5, 8 | N (1..8) and K: the most parts, the grasp slots per part (fix the shapes) |
+    | ``max_parts``, ``k`` | 5, 8 (v1, v2: 6, 4) | N (1..8) and K: the most parts, the grasp slots per part (fix the shapes) |
     | ``distinct_mm`` | 6.0 | a grasp set whose contacts all lie within this of a better one's is not offered |
     | ``simulate``, ``clash`` | False, True | MuJoCo pick (:meth:`set_simulate`) and clash check on the final step |
     | ``reward`` | None | reward weights: path, mapping or :class:`RewardWeights` (None: the shipped file) |
