@@ -183,10 +183,9 @@ def _design_config_from_args(args: argparse.Namespace):
 
 
 def _cmd_design(args: argparse.Namespace) -> int:
-    from gafd.export import write_design
+    from gafd.export import step_available
+    from gafd.export_pool import ExportPool
     from gafd.io import check_output_dir
-    from gafd.pipeline import run_design
-    from gafd.report import design_markdown
 
     check_range("--pose", args.pose, 0)
     check_range("--robustness", args.robustness, 0, MAX_ROBUSTNESS)
@@ -201,6 +200,16 @@ def _cmd_design(args: argparse.Namespace) -> int:
         raise UsageError(f"the design name {cfg.name!r} is not a plain folder name, so it cannot name the default output folder: give --out")
     out = Path(args.out) if args.out is not None else Path("gafd-out") / cfg.name
     check_output_dir(out, force=args.force, flag="--out", marker="report.json")
+    # the export's workers start now: they import OpenCascade and matplotlib while the design runs
+    with ExportPool(step=not args.no_step and step_available(), pictures=True) as pool:
+        return _design_and_write(args, cfg, out, pool)
+
+
+def _design_and_write(args: argparse.Namespace, cfg, out: Path, pool) -> int:
+    from gafd.export import write_design
+    from gafd.pipeline import run_design
+    from gafd.report import design_markdown
+
     bar = _Progress(total=len(cfg.parts) + 4, enabled=not args.quiet)
     try:
         design = run_design(cfg, progress=bar, policy="paper_greedy" if args.one_shot else None, max_attempts=args.max_attempts)
@@ -224,7 +233,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
             sims.update(validate_folder(folder, robustness_trials=args.robustness, render=True))
 
     path = write_design(out, report=report, report_md=design_markdown(report), force=args.force, design=design,
-                        finalize=validate, step=not args.no_step)
+                        finalize=validate, step=not args.no_step, pool=pool)
     for p in report["parts"]:
         if p["name"] in sims:
             p["sim"] = sims[p["name"]]

@@ -48,6 +48,7 @@ import numpy as np
 import trimesh
 
 from gafd.errors import GafdError
+from gafd.export_pool import ExportPool, HelperDied, HelperError, HelperTimeout, Job, mesh_from_portable, portable_mesh
 from gafd.grasp_set import JAWS
 from gafd.io import file_slug, json_text
 
@@ -78,14 +79,59 @@ def _scene_meshes(entry: Mapping, jaws: tuple[str, ...] = FINGER_NAMES) -> tuple
     return entry["part"], {k: fingers[k] for k in jaws}
 
 
-def _build(tmp: Path, fingers, scenes, report, report_md, pictures, design=None, missing=None,
-           html: bool = True, step: bool = False) -> None:
+def _build(tmp, fingers, scenes, report, report_md, pictures, design=None, missing=None,
+           html: bool = True, step: bool = False, pool: ExportPool | None = None) -> None:
+    """Write every file into ``tmp``; the slow jobs (STEP, pictures) on ``pool``'s workers (without
+    one: fingers.step in a forked child, as OpenCascade holds the GIL; the pictures here). The
+    pool is closed when this returns or raises."""
+    write_step_file = bool(fingers and step and step_available())
+    if pool is None:
+        pool = ExportPool(step=write_step_file, pictures=False, workers=1 if write_step_file else 0)
+    try:
+        _build_files(tmp, fingers, scenes, report, report_md, pictures, design, missing, html, step, write_step_file, pool)
+    finally:
+        pool.close()
+
+
+def _build_files(tmp, fingers, scenes, report, report_md, pictures, design, missing, html: bool, step: bool,
+                 write_step_file: bool, pool: ExportPool) -> None:
     files: list[str] = []
     exports: dict = {}
+    clock = _PhaseClock()
     missing = dict(missing or {})
     jaws = tuple(k for k in FINGER_NAMES if k in fingers)
     if not fingers:  # a refused design: the reports only
         scenes = {}
+    step_job = None
+    if write_step_file:  # first: the longest job, on the worker that has imported OpenCascade
+        step_job = pool.submit(_step_job, tmp / "fingers.step", {f"finger_{k}": portable_mesh(fingers[k]) for k in jaws},
+                               kind="step", timeout_s=STEP_TIMEOUT_S)
+    pic_jobs: list[tuple[str, Job]] = []  # in the order of the report; the contact maps, the longest, go first
+    if pictures and fingers:  # beside the meshes below, on the pool's workers where it has them
+        from gafd.render import COLORS
+
+        contacts = None
+        if getattr(design, "merged", None) is not None and getattr(design, "prepared", None) is not None:
+            from gafd.render import contact_panels
+
+            contacts = pool.submit(_contacts_picture, contact_panels({"design": design}), tmp / "contacts.png",
+                                   "where each part touches each merged fingertip (Ap after / before the merge, epsilon final / initial)")
+        for k in jaws:
+            name = f"finger_{k}.png"
+            pic_jobs.append((name, pool.submit(_finger_picture, portable_mesh(fingers[k]), tmp / name, f"{k} finger", COLORS[k])))
+        used: set[str] = set()
+        for pname, entry in scenes.items():
+            part, placed = _scene_meshes(entry, jaws)
+            base = f"grasp_{file_slug(pname)}"
+            name, i = f"{base}.png", 1
+            while name in used:
+                i += 1
+                name = f"{base}_{i}.png"
+            used.add(name)
+            pic_jobs.append((name, pool.submit(_grasp_picture, {k: portable_mesh(m) for k, m in placed.items()},
+                                               portable_mesh(part), tmp / name, f"fingers on {pname}")))
+        if contacts is not None:
+            pic_jobs.append(("contacts.png", contacts))
     for k in jaws:
         name = f"finger_{k}.stl"
         (tmp / name).write_bytes(fingers[k].export(file_type="stl"))  # trimesh writes binary STL
@@ -119,48 +165,32 @@ def _build(tmp: Path, fingers, scenes, report, report_md, pictures, design=None,
     if fingers:
         (tmp / "scene.glb").write_bytes(glb.export(file_type="glb"))
         files.append("scene.glb")
+    viewer = None
+    if fingers and html:
+        if getattr(design, "merged", None) is not None and getattr(design, "prepared", None) is not None:
+            from gafd.html_report import viewer_scene
 
-    step_job = None
-    if fingers and step:  # fingers.step is written beside the pictures (in a child process where it can)
-        step_job = _StepJob(tmp / "fingers.step", {f"finger_{k}": fingers[k] for k in jaws})
-    try:
-        pics: list[str] = []
-        if pictures and fingers:
-            from gafd.render import COLORS, render_finger_png, render_grasp_png
-
-            for k in jaws:
-                name = f"finger_{k}.png"
-                render_finger_png(fingers[k], tmp / name, f"{k} finger", color=COLORS[k])
-                pics.append(name)
-            used: set[str] = set()
-            for pname, entry in scenes.items():
-                part, placed = _scene_meshes(entry, jaws)
-                base = f"grasp_{file_slug(pname)}"
-                name, i = f"{base}.png", 1
-                while name in used:
-                    i += 1
-                    name = f"{base}_{i}.png"
-                used.add(name)
-                render_grasp_png(placed, part, tmp / name, f"fingers on {pname}")
-                pics.append(name)
-            if getattr(design, "merged", None) is not None and getattr(design, "prepared", None) is not None:
-                from gafd.render import render_contact_maps
-
-                render_contact_maps({"design": design}, tmp / "contacts.png",
-                                    "where each part touches each merged fingertip (Ap after / before the merge, epsilon final / initial)")
-                pics.append("contacts.png")
-    except BaseException:
-        if step_job is not None:
-            step_job.cancel()
-        raise
-    if step_job is not None:
-        exports["step"] = step_job.result()
+            viewer = viewer_scene(design)
+        else:
+            viewer = _fingers_glb(fingers)
+    clock.lap("meshes")
+    for _, job in pic_jobs:
+        pool.result(job)
+    pics = [name for name, _ in pic_jobs]
+    clock.lap("pictures")
+    if write_step_file:
+        exports["step"] = _step_result(pool, step_job, tmp / "fingers.step")
         if exports["step"].get("file"):
             files.append("fingers.step")
+    elif fingers and step:
+        exports["step"] = {"file": None, "skipped": STEP_EXTRA_HINT}
+    clock.lap("step_wait")
     files += ["report.json", "report.md", *pics]
     if fingers and html:
         files.append("report.html")
     rep = dict(report)
+    if fingers:
+        exports["timing_s"] = clock.laps  # filled in as the phases below end; written last
     if exports:
         rep["exports"] = exports
     rep["files"] = files
@@ -168,7 +198,6 @@ def _build(tmp: Path, fingers, scenes, report, report_md, pictures, design=None,
     rep["scene_offsets_mm"] = {k: [0.0, v, 0.0] for k, v in offsets.items()}
     if missing:
         rep["missing_fingers"] = missing
-    (tmp / "report.json").write_text(json_text(rep))
     md = report_md.rstrip() + "\n"
     if missing:
         md += "\n## Missing fingers\n\n" + "".join(
@@ -177,14 +206,83 @@ def _build(tmp: Path, fingers, scenes, report, report_md, pictures, design=None,
         md += "\n## Pictures\n\n" + "".join(f"![{Path(p).stem}]({p})\n\n" for p in pics)
     md += "\n## Files\n\n" + "".join(f"- [{f}]({f})\n" for f in files if f not in pics)
     (tmp / "report.md").write_text(md)
-    if fingers and html:
-        from gafd.html_report import viewer_scene, write_report_html
+    clock.lap("reports")
+    if viewer is not None:
+        from gafd.html_report import write_report_html
 
-        if getattr(design, "merged", None) is not None and getattr(design, "prepared", None) is not None:
-            glb, meta = viewer_scene(design)
-        else:
-            glb, meta = _fingers_glb(fingers)
-        write_report_html(tmp / "report.html", rep, glb=glb, meta=meta, pictures=[tmp / p for p in pics])
+        write_report_html(tmp / "report.html", rep, glb=viewer[0], meta=viewer[1], pictures=[tmp / p for p in pics])
+        clock.lap("html")
+    clock.total()
+    (tmp / "report.json").write_text(json_text(rep))  # last: with the time of every export phase
+
+
+class _PhaseClock:
+    """Wall seconds of the export's phases (``laps``: phase -> s, rounded to 1 ms; ``total``)."""
+
+    def __init__(self) -> None:
+        self.t0 = self.t = time.perf_counter()
+        self.laps: dict[str, float] = {}
+
+    def lap(self, phase: str) -> None:
+        now = time.perf_counter()
+        self.laps[phase] = round(now - self.t, 3)
+        self.t = now
+
+    def total(self) -> None:
+        self.laps["total"] = round(time.perf_counter() - self.t0, 3)
+
+
+# ----------------------------------------------------------------------------- the pool's jobs
+# (module-level functions of plain arguments: they run in a forked worker or, without one, here)
+
+def _finger_picture(mesh, path: Path, title: str, color) -> str:
+    from gafd import render
+
+    render.render_finger_png(mesh_from_portable(mesh), path, title, color=color)
+    return path.name
+
+
+def _grasp_picture(placed: Mapping, part, path: Path, title: str) -> str:
+    from gafd import render
+
+    render.render_grasp_png({k: mesh_from_portable(m) for k, m in placed.items()}, mesh_from_portable(part), path, title)
+    return path.name
+
+
+def _contacts_picture(panels, path: Path, title: str) -> str:
+    from gafd import render
+
+    render.draw_contact_maps(panels, path, title)
+    return path.name
+
+
+def _step_job(path: Path, solids: Mapping) -> dict:
+    """Write ``fingers.step``; the ``exports.step`` block (its ``time_s``: the writer's own wall)."""
+    t0 = time.perf_counter()
+    try:
+        write_step(path, {k: mesh_from_portable(m) for k, m in solids.items()})
+    except GafdError as e:
+        return {"file": None, "failed": str(e)}
+    return {"file": path.name, "units": "mm", "solids": list(solids), "time_s": round(time.perf_counter() - t0, 3)}
+
+
+def _step_result(pool: ExportPool, job: Job, path: Path) -> dict:
+    """The ``exports.step`` block of a STEP job: the file, or ``failed`` (why): a failed STEP
+    export does not fail the design, and leaves no file behind."""
+    try:
+        return pool.result(job)
+    except HelperTimeout:
+        why = f"the STEP export took more than {STEP_TIMEOUT_S:.0f} s and was stopped"
+    except HelperDied as e:
+        why = f"the STEP writer ended with status {e.status}"
+    except HelperError as e:
+        why = f"{e.kind}: {e.message}"
+    except Exception as e:  # noqa: BLE001 - run here (no worker): reported, not fatal, as in a worker
+        why = f"{type(e).__name__}: {e}"
+    for stray in [path, *path.parent.glob(f".{path.name}.*.tmp")]:
+        with contextlib.suppress(OSError):
+            stray.unlink()
+    return {"file": None, "failed": why}
 
 
 def _fingers_glb(fingers: Mapping[str, trimesh.Trimesh]) -> tuple[bytes, dict]:
@@ -199,87 +297,6 @@ def _fingers_glb(fingers: Mapping[str, trimesh.Trimesh]) -> tuple[bytes, dict]:
 
 
 # ----------------------------------------------------------------------------- STEP (the step extra)
-
-class _StepJob:
-    """``write_step`` run beside the caller's other work: in a forked child process where the
-    platform forks (OpenCascade holds the GIL, a thread would not overlap), inline otherwise.
-
-    :meth:`result` waits (at most :data:`STEP_TIMEOUT_S`; then the child is killed) and returns
-    the ``exports.step`` block of ``report.json``: the file, or ``skipped`` (no extra) or
-    ``failed`` (why) - a failed STEP export does not fail the design.
-    """
-
-    def __init__(self, path: Path, solids: Mapping[str, trimesh.Trimesh]) -> None:
-        self.path, self.solids, self.t0 = path, dict(solids), time.perf_counter()
-        self.pid: int | None = None
-        self.inline: dict | None = None
-        if not step_available():
-            self.inline = {"file": None, "skipped": STEP_EXTRA_HINT}
-            return
-        if not hasattr(os, "fork"):
-            self.inline = self._write()
-            return
-        self.err = path.parent / f".{path.name}.err"
-        pid = os.fork()
-        if pid == 0:  # the child: write, say why if it fails, leave without running the parent's exit code
-            code = 1
-            try:
-                r = self._write()
-                if "failed" in r:
-                    self.err.write_text(r["failed"])
-                else:
-                    code = 0
-            except BaseException as e:  # noqa: BLE001 - anything, reported to the parent
-                with contextlib.suppress(BaseException):
-                    self.err.write_text(f"{type(e).__name__}: {e}")
-            finally:
-                os._exit(code)
-        self.pid = pid
-
-    def _write(self) -> dict:
-        try:
-            write_step(self.path, self.solids)
-        except GafdError as e:
-            return {"file": None, "failed": str(e)}
-        return self._done()
-
-    def _done(self) -> dict:
-        return {"file": self.path.name, "units": "mm", "solids": list(self.solids),
-                "time_s": round(time.perf_counter() - self.t0, 3)}
-
-    def cancel(self) -> None:
-        """Stop the child (the caller failed and removes the folder)."""
-        if self.pid is not None:
-            with contextlib.suppress(OSError):
-                os.kill(self.pid, 9)
-                os.waitpid(self.pid, 0)
-            self.pid = None
-
-    def result(self) -> dict:
-        if self.inline is not None:
-            return self.inline
-        assert self.pid is not None
-        deadline = time.monotonic() + STEP_TIMEOUT_S
-        status = None
-        while status is None:
-            pid, st = os.waitpid(self.pid, os.WNOHANG)
-            if pid == self.pid:
-                status = st
-            elif time.monotonic() > deadline:
-                os.kill(self.pid, 9)
-                os.waitpid(self.pid, 0)
-                return {"file": None, "failed": f"the STEP export took more than {STEP_TIMEOUT_S:.0f} s and was stopped"}
-            else:
-                time.sleep(0.01)
-        if os.waitstatus_to_exitcode(status) == 0 and self.path.is_file():
-            return self._done()
-        why = self.err.read_text() if self.err.is_file() else f"the STEP writer ended with status {os.waitstatus_to_exitcode(status)}"
-        with contextlib.suppress(OSError):
-            self.err.unlink()
-        with contextlib.suppress(OSError):
-            self.path.unlink()
-        return {"file": None, "failed": why}
-
 
 #: the longest a STEP export may take before it is stopped, s
 STEP_TIMEOUT_S = 300.0
@@ -658,6 +675,7 @@ def write_design(
     finalize: Callable[[Path], object] | None = None,
     html: bool = True,
     step: bool = False,
+    pool: ExportPool | None = None,
 ) -> Path:
     """Write a finger design to ``out_dir`` atomically (see the module docstring for the files).
 
@@ -687,6 +705,10 @@ def write_design(
         html: write ``report.html`` (when there are fingers).
         step: write ``fingers.step`` when the ``step`` extra is installed (``report.json``
             ``exports.step`` says it was skipped otherwise).
+        pool: an :class:`gafd.export_pool.ExportPool` made before the design (its workers have
+            imported OpenCascade and matplotlib meanwhile) to write fingers.step and the pictures
+            on; it is closed when the files are written. Without one, fingers.step is written in
+            a forked child and the pictures in this process. The files are the same either way.
 
     Before writing, stale temporary folders of earlier, killed exports in the same parent are
     removed (:func:`remove_stale_temps`).
@@ -733,7 +755,7 @@ def write_design(
     tmp = out.parent / _temp_name(out.name, "tmp", tag)
     tmp.mkdir()
     try:
-        _build(tmp, fingers, scenes, report, report_md, pictures, design, missing, html=html, step=step)
+        _build(tmp, fingers, scenes, report, report_md, pictures, design, missing, html=html, step=step, pool=pool)
         if finalize is not None:
             finalize(tmp)
     except BaseException:

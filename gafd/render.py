@@ -14,6 +14,7 @@ Views (gripper frame: x closing axis, y jaw width, z up):
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +22,8 @@ import trimesh
 
 from gafd.grasp_set import JAWS
 
-__all__ = ["COLORS", "VIEWS", "decimate", "draw_view", "render_finger_png", "render_grasp_png", "shaded_polygons"]
+__all__ = ["COLORS", "VIEWS", "ContactPanel", "contact_nodes", "contact_panels", "decimate", "draw_contact_maps", "draw_view",
+           "render_contact_maps", "render_finger_png", "render_grasp_png", "shaded_polygons"]
 
 #: view name -> (right, up, toward the viewer) unit vectors
 VIEWS: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
@@ -212,6 +214,50 @@ def contact_nodes(design, name: str, jaw: str) -> np.ndarray:
     return np.zeros(tip.surface.shape, bool) if touch is None else touch[0]
 
 
+@dataclass(frozen=True)
+class ContactPanel:
+    """What one panel of :func:`draw_contact_maps` shows (one design, one jaw), as plain arrays.
+
+    Attributes:
+        title: the panel's title (design label, jaw, subtraction order, one line per part).
+        height: (ny, nz) the merged fingertip's surface above its base, mm.
+        extent: (y0, y1, z0, z1) of the fingertip grid, mm.
+        points: (part name, colour, y (k,), z (k,)) of the contact nodes of each part on it, mm.
+    """
+
+    title: str
+    height: np.ndarray
+    extent: tuple[float, float, float, float]
+    points: tuple[tuple[str, str, np.ndarray, np.ndarray], ...]
+
+
+def contact_panels(designs: Mapping[str, object]) -> list[list[ContactPanel]]:
+    """The panels of :func:`render_contact_maps`: one row per design with a merge, one panel per jaw."""
+    rows = []
+    for label, d in designs.items():
+        if getattr(d, "merged", None) is None:
+            continue
+        names = list(d.prepared.names)
+        row = []
+        for jaw in JAWS:
+            tip = d.merged.fingertip(jaw)
+            ext = (float(tip.y[0]), float(tip.y[-1]), float(tip.z[0]), float(tip.z[-1]))
+            Y, Z = np.meshgrid(tip.y, tip.z, indexing="ij")
+            points, lines = [], []
+            for i, n in enumerate(names):
+                if d.merged.fingertip_of(n, jaw) is not tip:  # a part on the finger's other face
+                    continue
+                m = contact_nodes(d, n, jaw)
+                points.append((n, PART_COLORS[i % len(PART_COLORS)], Y[m], Z[m]))
+                pr = d.merged.parts[n]
+                lines.append(f"{n}: Ap {pr.after[jaw].ap_mm2:.0f}/{pr.ap_before[jaw]:.0f} mm², eps {pr.epsilon_final:.3f}/{pr.epsilon_initial:.3f}")
+            order = d.merged.order_left if jaw == "left" else d.merged.order_right
+            row.append(ContactPanel(f"{label}, {jaw} jaw, order {' > '.join(order)}\n" + "\n".join(lines),
+                                    np.asarray(tip.surface - tip.u_base), ext, tuple(points)))
+        rows.append(row)
+    return rows
+
+
 def render_contact_maps(designs: Mapping[str, object], path: Path | str, title: str = "") -> Path:
     """One row per design, one column per jaw: the merged fingertip's depth map with the contact
     nodes of every part on it, and each part's Ap after the merge against its own fingertip's.
@@ -224,32 +270,24 @@ def render_contact_maps(designs: Mapping[str, object], path: Path | str, title: 
         path: PNG to write.
         title: figure title.
     """
+    return draw_contact_maps(contact_panels(designs), path, title)
+
+
+def draw_contact_maps(rows: Sequence[Sequence[ContactPanel]], path: Path | str, title: str = "") -> Path:
+    """The picture of :func:`render_contact_maps` from its panels (:func:`contact_panels`)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    rows = [(k, d) for k, d in designs.items() if getattr(d, "merged", None) is not None]
     fig = Figure(figsize=(9.0, 3.6 * max(len(rows), 1) + 0.6), dpi=100)
     FigureCanvasAgg(fig)
     fig.suptitle(title, fontsize=8)
-    for r, (label, d) in enumerate(rows):
-        names = list(d.prepared.names)
-        for c, jaw in enumerate(JAWS):
+    for r, row in enumerate(rows):
+        for c, panel in enumerate(row):
             ax = fig.add_subplot(len(rows), 2, 2 * r + c + 1)
-            tip = d.merged.fingertip(jaw)
-            ext = (float(tip.y[0]), float(tip.y[-1]), float(tip.z[0]), float(tip.z[-1]))
-            im = ax.imshow((tip.surface - tip.u_base).T, origin="lower", extent=ext, cmap="Greys", aspect="equal")
-            Y, Z = np.meshgrid(tip.y, tip.z, indexing="ij")
-            lines = []
-            for i, n in enumerate(names):
-                if d.merged.fingertip_of(n, jaw) is not tip:  # a part on the finger's other face
-                    continue
-                m = contact_nodes(d, n, jaw)
-                col = PART_COLORS[i % len(PART_COLORS)]
-                ax.scatter(Y[m], Z[m], s=3, c=col, marker="s", linewidths=0, label=n)
-                pr = d.merged.parts[n]
-                lines.append(f"{n}: Ap {pr.after[jaw].ap_mm2:.0f}/{pr.ap_before[jaw]:.0f} mm², eps {pr.epsilon_final:.3f}/{pr.epsilon_initial:.3f}")
-            order = d.merged.order_left if jaw == "left" else d.merged.order_right
-            ax.set_title(f"{label}, {jaw} jaw, order {' > '.join(order)}\n" + "\n".join(lines), fontsize=6)
+            im = ax.imshow(panel.height.T, origin="lower", extent=panel.extent, cmap="Greys", aspect="equal")
+            for n, col, y, z in panel.points:
+                ax.scatter(y, z, s=3, c=col, marker="s", linewidths=0, label=n)
+            ax.set_title(panel.title, fontsize=6)
             ax.set_xlabel("y (mm)", fontsize=6)
             ax.set_ylabel("z (mm)", fontsize=6)
             ax.tick_params(labelsize=6)
