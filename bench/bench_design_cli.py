@@ -8,8 +8,9 @@ the process wall and CPU time (user + sys of the child) and, from the run's ``re
 * ``design``: fingertips + bodies + clash (``timing_s``), ``print_check`` (its ``time_s``);
 * the export phases (``exports.timing_s``, when the tree writes them): ``meshes`` (STL, 3MF,
   GLB), ``pictures`` (the PNGs), ``step_wait`` (waiting for the STEP writer after the pictures),
-  ``html``, ``reports`` (report.json / report.md), ``total``; ``step`` is the STEP writer's own
-  wall (``exports.step.time_s``; it runs beside the pictures);
+  ``html``, ``reports`` (report.md), ``total``; ``step`` is the STEP writer's own wall
+  (``exports.step.time_s``; it runs beside the pictures); ``workers``: the export's helper
+  processes (:func:`gafd.export_pool.default_workers`: 2 with an idle core, else 1);
 * ``rest``: the process wall minus all of the above (interpreter start, imports at start,
   config loading, argument checks, the commit rename, exit).
 
@@ -46,7 +47,8 @@ ROOT = Path(__file__).resolve().parents[1]
 CASES = ("case_study_1", "case_study_2")
 #: files whose bytes carry the time they were written (compared by size only)
 CLOCKED = {"fingers.step", "report.json", "report.md", "report.html"}
-PHASES = ("wall", "cpu", "rest", "prepare", "design", "print_check", "meshes", "pictures", "step", "step_wait", "html", "reports", "export")
+PHASES = ("wall", "cpu", "rest", "prepare", "design", "print_check", "meshes", "pictures", "step", "step_wait", "html", "reports", "export",
+          "workers")
 
 
 def _run(cmd: list[str], tree: Path, cwd: Path) -> tuple[float, float, subprocess.CompletedProcess]:
@@ -93,7 +95,7 @@ def one_run(tree: Path, case: str) -> dict:
            "design": sum(t.get(k, 0.0) for k in ("fingertips", "bodies", "clash")),
            "print_check": (rep.get("print_check") or {}).get("time_s"),
            "step": (ex.get("step") or {}).get("time_s")}
-    for k in ("meshes", "pictures", "step_wait", "html", "reports"):
+    for k in ("meshes", "pictures", "step_wait", "html", "reports", "workers"):
         row[k] = et.get(k)
     row["export"] = et.get("total")
     inside = t.get("total", 0.0) + (row["print_check"] or 0.0) + (row["export"] or 0.0)

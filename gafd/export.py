@@ -98,6 +98,7 @@ def _build_files(tmp, fingers, scenes, report, report_md, pictures, design, miss
     files: list[str] = []
     exports: dict = {}
     clock = _PhaseClock()
+    n_workers = len(pool.pids)
     missing = dict(missing or {})
     jaws = tuple(k for k in FINGER_NAMES if k in fingers)
     if not fingers:  # a refused design: the reports only
@@ -213,6 +214,7 @@ def _build_files(tmp, fingers, scenes, report, report_md, pictures, design, miss
         write_report_html(tmp / "report.html", rep, glb=viewer[0], meta=viewer[1], pictures=[tmp / p for p in pics])
         clock.lap("html")
     clock.total()
+    clock.laps["workers"] = n_workers  # how many processes helped (it depends on the idle cores)
     (tmp / "report.json").write_text(json_text(rep))  # last: with the time of every export phase
 
 

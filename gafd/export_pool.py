@@ -7,6 +7,9 @@ second one idles while the design runs. An :class:`ExportPool` forks its workers
 before the design: each imports what its jobs need (OpenCascade for the STEP worker, matplotlib
 and :mod:`gafd.render` for the picture workers) while the main process designs; after the
 design the jobs run on the workers, beside the main process's own exports (STL, 3MF, GLB, HTML).
+On a busy machine (no idle core, :func:`default_workers`) only the STEP worker is forked and the
+pictures are drawn in the main process, as before: parallel workers would win nothing there and
+each would import matplotlib again.
 
 A job is a module-level function and picklable arguments (meshes travel as arrays, see
 :func:`portable_mesh`); it returns a picklable value. The pool runs the jobs it has no worker for
@@ -60,16 +63,34 @@ class HelperTimeout(RuntimeError):
     """A job ran longer than its ``timeout_s``; its worker was stopped."""
 
 
-def default_workers() -> int:
-    """How many workers :class:`ExportPool` forks by default: the cores this process may use, at
-    most 2 (one STEP and picture worker, one picture worker); 0 where ``os.fork`` is missing."""
+#: the idle cores (those this process may use less the 1-minute load average) from which the
+#: pictures get workers of their own
+IDLE_CORES_FOR_PICTURES = 0.5
+
+
+def default_workers(step: bool) -> int:
+    """How many workers :class:`ExportPool` forks by default.
+
+    Two (a STEP-and-picture worker and a picture worker) when this process may use two cores or
+    more and at least :data:`IDLE_CORES_FOR_PICTURES` of them idle: the jobs then run on cores
+    that would otherwise wait. On a busy machine (or one core) parallel workers win nothing and
+    each would import matplotlib again, so one: the STEP worker (``step``; OpenCascade holds the
+    GIL, so it is a process either way), the pictures drawn by the caller; else none. 0 where
+    ``os.fork`` is missing. The files written are the same whatever the count.
+    """
     if not hasattr(os, "fork"):
         return 0
     try:
-        n = len(os.sched_getaffinity(0))
+        cores = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
-        n = os.cpu_count() or 1
-    return max(1, min(2, n))
+        cores = os.cpu_count() or 1
+    try:
+        idle = cores - os.getloadavg()[0]
+    except OSError:
+        idle = float(cores)
+    if cores >= 2 and idle >= IDLE_CORES_FOR_PICTURES:
+        return 2
+    return 1 if step else 0
 
 
 def portable_mesh(mesh) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -119,8 +140,9 @@ class ExportPool:
             extra is installed and a STEP file will be written).
         pictures: the workers import matplotlib for picture jobs; False: picture jobs run in the
             calling process.
-        workers: how many to fork (default :func:`default_workers`); 0: every job runs in the
-            calling process. With one worker and ``step``, that worker is the STEP worker only.
+        workers: how many to fork (default :func:`default_workers`, by the idle cores); 0: every
+            job runs in the calling process. With one worker and ``step``, that worker is the
+            STEP worker only (the pictures are drawn in the calling process).
     """
 
     step: bool = False
@@ -131,7 +153,7 @@ class ExportPool:
     _closed: bool = field(default=False, init=False)
 
     def __post_init__(self) -> None:
-        n = default_workers() if self.workers is None else int(self.workers)
+        n = default_workers(self.step) if self.workers is None else int(self.workers)
         if not hasattr(os, "fork"):
             n = 0
         roles: list[frozenset[str]] = []

@@ -104,6 +104,20 @@ def test_a_job_that_raises_dies_or_overruns_is_told():
         assert time.monotonic() - t < 10.0 and _gone(pid)
 
 
+@needs_fork
+@pytest.mark.parametrize(("cores", "load", "step", "n"), [
+    (2, 0.3, True, 2), (2, 0.3, False, 2), (16, 12.0, True, 2),  # an idle core: the pictures get workers
+    (2, 1.9, True, 1), (2, 3.5, False, 0),  # a busy machine: the STEP worker only
+    (1, 0.0, True, 1), (1, 0.0, False, 0),  # one core
+])
+def test_the_workers_follow_the_idle_cores(monkeypatch, cores, load, step, n):
+    from gafd import export_pool
+
+    monkeypatch.setattr(export_pool.os, "sched_getaffinity", lambda pid: set(range(cores)))
+    monkeypatch.setattr(export_pool.os, "getloadavg", lambda: (load, load, load))
+    assert export_pool.default_workers(step) == n
+
+
 def test_a_mesh_travels_as_arrays(design):
     m = design.fingers["left"].mesh
     back = mesh_from_portable(portable_mesh(m))
@@ -128,6 +142,7 @@ def test_the_pool_writes_the_same_files_as_one_process(design, tmp_path):
     t = rb["exports"]["timing_s"]
     assert {"meshes", "pictures", "step_wait", "reports", "html", "total"} <= set(t)
     assert t["total"] >= t["pictures"] >= 0.0
+    assert t["workers"] == 2 and ra["exports"]["timing_s"]["workers"] == (1 if step else 0)
     if step:
         assert "fingers.step" in rb["files"]
         for s1, s2 in zip(read_step_solids(one / "fingers.step"), read_step_solids(two / "fingers.step")):
