@@ -7,7 +7,10 @@
     scene.glb                           the fingers around every part in its grasp; the arrangement of
                                         part i is offset along y so that none overlap; nodes are named
                                         "<part>/part", "<part>/finger_left", "<part>/finger_right"
-    report.json                         the report dict + "files", "pictures", "scene_offsets_mm"
+    report.json                         the report dict + "files", "pictures", "scene_offsets_mm",
+                                        "exports" (``step``: the STEP file or why not; ``timing_s``:
+                                        wall s of each export phase, ``workers``: helper processes);
+                                        written last
     report.md                           the given markdown + a "Pictures" section linking the PNGs
     finger_left.png, finger_right.png   pictures of each finger            (pictures=True)
     grasp_<part>.png                    the fingers around each part       (pictures=True)
@@ -17,6 +20,10 @@
     fingers.step                        both fingers as B-rep solids, mm (step=True and the ``step``
                                         extra installed; otherwise ``report.json`` ``exports.step``
                                         says why it was skipped)
+
+The STEP file and the pictures are jobs of an :class:`gafd.export_pool.ExportPool`: on the
+workers ``gafd design`` forks before its design, or (no pool given) fingers.step in a forked child
+and the pictures in this process; the files are the same either way.
 
 Everything is written to a temporary sibling folder first (``.<out>.tmp-<host>-<pid>-<tag>``),
 which is renamed into place only once complete: a reader never sees a half-written design. An
