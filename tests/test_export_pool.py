@@ -158,3 +158,22 @@ def test_a_picture_that_fails_in_a_worker_fails_the_export(design, tmp_path, mon
         write_design(tmp_path / "d", report=design.report(), report_md="# d\n", design=design, pool=pool)
     assert sorted(p.name for p in tmp_path.iterdir()) == []  # no temporary folder, no design
     assert all(_gone(p) for p in pids)
+
+
+@needs_fork
+@pytest.mark.slow
+def test_gafd_design_on_two_workers_writes_every_output(tmp_path, monkeypatch, capfd):
+    from gafd import export_pool
+    from gafd.cli import main
+
+    monkeypatch.setattr(export_pool, "default_workers", lambda step: 2)  # as on an idle machine with two cores
+    out = tmp_path / "cs1"
+    assert main(["design", "case_study_1", "--out", str(out), "--quiet"]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["exports"]["timing_s"]["workers"] == 2
+    want = {"finger_left.stl", "finger_right.stl", "fingers.3mf", "scene.glb", "report.json", "report.md", "report.html",
+            "finger_left.png", "finger_right.png", "grasp_ball.png", "grasp_rack_gear.png", "contacts.png"}
+    want |= {"fingers.step"} if step_available() else set()
+    assert set(rep["files"]) == want and {p.name for p in out.iterdir()} == want
+    assert all((out / p).stat().st_size > 1000 for p in want)
+    assert "designed case_study_1" in capfd.readouterr().out
