@@ -7,9 +7,9 @@ second one idles while the design runs. An :class:`ExportPool` forks its workers
 before the design: each imports what its jobs need (OpenCascade for the STEP worker, matplotlib
 and :mod:`gafd.render` for the picture workers) while the main process designs; after the
 design the jobs run on the workers, beside the main process's own exports (STL, 3MF, GLB, HTML).
-On a busy machine (no idle core, :func:`default_workers`) only the STEP worker is forked and the
-pictures are drawn in the main process, as before: parallel workers would win nothing there and
-each would import matplotlib again.
+On a busy machine (no idle core besides the main process's, :func:`default_workers`) only the
+STEP worker is forked and the pictures are drawn in the main process, as before: parallel
+workers would win nothing there and each would import matplotlib again.
 
 A job is a module-level function and picklable arguments (meshes travel as arrays, see
 :func:`portable_mesh`); it returns a picklable value. The pool runs the jobs it has no worker for
@@ -33,8 +33,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ExportPool", "HelperDied", "HelperError", "HelperTimeout", "default_workers", "mesh_from_portable",
-           "portable_mesh"]
+__all__ = ["ExportPool", "HelperDied", "HelperError", "HelperTimeout", "busy_cores", "default_workers",
+           "mesh_from_portable", "portable_mesh"]
 
 #: modules a worker imports before its first job, by what it is for
 WARM_MODULES: dict[str, tuple[str, ...]] = {
@@ -63,20 +63,30 @@ class HelperTimeout(RuntimeError):
     """A job ran longer than its ``timeout_s``; its worker was stopped."""
 
 
-#: the idle cores (those this process may use less the 1-minute load average) from which the
-#: pictures get workers of their own
-IDLE_CORES_FOR_PICTURES = 0.5
+def busy_cores() -> float:
+    """How many other tasks want a core now: the runnable tasks of ``/proc/loadavg`` (an
+    instant's count, so the runs just before this one do not count) less this process; the
+    1-minute load average where there is no ``/proc``."""
+    try:
+        with open("/proc/loadavg") as f:
+            running = int(f.read().split()[3].split("/")[0])
+        return float(max(0, running - 1))
+    except (OSError, ValueError, IndexError):
+        try:
+            return float(os.getloadavg()[0])
+        except (OSError, AttributeError):
+            return 0.0
 
 
 def default_workers(step: bool) -> int:
     """How many workers :class:`ExportPool` forks by default.
 
     Two (a STEP-and-picture worker and a picture worker) when this process may use two cores or
-    more and at least :data:`IDLE_CORES_FOR_PICTURES` of them idle: the jobs then run on cores
-    that would otherwise wait. On a busy machine (or one core) parallel workers win nothing and
-    each would import matplotlib again, so one: the STEP worker (``step``; OpenCascade holds the
-    GIL, so it is a process either way), the pictures drawn by the caller; else none. 0 where
-    ``os.fork`` is missing. The files written are the same whatever the count.
+    more and, besides the one it designs on, at least one is idle (:func:`busy_cores`): the jobs
+    then run on cores that would otherwise wait. On a busy machine (or one core) parallel workers
+    win nothing and each would import matplotlib again, so one: the STEP worker (``step``;
+    OpenCascade holds the GIL, so it is a process either way), the pictures drawn by the caller;
+    else none. 0 where ``os.fork`` is missing. The files written are the same whatever the count.
     """
     if not hasattr(os, "fork"):
         return 0
@@ -84,11 +94,7 @@ def default_workers(step: bool) -> int:
         cores = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
         cores = os.cpu_count() or 1
-    try:
-        idle = cores - os.getloadavg()[0]
-    except OSError:
-        idle = float(cores)
-    if cores >= 2 and idle >= IDLE_CORES_FOR_PICTURES:
+    if cores >= 2 and cores - 1 - busy_cores() >= 1.0:
         return 2
     return 1 if step else 0
 

@@ -105,16 +105,17 @@ def test_a_job_that_raises_dies_or_overruns_is_told():
 
 
 @needs_fork
-@pytest.mark.parametrize(("cores", "load", "step", "n"), [
-    (2, 0.3, True, 2), (2, 0.3, False, 2), (16, 12.0, True, 2),  # an idle core: the pictures get workers
-    (2, 1.9, True, 1), (2, 3.5, False, 0),  # a busy machine: the STEP worker only
+@pytest.mark.parametrize(("cores", "busy", "step", "n"), [
+    (2, 0.0, True, 2), (2, 0.0, False, 2), (16, 12.0, True, 2),  # an idle core: the pictures get workers
+    (2, 1.0, True, 1), (2, 3.0, False, 0),  # a busy machine: the STEP worker only
     (1, 0.0, True, 1), (1, 0.0, False, 0),  # one core
 ])
-def test_the_workers_follow_the_idle_cores(monkeypatch, cores, load, step, n):
+def test_the_workers_follow_the_idle_cores(monkeypatch, cores, busy, step, n):
     from gafd import export_pool
 
+    assert export_pool.busy_cores() >= 0.0
     monkeypatch.setattr(export_pool.os, "sched_getaffinity", lambda pid: set(range(cores)))
-    monkeypatch.setattr(export_pool.os, "getloadavg", lambda: (load, load, load))
+    monkeypatch.setattr(export_pool, "busy_cores", lambda: busy)
     assert export_pool.default_workers(step) == n
 
 
