@@ -110,6 +110,8 @@ class BCSettings(BaseModel):
     #: after the scored teacher tasks, this many seconds (per worker) of tasks where only the teacher's
     #: decisions are recorded, no design built (for a deterministic one-design teacher: solo_greedy)
     imitation_seconds: float = Field(default=0.0, ge=0.0)
+    #: the cloning's own time bound (epochs stop there; None: all epochs). Counts in max_wall_minutes.
+    fit_seconds: float | None = Field(default=None, gt=0)
     epochs: int = Field(default=20, ge=1)
     lr: float = Field(default=1e-3, gt=0)
     batch_size: int = Field(default=256, ge=1)
@@ -443,7 +445,7 @@ def warm_start_bc(cfg: TrainConfig, model, t_start: float) -> dict:
                                  n_samples=b.n_samples, seed=cfg.seed + 7, jobs=b.teacher_jobs, margin=b.teacher_margin,
                                  teacher=b.teacher, imitation_seconds=b.imitation_seconds)
     fit = behaviour_clone(model.policy, data["steps"], epochs=b.epochs, batch_size=b.batch_size, lr=b.lr, seed=cfg.seed,
-                          holdout=b.holdout, departure_weight=b.departure_weight)
+                          holdout=b.holdout, departure_weight=b.departure_weight, max_seconds=b.fit_seconds)
     out = {**{k: v for k, v in data.items() if k != "steps"}, "teacher_steps": len(data["steps"]), "bc": fit}
     print(f"gafd train: behaviour cloning on {data['tasks']} teacher tasks + {data.get('imitated_tasks', 0)} decision-only tasks "
           f"({data['seconds']:.0f} s; {data.get('replaced', 0)} replaced by the loop or random search; teacher "

@@ -34,6 +34,7 @@ bc:
   holdout: 0.15            # early stopping on held-out teacher steps
   departure_weight: 4.0    # steps where the teacher leaves the paper's decision weigh 4x (few, and all the teacher knows beyond it)
   epochs: 40
+  fit_seconds: 300          # the cloning stops after 5 min (19 k decision-only tasks took 19 min for 34 epochs in session 7)
   lr: 0.001
   batch_size: 256
 validation:
