@@ -172,7 +172,7 @@ def _batch(policy, steps: list, departure_weight: float = 1.0):
     return t, masks, acts, torch.as_tensor(w, dtype=torch.float32)
 
 
-def _loss(policy, batch) -> "torch.Tensor":
+def _loss(policy, batch):  # -> torch.Tensor (torch is imported where it is used)
     t, masks, acts, w = batch
     logp = policy.get_distribution(t, action_masks=masks).log_prob(acts)
     return -(w * logp).sum() / w.sum()

@@ -91,7 +91,7 @@ def test_registered_and_spaces():
 def test_check_env_gymnasium_and_sb3():
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-    with pytest.warns(DeprecationWarning, match="out of date"):  # v1 exists: gymnasium says so, once
+    with pytest.warns(DeprecationWarning, match="out of date"):  # v1 and v2 exist: gymnasium says so, once
         env = gym.make(ID, task_set="case_studies", invalid_action="penalize")
     with warnings.catch_warnings():
         warnings.simplefilter("error")

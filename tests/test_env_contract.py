@@ -83,7 +83,7 @@ def test_check_env_default_env():
     """``check_env(gym.make(ID).unwrapped)`` exactly as a user runs it (the procedural task set:
     stage 1-2 of about eight tasks, 60-70 s on one core; its step checks land on tasks whose parts
     offer all 8 slots, so the seeds of the test above are run on the case studies)."""
-    with pytest.warns(DeprecationWarning, match="out of date"):  # v1 exists: gymnasium says so, once
+    with pytest.warns(DeprecationWarning, match="out of date"):  # v1 and v2 exist: gymnasium says so, once
         u = gym.make(ID).unwrapped
     with warnings.catch_warnings():
         warnings.simplefilter("error")

@@ -214,12 +214,17 @@ def test_departure_weight_weighs_the_steps_that_leave_the_paper(tiny_library):
     steps = data["steps"]
     paper = teacher_data(env, n_tasks=2, n_samples=0, seed=0)["steps"]
     assert not departures(paper).any()  # the loop's one-shot tasks: no departure from the paper's decisions
-    # a step whose action is moved off the paper's decision is a departure
+    # a step whose action is moved off the paper's decision is a departure; on it, it is not
+    from gafd.candidates import ACTION_FEATURES, ACTION_INDEX
+
     obs, mask, a = steps[0]
-    other = int(np.flatnonzero(mask & (np.arange(len(mask)) != a))[0]) if mask.sum() > 1 else a
+    paper_a = int(np.asarray(obs["action_features"]).reshape(-1, len(ACTION_FEATURES))[:, ACTION_INDEX["paper_choice"]].argmax())
+    assert mask.sum() > 1  # the first grasp decision of the tiny task offers several slots
+    other = int(np.flatnonzero(mask & (np.arange(len(mask)) != paper_a))[0])
+    assert not departures([(obs, mask, paper_a)])[0]
     moved = [(obs, mask, other)] + steps[1:]
     dep = departures(moved)
-    assert dep[0] == (other != a or departures(steps)[0])
+    assert dep[0]
     cfg = TrainConfig(policy="set", set_policy={"embed_dim": 16, "pi": [16], "vf": [16]}, n_envs=1)
     model = make_model(cfg, DummyVecEnv([lambda: _env(tiny_library)]))
     t = model.policy
