@@ -10,6 +10,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from gafd.candidates import epsilon_score
 from gafd.errors import GafdError
 from gafd.export import write_design
 from gafd.grasp_set import JAWS
@@ -70,7 +71,7 @@ def build_outcome(
             pr = design.merged.parts[n]
             ef = float(pr.epsilon_final) if math.isfinite(pr.epsilon_final) else 0.0
             best = max(t.features.epsilon_best[i], float(pr.epsilon_initial) if math.isfinite(pr.epsilon_initial) else 0.0)
-            score = min(max(ef / best, 0.0), 1.0) if best > 0 else 0.0
+            score = epsilon_score(pr, t.features.epsilon_best[i])
             d.update({"epsilon_final": ef, "epsilon_best": best, "epsilon_score": score})
             eps_scores.append(score)
         pd = design.parts.get(n)

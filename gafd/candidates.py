@@ -41,7 +41,7 @@ __all__ = [
     "ACTION_FEATURES", "ACTION_INDEX", "CANDIDATE_FEATURES", "CANDIDATE_INDEX", "EPS_SCALE",
     "EPS_SCALE_FINGERTIP", "PART_FEATURES", "PART_INDEX", "SOLO_FEATURES", "ActionFeatures", "Candidate",
     "CandidateFeatures", "PartFeatures", "TaskFeatures", "action_features", "candidate_key",
-    "SoloFeatures", "own_fingertip_figures", "pair_shares", "paper_next", "part_candidates", "solo_figures", "task_features",
+    "SoloFeatures", "epsilon_score", "own_fingertip_figures", "pair_shares", "paper_next", "part_candidates", "solo_figures", "task_features",
 ]
 
 #: grasp-stage (point-contact) epsilon values are divided by this before clipping to [0, 1]
@@ -292,6 +292,17 @@ def part_candidates(prepared: Prepared, name: str, *, k: int, distinct_mm: float
     return out
 
 
+def epsilon_score(part_result: Any, best_own: float) -> float:
+    """clip(epsilon_final / best, 0, 1) of one part of a merged design, where ``best`` is the larger
+    of ``best_own`` (the best own-fingertip epsilon among the part's slots) and the part's own
+    ``epsilon_initial``; non-finite epsilons count as 0 (the reward's and the one-part figures'
+    epsilon score)."""
+    ef = float(part_result.epsilon_final) if math.isfinite(part_result.epsilon_final) else 0.0
+    e0 = float(part_result.epsilon_initial) if math.isfinite(part_result.epsilon_initial) else 0.0
+    best = max(float(best_own), e0)
+    return min(max(ef / best, 0.0), 1.0) if best > 0 else 0.0
+
+
 def solo_figures(prepared: Prepared, name: str, cands: Sequence[Candidate]) -> np.ndarray:
     """(len(cands), len(SOLO_FEATURES)) float32: per slot of part ``name``, the figures of the
     design of that part alone with that slot (:func:`gafd.pipeline.build_design` with the clash
@@ -310,12 +321,7 @@ def solo_figures(prepared: Prepared, name: str, cands: Sequence[Candidate]) -> n
             continue
         d = build_design(sub, {name: c.rank}, [name], [name], clash=True)
         built = d.merged is not None and all(j in d.fingers for j in JAWS)
-        score = 0.0
-        if d.merged is not None:
-            pr = d.merged.parts[name]
-            ef = float(pr.epsilon_final) if math.isfinite(pr.epsilon_final) else 0.0
-            b = max(best, float(pr.epsilon_initial) if math.isfinite(pr.epsilon_initial) else 0.0)
-            score = min(max(ef / b, 0.0), 1.0) if b > 0 else 0.0
+        score = epsilon_score(d.merged.parts[name], best) if d.merged is not None else 0.0
         pd = d.parts.get(name)
         cf = bool(pd is not None and pd.clash is not None and pd.clash.collision_free)
         out[s] = (float(d.feasible), float(built), score, float(cf))

@@ -149,3 +149,15 @@ def fake_pick(calls: list):
                 for n, pd in design.parts.items() if names is None or n in names}
 
     return pick
+
+
+def tiny_library(tmp_path: Path) -> Path:
+    """A small part library (validation split, 2-3 parts of 6 shapes, ABS) with its own prepared-part
+    store under ``tmp_path``: the YAML file's path."""
+    f = tmp_path / "lib.yaml"
+    f.write_text(
+        "kind: library\nname: tiny\nsplit: validation\nn_parts: [2, 3]\nshapes_per_family: 2\n"
+        "kinds: [ball, box, cylinder]\npart_materials: [abs]\n"
+        f"store: {tmp_path / 'store'}\ngrasp: {{n_points: 150, top: 8}}\n"
+    )
+    return f

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -15,15 +14,7 @@ from envs.multifunction_finger import MultiFunctionFingerEnv
 from envs.tasks import load_task_set
 from gafd.errors import ConfigError
 
-
-def _tiny_library(tmp_path: Path) -> Path:
-    f = tmp_path / "lib.yaml"
-    f.write_text(
-        "kind: library\nname: tiny\nsplit: validation\nn_parts: [2, 3]\nshapes_per_family: 2\n"
-        "kinds: [ball, box, cylinder]\npart_materials: [abs]\n"
-        f"store: {tmp_path / 'store'}\ngrasp: {{n_points: 150, top: 8}}\n"
-    )
-    return f
+from conftest import tiny_library as _tiny_library
 
 
 def _play(env, rng, policy=None):

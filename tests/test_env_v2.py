@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -16,19 +15,11 @@ from envs.cache import EnvCache
 from envs.multifunction_finger import MultiFunctionFingerEnv
 from gafd.candidates import CANDIDATE_FEATURES, SOLO_FEATURES
 from gafd.errors import ConfigError
+
+from conftest import tiny_library as _tiny_library
 from gafd.pipeline import build_design
 
 NC, NS = len(CANDIDATE_FEATURES), len(SOLO_FEATURES)
-
-
-def _tiny_library(tmp_path: Path) -> Path:
-    f = tmp_path / "lib.yaml"
-    f.write_text(
-        "kind: library\nname: tiny\nsplit: validation\nn_parts: [2, 3]\nshapes_per_family: 2\n"
-        "kinds: [ball, box, cylinder]\npart_materials: [abs]\n"
-        f"store: {tmp_path / 'store'}\ngrasp: {{n_points: 150, top: 8}}\n"
-    )
-    return f
 
 
 def test_v2_is_registered_with_its_defaults_and_versions_are_told_apart():
